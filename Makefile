@@ -1,0 +1,27 @@
+# Set-up installs the pinned CPU build of torch first, so that no CUDA build is pulled, then the package.
+VENV ?= .venv
+PY := $(VENV)/bin/python
+TORCH := torch==2.13.0
+
+.PHONY: setup demo test lint bench
+
+setup: $(VENV)/.installed
+
+$(VENV)/.installed: pyproject.toml
+	python3 -m venv $(VENV)
+	$(PY) -m pip install --quiet $(TORCH)
+	$(PY) -m pip install --quiet -e ".[test]"
+	touch $@
+
+demo: setup
+	$(PY) examples/cartpole_ppo.py
+
+test: setup
+	$(PY) -m pytest -q
+
+lint: setup
+	$(VENV)/bin/ruff check sb3_equivariant tests examples benchmarks
+	$(VENV)/bin/ruff format --check sb3_equivariant tests examples benchmarks
+
+bench: setup
+	$(PY) benchmarks/overhead.py

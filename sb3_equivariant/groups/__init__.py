@@ -1,0 +1,18 @@
+"""Finite symmetry groups of environments, their representations and the registry (numpy only, no torch)."""
+
+from sb3_equivariant.groups.check import SymmetryReport, check_symmetry
+from sb3_equivariant.groups.registry import get_group, list_groups, register_group, resolve_group
+from sb3_equivariant.groups.representation import Representation, regular_representation
+from sb3_equivariant.groups.spec import GroupSpec
+
+__all__ = [
+    "GroupSpec",
+    "Representation",
+    "SymmetryReport",
+    "check_symmetry",
+    "get_group",
+    "list_groups",
+    "register_group",
+    "regular_representation",
+    "resolve_group",
+]

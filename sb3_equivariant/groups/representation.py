@@ -1,0 +1,102 @@
+"""Real orthogonal representations of a finite group, as stacks of matrices (numpy only)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Absolute tolerance used to compare representation matrices (they hold small integers or cosines).
+MATRIX_ATOL = 1e-6
+
+
+def is_signed_permutation(matrix: np.ndarray, allow_signs: bool = True) -> bool:
+    """
+    Whether a square matrix has exactly one non-zero entry per row and column, equal to +1 (or -1 if allowed).
+
+    :param matrix: Square matrix
+    :param allow_signs: Accept -1 entries (signed permutation) or not (permutation)
+    """
+    values = np.abs(matrix) if allow_signs else matrix
+    ones = np.isclose(values, 1.0, atol=MATRIX_ATOL)
+    zeros = np.isclose(matrix, 0.0, atol=MATRIX_ATOL)
+    if not np.all(ones | zeros):
+        return False
+    return bool(np.all(ones.sum(axis=0) == 1) and np.all(ones.sum(axis=1) == 1))
+
+
+class Representation:
+    """
+    A real orthogonal representation of a finite group: one matrix per group element, in the group's element order.
+
+    :param matrices: Array of shape (n_elements, dim, dim)
+    :param table: The group's multiplication table, ``table[i, j]`` is the index of ``g_i g_j``
+    :param name: Short name used in messages
+    """
+
+    def __init__(self, matrices: np.ndarray, table: np.ndarray, name: str) -> None:
+        self.matrices = np.array(matrices, dtype=np.float64)
+        self.matrices.setflags(write=False)
+        self.table = table
+        self.name = name
+
+    @property
+    def dim(self) -> int:
+        """Dimension of the vector space the group acts on."""
+        return int(self.matrices.shape[1])
+
+    @property
+    def order(self) -> int:
+        """Number of group elements."""
+        return int(self.matrices.shape[0])
+
+    @property
+    def key(self) -> bytes:
+        """A hashable identity of the matrices, for caches."""
+        return self.matrices.tobytes() + str(self.matrices.shape).encode()
+
+    def character(self) -> np.ndarray:
+        """Traces of the matrices, one per element."""
+        return np.trace(self.matrices, axis1=1, axis2=2)
+
+    def is_signed_permutation(self) -> bool:
+        """Whether every matrix is a signed permutation."""
+        return all(is_signed_permutation(m) for m in self.matrices)
+
+    def abs(self) -> Representation:
+        """Element-wise absolute value (a permutation representation when this one is a signed permutation one)."""
+        if not self.is_signed_permutation():
+            raise ValueError(f"abs() of representation '{self.name}' needs signed permutation matrices")
+        return Representation(np.abs(self.matrices), self.table, f"abs({self.name})")
+
+    def direct_sum(self, other: Representation) -> Representation:
+        """Block-diagonal sum: the group acting on the concatenation of both vectors."""
+        if other.order != self.order:
+            raise ValueError(f"cannot sum representations of groups of order {self.order} and {other.order}")
+        n, d1, d2 = self.order, self.dim, other.dim
+        out = np.zeros((n, d1 + d2, d1 + d2))
+        out[:, :d1, :d1] = self.matrices
+        out[:, d1:, d1:] = other.matrices
+        return Representation(out, self.table, f"{self.name}+{other.name}")
+
+    def regular(self) -> Representation:
+        """The regular representation of the group: permutation matrices with ``P_h e_g = e_{hg}``."""
+        return regular_representation(self.table)
+
+    def trivial(self) -> Representation:
+        """The one-dimensional trivial representation of the group."""
+        return Representation(np.ones((self.order, 1, 1)), self.table, "trivial")
+
+    def __repr__(self) -> str:
+        return f"Representation(name={self.name!r}, order={self.order}, dim={self.dim})"
+
+
+def regular_representation(table: np.ndarray) -> Representation:
+    """
+    Regular representation from a multiplication table.
+
+    :param table: ``table[h, g]`` is the index of ``h g``
+    """
+    n = table.shape[0]
+    matrices = np.zeros((n, n, n))
+    for h in range(n):
+        matrices[h, table[h], np.arange(n)] = 1.0
+    return Representation(matrices, table, "regular")

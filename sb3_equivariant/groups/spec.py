@@ -1,0 +1,312 @@
+"""``GroupSpec``: a finite symmetry of an environment, given by observation and action matrices (numpy only)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Literal
+
+import numpy as np
+from gymnasium import spaces
+
+from sb3_equivariant.groups.representation import MATRIX_ATOL, Representation, is_signed_permutation
+
+ActionType = Literal["box", "discrete"]
+#: How a spec's simulator-state matrices reach the simulator: ``"classic"`` sets ``env.unwrapped.state``
+#: (CartPole, Acrobot, Pendulum), ``"mujoco"`` calls ``env.unwrapped.set_state(qpos, qvel)``.
+SIMULATORS = ("classic", "mujoco")
+
+
+def _as_matrices(matrices: Sequence[np.ndarray] | np.ndarray, what: str) -> list[np.ndarray]:
+    out = []
+    for i, m in enumerate(matrices):
+        m = np.asarray(m, dtype=np.float64)
+        if m.ndim != 2 or m.shape[0] != m.shape[1]:
+            raise ValueError(f"{what} matrix of element {i} has shape {m.shape}; expected a square matrix")
+        if out and m.shape != out[0].shape:
+            raise ValueError(f"{what} matrix of element {i} has shape {m.shape}, but element 0 has shape {out[0].shape}")
+        out.append(m)
+    if not out:
+        raise ValueError(f"no {what} matrices given: a group has at least the identity element")
+    return out
+
+
+class GroupSpec:
+    """
+    A finite symmetry group of an environment: per element an observation matrix ``F_g`` and an action matrix ``G_g``.
+
+    Element 0 must be the identity. The matrices must be orthogonal and closed under multiplication with one
+    multiplication table shared by observation, action (and simulator-state) matrices. ``Box`` action matrices must
+    be signed permutations (so that clipping and tanh commute with them); ``Discrete(n)`` action matrices must be
+    n x n permutations, acting on one-hot actions. Every violation raises a ``ValueError`` naming the element.
+
+    :param obs_matrices: One (obs_dim, obs_dim) matrix per element
+    :param action_matrices: One (action_dim, action_dim) matrix per element (n x n for ``Discrete(n)``)
+    :param action_type: ``"box"`` or ``"discrete"``
+    :param name: Name used in messages and the registry
+    :param state_matrices: Optional, one matrix per element acting on the simulator state
+        (used by ``check_symmetry``)
+    :param simulator: How the simulator state is read and set, one of ``SIMULATORS``; required with ``state_matrices``
+    """
+
+    def __init__(
+        self,
+        obs_matrices: Sequence[np.ndarray] | np.ndarray,
+        action_matrices: Sequence[np.ndarray] | np.ndarray,
+        action_type: ActionType = "box",
+        name: str = "custom",
+        state_matrices: Sequence[np.ndarray] | np.ndarray | None = None,
+        simulator: str | None = None,
+    ) -> None:
+        if action_type not in ("box", "discrete"):
+            raise ValueError(f"action_type must be 'box' or 'discrete', not {action_type!r}")
+        if (state_matrices is None) != (simulator is None):
+            raise ValueError("state_matrices and simulator must be given together (or neither)")
+        if simulator is not None and simulator not in SIMULATORS:
+            raise ValueError(f"unknown simulator {simulator!r}; expected one of {SIMULATORS}")
+        self.name = name
+        self.action_type: ActionType = action_type
+        self.simulator = simulator
+
+        parts = {"observation": _as_matrices(obs_matrices, "observation"), "action": _as_matrices(action_matrices, "action")}
+        if state_matrices is not None:
+            parts["simulator-state"] = _as_matrices(state_matrices, "simulator-state")
+        counts = {what: len(ms) for what, ms in parts.items()}
+        if len(set(counts.values())) != 1:
+            raise ValueError(f"group '{name}': differing element counts {counts}; give one matrix of each kind per element")
+        stacks = {what: np.stack(ms) for what, ms in parts.items()}
+        self._validate_matrices(stacks)
+        table = self._multiplication_table(stacks)
+
+        self.table = table
+        self.obs = Representation(stacks["observation"], table, "obs")
+        self.action = Representation(stacks["action"], table, "action")
+        self.state = Representation(stacks["simulator-state"], table, "state") if state_matrices is not None else None
+        self.regular = self.obs.regular()
+        self.trivial = self.obs.trivial()
+        self.inverse = np.array([int(np.flatnonzero(row == 0)[0]) for row in table])
+
+    # ----------------------------------------------------------------- construction helpers
+    @classmethod
+    def from_generators(
+        cls,
+        obs_generators: Sequence[np.ndarray],
+        action_generators: Sequence[np.ndarray],
+        action_type: ActionType = "box",
+        name: str = "custom",
+        state_generators: Sequence[np.ndarray] | None = None,
+        simulator: str | None = None,
+        max_order: int = 256,
+    ) -> GroupSpec:
+        """
+        Build a spec from generators: the identity comes first, then every product of generators.
+
+        :param obs_generators: Observation matrix of each generator
+        :param action_generators: Action matrix of each generator
+        :param action_type: ``"box"`` or ``"discrete"``
+        :param name: Name of the group
+        :param state_generators: Simulator-state matrix of each generator (optional)
+        :param simulator: How the simulator state is read and set (with ``state_generators``)
+        :param max_order: Largest group accepted; the closure stops with a ``ValueError`` past it
+        """
+        gens = [_as_matrices(obs_generators, "observation generator"), _as_matrices(action_generators, "action generator")]
+        if state_generators is not None:
+            gens.append(_as_matrices(state_generators, "simulator-state generator"))
+        if len({len(g) for g in gens}) != 1:
+            raise ValueError(f"group '{name}': differing generator counts {[len(g) for g in gens]}")
+        for kind in gens:
+            for i, m in enumerate(kind):
+                if not np.allclose(m @ m.T, np.eye(len(m)), atol=MATRIX_ATOL):
+                    raise ValueError(f"group '{name}': generator {i} is not orthogonal (M M^T != I)")
+        elements = [tuple(np.eye(len(kind[0])) for kind in gens)]
+        frontier = list(elements)
+        while frontier:
+            new = []
+            for element in frontier:
+                for g in range(len(gens[0])):
+                    product = tuple(gens[k][g] @ element[k] for k in range(len(gens)))
+                    if not any(all(np.allclose(a, b, atol=MATRIX_ATOL) for a, b in zip(product, e)) for e in elements):
+                        elements.append(product)
+                        new.append(product)
+                        if len(elements) > max_order:
+                            raise ValueError(
+                                f"group '{name}': the generators give more than max_order={max_order} elements; "
+                                "check them (an irrational rotation generates an infinite group) or raise max_order"
+                            )
+            frontier = new
+        return cls(
+            [e[0] for e in elements],
+            [e[1] for e in elements],
+            action_type=action_type,
+            name=name,
+            state_matrices=[e[2] for e in elements] if state_generators is not None else None,
+            simulator=simulator,
+        )
+
+    @classmethod
+    def trivial_group(cls, obs_dim: int, action_dim: int, action_type: ActionType = "box") -> GroupSpec:
+        """
+        The one-element group: equivariant networks built with it are plain networks.
+
+        :param obs_dim: Observation dimension
+        :param action_dim: Action dimension (number of actions for ``Discrete``)
+        :param action_type: ``"box"`` or ``"discrete"``
+        """
+        return cls([np.eye(obs_dim)], [np.eye(action_dim)], action_type=action_type, name="trivial")
+
+    # ----------------------------------------------------------------- validation
+    def _validate_matrices(self, stacks: dict[str, np.ndarray]) -> None:
+        n = len(stacks["observation"])
+        for what, stack in stacks.items():
+            eye = np.eye(stack.shape[1])
+            for i, m in enumerate(stack):
+                if not np.allclose(m @ m.T, eye, atol=MATRIX_ATOL):
+                    raise ValueError(f"group '{self.name}': {what} matrix of element {i} is not orthogonal (M M^T != I)")
+        for i, m in enumerate(stacks["action"]):
+            if self.action_type == "box" and not is_signed_permutation(m):
+                raise ValueError(
+                    f"group '{self.name}': action matrix of element {i} is not a signed permutation; Box actions need "
+                    "signed permutations (one +1 or -1 per row and column) so that clipping and tanh commute with them"
+                )
+            if self.action_type == "discrete" and not is_signed_permutation(m, allow_signs=False):
+                raise ValueError(
+                    f"group '{self.name}': action matrix of element {i} is not a permutation matrix; Discrete actions "
+                    "are permuted, so each row and column needs exactly one 1"
+                )
+        identity = [
+            i for i in range(n) if all(np.allclose(s[i], np.eye(s.shape[1]), atol=MATRIX_ATOL) for s in stacks.values())
+        ]
+        if not identity:
+            raise ValueError(f"group '{self.name}': missing identity (no element has all matrices equal to I)")
+        if identity[0] != 0:
+            raise ValueError(f"group '{self.name}': element 0 is not the identity (element {identity[0]} is); put it first")
+        flat = np.concatenate([s.reshape(n, -1) for s in stacks.values()], axis=1)
+        for i in range(n):
+            same = np.flatnonzero(np.all(np.isclose(flat[i + 1 :], flat[i], atol=MATRIX_ATOL), axis=1))
+            if len(same):
+                raise ValueError(f"group '{self.name}': elements {i} and {i + 1 + same[0]} are equal; list each once")
+
+    def _multiplication_table(self, stacks: dict[str, np.ndarray]) -> np.ndarray:
+        n = len(stacks["observation"])
+
+        def find(stack: np.ndarray, product: np.ndarray) -> set[int]:
+            return set(np.flatnonzero(np.all(np.isclose(stack, product, atol=MATRIX_ATOL), axis=(1, 2))).tolist())
+
+        table = np.zeros((n, n), dtype=np.int64)
+        for i in range(n):
+            for j in range(n):
+                matches = None
+                for what, stack in stacks.items():
+                    found = find(stack, stack[i] @ stack[j])
+                    if not found:
+                        raise ValueError(
+                            f"group '{self.name}': not closed: the product of the {what} matrices of elements {i} and {j} "
+                            "is not among the elements; add it or build the spec with GroupSpec.from_generators"
+                        )
+                    matches = found if matches is None else matches & found
+                if not matches:
+                    raise ValueError(
+                        f"group '{self.name}': observation and action matrices have inconsistent multiplication tables: "
+                        f"the product of elements {i} and {j} is a different element for each kind of matrix"
+                    )
+                table[i, j] = min(matches)
+        return table
+
+    # ----------------------------------------------------------------- properties and actions
+    @property
+    def order(self) -> int:
+        """Number of group elements."""
+        return self.obs.order
+
+    @property
+    def obs_dim(self) -> int:
+        """Observation dimension."""
+        return self.obs.dim
+
+    @property
+    def action_dim(self) -> int:
+        """Action dimension (number of actions for ``Discrete``)."""
+        return self.action.dim
+
+    @property
+    def abs_action(self) -> Representation:
+        """``abs(G)``: how a per-dimension scale (a standard deviation) transforms."""
+        return self.action.abs()
+
+    def action_orbits(self) -> np.ndarray:
+        """Orbit index of each action dimension under ``abs(G)``: dimensions that some element swaps share an index."""
+        orbit = np.arange(self.action_dim)
+        for m in np.abs(self.action.matrices):
+            for i, j in zip(*np.nonzero(m > 0.5)):
+                a, b = orbit[i], orbit[j]
+                orbit[orbit == max(a, b)] = min(a, b)
+        return np.unique(orbit, return_inverse=True)[1]
+
+    def action_permutations(self) -> np.ndarray:
+        """For ``Discrete``: ``perm[g, a]`` is the action that element g maps action a to."""
+        return np.argmax(self.action.matrices, axis=1)
+
+    def transform_obs(self, element: int, obs: np.ndarray) -> np.ndarray:
+        """
+        Apply ``F_g`` to a batch of observations (last axis).
+
+        :param element: Index of the group element
+        :param obs: Observations, shape (..., obs_dim)
+        """
+        return (np.asarray(obs) @ self.obs.matrices[element].T).astype(np.asarray(obs).dtype)
+
+    def transform_action(self, element: int, action: np.ndarray) -> np.ndarray:
+        """
+        Apply ``G_g`` to a batch of actions: matrix product for ``Box``, index permutation for ``Discrete``.
+
+        :param element: Index of the group element
+        :param action: Actions, shape (..., action_dim) for ``Box``, integer indices for ``Discrete``
+        """
+        action = np.asarray(action)
+        if self.action_type == "discrete":
+            return self.action_permutations()[element][action]
+        return (action @ self.action.matrices[element].T).astype(action.dtype)
+
+    def check_spaces(self, observation_space: spaces.Space, action_space: spaces.Space) -> None:
+        """
+        Check that this spec fits an environment's spaces; ``ValueError`` with the reason otherwise.
+
+        :param observation_space: Must be a flat ``Box`` of size ``obs_dim``
+        :param action_space: ``Box`` of size ``action_dim`` whose bounds ``G`` maps onto themselves, or ``Discrete(n)``
+        """
+        if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
+            raise ValueError(
+                f"group '{self.name}' needs a flat Box observation space, got {observation_space}; "
+                "image and dict observations are not supported"
+            )
+        if observation_space.shape[0] != self.obs_dim:
+            raise ValueError(
+                f"group '{self.name}' acts on {self.obs_dim}-dimensional observations, "
+                f"but the observation space has shape {observation_space.shape}"
+            )
+        if self.action_type == "discrete":
+            if not isinstance(action_space, spaces.Discrete):
+                raise ValueError(f"group '{self.name}' was built for Discrete actions, but the action space is {action_space}")
+            if int(action_space.n) != self.action_dim:
+                raise ValueError(f"group '{self.name}' permutes {self.action_dim} actions, but the action space is {action_space}")
+            return
+        if not isinstance(action_space, spaces.Box) or len(action_space.shape) != 1:
+            raise ValueError(f"group '{self.name}' was built for flat Box actions, but the action space is {action_space}")
+        if action_space.shape[0] != self.action_dim:
+            raise ValueError(
+                f"group '{self.name}' acts on {self.action_dim}-dimensional actions, but the action space has shape "
+                f"{action_space.shape}"
+            )
+        low, high = action_space.low.astype(np.float64), action_space.high.astype(np.float64)
+        for g, m in enumerate(self.action.matrices):
+            lo, hi = m @ low, m @ high
+            if not (np.allclose(np.minimum(lo, hi), low) and np.allclose(np.maximum(lo, hi), high)):
+                raise ValueError(
+                    f"group '{self.name}': action matrix of element {g} does not map the action bounds [{low}, {high}] "
+                    "onto themselves; equivariant actions would be clipped asymmetrically"
+                )
+
+    def __repr__(self) -> str:
+        return (
+            f"GroupSpec(name={self.name!r}, order={self.order}, obs_dim={self.obs_dim}, "
+            f"action_dim={self.action_dim}, action_type={self.action_type!r})"
+        )
