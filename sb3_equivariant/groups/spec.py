@@ -287,7 +287,9 @@ class GroupSpec:
             if not isinstance(action_space, spaces.Discrete):
                 raise ValueError(f"group '{self.name}' was built for Discrete actions, but the action space is {action_space}")
             if int(action_space.n) != self.action_dim:
-                raise ValueError(f"group '{self.name}' permutes {self.action_dim} actions, but the action space is {action_space}")
+                raise ValueError(
+                    f"group '{self.name}' permutes {self.action_dim} actions, but the action space is {action_space}"
+                )
             return
         if not isinstance(action_space, spaces.Box) or len(action_space.shape) != 1:
             raise ValueError(f"group '{self.name}' was built for flat Box actions, but the action space is {action_space}")

@@ -37,7 +37,9 @@ class EquivMlpExtractor(nn.Module):
         hidden_gain: float | None,
     ) -> None:
         super().__init__()
-        pi_units, vf_units = (net_arch.get("pi", []), net_arch.get("vf", [])) if isinstance(net_arch, dict) else (net_arch, net_arch)
+        pi_units, vf_units = (
+            (net_arch.get("pi", []), net_arch.get("vf", [])) if isinstance(net_arch, dict) else (net_arch, net_arch)
+        )
         self.policy_net = EquivariantMLP(group.obs, list(pi_units), activation_fn=activation_fn, hidden_gain=hidden_gain)
         self.value_net = EquivariantMLP(group.obs, list(vf_units), activation_fn=activation_fn, hidden_gain=hidden_gain)
         self.latent_dim_pi = self.policy_net.out_features

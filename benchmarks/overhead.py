@@ -1,0 +1,151 @@
+"""
+Cost of equivariance, measured side by side in one run with 1 torch thread at equal hidden units:
+``predict()`` latency (batch 1 and 256), PPO CartPole-v1 training wall time, and basis construction time.
+Writes ``benchmarks/results/overhead.md``.
+
+    python benchmarks/overhead.py [--train-steps 50000] [--repeats 3]
+"""
+
+import argparse
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch as th
+import yaml
+from stable_baselines3 import PPO
+from stable_baselines3.common.env_util import make_vec_env
+
+import sb3_equivariant  # noqa: F401
+from sb3_equivariant.groups import GroupSpec, get_group
+from sb3_equivariant.nn import symmetrizer
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "benchmarks" / "results" / "overhead.md"
+POLICIES = ("MlpPolicy", "EquivMlpPolicy")
+
+
+def ppo_cartpole_params() -> dict:
+    params = dict(yaml.safe_load((ROOT / "hyperparams" / "ppo.yml").read_text())["CartPole-v1"])
+    for key in ("n_envs", "n_timesteps", "policy"):
+        params.pop(key)
+    for key, value in params.items():
+        if isinstance(value, str) and value.startswith("lin_"):
+            start = float(value[4:])
+            params[key] = lambda progress, start=start: progress * start
+    return params
+
+
+def predict_latency(env_id: str, batch: int, repeats: int, calls: int = 2000) -> dict[str, float]:
+    """Median over repeats of the mean ``predict()`` time in microseconds, arms interleaved."""
+    models = {p: PPO(p, env_id, seed=0, policy_kwargs=dict(net_arch=[64, 64])) for p in POLICIES}
+    obs = np.random.default_rng(0).normal(size=(batch, models["MlpPolicy"].observation_space.shape[0])).astype(np.float32)
+    if batch == 1:
+        obs = obs[0]
+    times: dict[str, list[float]] = {p: [] for p in POLICIES}
+    for _ in range(repeats):
+        for policy, model in models.items():
+            for _ in range(100):
+                model.predict(obs, deterministic=True)
+            start = time.perf_counter()
+            for _ in range(calls):
+                model.predict(obs, deterministic=True)
+            times[policy].append((time.perf_counter() - start) / calls * 1e6)
+    return {p: statistics.median(t) for p, t in times.items()}
+
+
+def training_time(steps: int, repeats: int) -> dict[str, float]:
+    """Median over repeats of PPO CartPole-v1 training wall time in seconds, arms interleaved."""
+    times: dict[str, list[float]] = {p: [] for p in POLICIES}
+    for repeat in range(repeats):
+        for policy in POLICIES:
+            model = PPO(policy, make_vec_env("CartPole-v1", n_envs=8, seed=repeat), seed=repeat, **ppo_cartpole_params())
+            start = time.perf_counter()
+            model.learn(steps)
+            times[policy].append(time.perf_counter() - start)
+    return {p: statistics.median(t) for p, t in times.items()}
+
+
+def basis_times() -> list[tuple[str, float]]:
+    """Time to build every block basis of a policy from an empty cache."""
+    rot90, reflect = np.array([[0.0, -1.0], [1.0, 0.0]]), np.diag([1.0, -1.0])
+    c8 = np.array([[np.cos(np.pi / 4), -np.sin(np.pi / 4)], [np.sin(np.pi / 4), np.cos(np.pi / 4)]])
+    groups = {
+        "CartPole-v1 (C2)": get_group("CartPole-v1"),
+        "InvertedPendulum-v5 (C2)": get_group("InvertedPendulum-v5"),
+        "D4 on the plane": GroupSpec.from_generators([rot90, reflect], [rot90, reflect]),
+        "C8 rotations of the plane": GroupSpec.from_generators([c8], [np.eye(1)]),
+    }
+    out = []
+    for name, spec in groups.items():
+        symmetrizer._CACHE.clear()
+        start = time.perf_counter()
+        pairs = [
+            (spec.obs, spec.regular),
+            (spec.regular, spec.regular),
+            (spec.regular, spec.action),
+            (spec.regular, spec.trivial),
+        ]
+        for rep_in, rep_out in pairs:
+            symmetrizer.equivariant_basis(rep_in, rep_out)
+            symmetrizer.invariant_basis(rep_out)
+        out.append((name, time.perf_counter() - start))
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--train-steps", type=int, default=50_000)
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    th.set_num_threads(1)
+
+    lines = [
+        "# Overhead of equivariance",
+        "",
+        f"Command: `python benchmarks/overhead.py --train-steps {args.train_steps} --repeats {args.repeats}` "
+        f"(1 torch thread, {platform.machine()}, Python {platform.python_version()}, torch {th.__version__}). "
+        "Equal hidden units (64, 64) for both arms; medians over interleaved repeats. Ratios are equivariant / plain.",
+        "",
+        "## `predict()` latency (deterministic, PPO policy)",
+        "",
+        "| env | batch | MlpPolicy (µs) | EquivMlpPolicy (µs) | ratio | target |",
+        "|---|---|---|---|---|---|",
+    ]
+    for env_id in ("CartPole-v1", "InvertedPendulum-v5"):
+        for batch in (1, 256):
+            t = predict_latency(env_id, batch, args.repeats)
+            ratio = t["EquivMlpPolicy"] / t["MlpPolicy"]
+            lines.append(
+                f"| {env_id} | {batch} | {t['MlpPolicy']:.1f} | {t['EquivMlpPolicy']:.1f} | {ratio:.3f}x | <= 1.05x |"
+            )
+            print(lines[-1], flush=True)
+    t = training_time(args.train_steps, args.repeats)
+    ratio = t["EquivMlpPolicy"] / t["MlpPolicy"]
+    lines += [
+        "",
+        f"## PPO CartPole-v1 training, {args.train_steps} steps (hyperparams/ppo.yml)",
+        "",
+        "| MlpPolicy (s) | EquivMlpPolicy (s) | ratio | target |",
+        "|---|---|---|---|",
+        f"| {t['MlpPolicy']:.2f} | {t['EquivMlpPolicy']:.2f} | {ratio:.3f}x | <= 1.10x |",
+        "",
+        "## Basis construction (all blocks of a policy, empty cache)",
+        "",
+        "| group | time (s) | target |",
+        "|---|---|---|",
+    ]
+    print(lines[-5], flush=True)
+    for name, seconds in basis_times():
+        lines.append(f"| {name} | {seconds:.4f} | < 0.1 s |")
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text("\n".join(lines) + "\n")
+    print("\n".join(lines[-6:]))
+    print(f"wrote {RESULTS.relative_to(ROOT)}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,287 @@
+"""
+``check_symmetry``: test empirically that a ``GroupSpec`` is a symmetry of an environment's dynamics (numpy only).
+
+For sampled simulator states ``s`` and actions ``a``, and every non-identity element ``g``, one copy of the simulator
+steps from ``(s, a)`` and one from ``(S_g s, G_g a)``. If the spec is a symmetry, the mirrored copy lands on the
+mirrored next observation, ``obs'_g = F_g obs'``, with the same reward and termination flag; before stepping, also
+``obs(S_g s) = F_g obs(s)`` (the observation and state matrices agree).
+
+Verdicts, with the tolerances below (gaps are maxima of absolute differences over all states, elements and dims):
+
+- ``"exact"``: next-observation and before-step gaps within ``EXACT_ATOL`` (float round-off), rewards within
+  ``EXACT_ATOL`` and no termination mismatch.
+- ``"approximate"``: the gaps are at most ``APPROX_RTOL`` of one step's movement of the observation, rewards
+  (where terminations agree) within ``APPROX_RTOL`` of the mean reward, and at most ``APPROX_TERMINATION_RATE``
+  of the comparisons disagree on termination. InvertedPendulum is here: its pole is modelled 1 mm off the hinge
+  axis (``fromto="0 0 0 0.001 0 0.6"``), so the mirror is off by ~6e-3 per step, ~0.5% of the movement.
+- ``"broken"``: anything else; a spec with one wrong sign moves the mirrored copy elsewhere by 16% to 400% of one
+  step's movement (and more if the observation and state matrices disagree).
+- ``"unchecked"``: the spec has no simulator-state matrices, so the dynamics could not be tested.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+from typing import Literal
+
+import gymnasium as gym
+import numpy as np
+
+from sb3_equivariant.groups.registry import get_group, resolve_group
+from sb3_equivariant.groups.simulator import Simulator
+from sb3_equivariant.groups.spec import GroupSpec
+
+Verdict = Literal["exact", "approximate", "broken", "unchecked"]
+
+#: Largest gap still counted as exact. Exactly symmetric envs measure 0 (CartPole-v1, and InvertedPendulum with its
+#: pole re-centred on the axis); float32 round-off is ~6e-8 per unit of magnitude, so this leaves a wide margin while
+#: staying ~500x below InvertedPendulum's 1 mm asymmetry. Scaled by the observation magnitude when it exceeds 1.
+EXACT_ATOL = 1e-5
+#: Largest gap, as a fraction of the mean one-step movement of the observation (``relative_gap``), still counted as an
+#: approximate symmetry. Measured with 200 states, seeds 0-9: InvertedPendulum-v4/v5 0.48%-0.60%; a single flipped
+#: sign (each of the 4 observation dims, or the action) in CartPole-v1 or InvertedPendulum-v5 16%-430%. 3% sits
+#: about 5x from both.
+APPROX_RTOL = 0.03
+#: Largest fraction of comparisons whose termination flags differ in an approximate symmetry (a small gap may cross
+#: a termination threshold now and then). Measured: 0 for InvertedPendulum; 0%-21% for flipped-sign specs.
+APPROX_TERMINATION_RATE = 0.02
+#: Sampled states are reached by 0 to ``MAX_SAMPLE_STEPS`` random actions from the previous one (resetting the
+#: env when it terminates or reaches its time limit).
+MAX_SAMPLE_STEPS = 30
+
+
+def _ratio(numerator: float, denominator: float) -> float:
+    if denominator > 0:
+        return numerator / denominator
+    return 0.0 if numerator == 0 else float("inf")
+
+
+@dataclass
+class SymmetryReport:
+    """
+    Result of ``check_symmetry``. Gaps are maxima of absolute differences, over sampled states, non-identity elements
+    and observation dims; ``nan`` when unchecked.
+
+    :param env_id: Environment id (or class name)
+    :param spec_name: Name of the group
+    :param n_states: Number of sampled states
+    :param verdict: ``"exact"``, ``"approximate"``, ``"broken"`` or ``"unchecked"``
+    :param reason: Why the verdict was reached (the failed criteria for ``"broken"``)
+    :param max_abs_gap: Largest ``|F_g obs' - obs'_g|``: mirrored next observation vs the mirrored copy's one
+    :param max_obs_gap: Largest ``|F_g obs(s) - obs(S_g s)|`` before stepping (observation vs state matrices)
+    :param movement: Mean over states of ``max |obs' - obs(s)|``, how far one step moves the observation
+    :param relative_gap: ``max_abs_gap / movement``
+    :param max_reward_gap: Largest ``|r - r_g|``
+    :param relative_reward_gap: Largest ``|r - r_g|`` where the termination flags agree, over the mean ``|r|``
+    :param termination_mismatches: Number of comparisons whose termination flags differ
+    :param n_comparisons: Number of comparisons, ``n_states * (order - 1)``
+    :param gap_per_dim: Largest next-observation gap of each observation dim (which dims break the symmetry)
+    """
+
+    env_id: str
+    spec_name: str
+    n_states: int
+    verdict: Verdict
+    reason: str
+    max_abs_gap: float = float("nan")
+    max_obs_gap: float = float("nan")
+    movement: float = float("nan")
+    relative_gap: float = float("nan")
+    max_reward_gap: float = float("nan")
+    relative_reward_gap: float = float("nan")
+    termination_mismatches: int = 0
+    n_comparisons: int = 0
+    gap_per_dim: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def ok(self) -> bool:
+        """Whether the spec passed (exact or approximate)."""
+        return self.verdict in ("exact", "approximate")
+
+    def summary(self) -> str:
+        """One line: the verdict first, then the numbers behind it."""
+        if self.verdict == "unchecked":
+            return f"unchecked: {self.reason}"
+        text = (
+            f"{self.verdict}: next-state gap up to {self.max_abs_gap:.1e} "
+            f"({self.relative_gap:.2%} of one step's movement, {self.movement:.1e}), "
+            f"gap before stepping {self.max_obs_gap:.1e}, reward gap {self.max_reward_gap:.1e}, "
+            f"{self.termination_mismatches}/{self.n_comparisons} termination mismatches"
+        )
+        if self.verdict == "exact":
+            return text
+        return f"{text}; {self.reason}"
+
+    def __str__(self) -> str:
+        return f"check_symmetry({self.env_id}, group '{self.spec_name}', {self.n_states} states): {self.summary()}"
+
+
+def _env_id(env: gym.Env) -> str | None:
+    return env.spec.id if env.spec is not None else None
+
+
+def _sample(env: gym.Env, sim: Simulator, n_states: int, seed: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Realistic non-terminal states: a random walk, reset on termination or at the time limit."""
+    rng = np.random.default_rng(seed)
+    action_space = copy.deepcopy(env.action_space)
+    action_space.seed(seed)
+    max_steps = env.spec.max_episode_steps if env.spec is not None else None
+    env.reset(seed=seed)
+    episode_steps = 0
+    states, actions = [], []
+    for _ in range(n_states):
+        for _ in range(int(rng.integers(0, MAX_SAMPLE_STEPS + 1))):
+            _, _, terminated, truncated = sim.step(action_space.sample())
+            episode_steps += 1
+            if terminated or truncated or (max_steps is not None and episode_steps >= max_steps):
+                env.reset()
+                episode_steps = 0
+        states.append(sim.get_state())
+        actions.append(action_space.sample())
+    return states, actions
+
+
+def check_symmetry(
+    env: str | gym.Env,
+    spec: GroupSpec | str | None = None,
+    n_states: int = 200,
+    seed: int = 0,
+) -> SymmetryReport:
+    """
+    Test whether a group is a symmetry of an environment's dynamics, by stepping the simulator from sampled states
+    and their mirror images (see the module docstring for the verdicts and tolerances). Deterministic given the seed.
+
+    :param env: Gymnasium id (made with ``gymnasium.make`` and closed afterwards) or an env instance (it is reset and
+        left in an arbitrary state: reset it before further use)
+    :param spec: The group, a registry name, or ``None`` for ``get_group(env_id)``
+    :param n_states: Number of sampled states; every one is compared for every non-identity element
+    :param seed: Seed of the env reset, the action sampling and the walk lengths
+    :return: The report; ``report.verdict`` is ``"unchecked"`` if the spec has no simulator-state matrices
+    """
+    if n_states < 1:
+        raise ValueError(f"n_states must be at least 1, got {n_states}")
+    owned = isinstance(env, str)
+    env_id = env if isinstance(env, str) else _env_id(env)
+    if spec is None:
+        if env_id is None:
+            raise ValueError("the env has no id to look its group up by; pass spec=")
+        spec = get_group(env_id)
+    spec = resolve_group(spec)
+    env_id = env_id or type(env.unwrapped).__name__
+    if spec.state is None or spec.simulator is None:
+        return SymmetryReport(
+            env_id,
+            spec.name,
+            n_states,
+            "unchecked",
+            f"group '{spec.name}' has no simulator-state matrices, so the symmetry of the dynamics could not be "
+            "checked; give GroupSpec state_matrices= and simulator= to check it",
+        )
+    env_instance: gym.Env = gym.make(env) if isinstance(env, str) else env
+    try:
+        spec.check_spaces(env_instance.observation_space, env_instance.action_space)
+        return _check(env_instance, env_id, spec, n_states, seed)
+    finally:
+        if owned:
+            env_instance.close()
+
+
+def _check(env: gym.Env, env_id: str, spec: GroupSpec, n_states: int, seed: int) -> SymmetryReport:
+    assert spec.state is not None and spec.simulator is not None
+    sim = Simulator(env, spec.simulator)
+    states, actions = _sample(env, sim, n_states, seed)
+    if spec.state.dim != len(states[0]):
+        raise ValueError(
+            f"group '{spec.name}': simulator-state matrices are {spec.state.dim}x{spec.state.dim}, "
+            f"but the {spec.simulator} simulator state of {env_id} has {len(states[0])} entries"
+        )
+    n_other = spec.order - 1
+    obs_dim = spec.obs_dim
+    next_gaps = np.zeros((n_states, n_other, obs_dim))
+    obs_gaps = np.zeros((n_states, n_other))
+    reward_gaps = np.zeros((n_states, n_other))
+    term_mismatch = np.zeros((n_states, n_other), dtype=bool)
+    movement = np.zeros(n_states)
+    rewards = np.zeros(n_states)
+    next_scale = 0.0
+    F = spec.obs.matrices
+    S = spec.state.matrices
+    for i, (state, action) in enumerate(zip(states, actions, strict=True)):
+        sim.set_state(state)
+        obs = sim.observe()
+        next_obs, reward, terminated, _ = sim.step(action)
+        movement[i] = np.max(np.abs(next_obs - obs))
+        rewards[i] = reward
+        next_scale = max(next_scale, float(np.max(np.abs(next_obs))))
+        for k, g in enumerate(range(1, spec.order)):
+            sim.set_state(S[g] @ state)
+            obs_g = sim.observe()
+            next_obs_g, reward_g, terminated_g, _ = sim.step(spec.transform_action(g, action))
+            obs_gaps[i, k] = np.max(np.abs(F[g] @ obs - obs_g))
+            next_gaps[i, k] = np.abs(F[g] @ next_obs - next_obs_g)
+            reward_gaps[i, k] = abs(reward - reward_g)
+            term_mismatch[i, k] = terminated != terminated_g
+
+    n_comparisons = n_states * n_other
+    max_abs_gap = float(next_gaps.max()) if n_other else 0.0
+    max_obs_gap = float(obs_gaps.max()) if n_other else 0.0
+    max_reward_gap = float(reward_gaps.max()) if n_other else 0.0
+    mean_movement = float(movement.mean())
+    reward_scale = float(np.abs(rewards).mean())
+    agreeing = reward_gaps[~term_mismatch]
+    relative_reward_gap = _ratio(float(agreeing.max()) if agreeing.size else 0.0, reward_scale)
+    mismatches = int(term_mismatch.sum())
+    report = SymmetryReport(
+        env_id,
+        spec.name,
+        n_states,
+        "broken",
+        "",
+        max_abs_gap=max_abs_gap,
+        max_obs_gap=max_obs_gap,
+        movement=mean_movement,
+        relative_gap=_ratio(max_abs_gap, mean_movement),
+        max_reward_gap=max_reward_gap,
+        relative_reward_gap=relative_reward_gap,
+        termination_mismatches=mismatches,
+        n_comparisons=n_comparisons,
+        gap_per_dim=next_gaps.max(axis=(0, 1)) if n_other else np.zeros(obs_dim),
+    )
+
+    exact_tol = EXACT_ATOL * max(1.0, next_scale)
+    if (
+        max_abs_gap <= exact_tol
+        and max_obs_gap <= exact_tol
+        and max_reward_gap <= EXACT_ATOL * max(1.0, reward_scale)
+        and mismatches == 0
+    ):
+        report.verdict = "exact"
+        report.reason = "the mirrored copy follows the mirrored trajectory up to float round-off"
+        return report
+
+    failures = []
+    if report.relative_gap > APPROX_RTOL:
+        worst = int(np.argmax(report.gap_per_dim))
+        failures.append(
+            f"the mirrored next observation is off by {report.relative_gap:.0%} of one step's movement "
+            f"(tolerance {APPROX_RTOL:.0%}; worst in observation dim {worst})"
+        )
+    if _ratio(max_obs_gap, mean_movement) > APPROX_RTOL:
+        failures.append(
+            f"before stepping, the observation of the mirrored state differs from the mirrored observation by up to "
+            f"{max_obs_gap:.1e}: the observation and simulator-state matrices disagree"
+        )
+    if mismatches > APPROX_TERMINATION_RATE * n_comparisons:
+        failures.append(f"{mismatches}/{n_comparisons} termination flags differ (tolerance {APPROX_TERMINATION_RATE:.0%})")
+    if relative_reward_gap > APPROX_RTOL:
+        failures.append(f"rewards differ by up to {max_reward_gap:.1e} (mean |reward| {reward_scale:.1e})")
+    if failures:
+        report.reason = "; ".join(failures) + f". '{spec.name}' is not a symmetry of {env_id}: check the matrices' signs"
+        return report
+    report.verdict = "approximate"
+    report.reason = (
+        f"the environment is not exactly symmetric: the mirrored copy drifts by up to {max_abs_gap:.1e} per step "
+        f"(worst in observation dim {int(np.argmax(report.gap_per_dim))})"
+    )
+    return report

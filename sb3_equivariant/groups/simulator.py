@@ -1,0 +1,98 @@
+"""
+Read, set and observe the simulator state of an environment, for ``check_symmetry`` (numpy only, no torch).
+
+A ``GroupSpec``'s ``state_matrices`` act on a *simulator state vector*; ``spec.simulator`` says what that vector is:
+
+- ``"classic"``: ``env.unwrapped.state`` (CartPole, Acrobot, Pendulum, MountainCar), observed with the env's own
+  ``_get_obs()`` / ``_get_ob()`` if it has one, else as ``np.array(state, dtype=np.float32)`` (what CartPole returns).
+- ``"mujoco"``: ``concatenate(data.qpos, data.qvel)``, set with ``env.unwrapped.set_state(qpos, qvel)`` and observed
+  with ``env.unwrapped._get_obs()``. Like Gymnasium's ``set_state``, this leaves actuator activations, ``time`` and
+  mocap bodies alone: they are not part of the checked state.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from sb3_equivariant.groups.spec import SIMULATORS
+
+
+class Simulator:
+    """
+    Access to the simulator state of an environment, bypassing its wrappers (time limit, order enforcing, checker).
+
+    :param env: The environment (wrapped or not); its ``unwrapped`` env is driven directly
+    :param kind: ``"classic"`` or ``"mujoco"`` (see the module docstring)
+    """
+
+    def __init__(self, env: gym.Env, kind: str) -> None:
+        if kind not in SIMULATORS:
+            raise ValueError(f"unknown simulator {kind!r}; expected one of {SIMULATORS}")
+        self.env = env
+        self.unwrapped: Any = env.unwrapped
+        self.kind = kind
+        name = type(self.unwrapped).__name__
+        if kind == "mujoco" and not (hasattr(self.unwrapped, "data") and hasattr(self.unwrapped, "set_state")):
+            raise ValueError(f"simulator 'mujoco' needs a MuJoCo env (with `data` and `set_state`), but {name} is not one")
+        if kind == "classic":
+            self._obs_fn = getattr(self.unwrapped, "_get_obs", None) or getattr(self.unwrapped, "_get_ob", None)
+        else:
+            self._obs_fn = self.unwrapped._get_obs
+
+    def get_state(self) -> np.ndarray:
+        """The current simulator state vector (a float64 copy)."""
+        if self.kind == "classic":
+            if getattr(self.unwrapped, "state", None) is None:
+                raise ValueError(
+                    f"simulator 'classic' reads env.unwrapped.state, but {type(self.unwrapped).__name__} has none "
+                    "(is it a classic-control env, and was it reset?)"
+                )
+            return np.array(self.unwrapped.state, dtype=np.float64).ravel()
+        data = self.unwrapped.data
+        return np.concatenate([data.qpos, data.qvel]).astype(np.float64)
+
+    @property
+    def state_dim(self) -> int:
+        """Length of the simulator state vector."""
+        if self.kind == "classic":
+            return len(self.get_state())
+        return int(self.unwrapped.model.nq + self.unwrapped.model.nv)
+
+    def set_state(self, state: np.ndarray) -> None:
+        """
+        Put the simulator in a state, as if it had just been reached without terminating.
+
+        :param state: Simulator state vector, shape (state_dim,)
+        """
+        state = np.asarray(state, dtype=np.float64)
+        if state.shape != (self.state_dim,):
+            raise ValueError(f"simulator state has shape {state.shape}, expected ({self.state_dim},)")
+        if self.kind == "classic":
+            self.unwrapped.state = state.copy()
+            if hasattr(self.unwrapped, "steps_beyond_terminated"):
+                # CartPole counts steps after termination (reward 0 and a warning); a set state is a fresh one
+                self.unwrapped.steps_beyond_terminated = None
+            return
+        nq = self.unwrapped.model.nq
+        self.unwrapped.set_state(state[:nq], state[nq:])
+        # The constraint solver starts from the last step's accelerations; give every copy the same (zero) start
+        self.unwrapped.data.qacc_warmstart[:] = 0.0
+
+    def observe(self) -> np.ndarray:
+        """The observation of the current state, as float64."""
+        if self._obs_fn is not None:
+            return np.array(self._obs_fn(), dtype=np.float64)
+        return np.array(np.array(self.unwrapped.state, dtype=np.float32), dtype=np.float64)
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool]:
+        """
+        One step of the unwrapped env (no time limit, no step counter).
+
+        :param action: Action in the env's action space
+        :return: next observation (float64), reward, terminated, truncated
+        """
+        obs, reward, terminated, truncated, _ = self.unwrapped.step(action)
+        return np.array(obs, dtype=np.float64), float(reward), bool(terminated), bool(truncated)

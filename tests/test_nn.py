@@ -1,0 +1,155 @@
+import numpy as np
+import pytest
+import torch as th
+from groups_zoo import zoo
+
+from sb3_equivariant.groups import GroupSpec
+from sb3_equivariant.nn import EquivariantLinear, EquivariantMLP, set_weight_cache
+
+GROUPS = zoo()
+
+
+def max_equivariance_error(net, spec, rep_in, rep_out, x):
+    out = net(x)
+    worst = 0.0
+    for f, g in zip(rep_in.matrices, rep_out.matrices):
+        f, g = th.tensor(f, dtype=th.float32), th.tensor(g, dtype=th.float32)
+        worst = max(worst, (net(x @ f.T) - out @ g.T).abs().max().item())
+    return worst, out.abs().max().item()
+
+
+@pytest.mark.parametrize("name", GROUPS)
+@pytest.mark.parametrize("activation", [th.nn.ReLU, th.nn.Tanh, th.nn.GELU])
+def test_mlp_exactly_equivariant_at_random_weights(name, activation):
+    spec = GROUPS[name]
+    th.manual_seed(0)
+    units = 8 * spec.order
+    for rep_out in (spec.action, spec.trivial, spec.regular):
+        net = EquivariantMLP(spec.obs, [units, units], rep_out, activation, hidden_gain=1.4, output_gain=1.0)
+        with th.no_grad():  # random non-zero biases too
+            for i in range(len(net.layers)):
+                bias = net.layer_coefficients(i)[1]
+                if bias is not None:
+                    bias.normal_()
+        x = 3 * th.randn(256, spec.obs_dim)
+        err, scale = max_equivariance_error(net, spec, spec.obs, rep_out, x)
+        assert err <= 1e-5 * (1 + scale), (name, rep_out.name, err)
+        assert scale > 1e-3  # the network is not trivially zero
+
+
+def test_trivial_group_gives_plain_mlp():
+    spec = GroupSpec.trivial_group(5, 3)
+    th.manual_seed(0)
+    plain = th.nn.Sequential(th.nn.Linear(5, 16), th.nn.Tanh(), th.nn.Linear(16, 3))
+    equiv = EquivariantMLP(spec.obs, [16], spec.action, th.nn.Tanh)
+    assert equiv.coefficients.numel() == sum(p.numel() for p in plain.parameters())  # one parameter per weight entry
+    with th.no_grad():
+        for i, linear in enumerate([plain[0], plain[2]]):
+            # the basis is the standard one: coefficients are the weight entries, block by block
+            weight, bias = equiv.layer_coefficients(i)
+            c_out, c_in, _ = weight.shape
+            d_out, d_in = equiv.layers[i].rep_out.dim, equiv.layers[i].rep_in.dim
+            blocks = linear.weight.reshape(c_out, d_out, c_in, d_in).permute(0, 2, 1, 3)
+            weight.copy_(blocks.reshape(c_out, c_in, d_out * d_in))
+            bias.copy_(linear.bias.reshape(bias.shape))
+    x = th.randn(32, 5)
+    th.testing.assert_close(equiv(x), plain(x), rtol=0, atol=1e-6)
+
+
+def test_fast_path_matches_dense_einsum():
+    for spec in GROUPS.values():
+        net = EquivariantMLP(spec.obs, [2 * spec.order, 3 * spec.order], spec.action)
+        for fast, dense in zip(net.assemble(), net.assemble_dense()):
+            for a, b in zip(fast, dense):
+                th.testing.assert_close(a, b, rtol=0, atol=0)
+
+
+def test_gather_path_used_for_signed_permutations_only():
+    assert EquivariantMLP(GROUPS["D4-plane"].obs, [16], GROUPS["D4-plane"].action).layers[0].sparse
+    assert not EquivariantMLP(GROUPS["C8-rotation-obs"].obs, [16], GROUPS["C8-rotation-obs"].action).layers[0].sparse
+
+
+@pytest.mark.parametrize("gain", [None, 1.0, np.sqrt(2)])
+def test_init_variance_matches_plain_layer(gain):
+    spec = GROUPS["D4-plane"]
+    th.manual_seed(0)
+    layer = EquivariantLinear(spec.regular, spec.regular, 64, 32, gain=gain)  # 512 -> 256 units
+    weight, bias = layer.weight_and_bias()
+    fan_in, fan_out = 512, 256
+    expected = 1 / (3 * fan_in) if gain is None else gain**2 / max(fan_in, fan_out)
+    assert weight.var().item() == pytest.approx(expected, rel=0.1)
+    if gain is None:
+        assert bias.var().item() == pytest.approx(1 / (3 * fan_in), rel=0.5)
+    else:
+        assert bias.abs().max().item() == 0.0
+
+
+def dense(net):
+    return net.assemble_dense()[0][0]
+
+
+def test_weight_cache_is_reused_and_invalidated():
+    spec = GROUPS["D4-plane"]
+    layer = EquivariantLinear(spec.regular, spec.regular, 4, 4, gain=1.0)
+    x = th.randn(8, 32)
+    with th.no_grad():
+        w1, _ = layer.weight_and_bias()
+        w2, _ = layer.weight_and_bias()
+    assert w1 is w2  # no coefficient changed: the cached weight is served
+
+    optimizer = th.optim.Adam(layer.parameters(), lr=0.1)
+    layer(x).square().sum().backward()
+    optimizer.step()
+    with th.no_grad():
+        w3, _ = layer.weight_and_bias()
+        th.testing.assert_close(w3, dense(layer), rtol=0, atol=0)
+    assert not th.equal(w3, w1)
+
+    with th.no_grad():
+        layer.coefficients.mul_(2.0)  # in-place update bumps the version counter
+        th.testing.assert_close(layer.weight_and_bias()[0], 2 * w3, rtol=0, atol=1e-7)
+
+    layer.load_state_dict({k: v + 1.0 for k, v in layer.state_dict().items()})
+    with th.no_grad():
+        th.testing.assert_close(layer.weight_and_bias()[0], dense(layer), rtol=0, atol=0)
+
+    layer.double()  # conversions replace the tensors: the cache goes too
+    with th.no_grad():
+        assert layer.weight_and_bias()[0].dtype == th.float64
+
+
+def test_writes_through_data_need_cache_off():
+    spec = GROUPS["C2-signflip"]
+    layer = EquivariantLinear(spec.regular, spec.regular, 4, 4, gain=1.0)
+    with th.no_grad():
+        before = layer.weight_and_bias()[0].clone()
+    layer.coefficients.data.mul_(3.0)  # what SB3's polyak_update does: the version counter does not move
+    with th.no_grad():
+        stale = layer.weight_and_bias()[0]
+    assert th.equal(stale, before)  # why target networks must not cache
+    set_weight_cache(layer, False)
+    with th.no_grad():
+        th.testing.assert_close(layer.weight_and_bias()[0], 3 * before, rtol=0, atol=1e-6)
+
+
+def test_cache_not_in_state_dict():
+    spec = GROUPS["C4-rotation"]
+    net = EquivariantMLP(spec.obs, [8], spec.action)
+    with th.no_grad():
+        net(th.randn(2, 2))
+    assert list(net.state_dict()) == ["coefficients"]
+
+
+def test_gradients_flow_through_assembly():
+    spec = GROUPS["C3-cycle"]
+    net = EquivariantMLP(spec.obs, [6], spec.action)
+    net(th.randn(4, 3)).sum().backward()
+    for i in range(len(net.layers)):
+        weight, _ = net._layer_coefficients(net.coefficients.grad, i)
+        assert weight.abs().sum() > 0  # every layer receives gradient
+
+
+def test_hidden_units_must_divide():
+    spec = GROUPS["D4-plane"]
+    with pytest.raises(ValueError, match="not a positive multiple of the group order 8"):
+        EquivariantMLP(spec.obs, [63], spec.action)
