@@ -1,0 +1,41 @@
+import numpy as np
+import pytest
+from stable_baselines3 import A2C, PPO
+
+import sb3_equivariant  # noqa: F401
+from sb3_equivariant.groups import get_group
+from sb3_equivariant.metrics import model_group, policy_equivariance_error, value_invariance_error
+
+
+@pytest.mark.parametrize("env_id", ["CartPole-v1", "InvertedPendulum-v5"])
+def test_errors_zero_for_equivariant_and_not_for_plain(env_id):
+    obs = np.random.default_rng(0).normal(size=(200, 4)).astype(np.float32)
+    equiv = PPO("EquivMlpPolicy", env_id, seed=0)
+    plain = PPO("MlpPolicy", env_id, seed=0, n_steps=256, batch_size=64, n_epochs=2)
+    # at initialisation SB3's tanh MLP has zero biases, so it is an odd function: mirror-equivariant by accident for
+    # F = -I (the logits negate, which swaps two-action probabilities); training gives it biases and breaks that
+    plain.learn(512)
+    equiv.learn(512)
+    assert policy_equivariance_error(equiv, obs) < 1e-6
+    assert value_invariance_error(equiv, obs) < 1e-6
+    assert policy_equivariance_error(plain, obs) > 1e-6  # small only because the policy head starts at gain 0.01
+    assert value_invariance_error(plain, obs) > 1e-2
+
+
+def test_group_lookup_for_plain_models():
+    plain = A2C("MlpPolicy", "CartPole-v1")
+    assert model_group(plain) is get_group("CartPole-v1")  # from the env id
+    assert model_group(plain, "InvertedPendulum-v5") is get_group("InvertedPendulum-v5")
+    with pytest.raises(KeyError, match="no symmetry group is registered for 'MountainCar-v0'"):
+        model_group(A2C("MlpPolicy", "MountainCar-v0"))
+
+
+def test_identity_element_counts_in_the_mean():
+    # seed metric 4.3 averages over all |G| elements; the identity contributes 0, the mirror the rest
+    obs = np.random.default_rng(1).normal(size=(50, 4)).astype(np.float32)
+    plain = PPO("MlpPolicy", "CartPole-v1", seed=0, n_steps=256, batch_size=64, n_epochs=2).learn(512)
+    probs = plain.policy.get_distribution(plain.policy.obs_to_tensor(obs)[0]).distribution.probs.detach().numpy()
+    mirrored = plain.policy.get_distribution(plain.policy.obs_to_tensor(-obs)[0]).distribution.probs.detach().numpy()
+    expected = np.abs(mirrored - probs[:, ::-1]).mean() / 2
+    assert expected > 0
+    assert policy_equivariance_error(plain, obs) == pytest.approx(expected, rel=1e-5)
