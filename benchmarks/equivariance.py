@@ -57,9 +57,8 @@ def main() -> None:
                 model.learn(args.timesteps)
                 states = visited_states(env_id, model)
                 trained = policy_equivariance_error(model, states), value_invariance_error(model, states)
-                lines.append(
-                    f"| {algo.__name__} | {env_id} | {policy} | {init[0]:.1e} | {trained[0]:.1e} | {init[1]:.1e} | {trained[1]:.1e} |"
-                )
+                cells = [algo.__name__, env_id, policy] + [f"{v:.1e}" for v in (init[0], trained[0], init[1], trained[1])]
+                lines.append("| " + " | ".join(cells) + " |")
                 print(lines[-1], flush=True)
     RESULTS.write_text("\n".join(lines) + "\n")
 

@@ -1,4 +1,4 @@
-"""Equivariance and invariance errors of any SB3 actor-critic model, plain ``MlpPolicy`` ones included."""
+"""Equivariance and invariance errors of any SB3 model (on- and off-policy), plain ``MlpPolicy`` ones included."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.distributions import CategoricalDistribution, DiagGaussianDistribution
+from stable_baselines3.common.policies import ActorCriticPolicy
 
 from sb3_equivariant.groups import GroupSpec, get_group, resolve_group
 
@@ -28,8 +29,15 @@ def model_group(model: BaseAlgorithm, group: str | GroupSpec | None = None) -> G
     return get_group(env_spec.id)
 
 
-def _distribution_parameters(model: BaseAlgorithm, obs: np.ndarray) -> list[th.Tensor]:
+def _policy_outputs(model: BaseAlgorithm, obs: np.ndarray) -> list[th.Tensor]:
+    """What the policy gives for a state: tensors that transform with ``G`` (first) and ``abs(G)`` (second, if any)."""
     obs_tensor, _ = model.policy.obs_to_tensor(obs)
+    if not isinstance(model.policy, ActorCriticPolicy):  # off-policy: deterministic action, and the std if stochastic
+        actor = model.policy.actor
+        outputs = [model.policy._predict(obs_tensor, deterministic=True)]
+        if hasattr(actor, "get_action_dist_params"):
+            outputs.append(actor.get_action_dist_params(obs_tensor)[1].exp())
+        return outputs
     distribution = model.policy.get_distribution(obs_tensor)
     if isinstance(distribution, CategoricalDistribution):
         return [distribution.distribution.probs]
@@ -38,12 +46,22 @@ def _distribution_parameters(model: BaseAlgorithm, obs: np.ndarray) -> list[th.T
     raise ValueError(f"policy_equivariance_error supports Categorical and diagonal Gaussian policies, not {distribution}")
 
 
+def _error(got: list[th.Tensor], expected: list[th.Tensor], reps: list[np.ndarray]) -> list[float]:
+    errors = []
+    for value, ref, rep in zip(got, expected, reps):
+        rep_t = th.tensor(rep, dtype=ref.dtype, device=ref.device)
+        errors.append((value - ref @ rep_t.T).abs().mean().item())
+    return errors
+
+
 def policy_equivariance_error(model: BaseAlgorithm, obs: np.ndarray, group: str | GroupSpec | None = None) -> float:
     """
-    Mean over group elements, states and entries of ``|pi(F_g s) - G_g pi(s)|`` on the distribution's parameters
-    (action probabilities; Gaussian mean, and standard deviation transformed by ``abs(G)``). Seed metric 4.3.
+    Mean over group elements, states and entries of ``|pi(F_g s) - G_g pi(s)|`` (seed metric 4.3). Actor-critic
+    models (PPO, A2C): the distribution's parameters (action probabilities; Gaussian mean, and standard deviation
+    transformed by ``abs(G)``). Off-policy models (TD3, DDPG, SAC, TQC): the deterministic action, and for SAC/TQC the
+    standard deviation too.
 
-    :param model: An SB3 actor-critic model (PPO, A2C), equivariant or plain
+    :param model: An SB3 model, equivariant or plain
     :param obs: Observations as the policy receives them, shape (n, obs_dim)
     :param group: Group to measure against (default: see ``model_group``)
     """
@@ -51,13 +69,41 @@ def policy_equivariance_error(model: BaseAlgorithm, obs: np.ndarray, group: str 
     obs = np.asarray(obs, dtype=np.float32).reshape(-1, spec.obs_dim)
     errors = []
     with th.no_grad():
-        reference = _distribution_parameters(model, obs)
+        reference = _policy_outputs(model, obs)
         for g in range(spec.order):
-            transformed = _distribution_parameters(model, spec.transform_obs(g, obs))
             reps = [spec.action.matrices[g], spec.abs_action.matrices[g]]
-            for params, expected, rep in zip(transformed, reference, reps):
-                rep_t = th.tensor(rep, dtype=expected.dtype, device=expected.device)
-                errors.append((params - expected @ rep_t.T).abs().mean().item())
+            errors += _error(_policy_outputs(model, spec.transform_obs(g, obs)), reference, reps)
+    return float(np.mean(errors))
+
+
+def q_invariance_error(
+    model: BaseAlgorithm, obs: np.ndarray, actions: np.ndarray, group: str | GroupSpec | None = None
+) -> float:
+    """
+    Mean over group elements, states, critics (and quantiles) of ``|Q(F_g s, G_g a) - Q(s, a)|``. Seed metric 4.4
+    for Q.
+
+    :param model: An SB3 off-policy model (TD3, DDPG, SAC, TQC), equivariant or plain
+    :param obs: Observations as the critic receives them, shape (n, obs_dim)
+    :param actions: Actions as the critic receives them (SB3 scales ``Box`` actions to [-1, 1], as stored in its
+        replay buffer), shape (n, action_dim)
+    :param group: Group to measure against (default: see ``model_group``)
+    """
+    spec = model_group(model, group)
+    obs = np.asarray(obs, dtype=np.float32).reshape(-1, spec.obs_dim)
+    actions = np.asarray(actions, dtype=np.float32).reshape(-1, spec.action_dim)
+    critic = model.policy.critic
+
+    def q_values(o: np.ndarray, a: np.ndarray) -> th.Tensor:
+        out = critic(model.policy.obs_to_tensor(o)[0], th.as_tensor(a, device=model.device))
+        return th.cat([q.flatten(1) for q in out], dim=1) if isinstance(out, tuple) else out.flatten(1)
+
+    errors = []
+    with th.no_grad():
+        reference = q_values(obs, actions)
+        for g in range(spec.order):
+            values = q_values(spec.transform_obs(g, obs), spec.transform_action(g, actions))
+            errors.append((values - reference).abs().mean().item())
     return float(np.mean(errors))
 
 

@@ -1,10 +1,11 @@
 import numpy as np
 import pytest
-from stable_baselines3 import A2C, PPO
+from sb3_contrib import TQC
+from stable_baselines3 import A2C, PPO, SAC, TD3
 
 import sb3_equivariant  # noqa: F401
 from sb3_equivariant.groups import get_group
-from sb3_equivariant.metrics import model_group, policy_equivariance_error, value_invariance_error
+from sb3_equivariant.metrics import model_group, policy_equivariance_error, q_invariance_error, value_invariance_error
 
 
 @pytest.mark.parametrize("env_id", ["CartPole-v1", "InvertedPendulum-v5"])
@@ -39,3 +40,17 @@ def test_identity_element_counts_in_the_mean():
     expected = np.abs(mirrored - probs[:, ::-1]).mean() / 2
     assert expected > 0
     assert policy_equivariance_error(plain, obs) == pytest.approx(expected, rel=1e-5)
+
+
+@pytest.mark.parametrize("algo", [TD3, SAC, TQC], ids=lambda a: a.__name__)
+def test_off_policy_errors_zero_for_equivariant_and_not_for_plain(algo):
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(200, 4)).astype(np.float32)
+    actions = rng.uniform(-1, 1, size=(200, 1)).astype(np.float32)
+    small = dict(learning_starts=100, policy_kwargs=dict(net_arch=[32, 32]), seed=0)
+    equiv = algo("EquivMlpPolicy", "InvertedPendulum-v5", **small).learn(300)
+    plain = algo("MlpPolicy", "InvertedPendulum-v5", **small).learn(300)
+    assert policy_equivariance_error(equiv, obs) < 1e-6
+    assert q_invariance_error(equiv, obs, actions) < 1e-5
+    assert policy_equivariance_error(plain, obs) > 1e-3
+    assert q_invariance_error(plain, obs, actions) > 1e-3

@@ -61,6 +61,18 @@ class Representation:
         """Whether every matrix is a signed permutation."""
         return all(is_signed_permutation(m) for m in self.matrices)
 
+    def orbits(self) -> np.ndarray:
+        """
+        Label of each coordinate's orbit: coordinates that some element maps onto each other (a non-zero entry links
+        them) share a label, numbered 0, 1, ... in order of first appearance.
+        """
+        label = np.arange(self.dim)
+        for m in self.matrices:
+            for i, j in zip(*np.nonzero(np.abs(m) > MATRIX_ATOL)):
+                a, b = label[i], label[j]
+                label[label == max(a, b)] = min(a, b)
+        return np.unique(label, return_inverse=True)[1]
+
     def abs(self) -> Representation:
         """Element-wise absolute value (a permutation representation when this one is a signed permutation one)."""
         if not self.is_signed_permutation():

@@ -232,15 +232,6 @@ class GroupSpec:
         """``abs(G)``: how a per-dimension scale (a standard deviation) transforms."""
         return self.action.abs()
 
-    def action_orbits(self) -> np.ndarray:
-        """Orbit index of each action dimension under ``abs(G)``: dimensions that some element swaps share an index."""
-        orbit = np.arange(self.action_dim)
-        for m in np.abs(self.action.matrices):
-            for i, j in zip(*np.nonzero(m > 0.5)):
-                a, b = orbit[i], orbit[j]
-                orbit[orbit == max(a, b)] = min(a, b)
-        return np.unique(orbit, return_inverse=True)[1]
-
     def action_permutations(self) -> np.ndarray:
         """For ``Discrete``: ``perm[g, a]`` is the action that element g maps action a to."""
         return np.argmax(self.action.matrices, axis=1)

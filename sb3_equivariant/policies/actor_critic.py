@@ -15,7 +15,7 @@ from torch import nn
 
 from sb3_equivariant.groups import GroupSpec
 from sb3_equivariant.nn import EquivariantLinear, EquivariantMLP
-from sb3_equivariant.policies.group_resolution import resolve_policy_group
+from sb3_equivariant.policies.common import reject_unsupported, resolve_policy_group
 
 
 class EquivMlpExtractor(nn.Module):
@@ -87,16 +87,7 @@ class EquivActorCriticPolicy(ActorCriticPolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
         group: str | GroupSpec | None = None,
     ) -> None:
-        if use_sde:
-            raise ValueError(
-                "EquivMlpPolicy does not support use_sde=True: gSDE's state-dependent noise matrix breaks equivariance; "
-                "use the default Gaussian exploration"
-            )
-        if features_extractor_class is not FlattenExtractor:
-            raise ValueError(
-                f"EquivMlpPolicy needs features_extractor_class=FlattenExtractor, got {features_extractor_class.__name__}: "
-                "another extractor would not be equivariant"
-            )
+        reject_unsupported(use_sde, features_extractor_class)
         self.group, self.group_spec = resolve_policy_group(group, observation_space, action_space)
         super().__init__(
             observation_space,
@@ -142,7 +133,7 @@ class EquivActorCriticPolicy(ActorCriticPolicy):
         )
         self.value_net = EquivariantLinear(vf.out_rep, spec.trivial, vf.out_channels, 1, gain=1.0 if self.ortho_init else None)
         if isinstance(self.action_dist, DiagGaussianDistribution):
-            orbits = spec.action_orbits()
+            orbits = spec.action.orbits()
             self.log_std = nn.Parameter(th.full((int(orbits.max()) + 1,), float(self.log_std_init)))
             self.register_buffer("log_std_index", th.as_tensor(orbits, dtype=th.long), persistent=False)
         elif not isinstance(self.action_dist, CategoricalDistribution):

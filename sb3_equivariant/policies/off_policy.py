@@ -1,0 +1,154 @@
+"""
+Equivariant policies for SB3's off-policy algorithms: TD3 and DDPG (``TD3Policy``), SAC (``SACPolicy``) and
+sb3-contrib's TQC (``TQCPolicy``). Actors are equivariant; every critic Q(s, a), every quantile included, is invariant
+with input representation ``F (+) G``. SB3's own actor and critic classes are kept (so every method they offer keeps
+working); only their networks are replaced by equivariant ones.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch as th
+from sb3_contrib.tqc import policies as tqc_policies
+from stable_baselines3.common.policies import ContinuousCritic
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from stable_baselines3.sac import policies as sac_policies
+from stable_baselines3.td3 import policies as td3_policies
+from torch import nn
+
+from sb3_equivariant.groups import GroupSpec
+from sb3_equivariant.nn import EquivariantMLP, set_weight_cache
+from sb3_equivariant.policies.common import reject_unsupported, resolve_policy_group
+
+
+class EquivTD3Actor(td3_policies.Actor):
+    """
+    TD3's deterministic actor with ``mu = tanh(equivariant MLP)``: tanh commutes with signed permutations.
+
+    :param group: The symmetry group
+    """
+
+    def __init__(self, *args, group: GroupSpec, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.group_spec = group
+        self.mu = nn.Sequential(EquivariantMLP(group.obs, self.net_arch, group.action, self.activation_fn), nn.Tanh())
+
+
+class _EquivSquashedGaussianActor:
+    """
+    SAC/TQC actor as one equivariant network ``net`` from the observation to (mean, log-std): the mean transforms
+    with ``G``, the log-std with ``abs(G)`` (a permutation, so SB3's clamping commutes with it), and the tanh squashing
+    commutes with ``G``. One network instead of SB3's ``latent_pi``, ``mu`` and ``log_std`` (which are removed) means
+    one weight assembly per training pass.
+    """
+
+    def __init__(self, *args, group: GroupSpec, **kwargs) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[call-arg]
+        self.group_spec = group
+        del self.latent_pi, self.mu, self.log_std
+        heads = group.action.direct_sum(group.abs_action)
+        self.net = EquivariantMLP(group.obs, self.net_arch, heads, self.activation_fn)
+
+    def get_action_dist_params(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor, dict[str, th.Tensor]]:
+        features = self.extract_features(obs, self.features_extractor)  # type: ignore[attr-defined]
+        mean_actions, log_std = self.net(features).chunk(2, dim=-1)
+        return mean_actions, th.clamp(log_std, sac_policies.LOG_STD_MIN, sac_policies.LOG_STD_MAX), {}
+
+
+class EquivSACActor(_EquivSquashedGaussianActor, sac_policies.Actor):
+    """SAC's squashed Gaussian actor, equivariant. :param group: The symmetry group"""
+
+
+class EquivTQCActor(_EquivSquashedGaussianActor, tqc_policies.Actor):
+    """TQC's squashed Gaussian actor, equivariant. :param group: The symmetry group"""
+
+
+class _EquivCritic:
+    """Critics whose every output (one Q-value, or ``n_quantiles``) is invariant: Q(F s, G a) = Q(s, a)."""
+
+    def __init__(
+        self, *args, net_arch: list[int], activation_fn: type[nn.Module] = nn.ReLU, group: GroupSpec, **kwargs
+    ) -> None:
+        super().__init__(*args, net_arch=net_arch, activation_fn=activation_fn, **kwargs)  # type: ignore[call-arg]
+        self.group_spec = group
+        n_outputs = getattr(self, "n_quantiles", 1)
+        rep_in = group.obs.direct_sum(group.action)  # SB3 feeds cat([features, actions])
+        self.q_networks = []
+        for i in range(self.n_critics):
+            q_net = EquivariantMLP(rep_in, net_arch, group.trivial, activation_fn, out_channels=n_outputs)
+            self.add_module(f"qf{i}", q_net)
+            self.q_networks.append(q_net)
+
+
+class EquivContinuousCritic(_EquivCritic, ContinuousCritic):
+    """TD3/DDPG/SAC twin critics, invariant. :param group: The symmetry group"""
+
+
+class EquivTQCCritic(_EquivCritic, tqc_policies.Critic):
+    """TQC's quantile critics, every quantile invariant. :param group: The symmetry group"""
+
+
+class _EquivOffPolicy:
+    """
+    Shared part of the off-policy ``EquivMlpPolicy`` classes: the group, the refused options, equivariant actor and
+    critic classes, and target networks that never serve a cached weight (``polyak_update`` writes through ``.data``).
+    """
+
+    actor_class: type
+    critic_class: type
+
+    def __init__(self, observation_space, action_space, lr_schedule: Schedule, *args, group=None, **kwargs) -> None:
+        reject_unsupported(kwargs.get("use_sde", False), kwargs.get("features_extractor_class", FlattenExtractor))
+        self.group, self.group_spec = resolve_policy_group(group, observation_space, action_space)
+        super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)  # type: ignore[call-arg]
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        super()._build(lr_schedule)  # type: ignore[misc]
+        for target in ("actor_target", "critic_target"):
+            if hasattr(self, target):
+                set_weight_cache(getattr(self, target), False)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()  # type: ignore[misc]
+        data.update(group=self.group)
+        return data
+
+    def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None):
+        kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)  # type: ignore[attr-defined]
+        return self.actor_class(**kwargs, group=self.group_spec).to(self.device)  # type: ignore[attr-defined]
+
+    def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None):
+        kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)  # type: ignore[attr-defined]
+        return self.critic_class(**kwargs, group=self.group_spec).to(self.device)  # type: ignore[attr-defined]
+
+
+class EquivTD3Policy(_EquivOffPolicy, td3_policies.TD3Policy):
+    """
+    TD3/DDPG policy with an equivariant actor and invariant critics. Takes ``MlpPolicy``'s arguments plus ``group``
+    (registry name or ``GroupSpec``; default: the group registered for the algorithm's env id).
+    """
+
+    actor_class = EquivTD3Actor
+    critic_class = EquivContinuousCritic
+
+
+class EquivSACPolicy(_EquivOffPolicy, sac_policies.SACPolicy):
+    """
+    SAC policy with an equivariant squashed Gaussian actor and invariant critics. Takes ``MlpPolicy``'s arguments plus
+    ``group``; ``use_sde=True`` is refused.
+    """
+
+    actor_class = EquivSACActor
+    critic_class = EquivContinuousCritic
+
+
+class EquivTQCPolicy(_EquivOffPolicy, tqc_policies.TQCPolicy):
+    """
+    TQC policy with an equivariant squashed Gaussian actor and critics whose every quantile is invariant. Takes
+    ``MlpPolicy``'s arguments (``n_quantiles`` included) plus ``group``; ``use_sde=True`` is refused.
+    """
+
+    actor_class = EquivTQCActor
+    critic_class = EquivTQCCritic

@@ -1,0 +1,89 @@
+"""``SymmetricVecNormalize``: ``VecNormalize`` whose statistics keep a policy behind it exactly equivariant."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.running_mean_std import RunningMeanStd
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
+
+from sb3_equivariant.groups import GroupSpec, Representation, get_group, resolve_group
+from sb3_equivariant.nn.symmetrizer import invariant_basis
+
+
+class SymmetricRunningMeanStd(RunningMeanStd):
+    """
+    Running mean and variance of the observations *and all their images under the group*, kept exactly symmetric:
+    the mean in the invariant subspace of ``F`` (``F_g mean = mean``) and the variance constant on each orbit of
+    coordinates, so that ``(x - mean) / std`` commutes with every ``F_g``.
+
+    :param rep: The group's observation representation
+    :param epsilon: Initial count, as in ``RunningMeanStd``
+    """
+
+    def __init__(self, rep: Representation, epsilon: float = 1e-4) -> None:
+        super().__init__(epsilon=epsilon, shape=(rep.dim,))
+        self.obs_matrices = rep.matrices
+        basis = invariant_basis(rep)
+        self._mean_projector = basis.T @ basis
+        self._orbits = rep.orbits()
+
+    def symmetrize(self, mean: np.ndarray, var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Project moments onto their symmetric form: mean onto the invariant subspace, variance averaged per orbit.
+
+        :param mean: Per-coordinate mean
+        :param var: Per-coordinate variance
+        """
+        orbit_var = np.bincount(self._orbits, weights=var) / np.bincount(self._orbits)
+        return self._mean_projector @ mean, orbit_var[self._orbits]
+
+    def update(self, arr: np.ndarray) -> None:
+        # the statistics of the augmented batch (every image F_g x) are the symmetric ones
+        super().update(np.concatenate([arr @ f.T for f in self.obs_matrices]))
+
+    def update_from_moments(self, batch_mean: np.ndarray, batch_var: np.ndarray, batch_count: float) -> None:
+        # exact symmetry (not just up to round-off) of the incoming moments keeps the running ones exactly symmetric
+        super().update_from_moments(*self.symmetrize(batch_mean, batch_var), batch_count)
+
+    def copy(self) -> SymmetricRunningMeanStd:
+        return copy.deepcopy(self)
+
+
+class SymmetricVecNormalize(VecNormalize):
+    """
+    ``VecNormalize`` for equivariant policies. Plain ``VecNormalize`` breaks equivariance: its running mean of a
+    mirror-symmetric task is not mirror-symmetric. Here the observation statistics are those of the observations
+    together with all their group images, kept exactly in the invariant subspace after every update, so a policy
+    behind this wrapper stays exactly equivariant with respect to the raw observations. Reward normalisation (a
+    scalar) is unchanged. Saves and loads like ``VecNormalize`` (``SymmetricVecNormalize.load(path, venv)``).
+
+    :param venv: The vectorized environment
+    :param group: Registry name or ``GroupSpec``; default: the group registered for the env id
+    :param kwargs: ``VecNormalize``'s arguments (``norm_obs``, ``norm_reward``, ``clip_obs``, ``gamma``, ...)
+    """
+
+    def __init__(self, venv: VecEnv, group: str | GroupSpec | None = None, **kwargs) -> None:
+        super().__init__(venv, **kwargs)
+        if group is None:
+            env_spec = venv.get_attr("spec", indices=[0])[0]
+            if env_spec is None:
+                raise ValueError("SymmetricVecNormalize cannot tell the env id: pass group= (a registry name or GroupSpec)")
+            group = env_spec.id
+            get_group(group)  # a clear error if it is not registered
+        spec = resolve_group(group)
+        if not isinstance(self.observation_space, spaces.Box) or self.observation_space.shape != (spec.obs_dim,):
+            raise ValueError(
+                f"SymmetricVecNormalize with group '{spec.name}' needs flat Box observations of size {spec.obs_dim}, "
+                f"got {self.observation_space}"
+            )
+        if not spec.obs.is_signed_permutation() and np.isfinite(self.clip_obs):
+            raise ValueError(
+                f"group '{spec.name}' mixes observation coordinates (not a signed permutation), and element-wise "
+                "clipping does not commute with it: pass clip_obs=np.inf"
+            )
+        self.group = group
+        if self.norm_obs:
+            self.obs_rms = SymmetricRunningMeanStd(spec.obs)
