@@ -1,8 +1,9 @@
 """
-Equivariance and invariance errors of PPO and A2C policies on CartPole-v1 and InvertedPendulum-v5, equivariant
-against plain ``MlpPolicy``, at initialisation and after training. Writes ``benchmarks/results/equivariance.md``.
+Equivariance and invariance errors, equivariant against plain ``MlpPolicy``, at initialisation and after training:
+PPO and A2C on CartPole-v1 and InvertedPendulum-v5, and TD3, DDPG, SAC and TQC on InvertedPendulum-v5 (actor and Q).
+Writes ``benchmarks/results/equivariance.md``.
 
-    python benchmarks/equivariance.py [--timesteps 20000]
+    python benchmarks/equivariance.py [--timesteps 20000] [--off-policy-timesteps 5000]
 """
 
 import argparse
@@ -11,10 +12,11 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch as th
-from stable_baselines3 import A2C, PPO
+from sb3_contrib import TQC
+from stable_baselines3 import A2C, DDPG, PPO, SAC, TD3
 
 import sb3_equivariant  # noqa: F401
-from sb3_equivariant.metrics import policy_equivariance_error, value_invariance_error
+from sb3_equivariant.metrics import policy_equivariance_error, q_invariance_error, value_invariance_error
 
 RESULTS = Path(__file__).resolve().parent / "results" / "equivariance.md"
 
@@ -36,12 +38,14 @@ def visited_states(env_id: str, model, n: int = 1000, seed: int = 1) -> np.ndarr
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--timesteps", type=int, default=20_000)
+    parser.add_argument("--off-policy-timesteps", type=int, default=5_000)
     args = parser.parse_args()
     th.set_num_threads(1)
     lines = [
         "# Equivariance errors",
         "",
-        f"Command: `python benchmarks/equivariance.py --timesteps {args.timesteps}`. Seed metrics 4.3 and 4.4: mean over "
+        f"Command: `python benchmarks/equivariance.py --timesteps {args.timesteps} --off-policy-timesteps "
+        f"{args.off_policy_timesteps}`. Seed metrics 4.3 and 4.4: mean over "
         "all group elements and 1,000 states visited by the trained policy of |pi(F_g s) - G_g pi(s)| (action "
         "probabilities; Gaussian mean and std) and |V(F_g s) - V(s)|. SB3 default hyperparameters, seed 0.",
         "",
@@ -60,6 +64,27 @@ def main() -> None:
                 cells = [algo.__name__, env_id, policy] + [f"{v:.1e}" for v in (init[0], trained[0], init[1], trained[1])]
                 lines.append("| " + " | ".join(cells) + " |")
                 print(lines[-1], flush=True)
+    lines += [
+        "",
+        f"Off-policy, InvertedPendulum-v5, {args.off_policy_timesteps} steps (`learning_starts=1000`, net_arch (64, 64)): "
+        "actor error on the deterministic action (and std for SAC/TQC), |Q(F_g s, G_g a) - Q(s, a)| over every critic "
+        "and quantile, with actions uniform in [-1, 1] (the critics' scaled action space).",
+        "",
+        "| algo | policy | actor error at init | actor error trained | Q error at init | Q error trained |",
+        "|---|---|---|---|---|---|",
+    ]
+    for algo in (TD3, DDPG, SAC, TQC):
+        for policy in ("EquivMlpPolicy", "MlpPolicy"):
+            model = algo(policy, "InvertedPendulum-v5", learning_starts=1000, policy_kwargs=dict(net_arch=[64, 64]), seed=0)
+            states = visited_states("InvertedPendulum-v5", model)
+            actions = np.random.default_rng(0).uniform(-1, 1, size=(len(states), 1)).astype(np.float32)
+            init = policy_equivariance_error(model, states), q_invariance_error(model, states, actions)
+            model.learn(args.off_policy_timesteps)
+            states = visited_states("InvertedPendulum-v5", model)
+            trained = policy_equivariance_error(model, states), q_invariance_error(model, states, actions)
+            cells = [algo.__name__, policy] + [f"{v:.1e}" for v in (init[0], trained[0], init[1], trained[1])]
+            lines.append("| " + " | ".join(cells) + " |")
+            print(lines[-1], flush=True)
     RESULTS.write_text("\n".join(lines) + "\n")
 
 

@@ -1,9 +1,9 @@
 """
-Cost of equivariance, measured side by side in one run with 1 torch thread at equal hidden units:
-``predict()`` latency (batch 1 and 256), PPO CartPole-v1 training wall time, and basis construction time.
-Writes ``benchmarks/results/overhead.md``.
+Cost of equivariance, measured side by side in one run with 1 torch thread at equal hidden units (64, 64):
+``predict()`` latency (batch 1 and 256) of PPO, TD3 and SAC policies, training wall time of PPO on CartPole-v1 and
+of TD3 and SAC on InvertedPendulum-v5, and basis construction time. Writes ``benchmarks/results/overhead.md``.
 
-    python benchmarks/overhead.py [--train-steps 50000] [--repeats 3]
+    python benchmarks/overhead.py [--train-steps 50000] [--off-policy-steps 5000] [--repeats 3]
 """
 
 import argparse
@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch as th
 import yaml
-from stable_baselines3 import PPO
+from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.env_util import make_vec_env
 
 import sb3_equivariant  # noqa: F401
@@ -39,9 +39,9 @@ def ppo_cartpole_params() -> dict:
     return params
 
 
-def predict_latency(env_id: str, batch: int, repeats: int, calls: int = 2000) -> dict[str, float]:
+def predict_latency(algo, env_id: str, batch: int, repeats: int, calls: int = 2000) -> dict[str, float]:
     """Median over repeats of the mean ``predict()`` time in microseconds, arms interleaved."""
-    models = {p: PPO(p, env_id, seed=0, policy_kwargs=dict(net_arch=[64, 64])) for p in POLICIES}
+    models = {p: algo(p, env_id, seed=0, policy_kwargs=dict(net_arch=[64, 64])) for p in POLICIES}
     obs = np.random.default_rng(0).normal(size=(batch, models["MlpPolicy"].observation_space.shape[0])).astype(np.float32)
     if batch == 1:
         obs = obs[0]
@@ -57,16 +57,27 @@ def predict_latency(env_id: str, batch: int, repeats: int, calls: int = 2000) ->
     return {p: statistics.median(t) for p, t in times.items()}
 
 
-def training_time(steps: int, repeats: int) -> dict[str, float]:
-    """Median over repeats of PPO CartPole-v1 training wall time in seconds, arms interleaved."""
+def training_time(make_model, steps: int, repeats: int) -> dict[str, float]:
+    """Median over repeats of training wall time in seconds, arms interleaved; ``make_model(policy, seed)``."""
     times: dict[str, list[float]] = {p: [] for p in POLICIES}
     for repeat in range(repeats):
         for policy in POLICIES:
-            model = PPO(policy, make_vec_env("CartPole-v1", n_envs=8, seed=repeat), seed=repeat, **ppo_cartpole_params())
+            model = make_model(policy, repeat)
             start = time.perf_counter()
             model.learn(steps)
             times[policy].append(time.perf_counter() - start)
     return {p: statistics.median(t) for p, t in times.items()}
+
+
+def ppo_cartpole(policy: str, seed: int) -> PPO:
+    return PPO(policy, make_vec_env("CartPole-v1", n_envs=8, seed=seed), seed=seed, **ppo_cartpole_params())
+
+
+def off_policy(algo):
+    def make(policy: str, seed: int):
+        return algo(policy, "InvertedPendulum-v5", learning_starts=1000, policy_kwargs=dict(net_arch=[64, 64]), seed=seed)
+
+    return make
 
 
 def basis_times() -> list[tuple[str, float]]:
@@ -99,6 +110,7 @@ def basis_times() -> list[tuple[str, float]]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--train-steps", type=int, default=50_000)
+    parser.add_argument("--off-policy-steps", type=int, default=5_000)
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
     th.set_num_threads(1)
@@ -106,44 +118,59 @@ def main() -> None:
     lines = [
         "# Overhead of equivariance",
         "",
-        f"Command: `python benchmarks/overhead.py --train-steps {args.train_steps} --repeats {args.repeats}` "
-        f"(1 torch thread, {platform.machine()}, Python {platform.python_version()}, torch {th.__version__}). "
-        "Equal hidden units (64, 64) for both arms; medians over interleaved repeats. Ratios are equivariant / plain.",
+        f"Command: `python benchmarks/overhead.py --train-steps {args.train_steps} --off-policy-steps "
+        f"{args.off_policy_steps} --repeats {args.repeats}` (1 torch thread, {platform.machine()}, Python "
+        f"{platform.python_version()}, torch {th.__version__}). Equal hidden units (64, 64) for both arms; medians over "
+        "interleaved repeats. Ratios are equivariant / plain.",
         "",
-        "## `predict()` latency (deterministic, PPO policy)",
+        "## `predict()` latency (deterministic)",
         "",
-        "| env | batch | MlpPolicy (µs) | EquivMlpPolicy (µs) | ratio | target |",
-        "|---|---|---|---|---|---|",
+        "| algo | env | batch | MlpPolicy (µs) | EquivMlpPolicy (µs) | ratio | target |",
+        "|---|---|---|---|---|---|---|",
     ]
-    for env_id in ("CartPole-v1", "InvertedPendulum-v5"):
+    for algo, env_id in (
+        (PPO, "CartPole-v1"),
+        (PPO, "InvertedPendulum-v5"),
+        (TD3, "InvertedPendulum-v5"),
+        (SAC, "InvertedPendulum-v5"),
+    ):
         for batch in (1, 256):
-            t = predict_latency(env_id, batch, args.repeats)
+            t = predict_latency(algo, env_id, batch, args.repeats)
             ratio = t["EquivMlpPolicy"] / t["MlpPolicy"]
-            lines.append(
-                f"| {env_id} | {batch} | {t['MlpPolicy']:.1f} | {t['EquivMlpPolicy']:.1f} | {ratio:.3f}x | <= 1.05x |"
-            )
+            cells = [algo.__name__, env_id, batch, f"{t['MlpPolicy']:.1f}", f"{t['EquivMlpPolicy']:.1f}", f"{ratio:.3f}x"]
+            lines.append("| " + " | ".join(map(str, cells)) + " | <= 1.05x |")
             print(lines[-1], flush=True)
-    t = training_time(args.train_steps, args.repeats)
-    ratio = t["EquivMlpPolicy"] / t["MlpPolicy"]
     lines += [
         "",
-        f"## PPO CartPole-v1 training, {args.train_steps} steps (hyperparams/ppo.yml)",
+        "## Training wall time",
         "",
-        "| MlpPolicy (s) | EquivMlpPolicy (s) | ratio | target |",
-        "|---|---|---|---|",
-        f"| {t['MlpPolicy']:.2f} | {t['EquivMlpPolicy']:.2f} | {ratio:.3f}x | <= 1.10x |",
+        "PPO: `hyperparams/ppo.yml`. TD3 and SAC: SB3 defaults with `learning_starts=1000` (one gradient step per env step).",
+        "",
+        "| algo | env | steps | MlpPolicy (s) | EquivMlpPolicy (s) | ratio | target |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    runs = [
+        ("PPO", "CartPole-v1", args.train_steps, ppo_cartpole),
+        ("TD3", "InvertedPendulum-v5", args.off_policy_steps, off_policy(TD3)),
+        ("SAC", "InvertedPendulum-v5", args.off_policy_steps, off_policy(SAC)),
+    ]
+    for name, env_id, steps, make_model in runs:
+        t = training_time(make_model, steps, args.repeats)
+        ratio = t["EquivMlpPolicy"] / t["MlpPolicy"]
+        cells = [name, env_id, steps, f"{t['MlpPolicy']:.2f}", f"{t['EquivMlpPolicy']:.2f}", f"{ratio:.3f}x"]
+        lines.append("| " + " | ".join(map(str, cells)) + " | <= 1.10x |")
+        print(lines[-1], flush=True)
+    lines += [
         "",
         "## Basis construction (all blocks of a policy, empty cache)",
         "",
         "| group | time (s) | target |",
         "|---|---|---|",
     ]
-    print(lines[-5], flush=True)
     for name, seconds in basis_times():
         lines.append(f"| {name} | {seconds:.4f} | < 0.1 s |")
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text("\n".join(lines) + "\n")
-    print("\n".join(lines[-6:]))
     print(f"wrote {RESULTS.relative_to(ROOT)}", file=sys.stderr)
 
 
