@@ -14,7 +14,7 @@ $(VENV)/.installed: pyproject.toml
 	touch $@
 
 demo: setup
-	$(PY) examples/cartpole_ppo.py
+	$(VENV)/bin/sb3-equivariant compare --algo ppo --env CartPole-v1 --seeds 3 --timesteps 50000 --jobs 2 --out results/demo
 
 test: setup
 	$(PY) -m pytest -q

@@ -1,0 +1,167 @@
+"""SB3 callbacks that log equivariance errors and the cumulative average return (usable from rl_zoo3 YAML files)."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+
+from sb3_equivariant.groups import GroupSpec
+from sb3_equivariant.metrics import policy_equivariance_error, q_invariance_error, value_invariance_error
+
+
+class _CsvLog:
+    """Rows appended to a CSV file (header first), flushed at once so that an interrupted run keeps what it logged."""
+
+    def __init__(self, path: str | Path | None, header: list[str]) -> None:
+        self.path = Path(path) if path is not None else None
+        self.header = header
+        if self.path is not None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            with self.path.open("w", newline="") as f:
+                csv.writer(f).writerow(header)
+
+    def write(self, row: list) -> None:
+        if self.path is not None:
+            with self.path.open("a", newline="") as f:
+                csv.writer(f).writerow(row)
+
+
+class EquivarianceCallback(BaseCallback):
+    """
+    Every ``eval_freq`` timesteps, log ``equivariance/policy`` and ``equivariance/value`` (on-policy) or
+    ``equivariance/q`` (off-policy) to SB3's logger, measured on up to ``n_states`` states from the rollout or
+    replay buffer (and actions, for Q). Works for plain and equivariant models alike: for a plain one it shows what
+    the network gets wrong.
+
+    :param eval_freq: Timesteps between measurements
+    :param n_states: Number of buffer states to measure on
+    :param group: Group to measure against (registry name or ``GroupSpec``); default: the policy's own or the env id's
+    :param log_path: Optional CSV file that also receives every measurement (timestep, policy, value or q)
+    :param verbose: Verbosity level
+    """
+
+    def __init__(
+        self,
+        eval_freq: int = 5000,
+        n_states: int = 256,
+        group: str | GroupSpec | None = None,
+        log_path: str | None = None,
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(verbose)
+        if eval_freq <= 0 or n_states <= 0:
+            raise ValueError(f"eval_freq and n_states must be positive, got {eval_freq} and {n_states}")
+        self.eval_freq, self.n_states, self.group, self.log_path = eval_freq, n_states, group, log_path
+        self._last = -eval_freq
+        self.history: list[dict[str, float]] = []
+        self._csv: _CsvLog | None = None
+
+    def _init_callback(self) -> None:
+        second = "value" if isinstance(self.model, OnPolicyAlgorithm) else "q"
+        self._csv = _CsvLog(self.log_path, ["timestep", "policy", second])
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        # the rollout (on-policy) or the replay buffer (off-policy) holds fresh states here
+        if self.num_timesteps - self._last >= self.eval_freq:
+            self._last = self.num_timesteps
+            self.measure()
+
+    def _states(self) -> tuple[np.ndarray, np.ndarray | None] | None:
+        rng = np.random.default_rng(self.num_timesteps)
+        if isinstance(self.model, OnPolicyAlgorithm):
+            buffer = self.model.rollout_buffer
+            n = buffer.buffer_size if buffer.full else buffer.pos
+            obs = buffer.observations[:n].reshape(-1, buffer.observations.shape[-1])
+            return (obs[rng.choice(len(obs), min(self.n_states, len(obs)), replace=False)], None) if len(obs) else None
+        buffer = self.model.replay_buffer
+        if not isinstance(buffer, ReplayBuffer) or buffer.size() == 0:
+            return None
+        batch = buffer.sample(min(self.n_states, buffer.size() * buffer.n_envs), env=self.model._vec_normalize_env)
+        return batch.observations.cpu().numpy(), batch.actions.cpu().numpy()
+
+    def measure(self) -> dict[str, float] | None:
+        """Measure now and log; ``None`` when no buffer state is available yet."""
+        states = self._states()
+        if states is None:
+            return None
+        obs, actions = states
+        errors = {"timestep": float(self.num_timesteps), "policy": policy_equivariance_error(self.model, obs, self.group)}
+        if actions is None:
+            errors["value"] = value_invariance_error(self.model, obs, self.group)
+        else:
+            errors["q"] = q_invariance_error(self.model, obs, actions, self.group)
+        for key, value in errors.items():
+            if key != "timestep":
+                self.logger.record(f"equivariance/{key}", value)
+        self.history.append(errors)
+        if self._csv is not None:
+            self._csv.write(list(errors.values()))
+        return errors
+
+
+class CumulativeReturnCallback(BaseCallback):
+    """
+    Log ``rollout/cumulative_return``, the mean return over all training episodes so far (seed metric 4.2), and,
+    with a ``threshold``, ``rollout/threshold_timestep``: the timestep at which the mean of the last ``window``
+    training episodes first reaches it. Episodes are read from ``Monitor`` infos. Safe when ``on_training_end`` runs
+    more than once (rl_zoo3 does that).
+
+    :param threshold: Return to reach (optional)
+    :param window: Episodes averaged for the threshold
+    :param log_path: Optional CSV file receiving every episode (timestep, return, cumulative mean)
+    :param verbose: Verbosity level (1: print when the threshold is reached and at the end)
+    """
+
+    def __init__(
+        self, threshold: float | None = None, window: int = 10, log_path: str | None = None, verbose: int = 0
+    ) -> None:
+        super().__init__(verbose)
+        self.threshold, self.window, self.log_path = threshold, window, log_path
+        self.returns: list[float] = []
+        self.threshold_timestep: int | None = None
+        self._reported = False
+        self._csv: _CsvLog | None = None
+
+    def _init_callback(self) -> None:
+        self._csv = _CsvLog(self.log_path, ["timestep", "return", "cumulative_return"])
+
+    @property
+    def cumulative_return(self) -> float:
+        """Mean return over all episodes so far (``nan`` before the first one ends)."""
+        return float(np.mean(self.returns)) if self.returns else float("nan")
+
+    def _on_step(self) -> bool:
+        for info in self.locals.get("infos", []):
+            if "episode" not in info:
+                continue
+            self.returns.append(float(info["episode"]["r"]))
+            if self._csv is not None:
+                self._csv.write([self.num_timesteps, self.returns[-1], self.cumulative_return])
+            recent = self.returns[-self.window :]
+            reached = self.threshold is not None and len(recent) == self.window and np.mean(recent) >= self.threshold
+            if reached and self.threshold_timestep is None:
+                self.threshold_timestep = self.num_timesteps
+                if self.verbose:
+                    print(f"mean of the last {self.window} episodes reached {self.threshold} at {self.num_timesteps} steps")
+        if self.returns:
+            self.logger.record("rollout/cumulative_return", self.cumulative_return)
+        if self.threshold_timestep is not None:
+            self.logger.record("rollout/threshold_timestep", self.threshold_timestep)
+        return True
+
+    def _on_training_end(self) -> None:
+        if self._reported:
+            return
+        self._reported = True
+        if self.verbose:
+            reached = self.threshold_timestep if self.threshold_timestep is not None else "not reached"
+            episodes = len(self.returns)
+            print(f"cumulative average return {self.cumulative_return:.1f} over {episodes} episodes; threshold: {reached}")

@@ -1,0 +1,129 @@
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from stable_baselines3 import PPO, SAC
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+import sb3_equivariant  # noqa: F401
+from sb3_equivariant.callbacks import CumulativeReturnCallback, EquivarianceCallback
+from sb3_equivariant.experiments import stats
+from sb3_equivariant.experiments.compare import compare
+from sb3_equivariant.experiments.generalize import generalize
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def scalars(log_dir: Path) -> dict[str, list[float]]:
+    events = EventAccumulator(str(next(log_dir.rglob("events.out.tfevents.*"))))
+    events.Reload()
+    return {tag: [e.value for e in events.Scalars(tag)] for tag in events.Tags()["scalars"]}
+
+
+@pytest.mark.parametrize(("algo", "env_id", "second"), [(PPO, "CartPole-v1", "value"), (SAC, "InvertedPendulum-v5", "q")])
+def test_callbacks_write_their_keys_to_tensorboard(tmp_path, algo, env_id, second):
+    for policy in ("EquivMlpPolicy", "MlpPolicy"):
+        kwargs = dict(n_steps=128) if algo is PPO else dict(learning_starts=100, policy_kwargs=dict(net_arch=[16]))
+        model = algo(policy, env_id, tensorboard_log=str(tmp_path / policy), seed=0, **kwargs)
+        equivariance = EquivarianceCallback(eval_freq=128, n_states=64, log_path=str(tmp_path / f"{policy}.csv"))
+        cumulative = CumulativeReturnCallback(threshold=1)  # every episode returns at least 1: reached after 10
+        model.learn(768, callback=[equivariance, cumulative], log_interval=1)
+        cumulative.on_training_end()  # rl_zoo3 calls it a second time: harmless
+        logged = scalars(tmp_path / policy)
+        assert {"equivariance/policy", f"equivariance/{second}", "rollout/cumulative_return"} <= set(logged)
+        errors = logged["equivariance/policy"] + logged[f"equivariance/{second}"]
+        assert (max(errors) < 1e-5) if policy == "EquivMlpPolicy" else (max(errors) > 1e-4)
+        assert cumulative.threshold_timestep is not None and "rollout/threshold_timestep" in logged
+        assert np.isclose(logged["rollout/cumulative_return"][-1], np.mean(cumulative.returns), rtol=1e-5)
+        assert len(equivariance.history) >= 3 and (tmp_path / f"{policy}.csv").read_text().startswith("timestep,policy")
+
+
+def test_bootstrap_statistics():
+    point, low, high = stats.iqm_ci(np.array([1.0, 2, 3, 4, 100]))
+    assert point == pytest.approx(3.0) and low <= point <= high < 100
+    ratio, low, high = stats.ratio_ci(np.array([10.0, 12, 11, 9]), np.array([20.0, 24, 22, 18]))
+    assert ratio == pytest.approx(0.5) and low < 0.5 < high < 1
+
+
+def test_compare_end_to_end_and_resume(tmp_path, capsys):
+    out = tmp_path / "cmp"
+    summary = compare("ppo", "CartPole-v1", 2, 2000, 2, ["EquivMlpPolicy", "MlpPolicy"], out, eval_freq=500, eval_episodes=2)
+    for name in ("summary.md", "eval_returns.csv", "cumulative_returns.csv", "equivariance.csv", "threshold.csv"):
+        assert (out / name).stat().st_size > 0, name
+    for name in ("learning_curves.png", "equivariance.png"):
+        assert (out / name).read_bytes()[:4] == b"\x89PNG"
+    assert "EquivMlpPolicy / MlpPolicy" in summary
+    result = json.loads((out / "runs" / "EquivMlpPolicy" / "seed0" / "result.json").read_text())
+    assert result["eval_timesteps"][-1] > 1500 and max(result["equivariance"]["policy"]) < 1e-5
+    # a second call finds every run finished and only aggregates
+    capsys.readouterr()
+    compare("ppo", "CartPole-v1", 2, 2000, 2, ["EquivMlpPolicy", "MlpPolicy"], out, eval_freq=500, eval_episodes=2)
+    assert "4 already finished, 0 to go" in capsys.readouterr().out
+
+
+def test_compare_reports_a_failing_run_and_goes_on(tmp_path, capsys):
+    out = tmp_path / "cmp"
+    broken = out / "runs" / "MlpPolicy" / "seed0" / "zoo"
+    broken.parent.mkdir(parents=True)
+    broken.write_text("a file where rl_zoo3 needs a folder")  # this run cannot write its logs
+    summary = compare("ppo", "CartPole-v1", 1, 1000, 2, ["EquivMlpPolicy", "MlpPolicy"], out, eval_freq=500, eval_episodes=1)
+    assert "FAILED" in capsys.readouterr().out
+    assert "## Failed runs" in summary and "MlpPolicy seed 0" in summary
+    assert (out / "runs" / "EquivMlpPolicy" / "seed0" / "result.json").exists()
+
+
+def test_compare_rejects_bad_arms(tmp_path):
+    with pytest.raises(ValueError, match="unknown arms"):
+        compare("ppo", "CartPole-v1", 1, 1000, 1, ["Equiv"], tmp_path)
+    with pytest.raises(ValueError, match="augmented arm needs a replay buffer"):
+        compare("ppo", "CartPole-v1", 1, 1000, 1, ["augmented"], tmp_path)
+
+
+def test_generalize_tiny(tmp_path):
+    summary = generalize("ppo", "CartPole-v1", 1, 1000, 2, tmp_path, coordinate=2, episodes=2)
+    rows = (tmp_path / "generalize.csv").read_text().splitlines()
+    assert len(rows) == 3
+    equivariant = next(r for r in rows if r.startswith("EquivMlpPolicy")).split(",")
+    assert float(equivariant[-1]) == 0.0  # exactly mirrored states, exactly equivariant policy: identical returns
+    assert "mirrored side" in summary
+
+
+def zoo(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    command = [sys.executable, "-m", "rl_zoo3.train", "--gym-packages", "sb3_equivariant", "--num-threads", "1", *args]
+    return subprocess.run(command, cwd=cwd, capture_output=True, text=True, timeout=600)
+
+
+def test_rl_zoo3_train_enjoy_and_optimize_with_sqlite(tmp_path):
+    conf = str(ROOT / "hyperparams" / "ppo.yml")
+    done = zoo("--algo", "ppo", "--env", "CartPole-v1", "-conf", conf, "-n", "1000", "-f", "logs", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr[-2000:]
+    model = next((tmp_path / "logs" / "ppo").glob("CartPole-v1_*/CartPole-v1.zip"))
+    loaded = PPO.load(model)
+    assert type(loaded.policy).__name__ == "EquivActorCriticPolicy"
+    enjoy = [sys.executable, "-m", "rl_zoo3.enjoy", "--algo", "ppo", "--env", "CartPole-v1", "-f", "logs", "-n", "50"]
+    enjoyed = subprocess.run([*enjoy, "--no-render", "--gym-packages", "sb3_equivariant"], cwd=tmp_path, capture_output=True)
+    assert enjoyed.returncode == 0, enjoyed.stderr[-2000:]
+    storage = f"sqlite:///{tmp_path / 'optuna.db'}"
+    tuned = zoo(
+        "--algo", "ppo", "--env", "CartPole-v1", "-conf", conf, "-n", "1000", "-optimize", "--n-trials", "2",
+        "--n-jobs", "1", "--storage", storage, "--study-name", "equiv", "--sampler", "random", "--pruner", "none",
+        "--eval-episodes", "2", "-f", "logs-opt", cwd=tmp_path,
+    )  # fmt: skip
+    assert tuned.returncode == 0, tuned.stderr[-3000:]
+    import optuna
+
+    study = optuna.load_study(study_name="equiv", storage=storage)
+    assert len([t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]) == 2
+
+
+def test_cli_train_wrapper(tmp_path):
+    done = subprocess.run(
+        [sys.executable, "-m", "sb3_equivariant.cli", "train", "--algo", "sac", "--env", "InvertedPendulum-v5", "-n", "300",
+         "-f", "logs", "--hyperparams", "learning_starts:100"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert next((tmp_path / "logs" / "sac").glob("InvertedPendulum-v5_*/InvertedPendulum-v5.zip"))
