@@ -107,6 +107,13 @@ def basis_times() -> list[tuple[str, float]]:
     return out
 
 
+def ratio_row(prefix: list, times: dict[str, float], digits: int, target: str) -> str:
+    """A table row: the prefix cells, both times, their ratio (equivariant / plain) and the target."""
+    ratio = times["EquivMlpPolicy"] / times["MlpPolicy"]
+    cells = [*prefix, f"{times['MlpPolicy']:.{digits}f}", f"{times['EquivMlpPolicy']:.{digits}f}", f"{ratio:.3f}x", target]
+    return "| " + " | ".join(map(str, cells)) + " |"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--train-steps", type=int, default=50_000)
@@ -136,9 +143,7 @@ def main() -> None:
     ):
         for batch in (1, 256):
             t = predict_latency(algo, env_id, batch, args.repeats)
-            ratio = t["EquivMlpPolicy"] / t["MlpPolicy"]
-            cells = [algo.__name__, env_id, batch, f"{t['MlpPolicy']:.1f}", f"{t['EquivMlpPolicy']:.1f}", f"{ratio:.3f}x"]
-            lines.append("| " + " | ".join(map(str, cells)) + " | <= 1.05x |")
+            lines.append(ratio_row([algo.__name__, env_id, batch], t, 1, "<= 1.05x"))
             print(lines[-1], flush=True)
     lines += [
         "",
@@ -156,9 +161,7 @@ def main() -> None:
     ]
     for name, env_id, steps, make_model in runs:
         t = training_time(make_model, steps, args.repeats)
-        ratio = t["EquivMlpPolicy"] / t["MlpPolicy"]
-        cells = [name, env_id, steps, f"{t['MlpPolicy']:.2f}", f"{t['EquivMlpPolicy']:.2f}", f"{ratio:.3f}x"]
-        lines.append("| " + " | ".join(map(str, cells)) + " | <= 1.10x |")
+        lines.append(ratio_row([name, env_id, steps], t, 2, "<= 1.10x"))
         print(lines[-1], flush=True)
     lines += [
         "",
