@@ -4,7 +4,7 @@ import torch as th
 from groups_zoo import zoo
 
 from sb3_equivariant.groups import GroupSpec
-from sb3_equivariant.nn import EquivariantLinear, EquivariantMLP, set_weight_cache
+from sb3_equivariant.nn import AffineSpec, EquivariantLinear, EquivariantMaps, EquivariantMLP, set_weight_cache
 
 GROUPS = zoo()
 
@@ -67,6 +67,30 @@ def test_fast_path_matches_dense_einsum():
 def test_gather_path_used_for_signed_permutations_only():
     assert EquivariantMLP(GROUPS["D4-plane"].obs, [16], GROUPS["D4-plane"].action).layers[0].sparse
     assert not EquivariantMLP(GROUPS["C8-rotation-obs"].obs, [16], GROUPS["C8-rotation-obs"].action).layers[0].sparse
+
+
+def test_trivial_group_weights_are_the_coefficients():
+    """With the trivial group there is nothing to gather: every weight is a view of the flat parameter, in order."""
+    spec = GroupSpec.trivial_group(5, 3)
+    net = EquivariantMLP(spec.obs, [8, 8], spec.action)
+    assert net.gather_index is None
+    flat = th.cat([t.reshape(-1) for weight, bias in net.assemble() for t in (weight, bias)])
+    th.testing.assert_close(flat, net.coefficients, rtol=0, atol=0)
+    assert net.assemble()[0][0].data_ptr() == net.coefficients.data_ptr()
+
+
+def test_maps_share_one_parameter_and_stay_equivariant():
+    spec = GROUPS["D4-plane"]
+    maps = EquivariantMaps([AffineSpec(spec.obs, spec.regular, 1, 3), AffineSpec(spec.regular, spec.action, 3, 2, bias=False)])
+    assert [name for name, _ in maps.named_parameters()] == ["coefficients"]
+    (w0, b0), (w1, b1) = maps.assemble()
+    assert b1 is None and w0.shape == (3 * spec.order, spec.obs_dim) and w1.shape == (2 * spec.action_dim, 3 * spec.order)
+    for g in range(spec.order):
+        reg = np.kron(np.eye(3), spec.regular.matrices[g])
+        np.testing.assert_allclose(w0.detach().numpy() @ spec.obs.matrices[g], reg @ w0.detach().numpy(), atol=1e-6)
+        np.testing.assert_allclose(reg @ b0.detach().numpy(), b0.detach().numpy(), atol=1e-6)
+        act = np.kron(np.eye(2), spec.action.matrices[g])
+        np.testing.assert_allclose(w1.detach().numpy() @ reg, act @ w1.detach().numpy(), atol=1e-6)
 
 
 @pytest.mark.parametrize("gain", [None, 1.0, np.sqrt(2)])

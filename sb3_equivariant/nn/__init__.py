@@ -1,12 +1,15 @@
 """Equivariant torch layers (no SB3 here)."""
 
+from sb3_equivariant.nn.affine import AffineSpec, EquivariantMaps, set_weight_cache
 from sb3_equivariant.nn.linear import EquivariantLinear
-from sb3_equivariant.nn.mlp import EquivariantMLP, hidden_channels, set_weight_cache
+from sb3_equivariant.nn.mlp import EquivariantMLP, hidden_channels
 from sb3_equivariant.nn.symmetrizer import equivariant_basis, invariant_basis
 
 __all__ = [
+    "AffineSpec",
     "EquivariantLinear",
     "EquivariantMLP",
+    "EquivariantMaps",
     "equivariant_basis",
     "hidden_channels",
     "invariant_basis",
