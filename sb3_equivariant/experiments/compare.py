@@ -113,34 +113,46 @@ def _read_csv(path: Path) -> dict[str, list[float]]:
     return {key: [float(row[key]) for row in rows] for key in (rows[0] if rows else {})}
 
 
-def _execute(run: Run, command: list[str], algo: str, env_id: str) -> dict:
+def zoo_result(run: Run, algo: str, env_id: str) -> dict:
+    """The result of a finished rl_zoo3 run: its evaluations and our callbacks' CSVs."""
+    found = sorted(glob.glob(str(run.dir / "zoo" / algo / f"{env_id}_*" / "evaluations.npz")))
+    if not found:
+        raise RuntimeError(f"no evaluations.npz under {run.dir / 'zoo'}")
+    evaluations = np.load(found[-1])
+    return {
+        "arm": run.arm,
+        "seed": run.seed,
+        "eval_timesteps": evaluations["timesteps"].tolist(),
+        "eval_returns": evaluations["results"].mean(axis=1).tolist(),
+        "episodes": _read_csv(run.dir / "episodes.csv"),
+        "equivariance": _read_csv(run.dir / "equivariance.csv"),
+    }
+
+
+def _execute(run: Run, command: list[str], read_result) -> dict:
     run.dir.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     with (run.dir / "log.txt").open("w") as log:
         process = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT)
     if process.returncode != 0:
         raise RuntimeError(f"exit code {process.returncode}, see {run.dir / 'log.txt'}")
-    found = sorted(glob.glob(str(run.dir / "zoo" / algo / f"{env_id}_*" / "evaluations.npz")))
-    if not found:
-        raise RuntimeError(f"no evaluations.npz under {run.dir / 'zoo'}")
-    evaluations = np.load(found[-1])
-    result = {
-        "arm": run.arm,
-        "seed": run.seed,
-        "wall_time": time.perf_counter() - start,
-        "eval_timesteps": evaluations["timesteps"].tolist(),
-        "eval_returns": evaluations["results"].mean(axis=1).tolist(),
-        "episodes": _read_csv(run.dir / "episodes.csv"),
-        "equivariance": _read_csv(run.dir / "equivariance.csv"),
-    }
+    result = {**read_result(run), "wall_time": time.perf_counter() - start}
     partial = run.result.with_suffix(".tmp")
     partial.write_text(json.dumps(result))
     partial.replace(run.result)  # atomic: a run counts as finished only with a complete result
     return result
 
 
-def run_all(runs: list[Run], command_for, algo: str, env_id: str, jobs: int) -> tuple[list[dict], list[str]]:
-    """Execute the runs, ``jobs`` at a time, skipping finished ones; returns the results and the failures."""
+def run_all(runs: list[Run], command_for, read_result, jobs: int) -> tuple[list[dict], list[str]]:
+    """
+    Execute the runs, ``jobs`` at a time, skipping finished ones; returns the results and the failures.
+
+    :param runs: The runs
+    :param command_for: Run to its command line
+    :param read_result: Finished run to its result (``arm``, ``seed``, ``eval_timesteps``, ``eval_returns``,
+        ``episodes``, ``equivariance``)
+    :param jobs: Runs at a time
+    """
     results, failures, todo = [], [], []
     for run in runs:
         if run.result.exists():
@@ -150,7 +162,7 @@ def run_all(runs: list[Run], command_for, algo: str, env_id: str, jobs: int) -> 
     print(f"{len(runs)} runs: {len(results)} already finished, {len(todo)} to go, {jobs} at a time", flush=True)
     start = time.perf_counter()
     with ThreadPoolExecutor(max_workers=jobs) as pool:
-        futures = {pool.submit(_execute, run, command_for(run), algo, env_id): run for run in todo}
+        futures = {pool.submit(_execute, run, command_for(run), read_result): run for run in todo}
         for done, future in enumerate(as_completed(futures), 1):
             run = futures[future]
             elapsed = time.perf_counter() - start
@@ -190,8 +202,20 @@ def _fmt(point: float, low: float, high: float, digits: int = 0) -> str:
 
 
 def aggregate(results: list[dict], arms: list[str], out: Path, title: str, threshold: float | None, timesteps: int,
-              failures: list[str]) -> str:  # fmt: skip
-    """Write the CSVs, ``summary.md`` and the PNGs of a comparison; returns the summary text."""
+              failures: list[str], reference: str = "EquivMlpPolicy", unit: str = "timesteps") -> str:  # fmt: skip
+    """
+    Write the CSVs, ``summary.md`` and the PNGs of a comparison; returns the summary text.
+
+    :param results: One per finished run
+    :param arms: Arms, in table order
+    :param out: Results folder
+    :param title: Heading
+    :param threshold: Evaluation return for the steps-to-threshold table, or ``None``
+    :param timesteps: Budget per run, in ``unit`` (what a run that never reaches the threshold counts as)
+    :param failures: Failed runs, listed in the summary
+    :param reference: The arm whose steps to threshold are divided by every other arm's
+    :param unit: What the x axis counts (``timesteps``; ``gradient steps`` offline)
+    """
     by_arm = {arm: sorted((r for r in results if r["arm"] == arm), key=lambda r: r["seed"]) for arm in arms}
     n_points = min(len(r["eval_timesteps"]) for r in results)
     grid = np.asarray(results[0]["eval_timesteps"][:n_points], dtype=float)
@@ -229,25 +253,28 @@ def aggregate(results: list[dict], arms: list[str], out: Path, title: str, thres
         f"{sum(len(r) for r in by_arm.values())} runs; IQM over seeds with 95% bootstrap intervals.",
         "",
     ]
-    lines += ["| arm | seeds | final evaluation return | cumulative average return | policy equivariance error |"]
-    lines += ["|---|---|---|---|---|"]
+    has_cumulative = any(r["episodes"] for r in results)  # training episodes (online runs only)
+    cumulative_header = " cumulative average return |" if has_cumulative else ""
+    lines += [f"| arm | seeds | final evaluation return |{cumulative_header} policy equivariance error |"]
+    lines += ["|---|---|---|---|" + ("---|" if has_cumulative else "")]
     for arm in arms:
         if not by_arm[arm]:
             continue
         final = stats.iqm_ci(curves[arm][:, -1])
         cum = stats.iqm_ci(np.nan_to_num(cumulative[arm][:, -1]))
         err = np.nanmean(errors[arm][0][:, -1]) if np.isfinite(errors[arm][0][:, -1]).any() else float("nan")
-        lines.append(f"| {arm} | {len(by_arm[arm])} | {_fmt(*final, 1)} | {_fmt(*cum, 1)} | {err:.1e} |")
+        cum_cell = f" {_fmt(*cum, 1)} |" if has_cumulative else ""
+        lines.append(f"| {arm} | {len(by_arm[arm])} | {_fmt(*final, 1)} |{cum_cell} {err:.1e} |")
     to_threshold: dict[str, np.ndarray] = {}
     if threshold is not None:
-        lines += ["", f"## Timesteps to an evaluation return of {threshold:g}", ""]
+        lines += ["", f"## {unit.capitalize()} to an evaluation return of {threshold:g}", ""]
         lines += [
             f"A run that never reaches it counts as the budget, {timesteps} (censored): the IQM of an arm with such runs"
         ]
-        lines += ["is a lower bound.", "", "| arm | reached | IQM timesteps | per seed |", "|---|---|---|---|"]
+        lines += ["is a lower bound.", "", f"| arm | reached | IQM {unit} | per seed |", "|---|---|---|---|"]
         with (out / "threshold.csv").open("w", newline="") as f:
             writer = csv.writer(f)
-            writer.writerow(["arm", "seed", "timesteps_to_threshold", "reached"])
+            writer.writerow(["arm", "seed", f"{unit.replace(' ', '_')}_to_threshold", "reached"])
             for arm in arms:
                 steps = [timesteps_to_threshold(r, threshold) for r in by_arm[arm]]
                 for r, s in zip(by_arm[arm], steps):
@@ -259,11 +286,11 @@ def aggregate(results: list[dict], arms: list[str], out: Path, title: str, thres
                 reached = sum(s is not None for s in steps)
                 lines.append(f"| {arm} | {reached}/{len(steps)} | {_fmt(*stats.iqm_ci(to_threshold[arm]))} | {per_seed} |")
         for arm in arms:
-            if arm != "EquivMlpPolicy" and arm in to_threshold and "EquivMlpPolicy" in to_threshold:
-                ratio = stats.ratio_ci(to_threshold["EquivMlpPolicy"], to_threshold[arm])
+            if arm != reference and arm in to_threshold and reference in to_threshold:
+                ratio = stats.ratio_ci(to_threshold[reference], to_threshold[arm])
                 lines += [
                     "",
-                    f"Timesteps to threshold, EquivMlpPolicy / {arm}: **{_fmt(*ratio, 2)}** (IQM ratio, 95% interval)",
+                    f"{unit.capitalize()} to threshold, {reference} / {arm}: **{_fmt(*ratio, 2)}** (IQM ratio, 95% interval)",
                 ]
     if failures:
         lines += ["", "## Failed runs", ""] + [f"- {f}" for f in failures]
@@ -271,7 +298,7 @@ def aggregate(results: list[dict], arms: list[str], out: Path, title: str, thres
     (out / "summary.md").write_text(summary)
     from sb3_equivariant.experiments.plots import plot_comparison
 
-    plot_comparison(grid, curves, cumulative, errors, out, title, threshold)
+    plot_comparison(grid, curves, cumulative if has_cumulative else None, errors, out, title, threshold, unit)
     return summary
 
 
@@ -309,8 +336,7 @@ def compare(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, arms:
     results, failures = run_all(
         runs,
         lambda run: command(run, algo, env_id, conf, timesteps, eval_freq, eval_episodes, threshold),
-        algo,
-        env_id,
+        lambda run: zoo_result(run, algo, env_id),
         jobs,
     )
     if not results:

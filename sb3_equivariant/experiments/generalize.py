@@ -15,7 +15,15 @@ import numpy as np
 from rl_zoo3 import ALGOS
 
 from sb3_equivariant.experiments import stats
-from sb3_equivariant.experiments.compare import Run, command, default_conf, run_all, yaml_entry, yaml_threshold
+from sb3_equivariant.experiments.compare import (
+    Run,
+    command,
+    default_conf,
+    run_all,
+    yaml_entry,
+    yaml_threshold,
+    zoo_result,
+)
 from sb3_equivariant.wrappers import OneSideReset
 
 ARMS = ["EquivMlpPolicy", "MlpPolicy"]
@@ -64,8 +72,7 @@ def generalize(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, ou
     results, failures = run_all(
         runs,
         lambda run: command(run, algo, env_id, conf, timesteps, eval_freq, 5, threshold, extra={"env_wrapper": wrapper}),
-        algo,
-        env_id,
+        lambda run: zoo_result(run, algo, env_id),
         jobs,
     )
     finished = {(r["arm"], r["seed"]) for r in results}

@@ -1,0 +1,317 @@
+"""
+``collect``: record episodes of SB3 agents (expert, medium, random, medium-expert) into Minari datasets on local
+disk, atomically; ``load_episodes`` reads them back with clear errors.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import os
+import shutil
+import tempfile
+import warnings
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import gymnasium as gym
+import minari
+import numpy as np
+from minari.data_collector.episode_buffer import EpisodeBuffer
+from minari.dataset.minari_dataset import parse_dataset_id
+from minari.namespace import create_namespace, list_local_namespaces
+from minari.storage.datasets_root_dir import get_dataset_path
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import EvalCallback, StopTrainingOnRewardThreshold
+from stable_baselines3.common.monitor import Monitor
+
+from sb3_equivariant.offline.windows import Episode
+
+QUALITIES = ("expert", "medium", "random", "medium-expert")
+Policy = Callable[[np.ndarray], np.ndarray]
+
+
+def check_new_dataset(name: str) -> Path:
+    """
+    Fail early (before any training) if ``name`` is malformed or already taken; return where it will live.
+
+    :param name: Minari dataset id, ``(namespace/)name-vN``
+    """
+    parse_dataset_id(name)  # ValueError naming the expected form
+    target = get_dataset_path(name)
+    if target.exists():
+        raise FileExistsError(
+            f"a Minari dataset {name!r} already exists at {target}: choose another name (e.g. bump the -vN version) "
+            f"or delete it first with `minari delete {name}`"
+        )
+    return target
+
+
+def train_agent(
+    algo: str,
+    env_id: str,
+    timesteps: int,
+    seed: int,
+    log_dir: Path,
+    threshold: float | None = None,
+    policy: str = "MlpPolicy",
+    eval_freq: int = 2000,
+    conf: Path | None = None,
+) -> BaseAlgorithm:
+    """
+    Train an agent with rl_zoo3's ``ExperimentManager`` and the package's (or ``conf``'s) YAML entry, with ``policy``
+    in place of the entry's. With ``threshold``, training stops at the first deterministic evaluation (10 episodes)
+    whose mean return reaches it (the expert); without, after ``timesteps`` (the medium agent).
+
+    :param algo: rl_zoo3 algorithm name
+    :param env_id: Environment id
+    :param timesteps: Interaction budget
+    :param seed: Training seed
+    :param log_dir: rl_zoo3 log folder (a scratch directory)
+    :param threshold: Evaluation return at which to stop
+    :param policy: Policy of the agent
+    :param eval_freq: Environment steps between evaluations
+    :param conf: rl-zoo YAML file
+    """
+    from rl_zoo3.exp_manager import ExperimentManager
+
+    from sb3_equivariant.experiments.compare import default_conf
+
+    manager = ExperimentManager(
+        argparse.Namespace(algo=algo, env=env_id, seed=seed), algo, env_id, str(log_dir), n_timesteps=timesteps,
+        eval_freq=-1, hyperparams={"policy": policy}, seed=seed, config=str(conf or default_conf(algo)), verbose=0,
+    )  # fmt: skip
+    with contextlib.redirect_stdout(io.StringIO()):  # rl_zoo3 prints its hyperparameters and paths
+        model, _ = manager.setup_experiment()
+    callbacks = list(manager.callbacks)
+    if threshold is not None:
+        stop = StopTrainingOnRewardThreshold(threshold, verbose=0)
+        eval_env = Monitor(gym.make(env_id))
+        eval_env.reset(seed=seed + 10_000)
+        callbacks.append(
+            EvalCallback(
+                eval_env, callback_on_new_best=stop, n_eval_episodes=10, eval_freq=max(eval_freq // model.n_envs, 1), verbose=0
+            )
+        )
+    model.learn(timesteps, callback=callbacks)
+    return model
+
+
+def agent_policy(model: BaseAlgorithm, deterministic: bool = False) -> Policy:
+    """An SB3 model as a function from one observation to one action."""
+    return lambda obs: model.predict(obs, deterministic=deterministic)[0]
+
+
+def random_policy(env: gym.Env) -> Policy:
+    return lambda obs: env.action_space.sample()
+
+
+def record(env_id: str, policy: Policy, episodes: int, seed: int, start_id: int = 0) -> list[EpisodeBuffer]:
+    """
+    Run ``policy`` for ``episodes`` episodes, seeding the resets ``seed, seed + 1, ...``.
+
+    :param env_id: Environment id
+    :param policy: Observation to action
+    :param episodes: Number of episodes
+    :param seed: Seed of the first reset
+    :param start_id: Episode id of the first episode
+    """
+    env = gym.make(env_id)
+    env.action_space.seed(seed)
+    buffers = []
+    for i in range(episodes):
+        obs, _ = env.reset(seed=seed + i)
+        observations, actions, rewards, terminations, truncations = [obs], [], [], [], []
+        while True:
+            action = policy(obs)
+            obs, reward, terminated, truncated, _ = env.step(action)
+            observations.append(obs)
+            actions.append(action)
+            rewards.append(float(reward))
+            terminations.append(bool(terminated))
+            truncations.append(bool(truncated))
+            if terminated or truncated:
+                break
+        episode = EpisodeBuffer(
+            id=start_id + i, seed=seed + i, observations=np.asarray(observations), actions=np.asarray(actions),
+            rewards=rewards, terminations=terminations, truncations=truncations,
+        )  # fmt: skip
+        buffers.append(episode)
+    env.close()
+    return buffers
+
+
+def mean_return(buffers: list[EpisodeBuffer]) -> float:
+    return float(np.mean([sum(b.rewards) for b in buffers]))
+
+
+@contextlib.contextmanager
+def _datasets_root(path: Path) -> Iterator[None]:
+    old = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(path)
+    try:
+        yield
+    finally:
+        if old is None:
+            del os.environ["MINARI_DATASETS_PATH"]
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = old
+
+
+def write_dataset(name: str, buffers: list[EpisodeBuffer], env_id: str, **metadata) -> Path:
+    """
+    Write a Minari dataset atomically: it is built in a hidden staging folder of the datasets root and moved into
+    place in one rename once complete, so a failure or interruption leaves no dataset behind.
+
+    :param name: Minari dataset id
+    :param buffers: The episodes
+    :param env_id: Environment id (collection and evaluation)
+    :param metadata: ``minari.create_dataset_from_buffers`` keyword arguments (``algorithm_name``, scores, ...)
+    """
+    target = check_new_dataset(name)
+    root = get_dataset_path()
+    staging = Path(tempfile.mkdtemp(prefix=".staging-", dir=root))
+    try:
+        with _datasets_root(staging), warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=".*(code_permalink|author_email).*")
+            minari.create_dataset_from_buffers(name, buffers, env=env_id, eval_env=env_id, **metadata)
+        namespace = parse_dataset_id(name)[0]
+        if namespace is not None and namespace not in list_local_namespaces():
+            create_namespace(namespace)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        os.rename(staging / name, target)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return target
+
+
+def load_episodes(name: str) -> tuple[minari.MinariDataset, list[Episode]]:
+    """
+    A local Minari dataset and its episodes, with one clear error if it is missing or unreadable.
+
+    :param name: Minari dataset id
+    """
+    path = get_dataset_path(name)
+    if not (path / "data").exists():
+        local = ", ".join(minari.list_local_datasets()) or "none"
+        raise FileNotFoundError(
+            f"no Minari dataset {name!r} at {path} (local datasets: {local}); create it with "
+            f"`sb3-equivariant collect --env ENV --algo ALGO --quality QUALITY --episodes N --name {name}`"
+        )
+    try:
+        dataset = minari.load_dataset(name)
+        episodes = [
+            Episode(np.asarray(e.observations)[:-1], np.asarray(e.actions), np.asarray(e.rewards, dtype=np.float64))
+            for e in dataset.iterate_episodes()
+        ]
+    except Exception as error:  # h5py/json/KeyError...: the files are damaged or not a Minari dataset
+        raise ValueError(
+            f"the Minari dataset {name!r} at {path} is unreadable ({type(error).__name__}: {error}); delete it "
+            f"(`minari delete {name}`) and collect it again"
+        ) from error
+    if not episodes:
+        raise ValueError(f"the Minari dataset {name!r} at {path} holds no episodes")
+    return dataset, episodes
+
+
+def collect_settings(env_id: str, conf: Path | None = None) -> dict:
+    """The ``collect`` settings (threshold, budgets) of an env's entry in ``hyperparams/dt.yml`` (or ``conf``)."""
+    from sb3_equivariant.offline.config import dt_entry
+
+    settings = dt_entry(env_id, conf).get("collect")
+    if not settings:
+        raise ValueError(f"the dt.yml entry of {env_id} has no `collect:` settings (threshold, medium_timesteps, ...)")
+    return settings
+
+
+def collect(
+    env_id: str,
+    algo: str,
+    quality: str,
+    episodes: int,
+    name: str,
+    model: Path | None = None,
+    expert_model: Path | None = None,
+    seed: int = 0,
+    policy: str = "MlpPolicy",
+    ref_episodes: int = 20,
+    save_agents: Path | None = None,
+    conf: Path | None = None,
+) -> Path:
+    """
+    Train (or load) SB3 agents, record ``episodes`` episodes of the given quality and write them as Minari dataset
+    ``name``, with ``ref_min_score`` from a random policy and ``ref_max_score`` from the expert (``ref_episodes``
+    episodes each). ``medium-expert`` holds half medium and half expert episodes.
+
+    :param env_id: Environment id
+    :param algo: SB3 algorithm (rl_zoo3 name) of the agents
+    :param quality: One of ``QUALITIES``
+    :param episodes: Episodes to record
+    :param name: Minari dataset id
+    :param model: The agent to record (expert or medium) instead of training one
+    :param expert_model: The expert (for ``ref_max_score`` and medium-expert) instead of training one
+    :param seed: Seed of training and of the recorded resets
+    :param policy: Policy of trained agents
+    :param ref_episodes: Episodes for the reference scores
+    :param save_agents: Folder to save trained agents in (``expert.zip``, ``medium.zip``), for reuse with ``--model``
+    :param conf: ``dt.yml`` file with the ``collect`` settings
+    """
+    from rl_zoo3.utils import ALGOS
+
+    if quality not in QUALITIES:
+        raise ValueError(f"unknown quality {quality!r}; expected one of {', '.join(QUALITIES)}")
+    if episodes < 1 or (quality == "medium-expert" and episodes < 2):
+        raise ValueError(f"--episodes {episodes}: need at least {2 if quality == 'medium-expert' else 1}")
+    check_new_dataset(name)
+    settings = collect_settings(env_id, conf)
+    threshold = float(settings["threshold"])
+    algo_class = ALGOS[algo]
+
+    def trained(kind: str, path: Path | None, scratch: Path) -> BaseAlgorithm:
+        if path is not None:
+            return algo_class.load(path, device="cpu")
+        print(f"training the {kind} {algo.upper()} agent on {env_id} ...", flush=True)
+        agent = train_agent(
+            algo, env_id, int(settings[f"{kind}_timesteps"]), seed, scratch / kind,
+            threshold=threshold if kind == "expert" else None, policy=policy,
+        )  # fmt: skip
+        if save_agents is not None:
+            Path(save_agents).mkdir(parents=True, exist_ok=True)
+            agent.save(Path(save_agents) / f"{kind}.zip")
+        return agent
+
+    with tempfile.TemporaryDirectory(prefix="sb3-equivariant-collect-") as scratch:
+        expert = trained("expert", expert_model or (model if quality == "expert" else None), Path(scratch))
+        expert_ref = record(env_id, agent_policy(expert, deterministic=True), ref_episodes, seed + 50_000)
+        ref_max = mean_return(expert_ref)
+        if ref_max < threshold:
+            raise RuntimeError(
+                f"the expert's mean return is {ref_max:.1f} over {ref_episodes} episodes, below the threshold "
+                f"{threshold:g}: raise `expert_timesteps` in dt.yml's collect settings or pass a better --expert-model"
+            )
+        env = gym.make(env_id)
+        ref_min = mean_return(record(env_id, random_policy(env), ref_episodes, seed + 60_000))
+        parts: list[tuple[str, Policy, int]] = []
+        if quality in ("medium", "medium-expert"):
+            medium = trained("medium", model if quality == "medium" else None, Path(scratch))
+            parts.append(("medium", agent_policy(medium), episodes if quality == "medium" else episodes // 2))
+        if quality in ("expert", "medium-expert"):
+            parts.append(("expert", agent_policy(expert), episodes - sum(n for *_, n in parts)))
+        if quality == "random":
+            parts.append(("random", random_policy(env), episodes))
+        buffers: list[EpisodeBuffer] = []
+        summary = []
+        for i, (kind, act, n) in enumerate(parts):
+            part = record(env_id, act, n, seed + 10_000 * (i + 1), start_id=len(buffers))
+            buffers += part
+            summary.append(f"{n} {kind} episodes (mean return {mean_return(part):.1f})")
+        path = write_dataset(
+            name, buffers, env_id,
+            algorithm_name=f"{algo.upper()} ({policy})" if quality != "random" else "random",
+            author="sb3-equivariant collect",
+            description=f"{quality} {env_id} dataset: " + ", ".join(summary),
+            ref_min_score=ref_min, ref_max_score=ref_max, num_episodes_average_score=ref_episodes,
+        )  # fmt: skip
+    print(f"wrote {name} ({', '.join(summary)}; ref scores {ref_min:.1f} / {ref_max:.1f}) to {path}")
+    return path

@@ -1,0 +1,62 @@
+"""``hyperparams/dt.yml``: per-env collection settings and Decision Transformer training settings."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import yaml
+
+DT_CONF = Path(__file__).resolve().parents[2] / "hyperparams" / "dt.yml"
+
+#: Training defaults after the original Decision Transformer (Chen et al., 2021)
+DEFAULTS = {
+    "hidden": 128,
+    "n_layers": 3,
+    "n_heads": 1,
+    "dropout": 0.1,
+    "timestep_embedding": False,
+    "context": 20,
+    "batch_size": 64,
+    "learning_rate": 1e-4,
+    "weight_decay": 1e-4,
+    "warmup_steps": 10_000,
+    "grad_clip": 0.25,
+    "return_scale": 1000.0,
+    "target_return": None,  # default: the dataset's best episode return
+    "max_episode_steps": 1000,
+    "eval_every": 1000,
+    "eval_episodes": 10,
+    "threshold": None,  # evaluation return whose first reach is reported (gradient steps to threshold)
+}
+
+
+def dt_entry(env_id: str, conf: Path | None = None) -> dict:
+    """
+    An env's entry of the DT YAML file.
+
+    :param env_id: Environment id
+    :param conf: YAML file (default: the package's ``hyperparams/dt.yml``)
+    """
+    conf = Path(conf or DT_CONF)
+    entries = yaml.safe_load(conf.read_text()) or {}
+    if env_id not in entries:
+        raise ValueError(f"{conf} has no entry for {env_id}; it has {', '.join(entries) or 'none'}")
+    return dict(entries[env_id])
+
+
+def dt_settings(env_id: str, conf: Path | None = None, **overrides) -> dict:
+    """
+    Training settings: ``DEFAULTS``, updated by the env's entry, updated by the non-``None`` ``overrides``.
+
+    :param env_id: Environment id
+    :param conf: YAML file
+    :param overrides: Settings given on the command line
+    """
+    entry = dt_entry(env_id, conf)
+    entry.pop("collect", None)
+    unknown = set(entry) - set(DEFAULTS)
+    if unknown:
+        raise ValueError(f"unknown DT settings {sorted(unknown)} for {env_id}; known: {', '.join(DEFAULTS)}")
+    settings = {**DEFAULTS, **entry}
+    settings.update({k: v for k, v in overrides.items() if v is not None})
+    return settings

@@ -1,0 +1,309 @@
+"""``dt-train`` and ``dt-eval``: train a (equivariant) Decision Transformer on a Minari dataset, evaluate it by rollouts."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import minari
+import numpy as np
+import torch as th
+from torch.nn import functional as F
+
+from sb3_equivariant.groups import GroupSpec, get_group, list_groups
+from sb3_equivariant.offline.collect import load_episodes
+from sb3_equivariant.offline.config import dt_settings
+from sb3_equivariant.offline.model import DecisionTransformer
+from sb3_equivariant.offline.windows import ActionScaler, StateNormalizer, TrajectoryWindows
+
+MODELS = ("dt", "equiv-dt")
+MODEL_KEYS = ("hidden", "n_layers", "n_heads", "dropout")
+
+
+def model_group(kind: str, env_id: str, observation_space: gym.Space, action_space: gym.Space) -> GroupSpec:
+    """The trivial group (``dt``) or the env's registered group (``equiv-dt``)."""
+    if kind not in MODELS:
+        raise ValueError(f"unknown model {kind!r}; expected one of {', '.join(MODELS)}")
+    discrete = isinstance(action_space, gym.spaces.Discrete)
+    if kind == "dt":
+        n = int(action_space.n) if discrete else int(np.prod(action_space.shape))
+        return GroupSpec.trivial_group(int(np.prod(observation_space.shape)), n, "discrete" if discrete else "box")
+    if env_id not in list_groups():
+        raise ValueError(f"equiv-dt needs a registered group for {env_id}; registered: {', '.join(list_groups())}")
+    group = get_group(env_id)
+    group.check_spaces(observation_space, action_space)
+    return group
+
+
+class DTAgent:
+    """
+    A Decision Transformer with what it needs to act: state normalisation, action scaling, return scale, context.
+
+    :param model: The network
+    :param env_id: Environment it acts in
+    :param kind: ``dt`` or ``equiv-dt``
+    :param normalizer: State normalisation
+    :param scaler: Action scaling
+    :param context: K
+    :param return_scale: Returns-to-go are divided by this
+    :param target_return: The return to condition rollouts on
+    :param dataset: The Minari dataset it was trained on (for normalised scores)
+    """
+
+    def __init__(self, model: DecisionTransformer, env_id: str, kind: str, normalizer: StateNormalizer,
+                 scaler: ActionScaler, context: int, return_scale: float, target_return: float,
+                 dataset: str) -> None:  # fmt: skip
+        self.model, self.env_id, self.kind = model, env_id, kind
+        self.normalizer, self.scaler = normalizer, scaler
+        self.context, self.return_scale = context, return_scale
+        self.target_return, self.dataset = target_return, dataset
+
+    def save(self, path: Path) -> None:
+        """Write a checkpoint atomically (a temporary file renamed into place)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        g = self.model.group
+        checkpoint = {
+            "env_id": self.env_id,
+            "kind": self.kind,
+            "group": {"obs": g.obs.matrices, "action": g.action.matrices, "type": g.action_type, "name": g.name},
+            "config": self.model.config(),
+            "state_dict": self.model.state_dict(),
+            "normalizer": {"mean": self.normalizer.mean, "std": self.normalizer.std},
+            "context": self.context,
+            "return_scale": self.return_scale,
+            "target_return": self.target_return,
+            "dataset": self.dataset,
+        }
+        partial = path.with_name(path.name + ".tmp")
+        th.save(checkpoint, partial)
+        os.replace(partial, path)
+
+    @classmethod
+    def load(cls, path: Path) -> DTAgent:
+        """Read a checkpoint written by ``save``."""
+        path = Path(path)
+        if not path.exists():
+            raise FileNotFoundError(f"no Decision Transformer checkpoint at {path}; train one with `sb3-equivariant dt-train`")
+        checkpoint = th.load(path, map_location="cpu", weights_only=False)
+        g = checkpoint["group"]
+        group = GroupSpec(g["obs"], g["action"], g["type"], g["name"])
+        model = DecisionTransformer(group, **checkpoint["config"])
+        model.load_state_dict(checkpoint["state_dict"])
+        env = gym.make(checkpoint["env_id"])
+        agent = cls(
+            model.eval(), checkpoint["env_id"], checkpoint["kind"], StateNormalizer(group, **checkpoint["normalizer"]),
+            ActionScaler(env.action_space), checkpoint["context"], checkpoint["return_scale"], checkpoint["target_return"],
+            checkpoint["dataset"],
+        )  # fmt: skip
+        env.close()
+        return agent
+
+    @th.no_grad()
+    def evaluate(self, episodes: int, target_return: float, seed: int = 0, max_steps: int | None = None) -> np.ndarray:
+        """
+        Returns-to-go-conditioned rollouts: the context starts at ``target_return`` and each reward is subtracted.
+        All episodes run side by side, one batched forward pass per step.
+
+        :param episodes: Number of episodes
+        :param target_return: Return to condition on
+        :param seed: Seed of the first reset (then ``seed + 1``, ...)
+        :param max_steps: Step limit (default: the env's time limit)
+        :return: The episode returns
+        """
+        self.model.eval()
+        envs = [gym.make(self.env_id) for _ in range(episodes)]
+        obs = np.stack([env.reset(seed=seed + i)[0] for i, env in enumerate(envs)])
+        limit = max_steps or envs[0].spec.max_episode_steps or 1000
+        discrete = self.scaler.discrete
+        act_shape = () if discrete else (self.model.action_dim,)
+        states = np.zeros((episodes, limit, obs.shape[1]), np.float32)
+        actions = np.zeros((episodes, limit, *act_shape), np.int64 if discrete else np.float32)
+        rtg = np.zeros((episodes, limit, 1), np.float32)
+        returns, alive = np.zeros(episodes), np.ones(episodes, dtype=bool)
+        rtg[:, 0, 0] = target_return / self.return_scale
+        for t in range(limit):
+            states[:, t] = self.normalizer(obs)
+            lo = max(0, t + 1 - self.context)
+            idx = np.flatnonzero(alive)
+            pad = self.context - (t + 1 - lo)
+            window = {
+                "states": states[idx, lo : t + 1], "actions": actions[idx, lo : t + 1], "returns_to_go": rtg[idx, lo : t + 1],
+                "timesteps": np.broadcast_to(np.arange(lo, t + 1), (len(idx), t + 1 - lo)),
+            }  # fmt: skip
+            batch = {
+                k: th.as_tensor(np.concatenate([np.zeros((len(idx), pad, *v.shape[2:]), v.dtype), v], axis=1))
+                for k, v in window.items()
+            }
+            mask = th.cat([th.zeros(len(idx), pad), th.ones(len(idx), t + 1 - lo)], dim=1)
+            prediction = self.model(batch["states"], batch["actions"], batch["returns_to_go"], batch["timesteps"], mask)
+            last = prediction[:, -1].numpy()
+            chosen = last.argmax(-1) if discrete else last
+            for j, i in enumerate(idx):
+                actions[i, t] = chosen[j]
+                obs_i, reward, terminated, truncated, _ = envs[i].step(self.scaler.unscale(chosen[j]))
+                obs[i] = obs_i
+                returns[i] += reward
+                if t + 1 < limit:
+                    rtg[i, t + 1, 0] = rtg[i, t, 0] - reward / self.return_scale
+                if terminated or truncated:
+                    alive[i] = False
+            if not alive.any():
+                break
+        for env in envs:
+            env.close()
+        return returns
+
+
+def equivariance_error(agent: DTAgent, group: GroupSpec, batch: dict[str, th.Tensor]) -> float:
+    """
+    Mean over group elements of ``|pi(g tau) - g pi(tau)|`` (mean absolute, action probabilities for ``Discrete``),
+    with every raw state and action of each window transformed by the same ``g``; state normalisation included.
+
+    :param agent: Any Decision Transformer agent (its model's group need not be ``group``)
+    :param group: The group to test
+    :param batch: A batch of windows from ``TrajectoryWindows.sample`` (normalised with ``agent``'s statistics)
+    """
+    model, normalizer = agent.model, agent.normalizer
+    model.eval()
+    raw = batch["states"].numpy() * normalizer.std + normalizer.mean
+    with th.no_grad():
+
+        def predict(states, actions):
+            out = model(states, actions, batch["returns_to_go"], batch["timesteps"], batch["mask"])
+            return out.softmax(-1) if group.action_type == "discrete" else out
+
+        base = predict(batch["states"], batch["actions"])
+        real = batch["mask"].bool()
+        errors = []
+        for g in range(group.order):
+            states = th.as_tensor(normalizer(group.transform_obs(g, raw)))
+            actions = th.as_tensor(group.transform_action(g, batch["actions"].numpy()))
+            if group.action_type == "discrete":
+                expected = th.empty_like(base)
+                expected[..., th.as_tensor(group.action_permutations()[g])] = base
+            else:
+                expected = th.as_tensor(group.transform_action(g, base.numpy()))
+            errors.append(float((predict(states, actions) - expected).abs()[real].mean()))
+    return float(np.mean(errors))
+
+
+def _loss(prediction: th.Tensor, actions: th.Tensor, mask: th.Tensor, discrete: bool) -> th.Tensor:
+    real = mask.bool()
+    if discrete:
+        return F.cross_entropy(prediction[real], actions[real].long())
+    return F.mse_loss(prediction[real], actions[real])
+
+
+def dt_train(dataset: str, kind: str, steps: int, seed: int, out: Path, conf: Path | None = None, **overrides) -> dict:
+    """
+    Train a Decision Transformer on a local Minari dataset, evaluating every ``eval_every`` gradient steps; writes
+    TensorBoard logs, ``model.pt`` (the latest checkpoint) and ``result.json`` (evaluation returns per gradient step,
+    in the format ``compare`` aggregates) to ``out``.
+
+    :param dataset: Minari dataset id
+    :param kind: ``dt`` or ``equiv-dt``
+    :param steps: Gradient steps
+    :param seed: Seed (initialisation, batches, evaluation resets)
+    :param out: Output folder
+    :param conf: DT YAML file (default: the package's ``hyperparams/dt.yml``)
+    :param overrides: Settings replacing the YAML's (``None`` keeps it)
+    :return: The result
+    """
+    from torch.utils.tensorboard import SummaryWriter
+
+    data, episodes = load_episodes(dataset)
+    env = data.recover_environment(eval_env=True)
+    env_id = env.spec.id
+    settings = dt_settings(env_id, conf, **overrides)
+    group = model_group(kind, env_id, env.observation_space, env.action_space)
+    env.close()
+    th.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    windows = TrajectoryWindows(episodes, group, env.action_space, settings["context"], float(settings["return_scale"]))
+    max_timestep = settings["max_episode_steps"] if settings["timestep_embedding"] else None
+    model = DecisionTransformer(group, **{k: settings[k] for k in MODEL_KEYS}, max_timestep=max_timestep)
+    target_return = float(settings["target_return"] or max(float(e.rewards.sum()) for e in episodes))
+    agent = DTAgent(model, env_id, kind, windows.normalizer, windows.scaler, settings["context"],
+                    float(settings["return_scale"]), target_return, dataset)  # fmt: skip
+    # the env's group, if registered, also measures how far the standard DT is from equivariance
+    test_group = get_group(env_id) if env_id in list_groups() else None
+    probe = windows.sample(64, np.random.default_rng(seed + 1))
+
+    optimizer = th.optim.AdamW(model.parameters(), lr=settings["learning_rate"], weight_decay=settings["weight_decay"])
+    warmup = max(int(settings["warmup_steps"]), 1)
+    scheduler = th.optim.lr_scheduler.LambdaLR(optimizer, lambda step: min((step + 1) / warmup, 1.0))
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    writer = SummaryWriter(str(out / "tb"))
+    result = {"arm": kind, "seed": seed, "dataset": dataset, "settings": settings, "target_return": target_return,
+              "eval_timesteps": [], "eval_returns": [], "eval_normalized_scores": [], "losses": [],
+              "episodes": {}, "equivariance": {"timestep": [], "policy": []}}  # fmt: skip
+    start = time.perf_counter()
+    losses = []
+    eval_every = int(settings["eval_every"])
+    for step in range(1, steps + 1):
+        model.train()
+        batch = windows.sample(int(settings["batch_size"]), rng)
+        prediction = model(batch["states"], batch["actions"], batch["returns_to_go"], batch["timesteps"], batch["mask"])
+        loss = _loss(prediction, batch["actions"], batch["mask"], windows.scaler.discrete)
+        optimizer.zero_grad()
+        loss.backward()
+        th.nn.utils.clip_grad_norm_(model.parameters(), settings["grad_clip"])
+        optimizer.step()
+        scheduler.step()
+        losses.append(loss.item())
+        if not math.isfinite(losses[-1]):
+            raise FloatingPointError(f"the training loss became {losses[-1]} at step {step}; lower learning_rate")
+        if step % eval_every == 0 or step == steps:
+            returns = agent.evaluate(int(settings["eval_episodes"]), target_return, seed=seed * 1000 + step)
+            score = float(np.mean(minari.get_normalized_score(data, returns)))
+            mean_loss = float(np.mean(losses[-eval_every:]))
+            writer.add_scalar("train/loss", mean_loss, step)
+            writer.add_scalar("eval/mean_return", float(returns.mean()), step)
+            writer.add_scalar("eval/normalized_score", score, step)
+            result["eval_timesteps"].append(step)
+            result["eval_returns"].append(float(returns.mean()))
+            result["eval_normalized_scores"].append(score)
+            result["losses"].append(mean_loss)
+            if test_group is not None:
+                error = equivariance_error(agent, test_group, probe)
+                writer.add_scalar("equivariance/policy", error, step)
+                result["equivariance"]["timestep"].append(step)
+                result["equivariance"]["policy"].append(error)
+            writer.flush()
+            agent.save(out / "model.pt")
+            print(f"step {step}: loss {mean_loss:.4f}, evaluation return {returns.mean():.1f} (score {score:.2f})", flush=True)
+    writer.close()
+    result["wall_time"] = time.perf_counter() - start
+    partial = out / "result.json.tmp"
+    partial.write_text(json.dumps(result))
+    partial.replace(out / "result.json")
+    return result
+
+
+def dt_eval(checkpoint: Path, episodes: int = 10, target_return: float | None = None, seed: int = 0) -> np.ndarray:
+    """
+    Evaluate a checkpoint by returns-to-go-conditioned rollouts; prints the mean return and Minari's normalised score.
+
+    :param checkpoint: ``model.pt`` from ``dt-train``
+    :param episodes: Number of episodes
+    :param target_return: Return to condition on (default: the one it was trained with)
+    :param seed: Seed of the first reset
+    :return: The episode returns
+    """
+    agent = DTAgent.load(checkpoint)
+    target = agent.target_return if target_return is None else target_return
+    returns = agent.evaluate(episodes, target, seed)
+    line = f"{agent.kind} on {agent.env_id}, target return {target:g}: mean return {returns.mean():.1f} +- {returns.std():.1f}"
+    try:
+        data = minari.load_dataset(agent.dataset)
+        line += f", normalised score {float(np.mean(minari.get_normalized_score(data, returns))):.3f}"
+    except (FileNotFoundError, ValueError, KeyError):  # the dataset is not on this machine, or has no reference scores
+        pass
+    print(line + f" ({episodes} episodes)")
+    return returns
