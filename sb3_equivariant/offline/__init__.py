@@ -1,0 +1,1 @@
+"""Offline RL: Minari datasets from SB3 agents and (equivariant) Decision Transformers."""
