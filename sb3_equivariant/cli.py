@@ -95,13 +95,14 @@ def add_offline_parsers(sub) -> None:
     p.add_argument("--quality", required=True, choices=QUALITIES)
     p.add_argument("--episodes", type=int, required=True)
     p.add_argument("--name", required=True, help="Minari dataset id, (namespace/)name-vN")
-    p.add_argument("--model", type=Path, default=None, help="agent to record instead of training one")
+    p.add_argument("--model", type=Path, default=None, help="agent to record (medium-expert: the medium one)")
     p.add_argument("--expert-model", type=Path, default=None, help="expert for ref_max_score instead of training one")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--policy", default="MlpPolicy", help="policy of trained agents")
     p.add_argument("--ref-episodes", type=int, default=20, help="episodes for ref_min_score / ref_max_score")
     p.add_argument("--save-agents", type=Path, default=None, help="folder for the trained agents (expert.zip, medium.zip)")
     p.add_argument("--conf", type=Path, default=None, help="dt.yml with the collect settings (default: the package's)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest for these small networks)")
     for name, help_text in (("dt-train", "train a Decision Transformer"), ("dt-compare", "dt vs equiv-dt over seeds")):
         p = sub.add_parser(name, help=help_text)
         p.add_argument("--dataset", required=True, help="local Minari dataset id")
@@ -126,7 +127,11 @@ def add_offline_parsers(sub) -> None:
 
 def run_offline(args: argparse.Namespace) -> None:
     if args.command == "collect":
+        import torch as th
+
         from sb3_equivariant.offline.collect import collect
+
+        th.set_num_threads(args.threads)
 
         collect(args.env, args.algo, args.quality, args.episodes, args.name, args.model, args.expert_model, args.seed,
                 args.policy, args.ref_episodes, args.save_agents, args.conf)  # fmt: skip

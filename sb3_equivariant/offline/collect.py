@@ -103,7 +103,9 @@ def agent_policy(model: BaseAlgorithm, deterministic: bool = False) -> Policy:
     return lambda obs: model.predict(obs, deterministic=deterministic)[0]
 
 
-def random_policy(env: gym.Env) -> Policy:
+def random_policy(env: gym.Env, seed: int) -> Policy:
+    """Uniformly random actions, reproducible from ``seed``."""
+    env.action_space.seed(seed)
     return lambda obs: env.action_space.sample()
 
 
@@ -118,7 +120,6 @@ def record(env_id: str, policy: Policy, episodes: int, seed: int, start_id: int 
     :param start_id: Episode id of the first episode
     """
     env = gym.make(env_id)
-    env.action_space.seed(seed)
     buffers = []
     for i in range(episodes):
         obs, _ = env.reset(seed=seed + i)
@@ -249,7 +250,8 @@ def collect(
     :param quality: One of ``QUALITIES``
     :param episodes: Episodes to record
     :param name: Minari dataset id
-    :param model: The agent to record (expert or medium) instead of training one
+    :param model: The agent to record (the expert for ``expert``, the medium agent for ``medium`` and
+        ``medium-expert``) instead of training one
     :param expert_model: The expert (for ``ref_max_score`` and medium-expert) instead of training one
     :param seed: Seed of training and of the recorded resets
     :param policy: Policy of trained agents
@@ -291,15 +293,18 @@ def collect(
                 f"{threshold:g}: raise `expert_timesteps` in dt.yml's collect settings or pass a better --expert-model"
             )
         env = gym.make(env_id)
-        ref_min = mean_return(record(env_id, random_policy(env), ref_episodes, seed + 60_000))
+        ref_min = mean_return(record(env_id, random_policy(env, seed + 60_000), ref_episodes, seed + 60_000))
         parts: list[tuple[str, Policy, int]] = []
+        agents: list[str] = []  # who recorded what, for the metadata
         if quality in ("medium", "medium-expert"):
-            medium = trained("medium", model if quality == "medium" else None, Path(scratch))
+            medium = trained("medium", model, Path(scratch))
             parts.append(("medium", agent_policy(medium), episodes if quality == "medium" else episodes // 2))
+            agents.append(f"medium: {type(medium.policy).__name__}")
         if quality in ("expert", "medium-expert"):
             parts.append(("expert", agent_policy(expert), episodes - sum(n for *_, n in parts)))
+            agents.append(f"expert: {type(expert.policy).__name__}")
         if quality == "random":
-            parts.append(("random", random_policy(env), episodes))
+            parts.append(("random", random_policy(env, seed + 70_000), episodes))
         buffers: list[EpisodeBuffer] = []
         summary = []
         for i, (kind, act, n) in enumerate(parts):
@@ -308,7 +313,7 @@ def collect(
             summary.append(f"{n} {kind} episodes (mean return {mean_return(part):.1f})")
         path = write_dataset(
             name, buffers, env_id,
-            algorithm_name=f"{algo.upper()} ({policy})" if quality != "random" else "random",
+            algorithm_name=f"{algo.upper()} ({', '.join(agents)})" if agents else "random",
             author="sb3-equivariant collect",
             description=f"{quality} {env_id} dataset: " + ", ".join(summary),
             ref_min_score=ref_min, ref_max_score=ref_max, num_episodes_average_score=ref_episodes,
