@@ -103,6 +103,7 @@ def add_offline_parsers(sub) -> None:
     p.add_argument("--save-agents", type=Path, default=None, help="folder for the trained agents (expert.zip, medium.zip)")
     p.add_argument("--conf", type=Path, default=None, help="dt.yml with the collect settings (default: the package's)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest for these small networks)")
+    p.add_argument("--medium-timesteps", type=int, default=None, help="medium agent's budget (default: dt.yml's)")
     for name, help_text in (("dt-train", "train a Decision Transformer"), ("dt-compare", "dt vs equiv-dt over seeds")):
         p = sub.add_parser(name, help=help_text)
         p.add_argument("--dataset", required=True, help="local Minari dataset id")
@@ -134,7 +135,7 @@ def run_offline(args: argparse.Namespace) -> None:
         th.set_num_threads(args.threads)
 
         collect(args.env, args.algo, args.quality, args.episodes, args.name, args.model, args.expert_model, args.seed,
-                args.policy, args.ref_episodes, args.save_agents, args.conf)  # fmt: skip
+                args.policy, args.ref_episodes, args.save_agents, args.conf, args.medium_timesteps)  # fmt: skip
         return
     if args.command == "dt-eval":
         from sb3_equivariant.offline.train import dt_eval

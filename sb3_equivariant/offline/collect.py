@@ -239,6 +239,7 @@ def collect(
     ref_episodes: int = 20,
     save_agents: Path | None = None,
     conf: Path | None = None,
+    medium_timesteps: int | None = None,
 ) -> Path:
     """
     Train (or load) SB3 agents, record ``episodes`` episodes of the given quality and write them as Minari dataset
@@ -258,6 +259,7 @@ def collect(
     :param ref_episodes: Episodes for the reference scores
     :param save_agents: Folder to save trained agents in (``expert.zip``, ``medium.zip``), for reuse with ``--model``
     :param conf: ``dt.yml`` file with the ``collect`` settings
+    :param medium_timesteps: The medium agent's budget instead of the settings' ``medium_timesteps``
     """
     from rl_zoo3.utils import ALGOS
 
@@ -267,6 +269,8 @@ def collect(
         raise ValueError(f"--episodes {episodes}: need at least {2 if quality == 'medium-expert' else 1}")
     check_new_dataset(name)
     settings = collect_settings(env_id, conf)
+    if medium_timesteps is not None:
+        settings["medium_timesteps"] = medium_timesteps
     threshold = float(settings["threshold"])
     algo_class = ALGOS[algo]
 
