@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch as th
 import yaml
+from rl_zoo3.exp_manager import ExperimentManager
 from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.env_util import make_vec_env
 
@@ -29,14 +30,11 @@ POLICIES = ("MlpPolicy", "EquivMlpPolicy")
 
 
 def ppo_cartpole_params() -> dict:
+    """``hyperparams/ppo.yml``'s CartPole-v1 entry as PPO arguments, schedules made by rl_zoo3."""
     params = dict(yaml.safe_load((ROOT / "hyperparams" / "ppo.yml").read_text())["CartPole-v1"])
-    for key in ("n_envs", "n_timesteps", "policy"):
-        params.pop(key)
-    for key, value in params.items():
-        if isinstance(value, str) and value.startswith("lin_"):
-            start = float(value[4:])
-            params[key] = lambda progress, start=start: progress * start
-    return params
+    for key in ("n_envs", "n_timesteps", "policy", "callback"):
+        params.pop(key, None)
+    return ExperimentManager._preprocess_schedules(params)
 
 
 def predict_latency(algo, env_id: str, batch: int, repeats: int, calls: int = 2000) -> dict[str, float]:

@@ -77,12 +77,14 @@ def main(argv: list[str] | None = None) -> None:
 
 
 OFFLINE = ("collect", "dt-train", "dt-eval", "dt-compare")
-#: dt-train settings settable on the command line (default: hyperparams/dt.yml, then the original DT's)
-DT_OPTIONS = {
-    "hidden": int, "n_layers": int, "n_heads": int, "dropout": float, "context": int, "batch_size": int,
-    "learning_rate": float, "weight_decay": float, "warmup_steps": int, "grad_clip": float, "return_scale": float,
-    "target_return": float, "eval_every": int, "eval_episodes": int, "threshold": float,
-}  # fmt: skip
+
+
+def _dt_options() -> dict[str, type]:
+    """dt-train settings settable on the command line (default: hyperparams/dt.yml, then the original DT's): every
+    non-flag entry of ``DEFAULTS``, typed like its default (``None`` defaults are floats)."""
+    from sb3_equivariant.offline.config import DEFAULTS
+
+    return {k: float if v is None else type(v) for k, v in DEFAULTS.items() if not isinstance(v, bool)}
 
 
 def add_offline_parsers(sub) -> None:
@@ -111,7 +113,7 @@ def add_offline_parsers(sub) -> None:
         p.add_argument("--conf", type=Path, default=None, help="DT YAML file (default: the package's dt.yml)")
         p.add_argument("--out", type=Path, default=None)
         p.add_argument("--timestep-embedding", action="store_true", default=None, help="add an (invariant) timestep embedding")
-        for key, kind in DT_OPTIONS.items():
+        for key, kind in _dt_options().items():
             p.add_argument(f"--{key.replace('_', '-')}", type=kind, default=None)
     sub.choices["dt-train"].add_argument("--model", default="equiv-dt", choices=MODELS)
     sub.choices["dt-train"].add_argument("--seed", type=int, default=0)
@@ -142,7 +144,7 @@ def run_offline(args: argparse.Namespace) -> None:
 
         dt_eval(args.checkpoint, args.episodes, args.target_return, args.seed)
         return
-    overrides = {key: getattr(args, key) for key in [*DT_OPTIONS, "timestep_embedding"]}
+    overrides = {key: getattr(args, key) for key in [*_dt_options(), "timestep_embedding"]}
     slug = args.dataset.replace("/", "-")
     if args.command == "dt-train":
         import torch as th

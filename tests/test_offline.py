@@ -126,6 +126,15 @@ def test_collect_trains_agents(tmp_path):
     assert metadata["ref_max_score"] >= 40 > metadata["ref_min_score"]
     assert "2 medium episodes" in metadata["description"] and "2 expert episodes" in metadata["description"]
     assert (tmp_path / "expert.zip").exists() and (tmp_path / "medium.zip").exists()
+    # the saved agents, loaded instead of trained: an expert dataset and a random one
+    expert = str(tmp_path / "expert.zip")
+    for quality, option in (("expert", "--model"), ("random", "--expert-model")):
+        main(["collect", "--env", "CartPole-v1", "--algo", "ppo", "--quality", quality, "--episodes", "2", "--name",
+              f"test/{quality}-v0", option, expert, "--ref-episodes", "3", "--conf", str(conf)])  # fmt: skip
+        data = minari.load_dataset(f"test/{quality}-v0")
+        assert data.total_episodes == 2 and data.storage.metadata["ref_max_score"] >= 40
+    assert minari.load_dataset("test/expert-v0").storage.metadata["algorithm_name"] == "PPO (expert: ActorCriticPolicy)"
+    assert minari.load_dataset("test/random-v0").storage.metadata["algorithm_name"] == "random"
 
 
 # ------------------------------------------------------------------------------------------------ windows
@@ -157,7 +166,7 @@ def test_windows_sample_episodes_by_length():
     short, long = (Episode(np.zeros((n, 1)), np.zeros(n, np.int64), np.full(n, float(n))) for n in (1, 99))
     windows = TrajectoryWindows([short, long], group, gym.spaces.Discrete(2), context=3)
     batch = windows.sample(2000, np.random.default_rng(0))
-    from_short = (batch["returns_to_go"][:, -1, 0] * 1000 == 1).float().mean()  # the short episode's only step
+    from_short = th.isclose(batch["returns_to_go"][:, -1, 0], th.tensor(1 / 1000)).float().mean()  # its only step
     assert 0.002 < float(from_short) < 0.03
     assert batch["states"].shape == (2000, 3, 1) and batch["actions"].shape == (2000, 3)
 
@@ -165,11 +174,11 @@ def test_windows_sample_episodes_by_length():
 def test_symmetrised_normalisation_commutes_with_the_group():
     group = get_group("CartPole-v1")
     states = np.random.default_rng(0).normal(1.0, [1, 2, 3, 4], size=(500, 4))  # a skewed, asymmetric sample
-    normalizer = StateNormalizer(group, states)
+    normalizer = StateNormalizer.fit(group, states)
     np.testing.assert_allclose(normalizer.mean, 0, atol=1e-12)  # the invariant subspace of F = -I is {0}
     for g in range(group.order):
         np.testing.assert_allclose(normalizer(group.transform_obs(g, states)), group.transform_obs(g, normalizer(states)))
-    plain = StateNormalizer(GroupSpec.trivial_group(4, 2, "discrete"), states)
+    plain = StateNormalizer.fit(GroupSpec.trivial_group(4, 2, "discrete"), states)
     np.testing.assert_allclose(plain.mean, states.mean(0))
 
 
@@ -232,7 +241,7 @@ def test_equivariant_dt_is_exactly_equivariant(env_id, tmp_path):
     assert _max_equivariance_error(model, group, batch) < 1e-5
     # after save / load, with the same predictions
     space = gym.make(env_id).action_space
-    normalizer = StateNormalizer(group, rng.normal(size=(100, group.obs_dim)))
+    normalizer = StateNormalizer.fit(group, rng.normal(size=(100, group.obs_dim)))
     DTAgent(model, env_id, "equiv-dt", normalizer, ActionScaler(space), 20, 1000.0, 1000.0, "none").save(tmp_path / "m.pt")
     loaded = DTAgent.load(tmp_path / "m.pt")
     assert _max_equivariance_error(loaded.model, group, batch) < 1e-5
@@ -299,8 +308,8 @@ def test_equiv_dt_train_stays_equivariant(cartpole_dataset, tmp_path):
     assert max(result["equivariance"]["policy"]) < 1e-5
     agent = DTAgent.load(tmp_path / "model.pt")
     _, episodes = load_episodes(cartpole_dataset)
-    windows = TrajectoryWindows(episodes, agent.model.group, gym.spaces.Discrete(2), context=20)
-    windows.normalizer = agent.normalizer
+    windows = TrajectoryWindows(episodes, agent.model.group, gym.spaces.Discrete(2), context=20)  # the agent's statistics
+    np.testing.assert_array_equal(windows.normalizer.mean, agent.normalizer.mean)
     assert equivariance_error(agent, get_group("CartPole-v1"), windows.sample(8, np.random.default_rng(0))) < 1e-5
 
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import copy
 import io
 import os
 import shutil
@@ -103,10 +104,11 @@ def agent_policy(model: BaseAlgorithm, deterministic: bool = False) -> Policy:
     return lambda obs: model.predict(obs, deterministic=deterministic)[0]
 
 
-def random_policy(env: gym.Env, seed: int) -> Policy:
+def random_policy(action_space: gym.Space, seed: int) -> Policy:
     """Uniformly random actions, reproducible from ``seed``."""
-    env.action_space.seed(seed)
-    return lambda obs: env.action_space.sample()
+    space = copy.deepcopy(action_space)
+    space.seed(seed)
+    return lambda obs: space.sample()
 
 
 def record(env_id: str, policy: Policy, episodes: int, seed: int, start_id: int = 0) -> list[EpisodeBuffer]:
@@ -296,8 +298,7 @@ def collect(
                 f"the expert's mean return is {ref_max:.1f} over {ref_episodes} episodes, below the threshold "
                 f"{threshold:g}: raise `expert_timesteps` in dt.yml's collect settings or pass a better --expert-model"
             )
-        env = gym.make(env_id)
-        ref_min = mean_return(record(env_id, random_policy(env, seed + 60_000), ref_episodes, seed + 60_000))
+        ref_min = mean_return(record(env_id, random_policy(expert.action_space, seed + 60_000), ref_episodes, seed + 60_000))
         parts: list[tuple[str, Policy, int]] = []
         agents: list[str] = []  # who recorded what, for the metadata
         if quality in ("medium", "medium-expert"):
@@ -308,7 +309,7 @@ def collect(
             parts.append(("expert", agent_policy(expert), episodes - sum(n for *_, n in parts)))
             agents.append(f"expert: {type(expert.policy).__name__}")
         if quality == "random":
-            parts.append(("random", random_policy(env, seed + 70_000), episodes))
+            parts.append(("random", random_policy(expert.action_space, seed + 70_000), episodes))
         buffers: list[EpisodeBuffer] = []
         summary = []
         for i, (kind, act, n) in enumerate(parts):

@@ -18,13 +18,13 @@ from sb3_equivariant.groups import GroupSpec, get_group, list_groups
 from sb3_equivariant.offline.collect import load_episodes
 from sb3_equivariant.offline.config import dt_settings
 from sb3_equivariant.offline.model import DecisionTransformer
-from sb3_equivariant.offline.windows import ActionScaler, StateNormalizer, TrajectoryWindows
+from sb3_equivariant.offline.windows import ActionScaler, StateNormalizer, TrajectoryWindows, left_pad
 
 MODELS = ("dt", "equiv-dt")
 MODEL_KEYS = ("hidden", "n_layers", "n_heads", "dropout")
 
 
-def model_group(kind: str, env_id: str, observation_space: gym.Space, action_space: gym.Space) -> GroupSpec:
+def dt_group(kind: str, env_id: str, observation_space: gym.Space, action_space: gym.Space) -> GroupSpec:
     """The trivial group (``dt``) or the env's registered group (``equiv-dt``)."""
     if kind not in MODELS:
         raise ValueError(f"unknown model {kind!r}; expected one of {', '.join(MODELS)}")
@@ -96,7 +96,7 @@ class DTAgent:
         model.load_state_dict(checkpoint["state_dict"])
         env = gym.make(checkpoint["env_id"])
         agent = cls(
-            model.eval(), checkpoint["env_id"], checkpoint["kind"], StateNormalizer(group, **checkpoint["normalizer"]),
+            model.eval(), checkpoint["env_id"], checkpoint["kind"], StateNormalizer(**checkpoint["normalizer"]),
             ActionScaler(env.action_space), checkpoint["context"], checkpoint["return_scale"], checkpoint["target_return"],
             checkpoint["dataset"],
         )  # fmt: skip
@@ -130,17 +130,12 @@ class DTAgent:
             states[:, t] = self.normalizer(obs)
             lo = max(0, t + 1 - self.context)
             idx = np.flatnonzero(alive)
-            pad = self.context - (t + 1 - lo)
-            window = {
+            steps = {
                 "states": states[idx, lo : t + 1], "actions": actions[idx, lo : t + 1], "returns_to_go": rtg[idx, lo : t + 1],
                 "timesteps": np.broadcast_to(np.arange(lo, t + 1), (len(idx), t + 1 - lo)),
             }  # fmt: skip
-            batch = {
-                k: th.as_tensor(np.concatenate([np.zeros((len(idx), pad, *v.shape[2:]), v.dtype), v], axis=1))
-                for k, v in window.items()
-            }
-            mask = th.cat([th.zeros(len(idx), pad), th.ones(len(idx), t + 1 - lo)], dim=1)
-            prediction = self.model(batch["states"], batch["actions"], batch["returns_to_go"], batch["timesteps"], mask)
+            batch = {k: th.as_tensor(v) for k, v in left_pad(steps, self.context, axis=1).items()}
+            prediction = self.model(**batch)
             last = prediction[:, -1].numpy()
             chosen = last.argmax(-1) if discrete else last
             for j, i in enumerate(idx):
@@ -220,7 +215,7 @@ def dt_train(dataset: str, kind: str, steps: int, seed: int, out: Path, conf: Pa
     env = data.recover_environment(eval_env=True)
     env_id = env.spec.id
     settings = dt_settings(env_id, conf, **overrides)
-    group = model_group(kind, env_id, env.observation_space, env.action_space)
+    group = dt_group(kind, env_id, env.observation_space, env.action_space)
     env.close()
     th.manual_seed(seed)
     rng = np.random.default_rng(seed)

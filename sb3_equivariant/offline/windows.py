@@ -68,23 +68,53 @@ class ActionScaler:
 
 class StateNormalizer:
     """
-    ``(s - mean) / std`` with the statistics of the states and all their images under the group (exactly
-    symmetric, see ``SymmetricRunningMeanStd``), so normalising commutes with every ``F_g``. With the trivial group:
-    the plain dataset statistics.
+    ``(s - mean) / std``. ``fit`` takes the statistics of the states and all their images under the group (exactly
+    symmetric, see ``SymmetricRunningMeanStd``), so normalising commutes with every ``F_g``; with the trivial group
+    they are the plain dataset statistics.
 
-    :param group: The environment's group
-    :param states: (N, obs_dim) all dataset states
+    :param mean: Per-coordinate mean
+    :param std: Per-coordinate standard deviation
     """
 
-    def __init__(self, group: GroupSpec, states: np.ndarray | None = None, mean=None, std=None) -> None:
-        if states is not None:
-            rms = SymmetricRunningMeanStd(group.obs, epsilon=0.0)
-            rms.update(np.asarray(states, dtype=np.float64))
-            mean, std = rms.mean, np.sqrt(rms.var) + 1e-6
+    def __init__(self, mean: np.ndarray, std: np.ndarray) -> None:
         self.mean, self.std = np.asarray(mean, dtype=np.float64), np.asarray(std, dtype=np.float64)
+
+    @classmethod
+    def fit(cls, group: GroupSpec, states: np.ndarray) -> StateNormalizer:
+        """
+        The symmetrised statistics of ``states``.
+
+        :param group: The environment's group
+        :param states: (N, obs_dim) all dataset states
+        """
+        rms = SymmetricRunningMeanStd(group.obs, epsilon=0.0)
+        rms.update(np.asarray(states, dtype=np.float64))
+        return cls(rms.mean, np.sqrt(rms.var) + 1e-6)
 
     def __call__(self, states: np.ndarray) -> np.ndarray:
         return ((np.asarray(states) - self.mean) / self.std).astype(np.float32)
+
+
+def left_pad(steps: dict[str, np.ndarray], context: int, axis: int = 0) -> dict[str, np.ndarray]:
+    """
+    Left-pad the step arrays of a window (time along ``axis``) with zeros to ``context`` steps and add ``mask``
+    (1 for real steps). Zeros are invariant under every group element, so padding commutes with the group.
+
+    :param steps: ``states``, ``actions``, ``returns_to_go``, ``timesteps``, each with the same number of steps
+    :param context: K
+    :param axis: The time axis (1 for a batch of windows)
+    """
+    n = next(iter(steps.values())).shape[axis]
+    out = {}
+    for key, value in steps.items():
+        shape = list(value.shape)
+        shape[axis] = context - n
+        out[key] = np.concatenate([np.zeros(shape, value.dtype), value], axis=axis)
+    shape = list(out["timesteps"].shape)
+    mask = np.zeros(shape, np.float32)
+    mask[(slice(None),) * axis + (slice(context - n, None),)] = 1.0
+    out["mask"] = mask
+    return out
 
 
 class TrajectoryWindows:
@@ -114,7 +144,7 @@ class TrajectoryWindows:
             raise ValueError("no non-empty episodes to train on")
         self.episodes = [e for e in episodes if len(e)]
         self.context, self.return_scale = context, return_scale
-        self.normalizer = StateNormalizer(group, np.concatenate([e.states for e in self.episodes]))
+        self.normalizer = StateNormalizer.fit(group, np.concatenate([e.states for e in self.episodes]))
         self.scaler = ActionScaler(action_space)
         self.obs_dim = self.episodes[0].states.shape[1]
         self._states = [self.normalizer(e.states) for e in self.episodes]
@@ -126,15 +156,13 @@ class TrajectoryWindows:
     def window(self, episode: int, start: int) -> dict[str, np.ndarray]:
         """The window of episode ``episode`` starting at step ``start``, left-padded to K."""
         stop = min(start + self.context, len(self.episodes[episode]))
-        n, pad = stop - start, self.context - (stop - start)
-        actions = self._actions[episode][start:stop]
-        return {
-            "states": np.concatenate([np.zeros((pad, self.obs_dim), np.float32), self._states[episode][start:stop]]),
-            "actions": np.concatenate([np.zeros((pad, *actions.shape[1:]), actions.dtype), actions]),
-            "returns_to_go": np.concatenate([np.zeros(pad, np.float32), self._rtg[episode][start:stop]])[:, None],
-            "timesteps": np.concatenate([np.zeros(pad, np.int64), np.arange(start, stop)]),
-            "mask": np.concatenate([np.zeros(pad, np.float32), np.ones(n, np.float32)]),
+        steps = {
+            "states": self._states[episode][start:stop],
+            "actions": self._actions[episode][start:stop],
+            "returns_to_go": self._rtg[episode][start:stop, None],
+            "timesteps": np.arange(start, stop),
         }
+        return left_pad(steps, self.context)
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> dict[str, th.Tensor]:
         """
