@@ -1,7 +1,8 @@
 """
 Cost of equivariance, measured side by side in one run with 1 torch thread at equal hidden units (64, 64):
 ``predict()`` latency (batch 1 and 256) of PPO, TD3 and SAC policies, training wall time of PPO on CartPole-v1 and
-of TD3 and SAC on InvertedPendulum-v5, and basis construction time. Writes ``benchmarks/results/overhead.md``.
+of TD3 and SAC on InvertedPendulum-v5, the same for SAC on Reacher-v5 with the groups C2, C4 and C8 (the cost of
+the group's order), and basis construction time. Writes ``benchmarks/results/overhead.md``.
 
     python benchmarks/overhead.py [--train-steps 50000] [--off-policy-steps 5000] [--repeats 3]
 """
@@ -27,6 +28,9 @@ from sb3_equivariant.nn import symmetrizer
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results" / "overhead.md"
 POLICIES = ("MlpPolicy", "EquivMlpPolicy")
+#: Reacher-v5 arms: the plain policy and the equivariant one with each order of rotation group
+REACHER_ARMS = {"MlpPolicy": ("MlpPolicy", {})}
+REACHER_ARMS |= {f"C{n}": ("EquivMlpPolicy", {"group": f"Reacher-v5/C{n}"}) for n in (2, 4, 8)}
 
 
 def ppo_cartpole_params() -> dict:
@@ -37,13 +41,20 @@ def ppo_cartpole_params() -> dict:
     return ExperimentManager._preprocess_schedules(params)
 
 
-def predict_latency(algo, env_id: str, batch: int, repeats: int, calls: int = 2000) -> dict[str, float]:
-    """Median over repeats of the mean ``predict()`` time in microseconds, arms interleaved."""
-    models = {p: algo(p, env_id, seed=0, policy_kwargs=dict(net_arch=[64, 64])) for p in POLICIES}
+def predict_latency(
+    algo, env_id: str, batch: int, repeats: int, calls: int = 2000, arms: dict | None = None
+) -> dict[str, float]:
+    """
+    Median over repeats of the mean ``predict()`` time in microseconds, arms interleaved.
+
+    :param arms: Arm name to (policy, extra policy_kwargs); default: ``MlpPolicy`` and ``EquivMlpPolicy``
+    """
+    arms = arms or {p: (p, {}) for p in POLICIES}
+    models = {name: algo(p, env_id, seed=0, policy_kwargs=dict(net_arch=[64, 64], **kw)) for name, (p, kw) in arms.items()}
     obs = np.random.default_rng(0).normal(size=(batch, models["MlpPolicy"].observation_space.shape[0])).astype(np.float32)
     if batch == 1:
         obs = obs[0]
-    times: dict[str, list[float]] = {p: [] for p in POLICIES}
+    times: dict[str, list[float]] = {p: [] for p in models}
     for _ in range(repeats):
         for policy, model in models.items():
             for _ in range(100):
@@ -55,11 +66,11 @@ def predict_latency(algo, env_id: str, batch: int, repeats: int, calls: int = 20
     return {p: statistics.median(t) for p, t in times.items()}
 
 
-def training_time(make_model, steps: int, repeats: int) -> dict[str, float]:
-    """Median over repeats of training wall time in seconds, arms interleaved; ``make_model(policy, seed)``."""
-    times: dict[str, list[float]] = {p: [] for p in POLICIES}
+def training_time(make_model, steps: int, repeats: int, arms=POLICIES) -> dict[str, float]:
+    """Median over repeats of training wall time in seconds, arms interleaved; ``make_model(arm, seed)``."""
+    times: dict[str, list[float]] = {p: [] for p in arms}
     for repeat in range(repeats):
-        for policy in POLICIES:
+        for policy in arms:
             model = make_model(policy, repeat)
             start = time.perf_counter()
             model.learn(steps)
@@ -78,15 +89,29 @@ def off_policy(algo):
     return make
 
 
+def sac_reacher(arm: str, seed: int) -> SAC:
+    policy, kwargs = REACHER_ARMS[arm]
+    return SAC(policy, "Reacher-v5", learning_starts=1000, policy_kwargs=dict(net_arch=[64, 64], **kwargs), seed=seed)
+
+
+def group_row(prefix: list, times: dict[str, float], digits: int) -> str:
+    """A row of the group-order table: the times of every arm, each group's ratio to plain, and C8 / C2."""
+    plain = times["MlpPolicy"]
+    cells = [*prefix, *(f"{times[arm]:.{digits}f}" for arm in REACHER_ARMS)]
+    cells += [f"{times[arm] / plain:.3f}x" for arm in REACHER_ARMS if arm != "MlpPolicy"]
+    cells.append(f"{times['C8'] / times['C2']:.3f}x")
+    return "| " + " | ".join(map(str, cells)) + " |"
+
+
 def basis_times() -> list[tuple[str, float]]:
     """Time to build every block basis of a policy from an empty cache."""
     rot90, reflect = np.array([[0.0, -1.0], [1.0, 0.0]]), np.diag([1.0, -1.0])
-    c8 = np.array([[np.cos(np.pi / 4), -np.sin(np.pi / 4)], [np.sin(np.pi / 4), np.cos(np.pi / 4)]])
     groups = {
         "CartPole-v1 (C2)": get_group("CartPole-v1"),
         "InvertedPendulum-v5 (C2)": get_group("InvertedPendulum-v5"),
         "D4 on the plane": GroupSpec.from_generators([rot90, reflect], [rot90, reflect]),
-        "C8 rotations of the plane": GroupSpec.from_generators([c8], [np.eye(1)]),
+        "Reacher-v5/C4": get_group("Reacher-v5/C4"),
+        "Reacher-v5/C8": get_group("Reacher-v5/C8"),
     }
     out = []
     for name, spec in groups.items():
@@ -161,6 +186,24 @@ def main() -> None:
         t = training_time(make_model, steps, args.repeats)
         lines.append(ratio_row([name, env_id, steps], t, 2, "<= 1.10x"))
         print(lines[-1], flush=True)
+    lines += [
+        "",
+        "## Cost of the group's order: SAC on Reacher-v5, C2, C4 and C8 at equal hidden units",
+        "",
+        "Plain `MlpPolicy` and `EquivMlpPolicy` with the rotation groups `Reacher-v5/C2`, `/C4` and `/C8`, all (64, 64)",
+        "hidden units (32, 16 and 8 channels). C2 and C4 act by signed permutations (weights by one gather); C8's 45",
+        "degree rotations do not (weights by an einsum per layer). Training: `learning_starts=1000`.",
+        "",
+        "| measurement | MlpPolicy | C2 | C4 | C8 | C2 / plain | C4 / plain | C8 / plain | C8 / C2 |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for batch in (1, 256):
+        t = predict_latency(SAC, "Reacher-v5", batch, args.repeats, arms=REACHER_ARMS)
+        lines.append(group_row([f"`predict()` batch {batch} (µs)"], t, 1))
+        print(lines[-1], flush=True)
+    t = training_time(sac_reacher, args.off_policy_steps, args.repeats, arms=tuple(REACHER_ARMS))
+    lines.append(group_row([f"training, {args.off_policy_steps} steps (s)"], t, 2))
+    print(lines[-1], flush=True)
     lines += [
         "",
         "## Basis construction (all blocks of a policy, empty cache)",

@@ -37,3 +37,28 @@ InvertedPendulum-v5:
     - sb3_equivariant.callbacks.CumulativeReturnCallback:
         threshold: 950
 
+# Acrobot-v1 and LunarLander-v3: rl-zoo's A2C settings without normalisation
+Acrobot-v1:
+  n_envs: 16
+  n_timesteps: !!float 5e5
+  ent_coef: 0.0
+  policy: 'EquivMlpPolicy'
+  callback:
+    - sb3_equivariant.callbacks.EquivarianceCallback:
+        eval_freq: 10000
+    - sb3_equivariant.callbacks.CumulativeReturnCallback:
+        threshold: -100
+
+LunarLander-v3:
+  n_envs: 8
+  n_timesteps: !!float 1e6
+  gamma: 0.995
+  n_steps: 5
+  learning_rate: lin_0.00083
+  ent_coef: 0.00001
+  policy: 'EquivMlpPolicy'
+  callback:
+    - sb3_equivariant.callbacks.EquivarianceCallback:
+        eval_freq: 20000
+    - sb3_equivariant.callbacks.CumulativeReturnCallback:
+        threshold: 200

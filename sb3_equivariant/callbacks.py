@@ -11,7 +11,13 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 
 from sb3_equivariant.groups import GroupSpec
-from sb3_equivariant.metrics import policy_equivariance_error, q_invariance_error, value_invariance_error
+from sb3_equivariant.metrics import (
+    model_group,
+    off_grid_equivariance_error,
+    policy_equivariance_error,
+    q_invariance_error,
+    value_invariance_error,
+)
 
 
 class _CsvLog:
@@ -41,7 +47,10 @@ class EquivarianceCallback(BaseCallback):
     :param eval_freq: Timesteps between measurements
     :param n_states: Number of buffer states to measure on
     :param group: Group to measure against (registry name or ``GroupSpec``); default: the policy's own or the env id's
-    :param log_path: Optional CSV file that also receives every measurement (timestep, policy, value or q)
+    :param log_path: Optional CSV file that also receives every measurement (timestep, policy, value or q, and
+        policy_off_grid with ``off_grid``)
+    :param off_grid: Also log ``equivariance/policy_off_grid``, the policy's error to rotations between the grid
+        angles of a C_N group (``off_grid_equivariance_error``; the group needs a ``rotation_generator``)
     :param verbose: Verbosity level
     """
 
@@ -51,9 +60,11 @@ class EquivarianceCallback(BaseCallback):
         n_states: int = 256,
         group: str | GroupSpec | None = None,
         log_path: str | None = None,
+        off_grid: bool = False,
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
+        self.off_grid = off_grid
         if eval_freq <= 0 or n_states <= 0:
             raise ValueError(f"eval_freq and n_states must be positive, got {eval_freq} and {n_states}")
         self.eval_freq, self.n_states, self.group, self.log_path = eval_freq, n_states, group, log_path
@@ -63,7 +74,9 @@ class EquivarianceCallback(BaseCallback):
 
     def _init_callback(self) -> None:
         second = "value" if isinstance(self.model, OnPolicyAlgorithm) else "q"
-        self._csv = _CsvLog(self.log_path, ["timestep", "policy", second])
+        if self.off_grid:
+            model_group(self.model, self.group).rotation(0.0)  # a clear error now, not at the first measurement
+        self._csv = _CsvLog(self.log_path, ["timestep", "policy", second] + (["policy_off_grid"] if self.off_grid else []))
 
     def _on_step(self) -> bool:
         return True
@@ -98,6 +111,8 @@ class EquivarianceCallback(BaseCallback):
             errors["value"] = value_invariance_error(self.model, obs, self.group)
         else:
             errors["q"] = q_invariance_error(self.model, obs, actions, self.group)
+        if self.off_grid:
+            errors["policy_off_grid"] = off_grid_equivariance_error(self.model, obs, group=self.group)
         for key, value in errors.items():
             if key != "timestep":
                 self.logger.record(f"equivariance/{key}", value)

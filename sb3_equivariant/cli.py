@@ -49,7 +49,12 @@ def main(argv: list[str] | None = None) -> None:
         p.add_argument("--conf", type=Path, default=None, help="rl-zoo YAML file (default: the package's)")
         p.add_argument("--out", type=Path, default=None, help="results folder (default: results/<command>-<algo>-<env>)")
     compare_parser = sub.choices["compare"]
-    compare_parser.add_argument("--policies", default="EquivMlpPolicy,MlpPolicy", help=f"arms among {', '.join(ARMS)}")
+    compare_parser.add_argument(
+        "--policies",
+        default="EquivMlpPolicy,MlpPolicy",
+        help=f"arms among {', '.join(ARMS)}, or EquivMlpPolicy:GROUP for a registered group (e.g. "
+        "EquivMlpPolicy:Reacher-v5/C8); the first arm's timesteps to threshold are divided by each other's",
+    )
     compare_parser.add_argument("--eval-freq", type=int, default=None, help="default: timesteps / 20")
     compare_parser.add_argument("--eval-episodes", type=int, default=10)
     compare_parser.add_argument("--threshold", type=float, default=None, help="default: the YAML's threshold")

@@ -125,3 +125,46 @@ def value_invariance_error(model: BaseAlgorithm, obs: np.ndarray, group: str | G
             values = policy.predict_values(policy.obs_to_tensor(spec.transform_obs(g, obs))[0])
             errors.append((values - reference).abs().mean().item())
     return float(np.mean(errors))
+
+
+def off_grid_angles(order: int, n: int = 8) -> np.ndarray:
+    """
+    ``n`` angles evenly spread strictly between the grid angles 0 and ``2 pi / order`` of C_N (the midpoints of
+    ``n`` equal steps). One cell is enough: an exactly C_N-equivariant policy has the same error in every cell.
+
+    :param order: N
+    :param n: Number of angles
+    """
+    return (np.arange(n) + 0.5) / n * 2 * np.pi / order
+
+
+def off_grid_equivariance_error(
+    model: BaseAlgorithm, obs: np.ndarray, angles: np.ndarray | None = None, group: str | GroupSpec | None = None
+) -> float:
+    """
+    How far a policy is from equivariance to the whole rotation group SO(2), not only its C_N grid: the mean over
+    angles, states and entries of ``|pi(F(theta) s) - pi(s)|`` (the rotations leave the actions unchanged), with
+    the same outputs as ``policy_equivariance_error``. Zero on grid angles for a C_N-equivariant policy, and in
+    general not between them.
+
+    :param model: An SB3 model, equivariant or plain
+    :param obs: Observations as the policy receives them, shape (n, obs_dim)
+    :param angles: Rotation angles in radians (default: ``off_grid_angles(order)``)
+    :param group: A group with a ``rotation_generator`` (default: see ``model_group``)
+    """
+    spec = model_group(model, group)
+    if spec.rotation_generator is None:
+        raise ValueError(
+            f"group '{spec.name}' is not a subgroup of a rotation group (no rotation_generator): the off-grid error "
+            "is only defined for C_N groups such as 'Reacher-v5/C4'"
+        )
+    angles = off_grid_angles(spec.order) if angles is None else np.asarray(angles, dtype=np.float64).ravel()
+    obs = np.asarray(obs, dtype=np.float32).reshape(-1, spec.obs_dim)
+    identity = [spec.action.matrices[0], spec.abs_action.matrices[0]]
+    errors = []
+    with th.no_grad():
+        reference = _policy_outputs(model, obs)
+        for theta in angles:
+            rotated = (obs.astype(np.float64) @ spec.rotation(theta).T).astype(np.float32)
+            errors += _error(_policy_outputs(model, rotated), reference, identity)
+    return float(np.mean(errors))

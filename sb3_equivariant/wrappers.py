@@ -48,7 +48,7 @@ class OneSideReset(gym.Wrapper):
             raise ValueError(f"the mirror does not negate observation coordinate {coordinate}; it negates {negated}")
         self.side, self.coordinate = side, coordinate
         self._state_mirror = spec.state.matrices[element]
-        self._simulator = Simulator(env, spec.simulator)
+        self._simulator = Simulator(env, spec.simulator, spec.state_angles)
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)

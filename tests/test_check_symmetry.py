@@ -175,8 +175,8 @@ def test_errors():
     mujoco_cartpole = GroupSpec([I4, -I4], [I2, SWAP], "discrete", state_matrices=[I4, -I4], simulator="mujoco")
     with pytest.raises(ValueError, match="needs a MuJoCo env"):
         check_symmetry("CartPole-v1", mujoco_cartpole)
-    with pytest.raises(KeyError, match="no symmetry group is registered for 'Acrobot-v1'"):
-        check_symmetry("Acrobot-v1")
+    with pytest.raises(KeyError, match="no symmetry group is registered for 'MountainCar-v0'"):
+        check_symmetry("MountainCar-v0")
     with pytest.raises(ValueError, match="n_states"):
         check_symmetry("CartPole-v1", n_states=0)
 

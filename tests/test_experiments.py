@@ -76,7 +76,7 @@ def test_compare_reports_a_failing_run_and_goes_on(tmp_path, capsys):
 
 
 def test_compare_rejects_bad_arms(tmp_path):
-    with pytest.raises(ValueError, match="unknown arms"):
+    with pytest.raises(ValueError, match="unknown arm .Equiv."):
         compare("ppo", "CartPole-v1", 1, 1000, 1, ["Equiv"], tmp_path)
     with pytest.raises(ValueError, match="augmented arm needs a replay buffer"):
         compare("ppo", "CartPole-v1", 1, 1000, 1, ["augmented"], tmp_path)
@@ -127,3 +127,39 @@ def test_cli_train_wrapper(tmp_path):
     )  # fmt: skip
     assert done.returncode == 0, done.stderr[-2000:]
     assert next((tmp_path / "logs" / "sac").glob("InvertedPendulum-v5_*/InvertedPendulum-v5.zip"))
+
+
+def yaml_entries() -> list[tuple[str, str]]:
+    import yaml
+
+    return [
+        (algo, env_id)
+        for algo in ("ppo", "a2c", "td3", "sac", "tqc")
+        for env_id in yaml.safe_load((ROOT / "hyperparams" / f"{algo}.yml").read_text())
+    ]
+
+
+@pytest.mark.parametrize(("algo", "env_id"), yaml_entries(), ids=[f"{a}-{e}" for a, e in yaml_entries()])
+def test_every_yaml_entry_builds_an_equivariant_model(algo, env_id):
+    """Each entry's settings are accepted by its algorithm, and its env has a group the policy can use."""
+    import yaml
+    from rl_zoo3 import ALGOS
+    from rl_zoo3.exp_manager import ExperimentManager
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    params = dict(yaml.safe_load((ROOT / "hyperparams" / f"{algo}.yml").read_text())[env_id])
+    assert params["policy"] == "EquivMlpPolicy" and params["n_timesteps"] > 0
+    thresholds = [next(iter(c.values())).get("threshold") for c in params.pop("callback") if "CumulativeReturn" in str(c)]
+    assert len(thresholds) == 1 and thresholds[0] is not None
+    env = make_vec_env(env_id, n_envs=min(params.pop("n_envs", 1), 2))
+    params.pop("n_timesteps")
+    if "noise_type" in params:
+        assert params.pop("noise_type") == "normal"
+        dim = env.action_space.shape[0]
+        params["action_noise"] = NormalActionNoise(np.zeros(dim), params.pop("noise_std") * np.ones(dim))
+    if isinstance(params.get("policy_kwargs"), str):
+        params["policy_kwargs"] = eval(params["policy_kwargs"])
+    params = ExperimentManager._preprocess_schedules(params)
+    model = ALGOS[algo](env=env, seed=0, **params)
+    assert model.policy.group_spec.name.startswith(env_id.split("-")[0])

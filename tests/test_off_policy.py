@@ -141,4 +141,4 @@ def test_discrete_group_rejected_for_box_actions():
 
 def test_unknown_env_rejected():
     with pytest.raises(ValueError, match="no registered group"):
-        SAC("EquivMlpPolicy", "Pendulum-v1")
+        SAC("EquivMlpPolicy", "MountainCarContinuous-v0")

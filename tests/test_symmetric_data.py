@@ -121,4 +121,4 @@ def test_replay_buffer_errors():
             replay_buffer_kwargs=dict(handle_timeout_termination=False),
         )
     with pytest.raises(ValueError, match="SymmetricReplayBuffer needs a symmetry group"):
-        TD3("MlpPolicy", "Pendulum-v1", replay_buffer_class=SymmetricReplayBuffer)
+        TD3("MlpPolicy", "MountainCarContinuous-v0", replay_buffer_class=SymmetricReplayBuffer)

@@ -20,6 +20,7 @@ import numpy as np
 import yaml
 
 from sb3_equivariant.experiments import stats
+from sb3_equivariant.groups import get_group, list_groups
 
 HYPERPARAMS = Path(__file__).resolve().parents[2] / "hyperparams"
 OFF_POLICY = {"td3", "ddpg", "sac", "tqc", "dqn", "qrdqn"}
@@ -30,6 +31,27 @@ ARMS = {
     "MlpPolicy": {"policy": "'MlpPolicy'"},
     "augmented": {"policy": "'MlpPolicy'", "replay_buffer_class": BUFFER},
 }
+
+
+def arm_changes(arm: str, entry: dict) -> dict[str, str]:
+    """
+    What an arm changes in a YAML entry. An arm is one of ``ARMS``, or ``EquivMlpPolicy:GROUP`` for the equivariant
+    policy with the registered group GROUP (e.g. ``EquivMlpPolicy:Reacher-v5/C8``), added to the entry's
+    ``policy_kwargs``.
+
+    :param arm: The arm
+    :param entry: The env's YAML entry
+    """
+    policy, _, group = arm.partition(":")
+    if policy not in ARMS:
+        raise ValueError(f"unknown arm {arm!r}; choose among {', '.join(ARMS)}, or EquivMlpPolicy:GROUP")
+    if not group:
+        return ARMS[policy]
+    if policy != "EquivMlpPolicy":
+        raise ValueError(f"arm {arm!r}: only EquivMlpPolicy arms take a group")
+    get_group(group)  # a clear error for an unregistered name
+    kwargs = entry.get("policy_kwargs") or "dict()"
+    return {**ARMS[policy], "policy_kwargs": f"dict(**{kwargs}, group={group!r})"}
 
 
 def default_conf(algo: str) -> Path:
@@ -71,7 +93,7 @@ class Run:
 
     @property
     def dir(self) -> Path:
-        return self.root / "runs" / self.arm / f"seed{self.seed}"
+        return self.root / "runs" / self.arm.replace("/", "-") / f"seed{self.seed}"
 
     @property
     def result(self) -> Path:
@@ -80,14 +102,15 @@ class Run:
 
 def command(run: Run, algo: str, env_id: str, conf: Path, timesteps: int, eval_freq: int, eval_episodes: int,
             threshold: float | None, extra: dict[str, str] | None = None) -> list[str]:  # fmt: skip
-    """The rl_zoo3 command line of one run: the YAML entry with the arm's changes, our callbacks and ``extra``."""
+    """
+    The rl_zoo3 command line of one run: the YAML entry with the arm's changes, our callbacks and ``extra``. For an
+    env whose group is a subgroup of SO(2) (Reacher), the equivariance callback also logs the off-grid error.
+    """
+    equivariance = {"eval_freq": eval_freq, "log_path": str(run.dir / "equivariance.csv")}
+    if env_id in list_groups() and get_group(env_id).rotation_generator is not None:
+        equivariance["off_grid"] = True
     callbacks = [
-        {
-            "sb3_equivariant.callbacks.EquivarianceCallback": {
-                "eval_freq": eval_freq,
-                "log_path": str(run.dir / "equivariance.csv"),
-            }
-        },
+        {"sb3_equivariant.callbacks.EquivarianceCallback": equivariance},
         {
             "sb3_equivariant.callbacks.CumulativeReturnCallback": {
                 "threshold": threshold,
@@ -95,7 +118,7 @@ def command(run: Run, algo: str, env_id: str, conf: Path, timesteps: int, eval_f
             }
         },
     ]
-    changes = {**ARMS[run.arm], **(extra or {}), "callback": repr(callbacks)}
+    changes = {**arm_changes(run.arm, yaml_entry(conf, env_id)), **(extra or {}), "callback": repr(callbacks)}
     overrides = [f"{key}:{value}" for key, value in changes.items()]
     return [
         sys.executable, "-m", "rl_zoo3.train", "--algo", algo, "--env", env_id, "--gym-packages", "sb3_equivariant",
@@ -255,8 +278,10 @@ def aggregate(results: list[dict], arms: list[str], out: Path, title: str, thres
     ]
     has_cumulative = any(r["episodes"] for r in results)  # training episodes (online runs only)
     cumulative_header = " cumulative average return |" if has_cumulative else ""
-    lines += [f"| arm | seeds | final evaluation return |{cumulative_header} policy equivariance error |"]
-    lines += ["|---|---|---|---|" + ("---|" if has_cumulative else "")]
+    has_off_grid = any(r["equivariance"].get("policy_off_grid") for r in results)  # C_N groups of SO(2)
+    off_grid_header = " off-grid policy error |" if has_off_grid else ""
+    lines += [f"| arm | seeds | final evaluation return |{cumulative_header} policy equivariance error |{off_grid_header}"]
+    lines += ["|---|---|---|---|" + ("---|" if has_cumulative else "") + ("---|" if has_off_grid else "")]
     for arm in arms:
         if not by_arm[arm]:
             continue
@@ -264,7 +289,9 @@ def aggregate(results: list[dict], arms: list[str], out: Path, title: str, thres
         cum = stats.iqm_ci(np.nan_to_num(cumulative[arm][:, -1]))
         err = np.nanmean(errors[arm][0][:, -1]) if np.isfinite(errors[arm][0][:, -1]).any() else float("nan")
         cum_cell = f" {_fmt(*cum, 1)} |" if has_cumulative else ""
-        lines.append(f"| {arm} | {len(by_arm[arm])} | {_fmt(*final, 1)} |{cum_cell} {err:.1e} |")
+        off_grid = [r["equivariance"]["policy_off_grid"][-1] for r in by_arm[arm] if r["equivariance"].get("policy_off_grid")]
+        off_grid_cell = f" {np.mean(off_grid):.1e} |" if has_off_grid else ""
+        lines.append(f"| {arm} | {len(by_arm[arm])} | {_fmt(*final, 1)} |{cum_cell} {err:.1e} |{off_grid_cell}")
     to_threshold: dict[str, np.ndarray] = {}
     if threshold is not None:
         lines += ["", f"## {unit.capitalize()} to an evaluation return of {threshold:g}", ""]
@@ -313,7 +340,8 @@ def compare(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, arms:
     :param seeds: Seeds per arm (0 .. seeds-1)
     :param timesteps: Training budget per run
     :param jobs: Runs at a time (one process each, one torch thread each)
-    :param arms: Among ``EquivMlpPolicy``, ``MlpPolicy``, ``augmented`` (off-policy only)
+    :param arms: Among ``EquivMlpPolicy``, ``EquivMlpPolicy:GROUP``, ``MlpPolicy``, ``augmented`` (off-policy only);
+        the first one's timesteps to threshold are divided by each other's
     :param out: Results folder
     :param conf: rl-zoo YAML file (default: the package's)
     :param eval_freq: Timesteps between deterministic evaluations (default: timesteps / 20)
@@ -321,13 +349,12 @@ def compare(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, arms:
     :param threshold: Return for timesteps-to-threshold (default: the YAML's ``CumulativeReturnCallback`` threshold)
     :return: The summary (also in ``out/summary.md``)
     """
-    unknown = [arm for arm in arms if arm not in ARMS]
-    if unknown:
-        raise ValueError(f"unknown arms {unknown}; choose among {', '.join(ARMS)}")
     if "augmented" in arms and algo not in OFF_POLICY:
         raise ValueError(f"the augmented arm needs a replay buffer (off-policy algorithms), not {algo}")
     conf = Path(conf) if conf is not None else default_conf(algo)
     entry = yaml_entry(conf, env_id)
+    for arm in arms:
+        arm_changes(arm, entry)  # a clear error for an unknown arm or group before any run starts
     threshold = threshold if threshold is not None else yaml_threshold(entry)
     eval_freq = eval_freq or max(timesteps // 20, 1)
     out = Path(out)
@@ -342,6 +369,6 @@ def compare(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, arms:
     if not results:
         raise RuntimeError("every run failed:\n" + "\n".join(failures))
     title = f"{algo.upper()} on {env_id}: {', '.join(arms)} ({seeds} seeds, {timesteps} steps)"
-    summary = aggregate(results, arms, out, title, threshold, timesteps, failures)
+    summary = aggregate(results, arms, out, title, threshold, timesteps, failures, reference=arms[0])
     print(summary)
     return summary

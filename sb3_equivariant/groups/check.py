@@ -175,7 +175,9 @@ def check_symmetry(
             spec.name,
             n_states,
             "unchecked",
-            f"group '{spec.name}' has no simulator-state matrices, so the symmetry of the dynamics could not be "
+            f"the symmetry of the dynamics was not checked: {spec.unchecked_reason}"
+            if spec.unchecked_reason
+            else f"group '{spec.name}' has no simulator-state matrices, so the symmetry of the dynamics could not be "
             "checked; give GroupSpec state_matrices= and simulator= to check it",
         )
     env_instance: gym.Env = gym.make(env) if isinstance(env, str) else env
@@ -189,7 +191,7 @@ def check_symmetry(
 
 def _check(env: gym.Env, env_id: str, spec: GroupSpec, n_states: int, seed: int) -> SymmetryReport:
     assert spec.state is not None and spec.simulator is not None
-    sim = Simulator(env, spec.simulator)
+    sim = Simulator(env, spec.simulator, spec.state_angles)
     states, actions = _sample(env, sim, n_states, seed)
     if spec.state.dim != len(states[0]):
         raise ValueError(

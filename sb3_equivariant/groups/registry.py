@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sb3_equivariant.groups.spec import GroupSpec
+from sb3_equivariant.groups.spec import GroupSpec, rotation_matrix
 
 _REGISTRY: dict[str, GroupSpec] = {}
 
@@ -59,29 +59,105 @@ def resolve_group(group: str | GroupSpec) -> GroupSpec:
     raise TypeError(f"group must be a registry name or a GroupSpec, got {type(group).__name__}")
 
 
-def _register_builtins() -> None:
-    mirror4 = -np.eye(4)
-    cartpole = GroupSpec(
-        [np.eye(4), mirror4],
-        [np.eye(2), np.array([[0.0, 1.0], [1.0, 0.0]])],
-        action_type="discrete",
-        name="CartPole-v1",
-        # CartPole's simulator state is its observation: (x, x_dot, theta, theta_dot)
-        state_matrices=[np.eye(4), mirror4],
-        simulator="classic",
+def _mirror(dim: int, flipped: list[int], swapped: list[tuple[int, int]] = ()) -> np.ndarray:
+    """The reflection that negates the ``flipped`` coordinates and exchanges each ``swapped`` pair."""
+    m = np.eye(dim)
+    for i in flipped:
+        m[i, i] = -1.0
+    for i, j in swapped:
+        m[[i, j]] = m[[j, i]]
+    return m
+
+
+def _reflection(name: str, obs: np.ndarray, action: np.ndarray, action_type: str, state: np.ndarray | None = None,
+                simulator: str | None = None, unchecked_reason: str | None = None) -> GroupSpec:  # fmt: skip
+    """A two-element group: the identity and one reflection."""
+    return GroupSpec(
+        [np.eye(len(obs)), obs],
+        [np.eye(len(action)), action],
+        action_type=action_type,  # type: ignore[arg-type]
+        name=name,
+        state_matrices=None if state is None else [np.eye(len(state)), state],
+        simulator=simulator,
+        unchecked_reason=unchecked_reason,
     )
-    register_group("CartPole-v1", cartpole)
+
+
+def _plane_rotation_generator(dim: int, pairs: list[tuple[int, int]]) -> np.ndarray:
+    """The skew-symmetric generator that turns each ``(x, y)`` pair of coordinates counter-clockwise."""
+    a = np.zeros((dim, dim))
+    for x, y in pairs:
+        a[x, y], a[y, x] = -1.0, 1.0
+    return a
+
+
+def reacher_group(order: int, version: str = "v5") -> GroupSpec:
+    """
+    Reacher's rotations by multiples of ``2 pi / order`` about the arena's centre (C_N, a subgroup of SO(2)): they
+    turn the shoulder angle (``cos q0, sin q0``), the target position and the fingertip-target vector; the elbow, the
+    joint velocities and the torques are unchanged.
+
+    :param order: N, the number of rotations
+    :param version: ``"v5"`` (10-dim observations) or ``"v4"`` (11: the fingertip-target vector has a z entry)
+    """
+    # observation: cos q0, cos q1, sin q0, sin q1, target x, y, q0_dot, q1_dot, fingertip - target (x, y[, z])
+    obs_dim = {"v4": 11, "v5": 10}[version]
+    generator = _plane_rotation_generator(obs_dim, [(0, 2), (4, 5), (8, 9)])
+    # simulator state: (cos q0, sin q0), q1, target x, y, then the velocities of q0, q1, target x, y
+    state_generator = _plane_rotation_generator(9, [(0, 1), (3, 4), (7, 8)])
+    angle = 2 * np.pi / order
+    return GroupSpec.from_generators(
+        [rotation_matrix(generator, angle)],
+        [np.eye(2)],
+        action_type="box",
+        name=f"Reacher-{version}/C{order}",
+        state_generators=[rotation_matrix(state_generator, angle)],
+        simulator="mujoco",
+        state_angles=(0,),
+        rotation_generator=generator,
+    )
+
+
+_LUNAR_LANDER_UNCHECKED = (
+    "LunarLander's Box2D world cannot be put in a given state (its terrain is random per episode and its engines "
+    "add random dispersion), so the reflection holds in distribution and cannot be tested step by step"
+)
+
+
+def _register_builtins() -> None:
+    # CartPole's simulator state is its observation: (x, x_dot, theta, theta_dot); the pushes left and right swap
+    swap = _mirror(2, [], [(0, 1)])
+    register_group("CartPole-v1", _reflection("CartPole-v1", -np.eye(4), swap, "discrete", -np.eye(4), "classic"))
     for version in ("v4", "v5"):
         # qpos = (slider, hinge), qvel = their velocities; the observation is (qpos, qvel)
-        spec = GroupSpec(
-            [np.eye(4), mirror4],
-            [np.eye(1), -np.eye(1)],
-            action_type="box",
-            name=f"InvertedPendulum-{version}",
-            state_matrices=[np.eye(4), mirror4],
-            simulator="mujoco",
-        )
-        register_group(f"InvertedPendulum-{version}", spec)
+        name = f"InvertedPendulum-{version}"
+        register_group(name, _reflection(name, -np.eye(4), -np.eye(1), "box", -np.eye(4), "mujoco"))
+    for version in ("v4", "v5"):
+        for order in (2, 4, 8):
+            register_group(f"Reacher-{version}/C{order}", reacher_group(order, version))
+        register_group(f"Reacher-{version}", get_group(f"Reacher-{version}/C4"))
+    # Pendulum: obs (cos q, sin q, q_dot), state (q, q_dot), torque
+    register_group("Pendulum-v1", _reflection("Pendulum-v1", _mirror(3, [1, 2]), -np.eye(1), "box", -np.eye(2), "classic"))
+    # Acrobot: obs (cos q1, sin q1, cos q2, sin q2, q1_dot, q2_dot), state (q1, q2, q1_dot, q2_dot);
+    # actions are torques -1, 0, +1
+    register_group(
+        "Acrobot-v1",
+        _reflection("Acrobot-v1", _mirror(6, [1, 3, 4, 5]), _mirror(3, [], [(0, 2)]), "discrete", -np.eye(4), "classic"),
+    )
+    # InvertedDoublePendulum: obs (x, sin q1, sin q2, cos q1, cos q2, velocities (3), constraint forces (v4: 3, v5: 1))
+    for version, obs_dim in (("v4", 11), ("v5", 9)):
+        name = f"InvertedDoublePendulum-{version}"
+        obs = _mirror(obs_dim, [0, 1, 2, *range(5, obs_dim)])
+        register_group(name, _reflection(name, obs, -np.eye(1), "box", -np.eye(6), "mujoco"))
+    # LunarLander: obs (x, y, x_dot, y_dot, angle, angle_dot, left leg, right leg). Discrete actions: noop, left
+    # orientation engine, main engine, right orientation engine. Box actions: main throttle, lateral (left below
+    # -0.5, right above 0.5)
+    lander = _mirror(8, [0, 2, 4, 5], [(6, 7)])
+    for name, action, action_type in (
+        ("LunarLander-v3", _mirror(4, [], [(1, 3)]), "discrete"),
+        ("LunarLanderContinuous-v3", _mirror(2, [1]), "box"),
+    ):
+        register_group(name, _reflection(name, lander, action, action_type, unchecked_reason=_LUNAR_LANDER_UNCHECKED))
 
 
 _register_builtins()

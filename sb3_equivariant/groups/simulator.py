@@ -8,6 +8,9 @@ A ``GroupSpec``'s ``state_matrices`` act on a *simulator state vector*; ``spec.s
 - ``"mujoco"``: ``concatenate(data.qpos, data.qvel)``, set with ``env.unwrapped.set_state(qpos, qvel)`` and observed
   with ``env.unwrapped._get_obs()``. Like Gymnasium's ``set_state``, this leaves actuator activations, ``time`` and
   mocap bodies alone: they are not part of the checked state.
+
+Coordinates listed as ``angles`` (free hinge joints) appear in the state vector as ``(cos q, sin q)`` in place of
+``q``, so that rotating the joint is a linear map of the vector; setting the state takes ``q = atan2(sin, cos)``.
 """
 
 from __future__ import annotations
@@ -26,14 +29,16 @@ class Simulator:
 
     :param env: The environment (wrapped or not); its ``unwrapped`` env is driven directly
     :param kind: ``"classic"`` or ``"mujoco"`` (see the module docstring)
+    :param angles: Raw state coordinates held as ``(cos, sin)`` pairs (see the module docstring)
     """
 
-    def __init__(self, env: gym.Env, kind: str) -> None:
+    def __init__(self, env: gym.Env, kind: str, angles: tuple[int, ...] = ()) -> None:
         if kind not in SIMULATORS:
             raise ValueError(f"unknown simulator {kind!r}; expected one of {SIMULATORS}")
         self.env = env
         self.unwrapped: Any = env.unwrapped
         self.kind = kind
+        self.angles = tuple(sorted(angles))
         name = type(self.unwrapped).__name__
         if kind == "mujoco" and not (hasattr(self.unwrapped, "data") and hasattr(self.unwrapped, "set_state")):
             raise ValueError(f"simulator 'mujoco' needs a MuJoCo env (with `data` and `set_state`), but {name} is not one")
@@ -44,6 +49,23 @@ class Simulator:
 
     def get_state(self) -> np.ndarray:
         """The current simulator state vector (a float64 copy)."""
+        raw = self._raw_state()
+        parts, start = [], 0
+        for i in self.angles:
+            parts += [raw[start:i], [np.cos(raw[i]), np.sin(raw[i])]]
+            start = i + 1
+        return np.concatenate([*parts, raw[start:]])
+
+    def _decode(self, state: np.ndarray) -> np.ndarray:
+        """The raw state of a state vector: each ``(cos, sin)`` pair back to its angle."""
+        parts, start = [], 0
+        for k, i in enumerate(self.angles):
+            at = i + k  # where angle i's pair sits in the state vector
+            parts += [state[start:at], [np.arctan2(state[at + 1], state[at])]]
+            start = at + 2
+        return np.concatenate([*parts, state[start:]])
+
+    def _raw_state(self) -> np.ndarray:
         if self.kind == "classic":
             if getattr(self.unwrapped, "state", None) is None:
                 raise ValueError(
@@ -59,7 +81,7 @@ class Simulator:
         """Length of the simulator state vector."""
         if self.kind == "classic":
             return len(self.get_state())
-        return int(self.unwrapped.model.nq + self.unwrapped.model.nv)
+        return int(self.unwrapped.model.nq + self.unwrapped.model.nv) + len(self.angles)
 
     def set_state(self, state: np.ndarray) -> None:
         """
@@ -70,6 +92,7 @@ class Simulator:
         state = np.asarray(state, dtype=np.float64)
         if state.shape != (self.state_dim,):
             raise ValueError(f"simulator state has shape {state.shape}, expected ({self.state_dim},)")
+        state = self._decode(state)
         if self.kind == "classic":
             self.unwrapped.state = state.copy()
             if hasattr(self.unwrapped, "steps_beyond_terminated"):

@@ -30,6 +30,21 @@ def _as_matrices(matrices: Sequence[np.ndarray] | np.ndarray, what: str) -> list
     return out
 
 
+def rotation_matrix(generator: np.ndarray, theta: float) -> np.ndarray:
+    """
+    ``expm(theta A)`` for a real skew-symmetric ``A`` (an orthogonal matrix), from the eigendecomposition of the
+    Hermitian matrix ``iA``. Entries within 1e-12 of -1, 0 or 1 are set to them exactly, so that rotations by
+    multiples of 90 degrees are exact signed permutations (equivariant layers then assemble their weights by a gather).
+
+    :param generator: Skew-symmetric matrix ``A``
+    :param theta: Angle
+    """
+    eigenvalues, vectors = np.linalg.eigh(1j * generator)
+    matrix = ((vectors * np.exp(-1j * theta * eigenvalues)) @ vectors.conj().T).real
+    rounded = np.round(matrix)
+    return np.where(np.abs(matrix - rounded) < 1e-12, rounded, matrix)
+
+
 class GroupSpec:
     """
     A finite symmetry group of an environment: per element an observation matrix ``F_g`` and an action matrix ``G_g``.
@@ -46,6 +61,15 @@ class GroupSpec:
     :param state_matrices: Optional, one matrix per element acting on the simulator state
         (used by ``check_symmetry``)
     :param simulator: How the simulator state is read and set, one of ``SIMULATORS``; required with ``state_matrices``
+    :param state_angles: Simulator-state coordinates that are unbounded angles (hinge joints that turn freely): the
+        state vector the ``state_matrices`` act on holds ``(cos q, sin q)`` in place of each, so that a rotation of
+        the joint is linear (Reacher's shoulder). Indices into the raw state (``concatenate(qpos, qvel)``)
+    :param rotation_generator: For a cyclic subgroup C_N of SO(2): the skew-symmetric (obs_dim, obs_dim) matrix ``A``
+        with ``F(theta) = expm(theta A)`` the observation rotation by any angle, and ``F_g = F(2 pi k / N)`` for the
+        elements. Actions must be unchanged by the rotation (``G_g = I``; a continuous family of signed
+        permutations is constant). Used to measure equivariance between the grid angles (``rotation``)
+    :param unchecked_reason: For a spec without simulator-state matrices: why the dynamics cannot be checked,
+        reported by ``check_symmetry``
     """
 
     def __init__(
@@ -56,6 +80,9 @@ class GroupSpec:
         name: str = "custom",
         state_matrices: Sequence[np.ndarray] | np.ndarray | None = None,
         simulator: str | None = None,
+        state_angles: Sequence[int] = (),
+        rotation_generator: np.ndarray | None = None,
+        unchecked_reason: str | None = None,
     ) -> None:
         if action_type not in ("box", "discrete"):
             raise ValueError(f"action_type must be 'box' or 'discrete', not {action_type!r}")
@@ -66,6 +93,10 @@ class GroupSpec:
         self.name = name
         self.action_type: ActionType = action_type
         self.simulator = simulator
+        self.state_angles = tuple(int(i) for i in state_angles)
+        if self.state_angles and state_matrices is None:
+            raise ValueError(f"group '{name}': state_angles need state_matrices and simulator")
+        self.unchecked_reason = unchecked_reason
 
         parts = {"observation": _as_matrices(obs_matrices, "observation"), "action": _as_matrices(action_matrices, "action")}
         if state_matrices is not None:
@@ -84,6 +115,46 @@ class GroupSpec:
         self.regular = self.obs.regular()
         self.trivial = self.obs.trivial()
         self.inverse = np.array([int(np.flatnonzero(row == 0)[0]) for row in table])
+        self.rotation_generator, self.angles = None, None
+        if rotation_generator is not None:
+            self.rotation_generator, self.angles = self._validate_rotation(np.asarray(rotation_generator, dtype=np.float64))
+
+    def _validate_rotation(self, generator: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The generator, checked, and the angle of each element (a multiple of 2 pi / order)."""
+        d = self.obs_dim
+        if generator.shape != (d, d) or not np.allclose(generator, -generator.T, atol=MATRIX_ATOL):
+            raise ValueError(
+                f"group '{self.name}': rotation_generator must be a skew-symmetric {d}x{d} matrix (A^T = -A), "
+                f"got shape {generator.shape}"
+            )
+        grid = 2 * np.pi * np.arange(self.order) / self.order
+        rotations = np.stack([rotation_matrix(generator, theta) for theta in grid])
+        angles = np.zeros(self.order)
+        for g in range(self.order):
+            found = np.flatnonzero(np.all(np.isclose(rotations, self.obs.matrices[g], atol=MATRIX_ATOL), axis=(1, 2)))
+            if not len(found):
+                raise ValueError(
+                    f"group '{self.name}': the observation matrix of element {g} is not expm(2 pi k / {self.order} A) "
+                    "for any k; the rotation_generator does not generate this cyclic group"
+                )
+            if not np.allclose(self.action.matrices[g], np.eye(self.action_dim), atol=MATRIX_ATOL):
+                raise ValueError(
+                    f"group '{self.name}': element {g} changes the actions, but a rotation group's elements must leave "
+                    "them unchanged (G_g = I)"
+                )
+            angles[g] = grid[found[0]]
+        return generator, angles
+
+    def rotation(self, theta: float) -> np.ndarray:
+        """
+        The observation matrix of the rotation by ``theta`` (any angle, not only the grid's), for a spec with a
+        ``rotation_generator``; actions are unchanged by it.
+
+        :param theta: Angle in radians
+        """
+        if self.rotation_generator is None:
+            raise ValueError(f"group '{self.name}' is not a subgroup of a rotation group: it has no rotation_generator")
+        return rotation_matrix(self.rotation_generator, theta)
 
     # ----------------------------------------------------------------- construction helpers
     @classmethod
@@ -96,6 +167,7 @@ class GroupSpec:
         state_generators: Sequence[np.ndarray] | None = None,
         simulator: str | None = None,
         max_order: int = 256,
+        **options,
     ) -> GroupSpec:
         """
         Build a spec from generators: the identity comes first, then every product of generators.
@@ -107,6 +179,7 @@ class GroupSpec:
         :param state_generators: Simulator-state matrix of each generator (optional)
         :param simulator: How the simulator state is read and set (with ``state_generators``)
         :param max_order: Largest group accepted; the closure stops with a ``ValueError`` past it
+        :param options: Further ``GroupSpec`` arguments (``state_angles``, ``rotation_generator``, ``unchecked_reason``)
         """
         gens = [_as_matrices(obs_generators, "observation generator"), _as_matrices(action_generators, "action generator")]
         if state_generators is not None:
@@ -140,6 +213,7 @@ class GroupSpec:
             name=name,
             state_matrices=[e[2] for e in elements] if state_generators is not None else None,
             simulator=simulator,
+            **options,
         )
 
     @classmethod

@@ -1,0 +1,56 @@
+"""
+``check_symmetry`` on every built-in group: the verdict and the gaps behind it, 200 sampled states, seed 0.
+Writes ``benchmarks/results/symmetries.md``.
+
+    python benchmarks/symmetries.py [--states 200]
+"""
+
+import argparse
+import sys
+import warnings
+from pathlib import Path
+
+from sb3_equivariant.groups import check_symmetry, get_group, list_groups
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "benchmarks" / "results" / "symmetries.md"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--states", type=int, default=200)
+    args = parser.parse_args()
+    warnings.filterwarnings("ignore", category=DeprecationWarning)  # the v4 envs
+    lines = [
+        "# Built-in groups under `check_symmetry`",
+        "",
+        f"Command: `python benchmarks/symmetries.py --states {args.states}`. For every sampled state and non-identity "
+        "element, one simulator copy steps from the state and one from its image; gaps are maxima of absolute "
+        "differences (next observation against the transformed next observation, the observations before stepping, "
+        "rewards), the relative gap is over one step's mean movement of the observation.",
+        "",
+        "| registry name | order | verdict | next-state gap | relative gap | gap before stepping | reward gap | "
+        "termination mismatches |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    notes = []
+    for name in list_groups():
+        spec = get_group(name)
+        report = check_symmetry(name.split("/")[0], name, n_states=args.states, seed=0)
+        if report.verdict == "unchecked":
+            lines.append(f"| {name} | {spec.order} | unchecked | | | | | |")
+            notes.append(f"- {name}: {report.reason}")
+        else:
+            lines.append(
+                f"| {name} | {spec.order} | {report.verdict} | {report.max_abs_gap:.1e} | {report.relative_gap:.2%} | "
+                f"{report.max_obs_gap:.1e} | {report.max_reward_gap:.1e} | "
+                f"{report.termination_mismatches}/{report.n_comparisons} |"
+            )
+        print(lines[-1], flush=True)
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text("\n".join([*lines, "", *notes]) + "\n")
+    print(f"wrote {RESULTS.relative_to(ROOT)}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
