@@ -107,6 +107,7 @@ Reacher-v5:
   callback:
     - sb3_equivariant.callbacks.EquivarianceCallback:
         eval_freq: 10000
+        off_grid: true  # the policy's error between the C_N grid angles
     - sb3_equivariant.callbacks.CumulativeReturnCallback:
         threshold: -5
 

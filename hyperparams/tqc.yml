@@ -54,6 +54,7 @@ Reacher-v4:
   callback:
     - sb3_equivariant.callbacks.EquivarianceCallback:
         eval_freq: 2000
+        off_grid: true  # the policy's error between the C_N grid angles
     - sb3_equivariant.callbacks.CumulativeReturnCallback:
         threshold: -5
 
@@ -67,6 +68,7 @@ Reacher-v5:
   callback:
     - sb3_equivariant.callbacks.EquivarianceCallback:
         eval_freq: 2000
+        off_grid: true  # the policy's error between the C_N grid angles
     - sb3_equivariant.callbacks.CumulativeReturnCallback:
         threshold: -5
 
