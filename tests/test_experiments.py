@@ -76,7 +76,7 @@ def test_compare_reports_a_failing_run_and_goes_on(tmp_path, capsys):
 
 
 def test_compare_rejects_bad_arms(tmp_path):
-    with pytest.raises(ValueError, match="unknown arm .Equiv."):
+    with pytest.raises(ValueError, match="unknown arm 'Equiv'"):
         compare("ppo", "CartPole-v1", 1, 1000, 1, ["Equiv"], tmp_path)
     with pytest.raises(ValueError, match="augmented arm needs a replay buffer"):
         compare("ppo", "CartPole-v1", 1, 1000, 1, ["augmented"], tmp_path)

@@ -64,6 +64,17 @@ def test_fast_path_matches_dense_einsum():
                 th.testing.assert_close(a, b, rtol=0, atol=0)
 
 
+def test_dense_assembly_is_the_sum_over_the_basis():
+    spec = GROUPS["C8-rotation-obs"]
+    net = EquivariantMLP(spec.obs, [2 * spec.order], spec.action)
+    for i, (weight, bias) in enumerate(net.assemble_dense()):
+        theta, theta_bias = net.layer_coefficients(i)
+        expected = th.einsum("oik,kab->oaib", theta, net.get_buffer(f"weight_basis{i}")).reshape(weight.shape)
+        th.testing.assert_close(weight, expected)
+        expected_bias = th.einsum("oik,kab->oaib", theta_bias, net.get_buffer(f"bias_basis{i}")).reshape(bias.shape)
+        th.testing.assert_close(bias, expected_bias)
+
+
 def test_gather_path_used_for_signed_permutations_only():
     assert EquivariantMLP(GROUPS["D4-plane"].obs, [16], GROUPS["D4-plane"].action).layers[0].sparse
     assert not EquivariantMLP(GROUPS["C8-rotation-obs"].obs, [16], GROUPS["C8-rotation-obs"].action).layers[0].sparse

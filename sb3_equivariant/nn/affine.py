@@ -40,6 +40,16 @@ def _gather_plan(basis: th.Tensor, out_channels: int, in_channels: int, offset: 
     return index.reshape(-1), signs.reshape(-1)
 
 
+def _combine(coefficients: th.Tensor, basis: th.Tensor) -> th.Tensor:
+    """
+    ``sum_k coefficients[o, i, k] basis[k, a, b]`` laid out (o, a, i, b): ``einsum("oik,kab->oaib")`` as one matmul,
+    which skips einsum's Python-side planning (about half the time of these small products).
+    """
+    o, i, k = coefficients.shape
+    _, a, b = basis.shape
+    return (coefficients.reshape(o * i, k) @ basis.reshape(k, a * b)).view(o, i, a, b).transpose(1, 2)
+
+
 @dataclass(frozen=True)
 class AffineSpec:
     """
@@ -212,10 +222,10 @@ class EquivariantMaps(nn.Module):
     def _dense(self, i: int) -> tuple[th.Tensor, th.Tensor | None]:
         weight, bias = self._layer_coefficients(self.coefficients, i)
         shape = self.layers[i].shape
-        w = th.einsum("oik,kab->oaib", weight, self.get_buffer(f"weight_basis{i}")).reshape(shape)
+        w = _combine(weight, self.get_buffer(f"weight_basis{i}")).reshape(shape)
         if bias is None:
             return w, None
-        return w, th.einsum("oik,kab->oaib", bias, self.get_buffer(f"bias_basis{i}")).reshape(shape[0])
+        return w, _combine(bias, self.get_buffer(f"bias_basis{i}")).reshape(shape[0])
 
     def assemble_dense(self) -> list[tuple[th.Tensor, th.Tensor | None]]:
         """Every layer by the einsum over its basis, whatever the fast path (a reference for tests)."""
