@@ -192,7 +192,7 @@ def main() -> None:
         "",
         "Plain `MlpPolicy` and `EquivMlpPolicy` with the rotation groups `Reacher-v5/C2`, `/C4` and `/C8`, all (64, 64)",
         "hidden units (32, 16 and 8 channels). C2 and C4 act by signed permutations (weights by one gather); C8's 45",
-        "degree rotations do not (weights by an einsum per layer). Training: `learning_starts=1000`.",
+        "degree rotations do not (the first layer's weights by a matmul over its basis). Training: `learning_starts=1000`.",
         "",
         "| measurement | MlpPolicy | C2 | C4 | C8 | C2 / plain | C4 / plain | C8 / plain | C8 / C2 |",
         "|---|---|---|---|---|---|---|---|---|",
