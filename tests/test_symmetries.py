@@ -91,7 +91,7 @@ def test_lunar_lander_reports_unchecked():
     for env_id in ("LunarLander-v3", "LunarLanderContinuous-v3"):
         report = check_symmetry(env_id)
         assert report.verdict == "unchecked" and not report.ok
-        assert "Box2D" in report.reason and "cannot be put in a given state" in report.reason
+        assert "Box2D" in report.reason and "no simulator state to set" in report.reason
         env = gym.make(env_id)
         get_group(env_id).check_spaces(env.observation_space, env.action_space)
         env.close()

@@ -119,8 +119,9 @@ def reacher_group(order: int, version: str = "v5") -> GroupSpec:
 
 
 _LUNAR_LANDER_UNCHECKED = (
-    "LunarLander's Box2D world cannot be put in a given state (its terrain is random per episode and its engines "
-    "add random dispersion), so the reflection holds in distribution and cannot be tested step by step"
+    "LunarLander has no simulator state to set and mirror: its lander and legs are Box2D bodies in contact with a "
+    "terrain drawn at random per episode (a mirrored state would need the mirrored terrain), and its engines add "
+    "random dispersion at every step, so the reflection holds in distribution and cannot be tested step by step"
 )
 
 
