@@ -66,13 +66,18 @@ def policy_equivariance_error(model: BaseAlgorithm, obs: np.ndarray, group: str 
     :param group: Group to measure against (default: see ``model_group``)
     """
     spec = model_group(model, group)
-    obs = np.asarray(obs, dtype=np.float32).reshape(-1, spec.obs_dim)
+    transforms = [(spec.obs.matrices[g], [spec.action.matrices[g], spec.abs_action.matrices[g]]) for g in range(spec.order)]
+    return _transformed_policy_error(model, np.asarray(obs, dtype=np.float32).reshape(-1, spec.obs_dim), transforms)
+
+
+def _transformed_policy_error(model: BaseAlgorithm, obs: np.ndarray, transforms: list[tuple[np.ndarray, list]]) -> float:
+    """Mean ``|pi(F s) - R pi(s)|`` over ``(F, [R for each policy output])`` pairs, states and entries."""
     errors = []
     with th.no_grad():
         reference = _policy_outputs(model, obs)
-        for g in range(spec.order):
-            reps = [spec.action.matrices[g], spec.abs_action.matrices[g]]
-            errors += _error(_policy_outputs(model, spec.transform_obs(g, obs)), reference, reps)
+        for obs_matrix, reps in transforms:
+            transformed = (obs @ obs_matrix.T).astype(np.float32)
+            errors += _error(_policy_outputs(model, transformed), reference, reps)
     return float(np.mean(errors))
 
 
@@ -159,12 +164,6 @@ def off_grid_equivariance_error(
             "is only defined for C_N groups such as 'Reacher-v5/C4'"
         )
     angles = off_grid_angles(spec.order) if angles is None else np.asarray(angles, dtype=np.float64).ravel()
-    obs = np.asarray(obs, dtype=np.float32).reshape(-1, spec.obs_dim)
     identity = [spec.action.matrices[0], spec.abs_action.matrices[0]]
-    errors = []
-    with th.no_grad():
-        reference = _policy_outputs(model, obs)
-        for theta in angles:
-            rotated = (obs.astype(np.float64) @ spec.rotation(theta).T).astype(np.float32)
-            errors += _error(_policy_outputs(model, rotated), reference, identity)
-    return float(np.mean(errors))
+    transforms = [(spec.rotation(theta), identity) for theta in angles]
+    return _transformed_policy_error(model, np.asarray(obs, dtype=np.float32).reshape(-1, spec.obs_dim), transforms)

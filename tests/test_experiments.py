@@ -11,8 +11,9 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 import sb3_equivariant  # noqa: F401
 from sb3_equivariant.callbacks import CumulativeReturnCallback, EquivarianceCallback
 from sb3_equivariant.experiments import stats
-from sb3_equivariant.experiments.compare import compare
+from sb3_equivariant.experiments.compare import compare, yaml_threshold
 from sb3_equivariant.experiments.generalize import generalize
+from sb3_equivariant.groups import get_group
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -150,8 +151,8 @@ def test_every_yaml_entry_builds_an_equivariant_model(algo, env_id):
 
     params = dict(yaml.safe_load((ROOT / "hyperparams" / f"{algo}.yml").read_text())[env_id])
     assert params["policy"] == "EquivMlpPolicy" and params["n_timesteps"] > 0
-    thresholds = [next(iter(c.values())).get("threshold") for c in params.pop("callback") if "CumulativeReturn" in str(c)]
-    assert len(thresholds) == 1 and thresholds[0] is not None
+    assert yaml_threshold(params) is not None
+    params.pop("callback")
     env = make_vec_env(env_id, n_envs=min(params.pop("n_envs", 1), 2))
     params.pop("n_timesteps")
     if "noise_type" in params:
@@ -162,4 +163,4 @@ def test_every_yaml_entry_builds_an_equivariant_model(algo, env_id):
         params["policy_kwargs"] = eval(params["policy_kwargs"])
     params = ExperimentManager._preprocess_schedules(params)
     model = ALGOS[algo](env=env, seed=0, **params)
-    assert model.policy.group_spec.name.startswith(env_id.split("-")[0])
+    assert model.policy.group_spec is get_group(env_id)

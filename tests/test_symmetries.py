@@ -12,6 +12,7 @@ from sb3_equivariant.experiments.compare import arm_changes
 from sb3_equivariant.groups import GroupSpec, check_symmetry, get_group
 from sb3_equivariant.groups.registry import reacher_group
 from sb3_equivariant.groups.simulator import Simulator
+from sb3_equivariant.groups.spec import rotation_matrix
 from sb3_equivariant.metrics import (
     off_grid_angles,
     off_grid_equivariance_error,
@@ -76,8 +77,6 @@ def test_wrong_reacher_rotation_fails():
     generator = right.rotation_generator.copy()
     generator[8, 9], generator[9, 8] = 1.0, -1.0
     angle = np.pi / 2
-    from sb3_equivariant.groups.spec import rotation_matrix
-
     state = reacher_group(4).state.matrices[1]
     wrong = GroupSpec.from_generators(
         [rotation_matrix(generator, angle)], [np.eye(2)], "box", "wrong", [state], "mujoco", state_angles=(0,)
@@ -101,7 +100,8 @@ def test_reacher_groups():
     c4, c8 = get_group("Reacher-v5/C4"), get_group("Reacher-v5/C8")
     assert get_group("Reacher-v5") is c4 and (c4.order, c8.order, get_group("Reacher-v4/C8").obs_dim) == (4, 8, 11)
     assert c4.obs.is_signed_permutation() and not c8.obs.is_signed_permutation()
-    np.testing.assert_allclose(c8.angles, 2 * np.pi * np.arange(8) / 8)
+    for k in range(8):  # the element order of from_generators: rotation by k steps of 45 degrees
+        np.testing.assert_allclose(c8.rotation(2 * np.pi * k / 8), c8.obs.matrices[k], atol=1e-12)
     np.testing.assert_allclose(c8.rotation(np.pi / 4), c8.obs.matrices[1], atol=1e-12)
     obs = np.array([1.0, 0.5, 0.0, 0.2, 0.1, 0.0, 0.3, 0.4, 0.05, 0.0])  # q0 = 0, target (0.1, 0), tip-target (0.05, 0)
     turned = c8.rotation(np.pi / 2) @ obs

@@ -115,12 +115,12 @@ class GroupSpec:
         self.regular = self.obs.regular()
         self.trivial = self.obs.trivial()
         self.inverse = np.array([int(np.flatnonzero(row == 0)[0]) for row in table])
-        self.rotation_generator, self.angles = None, None
+        self.rotation_generator = None
         if rotation_generator is not None:
-            self.rotation_generator, self.angles = self._validate_rotation(np.asarray(rotation_generator, dtype=np.float64))
+            self.rotation_generator = self._validate_rotation(np.asarray(rotation_generator, dtype=np.float64))
 
-    def _validate_rotation(self, generator: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The generator, checked, and the angle of each element (a multiple of 2 pi / order)."""
+    def _validate_rotation(self, generator: np.ndarray) -> np.ndarray:
+        """The generator, checked: every element is a rotation by a multiple of 2 pi / order and leaves actions be."""
         d = self.obs_dim
         if generator.shape != (d, d) or not np.allclose(generator, -generator.T, atol=MATRIX_ATOL):
             raise ValueError(
@@ -129,7 +129,6 @@ class GroupSpec:
             )
         grid = 2 * np.pi * np.arange(self.order) / self.order
         rotations = np.stack([rotation_matrix(generator, theta) for theta in grid])
-        angles = np.zeros(self.order)
         for g in range(self.order):
             found = np.flatnonzero(np.all(np.isclose(rotations, self.obs.matrices[g], atol=MATRIX_ATOL), axis=(1, 2)))
             if not len(found):
@@ -142,8 +141,7 @@ class GroupSpec:
                     f"group '{self.name}': element {g} changes the actions, but a rotation group's elements must leave "
                     "them unchanged (G_g = I)"
                 )
-            angles[g] = grid[found[0]]
-        return generator, angles
+        return generator
 
     def rotation(self, theta: float) -> np.ndarray:
         """

@@ -228,7 +228,7 @@ class EquivariantMaps(nn.Module):
         return w, _combine(bias, self.get_buffer(f"bias_basis{i}")).reshape(shape[0])
 
     def assemble_dense(self) -> list[tuple[th.Tensor, th.Tensor | None]]:
-        """Every layer by the einsum over its basis, whatever the fast path (a reference for tests)."""
+        """Every layer as the sum over its basis (``_combine``), whatever the fast path (a reference for tests)."""
         return [self._dense(i) for i in range(len(self.layers))]
 
     def weights(self) -> list[tuple[th.Tensor, th.Tensor | None]]:
