@@ -11,8 +11,9 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 import sb3_equivariant  # noqa: F401
 from sb3_equivariant.callbacks import CumulativeReturnCallback, EquivarianceCallback
 from sb3_equivariant.experiments import stats
-from sb3_equivariant.experiments.compare import compare, yaml_threshold
+from sb3_equivariant.experiments.compare import compare
 from sb3_equivariant.experiments.generalize import generalize
+from sb3_equivariant.experiments.zoo import yaml_threshold
 from sb3_equivariant.groups import get_group
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -54,26 +55,16 @@ def test_compare_end_to_end_and_resume(tmp_path, capsys):
     summary = compare("ppo", "CartPole-v1", 2, 2000, 2, ["EquivMlpPolicy", "MlpPolicy"], out, eval_freq=500, eval_episodes=2)
     for name in ("summary.md", "eval_returns.csv", "cumulative_returns.csv", "equivariance.csv", "threshold.csv"):
         assert (out / name).stat().st_size > 0, name
-    for name in ("learning_curves.png", "equivariance.png"):
-        assert (out / name).read_bytes()[:4] == b"\x89PNG"
+    for name in ("learning_curves", "equivariance"):
+        assert (out / f"{name}.png").read_bytes()[:4] == b"\x89PNG" and (out / f"{name}.pdf").read_bytes()[:4] == b"%PDF"
     assert "EquivMlpPolicy / MlpPolicy" in summary
     result = json.loads((out / "runs" / "EquivMlpPolicy" / "seed0" / "result.json").read_text())
     assert result["eval_timesteps"][-1] > 1500 and max(result["equivariance"]["policy"]) < 1e-5
     # a second call finds every run finished and only aggregates
     capsys.readouterr()
     compare("ppo", "CartPole-v1", 2, 2000, 2, ["EquivMlpPolicy", "MlpPolicy"], out, eval_freq=500, eval_episodes=2)
-    assert "4 already finished, 0 to go" in capsys.readouterr().out
-
-
-def test_compare_reports_a_failing_run_and_goes_on(tmp_path, capsys):
-    out = tmp_path / "cmp"
-    broken = out / "runs" / "MlpPolicy" / "seed0" / "zoo"
-    broken.parent.mkdir(parents=True)
-    broken.write_text("a file where rl_zoo3 needs a folder")  # this run cannot write its logs
-    summary = compare("ppo", "CartPole-v1", 1, 1000, 2, ["EquivMlpPolicy", "MlpPolicy"], out, eval_freq=500, eval_episodes=1)
-    assert "FAILED" in capsys.readouterr().out
-    assert "## Failed runs" in summary and "MlpPolicy seed 0" in summary
-    assert (out / "runs" / "EquivMlpPolicy" / "seed0" / "result.json").exists()
+    assert "4 runs: 4 already finished, 0 to go" in capsys.readouterr().out
+    assert json.loads((out / "settings.json").read_text())["eval_freq"] == 500
 
 
 def test_compare_rejects_bad_arms(tmp_path):

@@ -93,13 +93,15 @@ def test_failed_write_leaves_nothing(monkeypatch, datasets_root):
         load_episodes("test/interrupted-v0")
 
 
-def test_collect_rejects_taken_name_before_training(cartpole_dataset, monkeypatch):
+def test_collect_rejects_taken_name_before_training(cartpole_dataset, monkeypatch, capsys):
     monkeypatch.setattr(collect_module, "train_agent", lambda *a, **k: pytest.fail("trained before checking the name"))
-    with pytest.raises(FileExistsError, match="already exists"):
-        main(["collect", "--env", "CartPole-v1", "--algo", "ppo", "--quality", "expert", "--episodes", "2",
-              "--name", cartpole_dataset])  # fmt: skip
-    with pytest.raises(ValueError, match="Malformed dataset ID"):
-        main(["collect", "--env", "CartPole-v1", "--algo", "ppo", "--quality", "expert", "--episodes", "2", "--name", "x y"])
+    for name, message in ((cartpole_dataset, "already exists"), ("x y", "Malformed dataset ID")):
+        with pytest.raises(SystemExit) as exit_info:
+            main(
+                ["collect", "--env", "CartPole-v1", "--algo", "ppo", "--quality", "expert", "--episodes", "2", "--name", name]
+            )
+        stderr = capsys.readouterr().err
+        assert exit_info.value.code == 2 and message in stderr and stderr.count("\n") == 1
 
 
 def test_missing_and_corrupted_datasets(datasets_root):
@@ -313,11 +315,22 @@ def test_equiv_dt_train_stays_equivariant(cartpole_dataset, tmp_path):
     assert equivariance_error(agent, get_group("CartPole-v1"), windows.sample(8, np.random.default_rng(0))) < 1e-5
 
 
-def test_dt_compare_tiny(cartpole_dataset, tmp_path):
+def test_dt_compare_tiny(cartpole_dataset, tmp_path, capsys):
     out = tmp_path / "cmp"
-    main(["dt-compare", "--dataset", cartpole_dataset, "--seeds", "1", "--steps", "40", "--jobs", "2", "--out", str(out),
-          "--eval-every", "20", "--eval-episodes", "1", "--hidden", "16", "--n-layers", "1", "--batch-size", "8"])  # fmt: skip
+    args = ["dt-compare", "--dataset", cartpole_dataset, "--seeds", "1", "--steps", "40", "--jobs", "2", "--out", str(out),
+            "--eval-every", "20", "--eval-episodes", "1", "--hidden", "16", "--n-layers", "1", "--batch-size", "8"]  # fmt: skip
+    main(args)
     summary = (out / "summary.md").read_text()
-    assert "Gradient steps to threshold, equiv-dt / dt" in summary
-    assert (out / "learning_curves.png").exists() and (out / "equivariance.png").exists()
+    assert "Gradient steps to threshold, equiv-dt / dt" in summary and "no intervals: an arm has 1 seed" in summary
+    assert (out / "learning_curves.png").exists() and (out / "equivariance.pdf").exists()
     assert Path(out / "runs" / "equiv-dt" / "seed0" / "model.pt").exists()
+    record = json.loads((out / "runs" / "dt" / "seed0" / "result.json").read_text())
+    assert record["status"] == "finished" and record["eval_timesteps"] == [20, 40]
+    # a record that says finished but holds no evaluations (as from `dt-train --steps 0` once) is run again
+    (out / "runs" / "dt" / "seed0" / "result.json").write_text(
+        json.dumps({**record, "eval_timesteps": [], "eval_returns": []})
+    )
+    capsys.readouterr()
+    main(args)
+    assert "2 runs: 1 already finished, 1 to go" in capsys.readouterr().out
+    assert json.loads((out / "runs" / "dt" / "seed0" / "result.json").read_text())["eval_timesteps"] == [20, 40]

@@ -8,7 +8,7 @@ from sb3_contrib import TQC
 from stable_baselines3 import PPO, SAC, TD3
 
 from sb3_equivariant.callbacks import EquivarianceCallback
-from sb3_equivariant.experiments.compare import arm_changes
+from sb3_equivariant.experiments.zoo import arm_changes
 from sb3_equivariant.groups import GroupSpec, check_symmetry, get_group
 from sb3_equivariant.groups.registry import reacher_group
 from sb3_equivariant.groups.simulator import Simulator

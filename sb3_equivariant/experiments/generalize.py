@@ -6,24 +6,17 @@ plain one has to have learnt the other side from what it saw. This tests the gen
 
 from __future__ import annotations
 
-import csv
-import glob
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from rl_zoo3 import ALGOS
 
-from sb3_equivariant.experiments import stats
-from sb3_equivariant.experiments.compare import (
-    Run,
-    command,
-    default_conf,
-    run_all,
-    yaml_entry,
-    yaml_threshold,
-    zoo_result,
-)
+from sb3_equivariant.errors import UserError, require_positive
+from sb3_equivariant.experiments.compare import zoo_settings
+from sb3_equivariant.experiments.report import MIN_SEEDS_FOR_INTERVALS, cell
+from sb3_equivariant.experiments.runner import Run, Runner, check_outcome, output_folder, plural
+from sb3_equivariant.experiments.zoo import command, default_conf, yaml_entry, yaml_threshold, zoo_folder, zoo_result, zoo_spec
+from sb3_equivariant.files import atomic_write
 from sb3_equivariant.wrappers import OneSideReset
 
 ARMS = ["EquivMlpPolicy", "MlpPolicy"]
@@ -45,8 +38,19 @@ def side_returns(model, env_id: str, side: int, coordinate: int | None, episodes
     return np.array(returns)
 
 
+def generalize_result(run: Run, algo: str, env_id: str, coordinate: int | None, episodes: int) -> dict:
+    """A trained run's result with its mean returns on the trained side and on the mirrored side."""
+    from rl_zoo3 import ALGOS
+
+    result = zoo_result(run, algo, env_id)
+    model = ALGOS[algo].load(zoo_folder(run, algo, env_id) / f"{env_id.replace('/', '-')}.zip", device="cpu")
+    result["trained_side"] = float(side_returns(model, env_id, +1, coordinate, episodes).mean())
+    result["mirrored_side"] = float(side_returns(model, env_id, -1, coordinate, episodes).mean())
+    return result
+
+
 def generalize(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, out: Path, coordinate: int | None = None,
-               episodes: int = 20, conf: Path | None = None) -> str:  # fmt: skip
+               episodes: int = 20, conf: Path | None = None, overwrite: bool = False) -> str:  # fmt: skip
     """
     Train both arms on one side (``side=+1`` of ``coordinate``), evaluate on both sides, write ``generalize.csv``
     and ``summary.md``.
@@ -60,42 +64,55 @@ def generalize(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, ou
     :param coordinate: Observation coordinate that decides the side (default: the first one the mirror negates)
     :param episodes: Evaluation episodes per side
     :param conf: rl-zoo YAML file (default: the package's)
+    :param overwrite: Delete what ``out`` holds first
     :return: The summary
+    :raises IncompleteResults: if a run failed (after writing the summary)
     """
+    require_positive(seeds=seeds, timesteps=timesteps, jobs=jobs, episodes=episodes)
+    if timesteps < 10:
+        raise UserError(f"timesteps must be at least 10 (one evaluation every tenth of the budget), not {timesteps}")
     conf = Path(conf) if conf is not None else default_conf(algo)
-    threshold = yaml_threshold(yaml_entry(conf, env_id))
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    entry = yaml_entry(conf, env_id)
+    try:  # the side's coordinate and the group's simulator matrices, checked before any run
+        OneSideReset(gym.make(env_id), side=1, coordinate=coordinate).close()
+    except ValueError as error:
+        raise UserError(str(error)) from None
+    threshold = yaml_threshold(entry)
+    eval_freq = timesteps // 10
+    settings = zoo_settings("generalize", algo, env_id, entry, ARMS, timesteps=timesteps, eval_freq=eval_freq,
+                            coordinate=coordinate, episodes=episodes)  # fmt: skip
     wrapper = repr([{"sb3_equivariant.wrappers.OneSideReset": {"side": 1, "coordinate": coordinate}}])
-    runs = [Run(arm, seed, out) for arm in ARMS for seed in range(seeds)]
-    eval_freq = max(timesteps // 10, 1)
-    results, failures = run_all(
-        runs,
+    spec = zoo_spec(
+        algo, env_id, timesteps, eval_freq, int(entry.get("n_envs", 1)),
         lambda run: command(run, algo, env_id, conf, timesteps, eval_freq, 5, threshold, extra={"env_wrapper": wrapper}),
-        lambda run: zoo_result(run, algo, env_id),
-        jobs,
-    )
-    finished = {(r["arm"], r["seed"]) for r in results}
-    rows = []
-    for run in runs:
-        if (run.arm, run.seed) not in finished:
-            continue
-        path = sorted(glob.glob(str(run.dir / "zoo" / algo / f"{env_id}_*" / f"{env_id}.zip")))[-1]
-        model = ALGOS[algo].load(path, device="cpu")
-        trained = side_returns(model, env_id, +1, coordinate, episodes)
-        mirrored = side_returns(model, env_id, -1, coordinate, episodes)
-        rows.append((run.arm, run.seed, trained.mean(), mirrored.mean(), trained.mean() - mirrored.mean()))
-        print(f"{run.arm} seed {run.seed}: trained side {trained.mean():.1f}, mirrored side {mirrored.mean():.1f}", flush=True)
-    with (out / "generalize.csv").open("w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(["arm", "seed", "trained_side_return", "mirrored_side_return", "gap"])
-        writer.writerows(rows)
+        read=lambda run: generalize_result(run, algo, env_id, coordinate, episodes),
+    )  # fmt: skip
+    with output_folder(out, settings, overwrite) as out:
+        runs = [Run(arm, seed, out) for arm in ARMS for seed in range(seeds)]
+        results, failures = Runner(spec, jobs).run_all(runs)
+        summary = generalize_summary(results, failures, algo, env_id, timesteps, coordinate, episodes, out)
+    print(summary, flush=True)
+    check_outcome(results, failures, ARMS, out)
+    return summary
+
+
+def generalize_summary(results: list[dict], failures: list[str], algo: str, env_id: str, timesteps: int,
+                       coordinate: int | None, episodes: int, out: Path) -> str:  # fmt: skip
+    """Write ``generalize.csv`` and ``summary.md``: per arm, returns on both sides and their gap."""
+    rows = [
+        (r["arm"], r["seed"], r["trained_side"], r["mirrored_side"], r["trained_side"] - r["mirrored_side"]) for r in results
+    ]
+    lines = ["arm,seed,trained_side_return,mirrored_side_return,gap"] + [",".join(map(str, row)) for row in rows]
+    atomic_write(out / "generalize.csv", "\n".join(lines) + "\n")
+    fewest = min((sum(r[0] == arm for r in rows) for arm in ARMS), default=0)
+    enough = fewest >= MIN_SEEDS_FOR_INTERVALS
+    intervals = "95% bootstrap intervals" if enough else f"no intervals (fewer than {MIN_SEEDS_FOR_INTERVALS} seeds)"
     lines = [
         f"# Generalisation to the mirrored side: {algo.upper()} on {env_id}",
         "",
         f"Trained {timesteps} steps from initial states with observation coordinate "
-        f"{'(first negated)' if coordinate is None else coordinate} > 0 only; evaluated deterministically on {episodes} "
-        "initial states of that side and on exactly their mirror images. IQM over seeds, 95% bootstrap intervals.",
+        f"{'(first negated)' if coordinate is None else coordinate} > 0 only; evaluated deterministically on "
+        f"{plural(episodes, 'initial state')} of that side and on exactly their mirror images. IQM over seeds, {intervals}.",
         "",
         "| arm | seeds | trained side | mirrored side | gap (trained - mirrored) | largest gap of a seed |",
         "|---|---|---|---|---|---|",
@@ -103,13 +120,12 @@ def generalize(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, ou
     for arm in ARMS:
         arm_rows = np.array([r[2:] for r in rows if r[0] == arm])
         if not len(arm_rows):
+            lines.append(f"| {arm} | 0 | no finished runs | | | |")
             continue
-        cells = [stats.iqm_ci(arm_rows[:, i]) for i in range(3)]
-        text = " | ".join(f"{p:.1f} [{lo:.1f}, {hi:.1f}]" for p, lo, hi in cells)
-        lines.append(f"| {arm} | {len(arm_rows)} | {text} | {np.abs(arm_rows[:, 2]).max():.1f} |")
+        cells = " | ".join(cell(arm_rows[:, i]) for i in range(3))
+        lines.append(f"| {arm} | {len(arm_rows)} | {cells} | {np.abs(arm_rows[:, 2]).max():.1f} |")
     if failures:
         lines += ["", "## Failed runs", ""] + [f"- {f}" for f in failures]
     summary = "\n".join(lines) + "\n"
-    (out / "summary.md").write_text(summary)
-    print(summary)
+    atomic_write(out / "summary.md", summary)
     return summary

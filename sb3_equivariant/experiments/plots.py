@@ -1,4 +1,4 @@
-"""PNG figures of a comparison: learning curves and equivariance errors (IQM line, 95% interval band)."""
+"""Figures of a comparison, as PNG and PDF: learning curves and equivariance errors (IQM line, 95% interval band)."""
 
 from __future__ import annotations
 
@@ -12,52 +12,80 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from sb3_equivariant.experiments.stats import curve_iqm_ci
+from sb3_equivariant.files import atomic_path
+
+DPI = 150
 
 
-def _band(ax, grid: np.ndarray, curves: np.ndarray, label: str) -> None:
-    valid = np.isfinite(curves).all(axis=0)
-    if not valid.any() or len(curves) == 0:
+def _band(ax, grid: np.ndarray, curves: np.ndarray, label: str, min_runs: int) -> None:
+    """The IQM curve over runs, with its interval band when there are at least ``min_runs`` runs."""
+    valid = np.isfinite(curves).all(axis=0) if len(curves) else np.zeros(len(grid), dtype=bool)
+    if not valid.any():
         return
     mid, low, high = curve_iqm_ci(curves[:, valid])
     (line,) = ax.plot(grid[valid], mid, label=label)
-    ax.fill_between(grid[valid], low, high, color=line.get_color(), alpha=0.2)
+    if len(curves) >= min_runs:
+        ax.fill_between(grid[valid], low, high, color=line.get_color(), alpha=0.2)
 
 
-def plot_comparison(grid, curves: dict, cumulative: dict | None, errors: dict, out: Path, title: str, threshold,
-                    unit: str = "timesteps") -> None:  # fmt: skip
-    """
-    Write ``learning_curves.png`` (evaluation return, and cumulative average return when given) and
-    ``equivariance.png`` (policy error, and value / Q error when logged).
-    """
-    fig, axes = plt.subplots(1, 2 if cumulative is not None else 1, figsize=(11 if cumulative is not None else 6, 4))
-    axes = np.atleast_1d(axes)
-    for arm in curves:
-        _band(axes[0], grid, curves[arm], arm)
-        if cumulative is not None:
-            _band(axes[1], grid, cumulative[arm], arm)
-    if threshold is not None:
-        axes[0].axhline(threshold, color="grey", linestyle=":", linewidth=1)
-    axes[0].set(title="Deterministic evaluation return", xlabel=unit, ylabel="return (IQM, 95% CI)")
-    if cumulative is not None:
-        axes[1].set(title="Cumulative average return (training)", xlabel=unit)
-    axes[0].legend()
-    fig.suptitle(textwrap.fill(title, 130 if cumulative is not None else 75), fontsize=10)
+def _legends(axes) -> None:
+    for ax in axes:
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
+
+
+def _save(fig, out: Path, name: str, title: str, wide: bool) -> None:
+    fig.suptitle(textwrap.fill(title, 130 if wide else 75), fontsize=10)
     fig.tight_layout()
-    fig.savefig(out / "learning_curves.png", dpi=110)
+    for suffix in ("png", "pdf"):
+        with atomic_path(out / f"{name}.{suffix}") as path:
+            fig.savefig(path, dpi=DPI, format=suffix)
     plt.close(fig)
 
-    has_second = any(np.isfinite(second).any() for _, second in errors.values())
+
+def plot_comparison(grid: np.ndarray, curves: dict, out: Path, title: str, threshold: float | None,
+                    unit: str = "timesteps", min_runs: int = 3) -> None:  # fmt: skip
+    """
+    Write ``learning_curves.{png,pdf}`` (evaluation return, and the cumulative average return of training episodes
+    when logged) and ``equivariance.{png,pdf}`` (policy error, and value / Q error when logged).
+
+    :param grid: Evaluation points
+    :param curves: Arm to its ``ArmCurves``
+    :param out: Folder
+    :param title: Figure title
+    :param threshold: Drawn as a labelled line on the evaluation panel
+    :param unit: What the x axis counts
+    :param min_runs: Interval bands from this many runs on
+    """
+    has_cumulative = any(np.isfinite(c.cumulative).any() for c in curves.values())
+    fig, axes = plt.subplots(1, 2 if has_cumulative else 1, figsize=(11 if has_cumulative else 6, 4))
+    axes = np.atleast_1d(axes)
+    for arm, data in curves.items():
+        _band(axes[0], grid, data.returns, arm, min_runs)
+        if has_cumulative:
+            _band(axes[1], grid, data.cumulative, arm, min_runs)
+    if threshold is not None:
+        axes[0].axhline(threshold, color="grey", linestyle=":", linewidth=1, label=f"threshold {threshold:g}")
+    axes[0].set(title="Deterministic evaluation return", xlabel=unit, ylabel="return (IQM over seeds)")
+    if has_cumulative:
+        axes[1].set(title="Cumulative average return (training)", xlabel=unit, ylabel="mean episode return so far")
+    _legends(axes)
+    _save(fig, out, "learning_curves", title, has_cumulative)
+
+    has_second = any(np.isfinite(c.second_error).any() for c in curves.values())
     fig, axes = plt.subplots(1, 2 if has_second else 1, figsize=(11 if has_second else 6, 4))
     axes = np.atleast_1d(axes)
-    for arm, (policy, second) in errors.items():
-        _band(axes[0], grid, np.maximum(policy, 1e-12), arm)
+    for arm, data in curves.items():
+        _band(axes[0], grid, np.maximum(data.policy_error, 1e-12), arm, min_runs)
         if has_second:
-            _band(axes[1], grid, np.maximum(second, 1e-12), arm)
-    axes[0].set(title="Policy equivariance error", xlabel=unit, yscale="log")
+            _band(axes[1], grid, np.maximum(data.second_error, 1e-12), arm, min_runs)
+    axes[0].set(title="Policy equivariance error", xlabel=unit, ylabel="mean |pi(F s) - G pi(s)|", yscale="log")
     if has_second:
-        axes[1].set(title="Value / Q invariance error", xlabel=unit, yscale="log")
-    axes[0].legend()
-    fig.suptitle(textwrap.fill(title, 130 if has_second else 75), fontsize=10)
-    fig.tight_layout()
-    fig.savefig(out / "equivariance.png", dpi=110)
-    plt.close(fig)
+        axes[1].set(
+            title="Value / Q invariance error",
+            xlabel=unit,
+            ylabel="mean |V(F s) - V(s)| or |Q(F s, G a) - Q(s, a)|",
+            yscale="log",
+        )
+    _legends(axes)
+    _save(fig, out, "equivariance", title, has_second)

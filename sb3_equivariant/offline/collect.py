@@ -27,6 +27,8 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import EvalCallback, StopTrainingOnRewardThreshold
 from stable_baselines3.common.monitor import Monitor
 
+from sb3_equivariant.errors import UserError, require_positive
+from sb3_equivariant.files import FolderLock
 from sb3_equivariant.offline.windows import Episode
 
 QUALITIES = ("expert", "medium", "random", "medium-expert")
@@ -77,7 +79,7 @@ def train_agent(
     """
     from rl_zoo3.exp_manager import ExperimentManager
 
-    from sb3_equivariant.experiments.compare import default_conf
+    from sb3_equivariant.experiments.zoo import default_conf
 
     manager = ExperimentManager(
         argparse.Namespace(algo=algo, env=env_id, seed=seed), algo, env_id, str(log_dir), n_timesteps=timesteps,
@@ -165,7 +167,9 @@ def _datasets_root(path: Path) -> Iterator[None]:
 def write_dataset(name: str, buffers: list[EpisodeBuffer], env_id: str, **metadata) -> Path:
     """
     Write a Minari dataset atomically: it is built in a hidden staging folder of the datasets root and moved into
-    place in one rename once complete, so a failure or interruption leaves no dataset behind.
+    place in one rename once complete, so a failure or interruption leaves no dataset behind. Writers take turns
+    (a lock on the datasets root), so a staging folder found by the next writer was left by one that was killed, and
+    is removed.
 
     :param name: Minari dataset id
     :param buffers: The episodes
@@ -173,19 +177,22 @@ def write_dataset(name: str, buffers: list[EpisodeBuffer], env_id: str, **metada
     :param metadata: ``minari.create_dataset_from_buffers`` keyword arguments (``algorithm_name``, scores, ...)
     """
     target = check_new_dataset(name)
-    root = get_dataset_path()
-    staging = Path(tempfile.mkdtemp(prefix=".staging-", dir=root))
-    try:
-        with _datasets_root(staging), warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message=".*(code_permalink|author_email).*")
-            minari.create_dataset_from_buffers(name, buffers, env=env_id, eval_env=env_id, **metadata)
-        namespace = parse_dataset_id(name)[0]
-        if namespace is not None and namespace not in list_local_namespaces():
-            create_namespace(namespace)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        os.rename(staging / name, target)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
+    root = Path(get_dataset_path())
+    with FolderLock(root, "the Minari datasets folder").acquire(wait=True):
+        for stale in root.glob(".staging-*"):
+            shutil.rmtree(stale, ignore_errors=True)
+        staging = Path(tempfile.mkdtemp(prefix=".staging-", dir=root))
+        try:
+            with _datasets_root(staging), warnings.catch_warnings():
+                warnings.filterwarnings("ignore", message=".*(code_permalink|author_email).*")
+                minari.create_dataset_from_buffers(name, buffers, env=env_id, eval_env=env_id, **metadata)
+            namespace = parse_dataset_id(name)[0]
+            if namespace is not None and namespace not in list_local_namespaces():
+                create_namespace(namespace)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            os.rename(staging / name, target)
+        finally:
+            shutil.rmtree(staging, ignore_errors=True)
     return target
 
 
@@ -242,6 +249,7 @@ def collect(
     save_agents: Path | None = None,
     conf: Path | None = None,
     medium_timesteps: int | None = None,
+    allow_below_threshold: bool = False,
 ) -> Path:
     """
     Train (or load) SB3 agents, record ``episodes`` episodes of the given quality and write them as Minari dataset
@@ -262,13 +270,18 @@ def collect(
     :param save_agents: Folder to save trained agents in (``expert.zip``, ``medium.zip``), for reuse with ``--model``
     :param conf: ``dt.yml`` file with the ``collect`` settings
     :param medium_timesteps: The medium agent's budget instead of the settings' ``medium_timesteps``
+    :param allow_below_threshold: Write the dataset even if the expert misses the threshold of the ``collect``
+        settings (its reference score is then no expert's)
     """
     from rl_zoo3.utils import ALGOS
 
     if quality not in QUALITIES:
-        raise ValueError(f"unknown quality {quality!r}; expected one of {', '.join(QUALITIES)}")
-    if episodes < 1 or (quality == "medium-expert" and episodes < 2):
-        raise ValueError(f"--episodes {episodes}: need at least {2 if quality == 'medium-expert' else 1}")
+        raise UserError(f"unknown quality {quality!r}; expected one of {', '.join(QUALITIES)}")
+    require_positive(episodes=episodes, ref_episodes=ref_episodes)
+    if medium_timesteps is not None:
+        require_positive(medium_timesteps=medium_timesteps)
+    if quality == "medium-expert" and episodes < 2:
+        raise UserError(f"episodes {episodes}: a medium-expert dataset needs at least 2 (half medium, half expert)")
     check_new_dataset(name)
     settings = collect_settings(env_id, conf)
     if medium_timesteps is not None:
@@ -293,10 +306,11 @@ def collect(
         expert = trained("expert", expert_model or (model if quality == "expert" else None), Path(scratch))
         expert_ref = record(env_id, agent_policy(expert, deterministic=True), ref_episodes, seed + 50_000)
         ref_max = mean_return(expert_ref)
-        if ref_max < threshold:
+        if ref_max < threshold and not allow_below_threshold:
             raise RuntimeError(
                 f"the expert's mean return is {ref_max:.1f} over {ref_episodes} episodes, below the threshold "
-                f"{threshold:g}: raise `expert_timesteps` in dt.yml's collect settings or pass a better --expert-model"
+                f"{threshold:g}: raise `expert_timesteps` in dt.yml's collect settings, pass a better --expert-model, "
+                "or pass --allow-below-threshold to write the dataset anyway"
             )
         ref_min = mean_return(record(env_id, random_policy(expert.action_space, seed + 60_000), ref_episodes, seed + 60_000))
         parts: list[tuple[str, Policy, int]] = []

@@ -1,12 +1,17 @@
-"""``dt-compare``: standard vs equivariant Decision Transformer over seeds, through ``compare``'s runner and statistics."""
+"""``dt-compare``: standard vs equivariant Decision Transformer over seeds, through the runner and report of ``compare``."""
 
 from __future__ import annotations
 
 import json
+import re
 import sys
 from pathlib import Path
 
-from sb3_equivariant.experiments.compare import Run, aggregate, run_all
+import sb3_equivariant
+from sb3_equivariant.errors import UserError, require_positive
+from sb3_equivariant.experiments.report import aggregate
+from sb3_equivariant.experiments.runner import Run, Runner, RunSpec, check_outcome, output_folder, plural
+from sb3_equivariant.experiments.zoo import group_record
 from sb3_equivariant.offline.train import MODELS
 
 
@@ -26,12 +31,27 @@ def dt_command(run: Run, dataset: str, steps: int, conf: Path | None, overrides:
     return command
 
 
+def dt_incomplete(result: dict, steps: int, eval_every: int) -> str | None:
+    """Why a ``dt-train`` result does not prove a complete run (it evaluates every ``eval_every`` steps and at the end)."""
+    expected = steps // eval_every + (steps % eval_every != 0)
+    found = result.get("eval_timesteps", [])
+    if len(found) != expected or found[-1] != steps:
+        return f"{len(found)} of {expected} evaluations, the last at step {found[-1] if found else 0} of {steps}"
+    return None
+
+
+def dt_progress(run: Run) -> int | None:
+    """The last ``step N`` line ``dt-train`` printed."""
+    steps = re.findall(r"^step (\d+):", (run.dir / "log.txt").read_text(), flags=re.MULTILINE)
+    return int(steps[-1]) if steps else None
+
+
 def dt_compare(dataset: str, seeds: int, steps: int, jobs: int, out: Path, models: list[str] | None = None,
-               conf: Path | None = None, **overrides) -> str:  # fmt: skip
+               conf: Path | None = None, overwrite: bool = False, **overrides) -> str:  # fmt: skip
     """
-    Train each model over seeds ``0 .. seeds-1`` (one process per run, ``jobs`` at a time, finished runs skipped)
-    and aggregate evaluation returns, equivariance errors and gradient steps to the threshold (IQM, bootstrap
-    intervals, equivariant / standard ratio) into ``out``.
+    Train each model over seeds ``0 .. seeds-1`` (one process per run, ``jobs`` at a time, finished runs kept) and
+    aggregate evaluation returns, equivariance errors and gradient steps to the threshold (IQM, bootstrap intervals,
+    equivariant / standard ratio) into ``out``.
 
     :param dataset: Minari dataset id
     :param seeds: Seeds per model
@@ -40,28 +60,49 @@ def dt_compare(dataset: str, seeds: int, steps: int, jobs: int, out: Path, model
     :param out: Results folder
     :param models: Among ``dt``, ``equiv-dt`` (default both)
     :param conf: DT YAML file
+    :param overwrite: Delete what ``out`` holds first
     :param overrides: ``dt-train`` settings (``eval_every``, ``eval_episodes``, ``hidden``, ...)
     :return: The summary (also in ``out/summary.md``)
+    :raises IncompleteResults: if a run failed or a model has no finished run (after writing the summary)
     """
     from sb3_equivariant.offline.collect import load_episodes
     from sb3_equivariant.offline.config import dt_settings
+    from sb3_equivariant.offline.train import dt_group
 
+    require_positive(seeds=seeds, steps=steps, jobs=jobs)
     models = list(models or MODELS)
     unknown = [m for m in models if m not in MODELS]
-    if unknown:
-        raise ValueError(f"unknown models {unknown}; choose among {', '.join(MODELS)}")
+    if unknown or len(set(models)) != len(models):
+        raise UserError(f"models must be distinct, among {', '.join(MODELS)}; not {models}")
     data, _ = load_episodes(dataset)  # a clear error now rather than in every run
-    env_id = data.recover_environment(eval_env=True).spec.id
-    threshold = dt_settings(env_id, conf, **overrides)["threshold"]
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    runs = [Run(model, seed, out) for model in models for seed in range(seeds)]
-    command = lambda run: dt_command(run, dataset, steps, conf, overrides)  # noqa: E731
-    results, failures = run_all(runs, command, lambda run: json.loads(run.result.read_text()), jobs)
-    if not results:
-        raise RuntimeError("every run failed:\n" + "\n".join(failures))
-    title = f"Decision Transformer on {dataset} ({env_id}): {', '.join(models)} ({seeds} seeds, {steps} gradient steps)"
-    reference = "equiv-dt" if "equiv-dt" in models else models[0]
-    summary = aggregate(results, models, out, title, threshold, steps, failures, reference=reference, unit="gradient steps")
-    print(summary)
+    env = data.recover_environment(eval_env=True)
+    env_id = env.spec.id
+    settings = dt_settings(env_id, conf, **overrides)
+    record = {
+        "command": "dt-compare",
+        "dataset": dataset,
+        "dataset_size": {"episodes": data.total_episodes, "steps": data.total_steps},
+        "env": env_id,
+        "steps": steps,
+        "dt_settings": settings,
+        "version": sb3_equivariant.__version__,
+        "arms": {m: {"group": group_record(dt_group(m, env_id, env.observation_space, env.action_space))} for m in models},
+    }
+    env.close()
+    spec = RunSpec(
+        command=lambda run: dt_command(run, dataset, steps, conf, overrides),
+        read=lambda run: json.loads(run.record.read_text()),
+        incomplete=lambda result: dt_incomplete(result, steps, int(settings["eval_every"])),
+        progress=dt_progress,
+        budget=steps,
+        unit="gradient steps",
+    )
+    with output_folder(out, record, overwrite) as out:
+        runs = [Run(model, seed, out) for model in models for seed in range(seeds)]
+        results, failures = Runner(spec, jobs).run_all(runs)
+        title = f"Decision Transformer on {dataset} ({env_id}): {', '.join(models)} ({plural(seeds, 'seed')}, {steps} steps)"
+        reference = "equiv-dt" if "equiv-dt" in models else models[0]
+        summary = aggregate(results, models, out, title, settings["threshold"], steps, failures, reference, "gradient steps")
+    print(summary, flush=True)
+    check_outcome(results, failures, models, out)
     return summary

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import yaml
+
+from sb3_equivariant.errors import UserError
 
 DT_CONF = Path(__file__).resolve().parents[2] / "hyperparams" / "dt.yml"
 
@@ -30,6 +33,52 @@ DEFAULTS = {
 }
 
 
+#: What each setting must be: ``positive``, ``non-negative``, ``fraction`` (0 <= x < 1) or ``finite``; integers where
+#: the default is one
+LIMITS = {
+    "hidden": "positive",
+    "n_layers": "positive",
+    "n_heads": "positive",
+    "dropout": "fraction",
+    "context": "positive",
+    "batch_size": "positive",
+    "learning_rate": "positive",
+    "weight_decay": "non-negative",
+    "warmup_steps": "non-negative",
+    "grad_clip": "positive",
+    "return_scale": "positive",
+    "target_return": "finite",
+    "max_episode_steps": "positive",
+    "eval_every": "positive",
+    "eval_episodes": "positive",
+    "threshold": "finite",
+}
+_TESTS = {
+    "positive": (lambda v: v > 0, " > 0"),
+    "non-negative": (lambda v: v >= 0, " >= 0"),
+    "fraction": (lambda v: 0 <= v < 1, " in [0, 1)"),
+    "finite": (lambda v: True, ""),
+}
+
+
+def check_setting(key: str, value):
+    """
+    A DT setting, checked against ``LIMITS``; ``UserError`` naming the setting and what it must be.
+
+    :param key: The setting
+    :param value: Its value (``None`` keeps the default)
+    :return: The value
+    """
+    if value is None or key not in LIMITS:
+        return value
+    test, what = _TESTS[LIMITS[key]]
+    integer = isinstance(DEFAULTS[key], int) and not isinstance(DEFAULTS[key], bool)
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if not number or not math.isfinite(value) or not test(value) or (integer and value != int(value)):
+        raise UserError(f"{key} must be {'an integer' if integer else 'a finite number'}{what}, not {value!r}")
+    return int(value) if integer else value
+
+
 def dt_entry(env_id: str, conf: Path | None = None) -> dict:
     """
     An env's entry of the DT YAML file.
@@ -38,6 +87,8 @@ def dt_entry(env_id: str, conf: Path | None = None) -> dict:
     :param conf: YAML file (default: the package's ``hyperparams/dt.yml``)
     """
     conf = Path(conf or DT_CONF)
+    if not conf.is_file():
+        raise FileNotFoundError(f"no DT YAML file {conf}")
     entries = yaml.safe_load(conf.read_text()) or {}
     if env_id not in entries:
         raise ValueError(f"{conf} has no entry for {env_id}; it has {', '.join(entries) or 'none'}")
@@ -59,4 +110,4 @@ def dt_settings(env_id: str, conf: Path | None = None, **overrides) -> dict:
         raise ValueError(f"unknown DT settings {sorted(unknown)} for {env_id}; known: {', '.join(DEFAULTS)}")
     settings = {**DEFAULTS, **entry}
     settings.update({k: v for k, v in overrides.items() if v is not None})
-    return settings
+    return {key: check_setting(key, value) for key, value in settings.items()}

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 from pathlib import Path
 
@@ -14,6 +13,8 @@ import numpy as np
 import torch as th
 from torch.nn import functional as F
 
+from sb3_equivariant.errors import require_finite, require_positive
+from sb3_equivariant.files import atomic_path, atomic_write
 from sb3_equivariant.groups import GroupSpec, get_group, list_groups
 from sb3_equivariant.offline.collect import load_episodes
 from sb3_equivariant.offline.config import dt_settings
@@ -79,9 +80,8 @@ class DTAgent:
             "target_return": self.target_return,
             "dataset": self.dataset,
         }
-        partial = path.with_name(path.name + ".tmp")
-        th.save(checkpoint, partial)
-        os.replace(partial, path)
+        with atomic_path(path) as partial:
+            th.save(checkpoint, partial)
 
     @classmethod
     def load(cls, path: Path) -> DTAgent:
@@ -211,6 +211,7 @@ def dt_train(dataset: str, kind: str, steps: int, seed: int, out: Path, conf: Pa
     """
     from torch.utils.tensorboard import SummaryWriter
 
+    require_positive(steps=steps)
     data, episodes = load_episodes(dataset)
     env = data.recover_environment(eval_env=True)
     env_id = env.spec.id
@@ -275,9 +276,7 @@ def dt_train(dataset: str, kind: str, steps: int, seed: int, out: Path, conf: Pa
             print(f"step {step}: loss {mean_loss:.4f}, evaluation return {returns.mean():.1f} (score {score:.2f})", flush=True)
     writer.close()
     result["wall_time"] = time.perf_counter() - start
-    partial = out / "result.json.tmp"
-    partial.write_text(json.dumps(result))
-    partial.replace(out / "result.json")
+    atomic_write(out / "result.json", json.dumps(result))
     return result
 
 
@@ -291,6 +290,8 @@ def dt_eval(checkpoint: Path, episodes: int = 10, target_return: float | None = 
     :param seed: Seed of the first reset
     :return: The episode returns
     """
+    require_positive(episodes=episodes)
+    require_finite(target_return=target_return)
     agent = DTAgent.load(checkpoint)
     target = agent.target_return if target_return is None else target_return
     returns = agent.evaluate(episodes, target, seed)

@@ -1,0 +1,225 @@
+"""
+The report of a comparison: curves on the common evaluation grid, CSVs, ``summary.md`` (IQM over seeds, bootstrap
+intervals from 3 seeds on, steps to a threshold and their ratios) and the figures.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sb3_equivariant.experiments import stats
+from sb3_equivariant.experiments.runner import plural
+from sb3_equivariant.files import atomic_write
+
+#: Fewer runs than this give no bootstrap interval worth printing
+MIN_SEEDS_FOR_INTERVALS = 3
+
+
+@dataclass
+class ArmCurves:
+    """One arm's finished runs and their curves on the evaluation grid, one row per run."""
+
+    runs: list[dict]
+    returns: np.ndarray
+    cumulative: np.ndarray
+    policy_error: np.ndarray
+    second_error: np.ndarray  # value (on-policy) or Q (off-policy) invariance error
+
+
+def step_values(times: list[float], values: list[float], grid: np.ndarray) -> np.ndarray:
+    """The last value logged at or before each grid point (``nan`` before the first)."""
+    times_a, values_a = np.asarray(times, dtype=float), np.asarray(values, dtype=float)
+    index = np.searchsorted(times_a, grid, side="right") - 1
+    return np.where(index >= 0, values_a[np.clip(index, 0, None)] if len(values_a) else np.nan, np.nan)
+
+
+def evaluation_grid(results: list[dict]) -> np.ndarray:
+    """The evaluation timesteps every run shares; runs on different grids were made with different settings."""
+    grid = results[0]["eval_timesteps"]
+    for result in results[1:]:
+        if result["eval_timesteps"] != grid:
+            raise RuntimeError(
+                f"{result['arm']} seed {result['seed']} was evaluated at other timesteps than {results[0]['arm']} seed "
+                f"{results[0]['seed']}: these runs do not belong to one comparison"
+            )
+    return np.asarray(grid, dtype=float)
+
+
+def arm_curves(runs: list[dict], grid: np.ndarray) -> ArmCurves:
+    """Put an arm's runs on the grid (episode and equivariance logs as the last value at or before each point)."""
+    if not runs:
+        empty = np.empty((0, len(grid)))
+        return ArmCurves(runs, empty, empty, empty, empty)
+    eq = [r["equivariance"] for r in runs]
+    second = [next((k for k in ("value", "q") if k in e), None) for e in eq]
+    return ArmCurves(
+        runs=runs,
+        returns=np.array([r["eval_returns"] for r in runs]),
+        cumulative=np.array(
+            [step_values(r["episodes"].get("timestep", []), r["episodes"].get("cumulative_return", []), grid) for r in runs]
+        ),
+        policy_error=np.array([step_values(e.get("timestep", []), e.get("policy", []), grid) for e in eq]),
+        second_error=np.array(
+            [step_values(e.get("timestep", []), e.get(k, []) if k else [], grid) for e, k in zip(eq, second)]
+        ),
+    )
+
+
+def _csv_text(header: list[str], rows) -> str:
+    buffer = io.StringIO()
+    writer = csv.writer(buffer)
+    writer.writerow(header)
+    writer.writerows(rows)
+    return buffer.getvalue()
+
+
+def write_curves(out: Path, grid: np.ndarray, curves: dict[str, ArmCurves]) -> None:
+    """``eval_returns.csv``, ``cumulative_returns.csv`` and ``equivariance.csv``: one row per (arm, seed, timestep)."""
+
+    def rows(values):
+        for arm, data in curves.items():
+            for i, run in enumerate(data.runs):
+                for j, t in enumerate(grid):
+                    yield [arm, run["seed"], int(t), *(v[i, j] for v in values(data))]
+
+    atomic_write(out / "eval_returns.csv", _csv_text(["arm", "seed", "timestep", "eval_return"], rows(lambda d: [d.returns])))
+    atomic_write(
+        out / "cumulative_returns.csv",
+        _csv_text(["arm", "seed", "timestep", "cumulative_return"], rows(lambda d: [d.cumulative])),
+    )
+    atomic_write(
+        out / "equivariance.csv",
+        _csv_text(
+            ["arm", "seed", "timestep", "policy_error", "value_or_q_error"], rows(lambda d: [d.policy_error, d.second_error])
+        ),
+    )
+
+
+def cell(values: np.ndarray, digits: int = 1) -> str:
+    """IQM over runs, with its 95% bootstrap interval from ``MIN_SEEDS_FOR_INTERVALS`` runs on."""
+    point, low, high = stats.iqm_ci(values)
+    if len(values) < MIN_SEEDS_FOR_INTERVALS:
+        return f"{point:.{digits}f}"
+    return f"{point:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
+
+
+def arm_table(curves: dict[str, ArmCurves]) -> list[str]:
+    """Per arm: seeds, final evaluation return, cumulative average return, policy (and off-grid) errors."""
+    finished = [r for data in curves.values() for r in data.runs]
+    has_cumulative = any(r["episodes"] for r in finished)  # training episodes (online runs only)
+    has_off_grid = any(r["equivariance"].get("policy_off_grid") for r in finished)  # C_N groups of SO(2)
+    header = "| arm | seeds | final evaluation return |" + (" cumulative average return |" if has_cumulative else "")
+    header += " policy equivariance error |" + (" off-grid policy error |" if has_off_grid else "")
+    lines = [header, "|---" * header.count(" |") + "|"]
+    for arm, data in curves.items():
+        if not data.runs:
+            lines.append(f"| {arm} | 0 | no finished runs |" + " |" * (header.count(" |") - 3))
+            continue
+        cells = [arm, str(len(data.runs)), cell(data.returns[:, -1])]
+        if has_cumulative:
+            cells.append(cell(np.nan_to_num(data.cumulative[:, -1])))
+        last = data.policy_error[:, -1]
+        cells.append(f"{np.nanmean(last):.1e}" if np.isfinite(last).any() else "-")
+        if has_off_grid:
+            off_grid = [
+                r["equivariance"]["policy_off_grid"][-1] for r in data.runs if r["equivariance"].get("policy_off_grid")
+            ]
+            cells.append(f"{np.mean(off_grid):.1e}" if off_grid else "-")
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def steps_to_threshold(result: dict, threshold: float) -> float | None:
+    """First evaluation timestep whose mean deterministic return reaches the threshold (``None`` if never)."""
+    for timestep, value in zip(result["eval_timesteps"], result["eval_returns"]):
+        if value >= threshold:
+            return float(timestep)
+    return None
+
+
+def threshold_section(curves: dict[str, ArmCurves], threshold: float, budget: int, unit: str, reference: str,
+                      out: Path) -> list[str]:  # fmt: skip
+    """
+    Steps to the threshold per arm (a run that never reaches it counts as the budget) and each arm's ratio to the
+    reference arm; writes ``threshold.csv``.
+    """
+    lines = ["", f"## {unit.capitalize()} to an evaluation return of {threshold:g}", ""]
+    lines += [f"A run that never reaches it counts as the budget, {budget} (censored): the IQM of an arm with such runs"]
+    lines += ["is a lower bound.", "", f"| arm | reached | IQM {unit} | per seed |", "|---|---|---|---|"]
+    steps: dict[str, list[float | None]] = {}
+    rows = []
+    for arm, data in curves.items():
+        steps[arm] = [steps_to_threshold(r, threshold) for r in data.runs]
+        rows += [[arm, r["seed"], "" if s is None else int(s), s is not None] for r, s in zip(data.runs, steps[arm])]
+        if not data.runs:
+            continue
+        censored = np.array([budget if s is None else s for s in steps[arm]])
+        per_seed = ", ".join("-" if s is None else str(int(s)) for s in steps[arm])
+        reached = sum(s is not None for s in steps[arm])
+        lines.append(f"| {arm} | {reached}/{len(steps[arm])} | {cell(censored, 0)} | {per_seed} |")
+    atomic_write(out / "threshold.csv", _csv_text(["arm", "seed", f"{unit.replace(' ', '_')}_to_threshold", "reached"], rows))
+    for arm in curves:
+        if arm == reference or not steps.get(arm) or not steps.get(reference):
+            continue
+        label = f"{unit.capitalize()} to threshold, {reference} / {arm}"
+        if all(s is None for s in steps[reference] + steps[arm]):
+            lines += ["", f"{label}: **not reached** (no run of either arm reached {threshold:g})"]
+            continue
+        numerator, denominator = ([budget if s is None else s for s in steps[a]] for a in (reference, arm))
+        point, low, high = stats.ratio_ci(np.array(numerator), np.array(denominator))
+        if min(len(numerator), len(denominator)) < MIN_SEEDS_FOR_INTERVALS:
+            lines += ["", f"{label}: **{point:.2f}** (IQM ratio)"]
+        else:
+            lines += ["", f"{label}: **{point:.2f} [{low:.2f}, {high:.2f}]** (IQM ratio, 95% interval)"]
+    return lines
+
+
+def aggregate(results: list[dict], arms: list[str], out: Path, title: str, threshold: float | None, budget: int,
+              failures: list[str], reference: str | None = None, unit: str = "timesteps") -> str:  # fmt: skip
+    """
+    Write the CSVs, ``summary.md`` and the figures of a comparison; returns the summary text.
+
+    :param results: One per finished run
+    :param arms: Arms, in table order (an arm without finished runs is listed as such)
+    :param out: Results folder
+    :param title: Heading
+    :param threshold: Evaluation return for the steps-to-threshold table, or ``None``
+    :param budget: Budget per run, in ``unit`` (what a run that never reaches the threshold counts as)
+    :param failures: Failed runs, listed in the summary
+    :param reference: The arm whose steps to threshold are divided by every other arm's (default: the first)
+    :param unit: What the x axis counts (``timesteps``; ``gradient steps`` offline)
+    """
+    reference = reference or arms[0]
+    lines = [f"# {title}", ""]
+    if results:
+        grid = evaluation_grid(results)
+        curves = {
+            arm: arm_curves(sorted((r for r in results if r["arm"] == arm), key=lambda r: r["seed"]), grid) for arm in arms
+        }
+        fewest = min(len(data.runs) for data in curves.values() if data.runs)
+        intervals = (
+            "IQM over seeds with 95% bootstrap intervals."
+            if fewest >= MIN_SEEDS_FOR_INTERVALS
+            else f"IQM over seeds; no intervals: an arm has {plural(fewest, 'seed')}, and a bootstrap interval needs at "
+            f"least {MIN_SEEDS_FOR_INTERVALS} to mean anything."
+        )
+        lines += [f"{plural(len(results), 'finished run')}; {intervals}", "", *arm_table(curves)]
+        if threshold is not None:
+            lines += threshold_section(curves, threshold, budget, unit, reference, out)
+        write_curves(out, grid, curves)
+    else:
+        lines += ["No run finished."]
+    if failures:
+        lines += ["", "## Failed runs", ""] + [f"- {f}" for f in failures]
+    summary = "\n".join(lines) + "\n"
+    atomic_write(out / "summary.md", summary)
+    if results:
+        from sb3_equivariant.experiments.plots import plot_comparison
+
+        plot_comparison(grid, curves, out, title, threshold, unit)
+    return summary

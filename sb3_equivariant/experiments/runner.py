@@ -1,0 +1,360 @@
+"""
+The runner of ``compare``, ``generalize`` and ``dt-compare``: each (arm, seed) run is one child process in its own
+process group, trained into a folder of its own, and recorded in ``result.json`` only when its output proves it
+complete. The output folder holds the comparison's settings and is locked by one process at a time; SIGINT and
+SIGTERM stop every child and record nothing partial.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from collections import deque
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+from sb3_equivariant.errors import IncompleteResults, Interrupted, UserError
+from sb3_equivariant.files import FolderBusyError, FolderLock, atomic_write
+
+SETTINGS = "settings.json"
+#: Seconds between a child's SIGTERM and its SIGKILL when the runner stops
+GRACE = 10.0
+
+
+def plural(n: int, word: str) -> str:
+    """``1 seed``, ``2 seeds``."""
+    return f"{n} {word}{'' if n == 1 else 's'}"
+
+
+@dataclass(frozen=True)
+class Run:
+    """One (arm, seed) run of a comparison and where its files go."""
+
+    arm: str
+    seed: int
+    root: Path
+
+    @property
+    def dir(self) -> Path:
+        return self.root / "runs" / self.arm.replace("/", "-") / f"seed{self.seed}"
+
+    @property
+    def record(self) -> Path:
+        """``result.json``: the run's result, with ``"status": "finished"`` once the runner has checked it."""
+        return self.dir / "result.json"
+
+    @property
+    def name(self) -> str:
+        return f"{self.arm} seed {self.seed}"
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """
+    What the runner needs to know of a kind of run.
+
+    :param command: The command line of a run
+    :param read: The result of a run whose process exited 0 (``arm``, ``seed``, ``eval_timesteps``, ``eval_returns``,
+        ...); may raise
+    :param incomplete: Why a result does not prove a complete run (budget not reached, evaluations missing), or ``None``
+    :param progress: How far an in-flight run is, in ``unit`` (``None`` if not known yet)
+    :param budget: Each run's budget, in ``unit``
+    :param unit: What the budget counts
+    """
+
+    command: Callable[[Run], list[str]]
+    read: Callable[[Run], dict]
+    incomplete: Callable[[dict], str | None]
+    progress: Callable[[Run], int | None]
+    budget: int
+    unit: str = "timesteps"
+
+
+def finished_result(run: Run, spec: RunSpec) -> dict | None:
+    """The run's record if it says the run finished and its content proves it, else ``None``."""
+    try:
+        record = json.loads(run.record.read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return None
+    if not isinstance(record, dict) or record.get("status") != "finished" or spec.incomplete(record) is not None:
+        return None
+    return record
+
+
+def check_outcome(results: list[dict], failures: list[str], arms: list[str], out: Path) -> None:
+    """``IncompleteResults`` if a run failed or an arm has no finished run (the summary is written by then)."""
+    missing = [arm for arm in arms if not any(r["arm"] == arm for r in results)]
+    if failures or missing:
+        what = [plural(len(failures), "run") + " failed"] if failures else []
+        what += [f"no finished run of {', '.join(missing)}"] if missing else []
+        raise IncompleteResults(
+            f"{' and '.join(what)} (listed in {Path(out) / 'summary.md'}); fix the cause and re-run the same command, "
+            "which keeps the finished runs"
+        )
+
+
+# ------------------------------------------------------------------------------------------------ the output folder
+def _json(value):
+    return json.loads(json.dumps(value))
+
+
+def setting_differences(stored: dict, current: dict) -> list[str]:
+    """
+    The settings that differ, as ``name was old, now new``. Arms are compared where both have them: adding an arm or a
+    seed extends a comparison.
+    """
+    differences = []
+    for key in sorted((set(stored) | set(current)) - {"arms"}):
+        old, new = stored.get(key), current.get(key)
+        if old != new:
+            scalar = all(isinstance(v, (int, float, str, bool, type(None))) for v in (old, new))
+            differences.append(f"{key} was {old}, now {new}" if scalar else f"{key} differs")
+    stored_arms, current_arms = stored.get("arms", {}), current.get("arms", {})
+    for arm in sorted(set(stored_arms) & set(current_arms)):
+        if stored_arms[arm] != current_arms[arm]:
+            differences.append(f"the settings of arm {arm} differ")
+    return differences
+
+
+def _clear(out: Path) -> None:
+    """Delete what a comparison wrote into ``out`` (refused for a folder that is not a comparison's)."""
+    if not (out / SETTINGS).exists() and not (out / "runs").exists():
+        if any(p.name != ".lock" for p in out.iterdir()):
+            raise UserError(f"--overwrite: {out} holds no comparison (no {SETTINGS}, no runs/); delete it yourself")
+        return
+    for path in out.iterdir():
+        if path.name == ".lock":
+            continue
+        shutil.rmtree(path) if path.is_dir() else path.unlink()
+
+
+@contextlib.contextmanager
+def output_folder(out: Path, settings: dict, overwrite: bool = False) -> Iterator[Path]:
+    """
+    Hold the lock of the output folder for the block, and make sure its runs were made with ``settings``.
+
+    :param out: The output folder (created if missing)
+    :param settings: The comparison's settings (JSON-serialisable); ``settings["arms"]`` (arm to its settings) may
+        grow from one call to the next, every other entry must stay the same
+    :param overwrite: Delete what the folder holds first
+    """
+    out = Path(out)
+    try:
+        lock = FolderLock(out, "the results folder").acquire()
+    except FolderBusyError as error:
+        raise UserError(str(error)) from None
+    try:
+        path, settings = out / SETTINGS, _json(settings)
+        if overwrite:
+            _clear(out)
+        if path.exists():
+            stored = json.loads(path.read_text())
+            differences = setting_differences(stored, settings)
+            if differences:
+                raise UserError(
+                    f"{out} holds runs made with other settings: {'; '.join(differences)}. Use a new --out, or "
+                    "--overwrite to delete them and start again"
+                )
+            settings["arms"] = {**stored.get("arms", {}), **settings.get("arms", {})}
+        elif (out / "runs").exists():
+            raise UserError(f"{out} holds runs but no {SETTINGS} to check them against: use a new --out, or --overwrite")
+        atomic_write(path, json.dumps(settings, indent=1, sort_keys=True))
+        yield out
+    finally:
+        lock.release()
+
+
+# ------------------------------------------------------------------------------------------------ child processes
+def _die_with_parent() -> None:
+    """In the child, before exec: receive SIGTERM if the runner dies (even by SIGKILL), so no run trains orphaned."""
+    with contextlib.suppress(Exception):
+        ctypes.CDLL(None).prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG
+
+
+def _last_line(path: Path) -> str:
+    with contextlib.suppress(OSError):
+        lines = [line.strip() for line in path.read_text(errors="replace").splitlines() if line.strip()]
+        if lines:
+            return lines[-1][:300]
+    return ""
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+class _Active:
+    """A run in flight."""
+
+    def __init__(self, run: Run, command: list[str]) -> None:
+        shutil.rmtree(run.dir, ignore_errors=True)  # whatever an earlier attempt left is never read
+        run.dir.mkdir(parents=True)
+        self.run, self.start = run, time.monotonic()
+        self.log = (run.dir / "log.txt").open("w")
+        popen = {"preexec_fn": _die_with_parent} if sys.platform.startswith("linux") else {}
+        self.process = subprocess.Popen(
+            command, stdout=self.log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True, **popen
+        )
+
+    def signal(self, signum: int) -> None:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(self.process.pid, signum)
+
+
+class Runner:
+    """
+    Execute runs, ``jobs`` at a time, skipping finished ones.
+
+    :param spec: The kind of run
+    :param jobs: Runs at a time
+    :param progress_every: Seconds between progress lines
+    """
+
+    def __init__(self, spec: RunSpec, jobs: int, progress_every: float = 30.0) -> None:
+        self.spec, self.jobs, self.progress_every = spec, jobs, progress_every
+        self.active: list[_Active] = []
+        self.wall_times: list[float] = []
+
+    def run_all(self, runs: list[Run]) -> tuple[list[dict], list[str]]:
+        """
+        Run what is not finished; returns the finished runs' results (in the order of ``runs``) and the failures. On
+        SIGINT or SIGTERM (``Interrupted``), every child is stopped, nothing partial is recorded, and the interrupt
+        propagates.
+        """
+        results: dict[Run, dict] = {}
+        for run in runs:
+            result = finished_result(run, self.spec)
+            if result is not None:
+                results[run] = result
+        todo = deque(run for run in runs if run not in results)
+        print(
+            f"{plural(len(runs), 'run')}: {len(results)} already finished, {len(todo)} to go, {self.jobs} at a time",
+            flush=True,
+        )
+        failures: list[str] = []
+        try:
+            self._loop(todo, results, failures, len(runs))
+        except BaseException as error:  # an interrupt, or anything else: no child goes on without its runner
+            stopped = self.stop()
+            if isinstance(error, (Interrupted, KeyboardInterrupt)):
+                name = signal.Signals(error.signum).name if isinstance(error, Interrupted) else "SIGINT"
+                print(
+                    f"interrupted ({name}): {len(results)} of {plural(len(runs), 'run')} finished; "
+                    f"{plural(stopped, 'run')} stopped and not recorded. Re-run the same command to resume.",
+                    file=sys.stderr,
+                    flush=True,
+                )
+            raise
+        return [results[run] for run in runs if run in results], failures
+
+    def _loop(self, todo: deque, results: dict, failures: list[str], total: int) -> None:
+        last_progress = time.monotonic()
+        while todo or self.active:
+            while todo and len(self.active) < self.jobs:
+                run = todo.popleft()
+                self.active.append(_Active(run, self.spec.command(run)))
+                print(f"start {run.name} ({len(results) + len(failures) + len(self.active)}/{total})", flush=True)
+            for active in [a for a in self.active if a.process.poll() is not None]:
+                self.active.remove(active)
+                active.log.close()
+                done = len(results) + len(failures) + 1
+                try:
+                    result = self._record(active)
+                except RuntimeError as error:
+                    failures.append(f"{active.run.name}: {error}")
+                    print(f"[{done}/{total}] {active.run.name} FAILED: {error}", flush=True)
+                    continue
+                results[active.run] = result
+                print(
+                    f"[{done}/{total}] {active.run.name}: final evaluation {result['eval_returns'][-1]:.1f} "
+                    f"({_duration(result['wall_time'])}){self._eta(len(todo))}",
+                    flush=True,
+                )
+            if self.active and time.monotonic() - last_progress >= self.progress_every:
+                last_progress = time.monotonic()
+                flight = ", ".join(self._where(a) for a in self.active)
+                print(f"in flight: {flight}; {len(results)}/{total} finished{self._eta(len(todo))}", flush=True)
+            time.sleep(0.1)
+
+    def _record(self, active: _Active) -> dict:
+        """Check a finished child's output and write its record; ``RuntimeError`` if it failed or is incomplete."""
+        run, log = active.run, active.run.dir / "log.txt"
+        code = active.process.returncode
+        if code != 0:
+            last = _last_line(log)
+            raise RuntimeError(f"exit code {code}{': ' + last if last else ''} (log: {log})")
+        try:
+            result = self.spec.read(run)
+        except Exception as error:
+            raise RuntimeError(f"{error} (log: {log})") from error
+        why = self.spec.incomplete(result)
+        if why is not None:
+            raise RuntimeError(f"incomplete, not recorded: {why} (log: {log})")
+        wall_time = time.monotonic() - active.start
+        self.wall_times.append(wall_time)
+        record = {**result, "status": "finished", "wall_time": wall_time}
+        atomic_write(run.record, json.dumps(record))
+        return record
+
+    def _fraction(self, active: _Active) -> float | None:
+        with contextlib.suppress(Exception):
+            done = self.spec.progress(active.run)
+            if done is not None:
+                return min(max(done / self.spec.budget, 0.0), 1.0)
+        return None
+
+    def _where(self, active: _Active) -> str:
+        fraction = self._fraction(active)
+        if fraction is None:
+            return f"{active.run.name} starting"
+        return f"{active.run.name} at {round(fraction * self.spec.budget):,}/{self.spec.budget:,} {self.spec.unit}"
+
+    def _eta(self, queued: int) -> str:
+        """``; ~N s to go``: the work left (queued runs and the rest of those in flight) shared among ``jobs``."""
+        fractions = {id(a): self._fraction(a) for a in self.active}
+        if self.wall_times:
+            per_run = sum(self.wall_times) / len(self.wall_times)
+        else:  # from the runs in flight: elapsed time over the fraction done
+            rates = [(time.monotonic() - a.start) / f for a in self.active if (f := fractions[id(a)]) and f > 0.05]
+            if not rates:
+                return ""
+            per_run = sum(rates) / len(rates)
+        rest = [1.0 - (fractions[id(a)] or 0.0) for a in self.active]
+        work = per_run * (queued + sum(rest))
+        if not queued and not self.active:
+            return ""
+        seconds = max(work / self.jobs, per_run * max(rest, default=0.0))
+        return f"; ~{_duration(seconds)} to go" if math.isfinite(seconds) else ""
+
+    def stop(self) -> int:
+        """SIGTERM every child's process group, SIGKILL those still alive after ``GRACE`` s; returns how many."""
+        stopped = len(self.active)
+        ignored = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)}  # a second Ctrl-C waits
+        for active in self.active:
+            active.signal(signal.SIGTERM)
+        deadline = time.monotonic() + GRACE
+        for active in self.active:
+            try:
+                active.process.wait(timeout=max(deadline - time.monotonic(), 0.1))
+            except subprocess.TimeoutExpired:
+                active.signal(signal.SIGKILL)
+                active.process.wait()
+            active.signal(signal.SIGKILL)  # anything the child left in its group
+            active.log.close()
+        self.active = []
+        for s, handler in ignored.items():
+            signal.signal(s, handler)
+        return stopped

@@ -1,0 +1,217 @@
+"""
+The rl_zoo3 side of a comparison: the YAML entries, what each arm changes in them, the ``rl_zoo3.train`` command of a
+run, and reading what rl_zoo3 wrote into the run's own folder.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from sb3_equivariant.experiments.runner import Run, RunSpec
+from sb3_equivariant.groups import GroupSpec, get_group, list_groups
+
+HYPERPARAMS = Path(__file__).resolve().parents[2] / "hyperparams"
+OFF_POLICY = {"td3", "ddpg", "sac", "tqc", "dqn", "qrdqn"}
+BUFFER = "__import__('sb3_equivariant.buffers', fromlist=['SymmetricReplayBuffer']).SymmetricReplayBuffer"
+#: What each arm changes in the YAML entry (rl_zoo3 ``--hyperparams`` values, evaluated by rl_zoo3)
+ARMS = {
+    "EquivMlpPolicy": {"policy": "'EquivMlpPolicy'"},
+    "MlpPolicy": {"policy": "'MlpPolicy'"},
+    "augmented": {"policy": "'MlpPolicy'", "replay_buffer_class": BUFFER},
+}
+
+
+def arm_changes(arm: str, entry: dict) -> dict[str, str]:
+    """
+    What an arm changes in a YAML entry. An arm is one of ``ARMS``, or ``EquivMlpPolicy:GROUP`` for the equivariant
+    policy with the registered group GROUP (e.g. ``EquivMlpPolicy:Reacher-v5/C8``), added to the entry's
+    ``policy_kwargs``.
+
+    :param arm: The arm
+    :param entry: The env's YAML entry
+    """
+    policy, _, group = arm.partition(":")
+    if policy not in ARMS:
+        raise ValueError(f"unknown arm {arm!r}; choose among {', '.join(ARMS)}, or EquivMlpPolicy:GROUP")
+    if not group:
+        return ARMS[policy]
+    if policy != "EquivMlpPolicy":
+        raise ValueError(f"arm {arm!r}: only EquivMlpPolicy arms take a group")
+    get_group(group)  # a clear error for an unregistered name
+    kwargs = entry.get("policy_kwargs") or "dict()"
+    return {**ARMS[policy], "policy_kwargs": f"dict(**{kwargs}, group={group!r})"}
+
+
+def arm_group(arm: str, env_id: str) -> GroupSpec | None:
+    """The group an arm's policy is equivariant to (``None`` for plain policies)."""
+    policy, _, group = arm.partition(":")
+    if policy != "EquivMlpPolicy":
+        return None
+    return get_group(group or env_id)
+
+
+def group_record(group: GroupSpec | None) -> dict | None:
+    """A group as the settings of a comparison keep it: its name and its matrices."""
+    if group is None:
+        return None
+    return {
+        "name": group.name,
+        **{what: np.asarray(rep.matrices).tolist() for what, rep in (("obs", group.obs), ("action", group.action))},
+    }
+
+
+def default_conf(algo: str) -> Path:
+    """The package's YAML file for an algorithm."""
+    return HYPERPARAMS / f"{algo}.yml"
+
+
+def yaml_entry(conf: Path, env_id: str) -> dict:
+    """
+    One env's entry of an rl-zoo YAML file.
+
+    :param conf: The YAML file
+    :param env_id: The env id
+    """
+    conf = Path(conf)
+    if not conf.is_file():
+        raise FileNotFoundError(f"no YAML file {conf}")
+    entries = yaml.safe_load(conf.read_text()) or {}
+    if env_id not in entries:
+        raise ValueError(f"{conf} has no entry for {env_id}; it has {', '.join(entries) or 'none'}")
+    return entries[env_id]
+
+
+def yaml_threshold(entry: dict) -> float | None:
+    """The ``CumulativeReturnCallback`` threshold configured in a YAML entry, if any."""
+    callbacks = entry.get("callback") or []
+    for callback in callbacks if isinstance(callbacks, list) else [callbacks]:
+        if isinstance(callback, dict):
+            for name, kwargs in callback.items():
+                if name.endswith("CumulativeReturnCallback") and kwargs:
+                    return kwargs.get("threshold")
+    return None
+
+
+def command(run: Run, algo: str, env_id: str, conf: Path, timesteps: int, eval_freq: int, eval_episodes: int,
+            threshold: float | None, extra: dict[str, str] | None = None) -> list[str]:  # fmt: skip
+    """
+    The rl_zoo3 command line of one run: the YAML entry with the arm's changes, our callbacks and ``extra``. For an
+    env whose group is a subgroup of SO(2) (Reacher), the equivariance callback also logs the off-grid error.
+    """
+    equivariance = {"eval_freq": eval_freq, "log_path": str(run.dir / "equivariance.csv")}
+    if env_id in list_groups() and get_group(env_id).rotation_generator is not None:
+        equivariance["off_grid"] = True
+    callbacks = [
+        {"sb3_equivariant.callbacks.EquivarianceCallback": equivariance},
+        {
+            "sb3_equivariant.callbacks.CumulativeReturnCallback": {
+                "threshold": threshold,
+                "log_path": str(run.dir / "episodes.csv"),
+            }
+        },
+    ]
+    changes = {**arm_changes(run.arm, yaml_entry(conf, env_id)), **(extra or {}), "callback": repr(callbacks)}
+    overrides = [f"{key}:{value}" for key, value in changes.items()]
+    return [
+        sys.executable, "-m", "rl_zoo3.train", "--algo", algo, "--env", env_id, "--gym-packages", "sb3_equivariant",
+        "-conf", str(conf), "-n", str(timesteps), "--seed", str(run.seed), "--eval-freq", str(eval_freq),
+        "--eval-episodes", str(eval_episodes), "--n-eval-envs", "1", "--num-threads", "1", "-f", str(run.dir / "zoo"),
+        "--verbose", "0", "--hyperparams", *overrides,
+    ]  # fmt: skip
+
+
+def zoo_folder(run: Run, algo: str, env_id: str) -> Path:
+    """
+    Where rl_zoo3 saves a run: experiment 1 of ``run.dir/zoo`` (the runner clears a run's folder before it starts, so
+    no other experiment can be there). rl_zoo3 names it after the env id with ``/`` replaced by ``-``.
+    """
+    return run.dir / "zoo" / algo / f"{env_id.replace('/', '-')}_1"
+
+
+def read_csv(path: Path) -> dict[str, list[float]]:
+    """A CSV of numbers as columns (empty if the file is missing)."""
+    if not path.exists():
+        return {}
+    with path.open() as f:
+        rows = list(csv.DictReader(f))
+    return {key: [float(row[key]) for row in rows] for key in (rows[0] if rows else {})}
+
+
+def zoo_result(run: Run, algo: str, env_id: str) -> dict:
+    """
+    The result of an rl_zoo3 run: its evaluations, the timesteps it trained (from the saved model) and our callbacks'
+    CSVs.
+    """
+    folder = zoo_folder(run, algo, env_id)
+    model = folder / f"{env_id.replace('/', '-')}.zip"
+    if not (folder / "evaluations.npz").exists() or not model.exists():
+        raise RuntimeError(f"rl_zoo3 wrote no evaluations.npz and {model.name} into {folder}")
+    with zipfile.ZipFile(model) as archive:
+        trained = int(json.loads(archive.read("data"))["num_timesteps"])
+    evaluations = np.load(folder / "evaluations.npz")
+    return {
+        "arm": run.arm,
+        "seed": run.seed,
+        "timesteps": trained,
+        "eval_timesteps": evaluations["timesteps"].tolist(),
+        "eval_returns": evaluations["results"].mean(axis=1).tolist(),
+        "episodes": read_csv(run.dir / "episodes.csv"),
+        "equivariance": read_csv(run.dir / "equivariance.csv"),
+    }
+
+
+def evaluation_step(eval_freq: int, n_envs: int) -> int:
+    """The timesteps between two of rl_zoo3's evaluations: it evaluates every ``eval_freq // n_envs`` vectorised steps."""
+    return max(eval_freq // n_envs, 1) * n_envs
+
+
+def zoo_incomplete(result: dict, timesteps: int, step: int) -> str | None:
+    """
+    Why an rl_zoo3 result does not prove a complete run: it trained fewer than ``timesteps``, or it lacks one of the
+    evaluations every ``step`` timesteps. ``None`` when complete.
+    """
+    trained = int(result.get("timesteps", 0))
+    if trained < timesteps:
+        return f"trained {trained:,} of {timesteps:,} timesteps"
+    expected = trained // step
+    found = len(result.get("eval_timesteps", []))
+    if found != expected or found == 0:
+        return f"{found} of {expected} evaluations"
+    return None
+
+
+def last_timestep(path: Path) -> int | None:
+    """The first column of the last row of a CSV our callbacks append to (how far a run in flight is)."""
+    if not path.exists():
+        return None
+    lines = path.read_text().strip().splitlines()
+    return int(float(lines[-1].split(",")[0])) if len(lines) > 1 else None
+
+
+def zoo_spec(algo: str, env_id: str, timesteps: int, eval_freq: int, n_envs: int, command_for, read=None) -> RunSpec:
+    """
+    rl_zoo3 runs for the runner.
+
+    :param algo: rl_zoo3 algorithm name
+    :param env_id: Env id
+    :param timesteps: Budget per run
+    :param eval_freq: ``--eval-freq`` of each run
+    :param n_envs: Parallel envs of the YAML entry (rl_zoo3 divides ``eval_freq`` by it)
+    :param command_for: Run to its command line
+    :param read: Run to its result (default: ``zoo_result``)
+    """
+    step = evaluation_step(eval_freq, n_envs)
+    return RunSpec(
+        command=command_for,
+        read=read or (lambda run: zoo_result(run, algo, env_id)),
+        incomplete=lambda result: zoo_incomplete(result, timesteps, step),
+        progress=lambda run: last_timestep(run.dir / "episodes.csv"),
+        budget=timesteps,
+    )

@@ -1,0 +1,100 @@
+"""
+Files a reader never sees half-written (``atomic_write``, ``atomic_path``) and folders that one process at a time may
+write (``FolderLock``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """
+    A temporary path beside ``path`` to write to; renamed onto ``path`` in one step when the block ends without an
+    error, removed otherwise. Readers see the old file or the complete new one, never a part.
+
+    :param path: The file to write
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, partial = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
+    os.close(fd)
+    try:
+        yield Path(partial)
+        os.replace(partial, path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(partial)
+
+
+def atomic_write(path: str | Path, content: str | bytes) -> None:
+    """
+    Write ``content`` to ``path`` atomically (see ``atomic_path``).
+
+    :param path: The file
+    :param content: Text (UTF-8) or bytes
+    """
+    with atomic_path(path) as partial:
+        if isinstance(content, bytes):
+            partial.write_bytes(content)
+        else:
+            partial.write_text(content, encoding="utf-8")
+
+
+class FolderBusyError(RuntimeError):
+    """Another process holds the lock of a folder."""
+
+
+class FolderLock:
+    """
+    An exclusive lock on a folder (``flock`` on its ``.lock`` file), for one writer at a time. The kernel releases it
+    when the holder exits, however it exits, so a crash never leaves a folder locked.
+
+    :param folder: The folder (created if missing)
+    :param what: What the folder is, for the message a second process gets
+    """
+
+    def __init__(self, folder: str | Path, what: str = "folder") -> None:
+        self.folder, self.what = Path(folder), what
+        self._file = None
+
+    def acquire(self, wait: bool = False) -> FolderLock:
+        """
+        Take the lock, or raise ``FolderBusyError`` naming the process that holds it.
+
+        :param wait: Wait for the holder to release it instead of raising
+        """
+        self.folder.mkdir(parents=True, exist_ok=True)
+        handle = open(self.folder / ".lock", "a+")  # held until release
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().strip() or "another process"
+            handle.close()
+            raise FolderBusyError(
+                f"{self.what} {self.folder} is in use by {holder}: wait for it to finish, or choose another folder"
+            ) from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"process {os.getpid()}")
+        handle.flush()
+        self._file = handle
+        return self
+
+    def release(self) -> None:
+        if self._file is not None:
+            self._file.close()  # closing the file releases the flock
+            self._file = None
+
+    def __enter__(self) -> FolderLock:
+        return self if self._file is not None else self.acquire()
+
+    def __exit__(self, *exc) -> None:
+        self.release()
