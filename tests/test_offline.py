@@ -317,8 +317,21 @@ def test_equiv_dt_train_stays_equivariant(cartpole_dataset, tmp_path):
 
 def test_dt_compare_tiny(cartpole_dataset, tmp_path, capsys):
     out = tmp_path / "cmp"
-    args = ["dt-compare", "--dataset", cartpole_dataset, "--seeds", "1", "--steps", "40", "--jobs", "2", "--out", str(out),
-            "--eval-every", "20", "--eval-episodes", "1", "--hidden", "16", "--n-layers", "1", "--batch-size", "8"]  # fmt: skip
+    fast = ["--eval-every", "20", "--eval-episodes", "1", "--hidden", "16", "--n-layers", "1", "--batch-size", "8"]
+    args = [
+        "dt-compare",
+        "--dataset",
+        cartpole_dataset,
+        "--seeds",
+        "1",
+        "--steps",
+        "40",
+        "--jobs",
+        "2",
+        "--out",
+        str(out),
+        *fast,
+    ]
     main(args)
     summary = (out / "summary.md").read_text()
     assert "Gradient steps to threshold, equiv-dt / dt" in summary and "no intervals: an arm has 1 seed" in summary

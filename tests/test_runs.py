@@ -358,7 +358,8 @@ def test_runner_reports_progress_with_an_eta_for_its_jobs_and_refuses_incomplete
     results, failures = Runner(spec, jobs=2, progress_every=0.5).run_all(runs)
     printed = capsys.readouterr().out
     assert [(r["arm"], r["seed"]) for r in results] == [("full", 0), ("full", 1)]
-    assert failures == [f"short seed {s}: incomplete, not recorded: 10 of 40 (log: {tmp_path}/runs/short/seed{s}/log.txt)" for s in (0, 1)]  # fmt: skip
+    logs = [tmp_path / "runs" / "short" / f"seed{s}" / "log.txt" for s in (0, 1)]
+    assert failures == [f"short seed {s}: incomplete, not recorded: 10 of 40 (log: {log})" for s, log in enumerate(logs)]
     assert not (tmp_path / "runs" / "short" / "seed0" / "result.json").read_text().count("finished")
     assert "start full seed 0 (1/4)" in printed and "in flight: full seed 0 at " in printed and "/40 steps" in printed
     assert "s to go" in printed
