@@ -101,12 +101,20 @@ def train(argv: list[str]) -> None:
     """rl_zoo3's ``train`` with the plugin imported, the package's YAML file by default and the progress bar on."""
     from rl_zoo3.train import train as zoo_train
 
-    args = list(argv)
+    args = [part for arg in argv for part in (arg.split("=", 1) if arg.startswith("--") and "=" in arg else [arg])]
     if "--gym-packages" not in args:
         args += ["--gym-packages", "sb3_equivariant"]
     if not {"-conf", "--conf-file"} & set(args):
-        algo = args[args.index("--algo") + 1] if "--algo" in args else "ppo"
-        args += ["-conf", str(default_conf(algo))]
+        algo = args[args.index("--algo") + 1] if "--algo" in args[:-1] else "ppo"
+        conf = default_conf(algo)
+        if not conf.is_file():
+            known = ", ".join(sorted(p.stem for p in conf.parent.glob("*.yml") if p.stem != "dt"))
+            print(
+                f"sb3-equivariant train: error: the package has no YAML file for {algo} (it has {known}); pass -conf FILE",
+                file=sys.stderr,
+            )
+            raise SystemExit(2)
+        args += ["-conf", str(conf)]
     if not {"-P", "--progress"} & set(args):
         args.append("--progress")
     sys.argv = ["sb3-equivariant train", *args]
