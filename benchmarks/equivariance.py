@@ -45,7 +45,7 @@ def main() -> None:
         "# Equivariance errors",
         "",
         f"Command: `python benchmarks/equivariance.py --timesteps {args.timesteps} --off-policy-timesteps "
-        f"{args.off_policy_timesteps}`. Seed metrics 4.3 and 4.4: mean over "
+        f"{args.off_policy_timesteps}`. Policy and value errors: mean over "
         "all group elements and 1,000 states visited by the trained policy of |pi(F_g s) - G_g pi(s)| (action "
         "probabilities; Gaussian mean and std) and |V(F_g s) - V(s)|. SB3 default hyperparameters, seed 0.",
         "",

@@ -7,12 +7,12 @@ InvertedPendulum-v5:
   batch_size: 32
   learning_rate: !!float 3e-4
   warmup_steps: 500
-  eval_every: 250
+  eval_freq: 250
   eval_episodes: 10
   collect:
     threshold: 950            # the expert trains until a 10-episode deterministic evaluation reaches this
     expert_timesteps: 100000  # budget for that
-    medium_timesteps: 20000   # the medium agent stops here (as in the seed)
+    medium_timesteps: 20000   # the medium agent stops here
   return_scale: 1000.0
   target_return: 1000.0
   max_episode_steps: 1000
@@ -23,7 +23,7 @@ CartPole-v1:
   batch_size: 32
   learning_rate: !!float 3e-4
   warmup_steps: 500
-  eval_every: 100
+  eval_freq: 100
   eval_episodes: 10
   collect:
     threshold: 475

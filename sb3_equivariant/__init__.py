@@ -1,8 +1,19 @@
 """Exactly equivariant policies for Stable-Baselines3: ``PPO("EquivMlpPolicy", "CartPole-v1")``."""
 
+from sb3_equivariant import registration
 from sb3_equivariant.groups import GroupSpec, get_group, list_groups, register_group
-from sb3_equivariant.policies import EquivActorCriticPolicy
 
 __version__ = "0.1.0"
+
+
+def __getattr__(name: str):
+    if name == "EquivActorCriticPolicy":  # torch and SB3 are imported only when a policy is asked for
+        from sb3_equivariant.policies import EquivActorCriticPolicy
+
+        return EquivActorCriticPolicy
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+registration.install()
 
 __all__ = ["EquivActorCriticPolicy", "GroupSpec", "__version__", "get_group", "list_groups", "register_group"]

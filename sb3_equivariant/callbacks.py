@@ -124,7 +124,7 @@ class EquivarianceCallback(BaseCallback):
 
 class CumulativeReturnCallback(BaseCallback):
     """
-    Log ``rollout/cumulative_return``, the mean return over all training episodes so far (seed metric 4.2), and,
+    Log ``rollout/cumulative_return``, the mean return over all training episodes so far, and,
     with a ``threshold``, ``rollout/threshold_timestep``: the timestep at which the mean of the last ``window``
     training episodes first reaches it. Episodes are read from ``Monitor`` infos. Safe when ``on_training_end`` runs
     more than once (rl_zoo3 does that).

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from sb3_equivariant.errors import IncompleteResults, Interrupted, UserError, interrupts_raise
 from sb3_equivariant.experiments.zoo import ARMS, default_conf
+from sb3_equivariant.extras import COMMANDS, require_extras
 
 
 class Parser(argparse.ArgumentParser):
@@ -97,68 +98,141 @@ def dt_setting(key: str, kind: type):
     return parse
 
 
+def hyperparameter(text: str) -> str:
+    if ":" not in text or not text.partition(":")[0]:
+        raise argparse.ArgumentTypeError(f"{text!r} is not key:value (as rl_zoo3's --hyperparams, e.g. n_envs:4)")
+    return text
+
+
 def train(argv: list[str]) -> None:
     """rl_zoo3's ``train`` with the plugin imported, the package's YAML file by default and the progress bar on."""
+    known = argparse.ArgumentParser(add_help=False)
+    known.add_argument("--algo", default="ppo")
+    known.add_argument("-conf", "--conf-file", dest="conf", default=None)
+    known.add_argument("--gym-packages", nargs="*", default=None)
+    known.add_argument("-P", "--progress", action="store_true")
+    found, _ = known.parse_known_args(argv)
+    args = list(argv)
+    if found.gym_packages is None:
+        args += ["--gym-packages", "sb3_equivariant"]
+    if found.conf is None:
+        args += ["-conf", str(default_conf(found.algo))]
+    if not found.progress:
+        args.append("--progress")
     from rl_zoo3.train import train as zoo_train
 
-    args = [part for arg in argv for part in (arg.split("=", 1) if arg.startswith("--") and "=" in arg else [arg])]
-    if "--gym-packages" not in args:
-        args += ["--gym-packages", "sb3_equivariant"]
-    if not {"-conf", "--conf-file"} & set(args):
-        algo = args[args.index("--algo") + 1] if "--algo" in args[:-1] else "ppo"
-        conf = default_conf(algo)
-        if not conf.is_file():
-            known = ", ".join(sorted(p.stem for p in conf.parent.glob("*.yml") if p.stem != "dt"))
-            print(
-                f"sb3-equivariant train: error: the package has no YAML file for {algo} (it has {known}); pass -conf FILE",
-                file=sys.stderr,
-            )
-            raise SystemExit(2)
-        args += ["-conf", str(conf)]
-    if not {"-P", "--progress"} & set(args):
-        args.append("--progress")
     sys.argv = ["sb3-equivariant train", *args]
     zoo_train()
 
 
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Every option that takes a value shows its default (unless its help says it); descriptions as written."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if "(default" in text or action.nargs == 0 or action.default in (None, argparse.SUPPRESS) or action.required:
+            return text
+        default = ",".join(action.default) if isinstance(action.default, list) else action.default
+        return f"{text} (default: {default})"
+
+
+DESCRIPTION = """\
+Exactly equivariant policies for Stable-Baselines3: train with rl_zoo3 (train), compare arms over seeds (compare),
+test mirrored-side generalisation (generalize); offline, record Minari datasets from SB3 agents (collect) and train,
+evaluate and compare standard and equivariant Decision Transformers (dt-train, dt-eval, dt-compare).
+`sb3-equivariant COMMAND --help` describes each command."""
+
+
+def add_conf(p: argparse.ArgumentParser, help_text: str) -> None:
+    """``-conf/--conf-file/--conf``: a YAML file instead of the package's."""
+    p.add_argument("-conf", "--conf-file", "--conf", dest="conf", type=existing_file, default=None, help=help_text)
+
+
+def add_out(p: argparse.ArgumentParser, help_text: str) -> None:
+    """``-f/--log-folder/--out``: where the results go."""
+    p.add_argument("-f", "--log-folder", "--out", dest="out", type=Path, default=None, help=help_text)
+
+
+def add_run_options(p: argparse.ArgumentParser, seeds: int, out: str) -> None:
+    """What every comparison takes: seeds, first seed, jobs, output folder, --overwrite."""
+    p.add_argument("--seeds", type=positive_int, default=seeds, help="seeds per arm")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="first seed: the runs use seed, seed + 1, ...")
+    p.add_argument("--jobs", type=positive_int, default=2, help="runs at a time (one process and one torch thread each)")
+    add_out(p, f"results folder (default: {out})")
+    p.add_argument("--overwrite", action="store_true", help="delete the runs in the results folder first instead of resuming")
+
+
+def add_zoo_options(p: argparse.ArgumentParser, eval_freq: str, eval_episodes: int, what: str) -> None:
+    """The rl_zoo3 side of compare and generalize, with rl_zoo3's spellings."""
+    p.add_argument(
+        "--algo", default="ppo", help="rl_zoo3 algorithm (a YAML file of the package has its name: ppo, a2c, td3, sac, tqc)"
+    )
+    p.add_argument("--env", default="CartPole-v1", help="Gymnasium env id with an entry in the YAML file")
+    p.add_argument(
+        "-n",
+        "--n-timesteps",
+        "--timesteps",
+        dest="timesteps",
+        type=positive_int,
+        default=50_000,
+        help="training budget per run",
+    )
+    add_conf(p, "rl-zoo YAML file (default: the package's for --algo)")
+    p.add_argument(
+        "-params",
+        "--hyperparams",
+        nargs="+",
+        type=hyperparameter,
+        default=None,
+        help="changes to the YAML entry, as rl_zoo3's key:value (e.g. n_envs:4 'policy_kwargs:dict(net_arch=[32])')",
+    )
+    p.add_argument(
+        "--eval-freq",
+        type=positive_int,
+        default=None,
+        help=f"timesteps between deterministic evaluations (default: {eval_freq})",
+    )
+    p.add_argument("--eval-episodes", type=positive_int, default=eval_episodes, help=what)
+
+
 def build_parser() -> Parser:
-    parser = Parser(prog="sb3-equivariant", description=__doc__)
+    from sb3_equivariant import __version__
+
+    parser = Parser(prog="sb3-equivariant", description=DESCRIPTION, formatter_class=HelpFormatter)
+    parser.add_argument("--version", action="version", version=f"sb3-equivariant {__version__}")
     parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
-    sub.add_parser("train", help="rl_zoo3 train with the plugin and the package's YAML files (rl_zoo3's arguments)")
-    for name, help_text in (
-        ("compare", "train arms over seeds and aggregate"),
-        ("generalize", "train on one side, test both"),
-    ):
-        p = sub.add_parser(name, help=help_text)
-        p.add_argument("--algo", default="ppo")
-        p.add_argument("--env", default="CartPole-v1")
-        p.add_argument("--seeds", type=positive_int, default=3)
-        p.add_argument("--timesteps", type=positive_int, default=50_000)
-        p.add_argument("--jobs", type=positive_int, default=2)
-        p.add_argument("--conf", type=existing_file, default=None, help="rl-zoo YAML file (default: the package's)")
-        p.add_argument("--out", type=Path, default=None, help="results folder (default: results/<command>-<algo>-<env>)")
-    compare_parser = sub.choices["compare"]
-    compare_parser.add_argument(
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser, metavar="COMMAND")
+
+    def command(name: str, help_text: str) -> argparse.ArgumentParser:
+        return sub.add_parser(name, help=help_text, description=help_text, formatter_class=HelpFormatter)
+
+    command("train", "rl_zoo3's train with the plugin imported and the package's YAML file (takes rl_zoo3's options)")
+    p = command("compare", "train arms (equivariant, plain, augmented) over seeds with rl_zoo3 and compare them")
+    add_zoo_options(p, "timesteps / 20", 10, "episodes per evaluation")
+    add_run_options(p, 3, "results/compare-ALGO-ENV")
+    p.add_argument(
         "--policies",
         type=arm_list,
         default=["EquivMlpPolicy", "MlpPolicy"],
-        help=f"arms among {', '.join(ARMS)}, or EquivMlpPolicy:GROUP for a registered group (e.g. "
+        help=f"comma-separated arms among {', '.join(ARMS)}, or EquivMlpPolicy:GROUP for a registered group (e.g. "
         "EquivMlpPolicy:Reacher-v5/C8); the first arm's timesteps to threshold are divided by each other's",
     )
-    compare_parser.add_argument("--eval-freq", type=positive_int, default=None, help="default: timesteps / 20")
-    compare_parser.add_argument("--eval-episodes", type=positive_int, default=10)
-    compare_parser.add_argument("--threshold", type=finite_float, default=None, help="default: the YAML's threshold")
-    generalize_parser = sub.choices["generalize"]
-    generalize_parser.add_argument(
-        "--coordinate", type=non_negative_int, default=None, help="observation coordinate deciding the side"
+    p.add_argument(
+        "--threshold",
+        type=finite_float,
+        default=None,
+        help="evaluation return for the timesteps-to-threshold table (default: the YAML entry's)",
     )
-    generalize_parser.add_argument("--episodes", type=positive_int, default=20)
-    add_offline_parsers(sub)
-    for name in ("compare", "generalize", "dt-compare"):
-        sub.choices[name].add_argument(
-            "--overwrite", action="store_true", help="delete the runs in --out first (default: resume them)"
-        )
+    p = command("generalize", "train on initial states of one side of the mirror, evaluate on both sides")
+    add_zoo_options(p, "timesteps / 10", 20, "episodes of the final evaluation on each side")
+    add_run_options(p, 3, "results/generalize-ALGO-ENV")
+    p.add_argument(
+        "--coordinate",
+        type=non_negative_int,
+        default=None,
+        help="observation coordinate whose sign decides the side (default: the first one the mirror negates)",
+    )
+    add_offline_parsers(command)
     for name, p in sub.choices.items():
         if name != "train":
             p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help="show the traceback of an error")
@@ -176,50 +250,65 @@ def _dt_options() -> dict[str, type]:
     return {k: float if v is None else type(v) for k, v in DEFAULTS.items() if not isinstance(v, bool)}
 
 
-def add_offline_parsers(sub) -> None:
-    from sb3_equivariant.offline.collect import QUALITIES
-    from sb3_equivariant.offline.train import MODELS
+def add_offline_parsers(command) -> None:
+    from sb3_equivariant.offline.config import DEFAULTS, HELP, MODELS, QUALITIES
 
-    p = sub.add_parser("collect", help="record SB3 agents' episodes into a local Minari dataset")
-    p.add_argument("--env", required=True)
+    p = command("collect", "record SB3 agents' episodes into a local Minari dataset")
+    p.add_argument("--env", required=True, help="Gymnasium env id with a collect entry in dt.yml")
     p.add_argument("--algo", required=True, help="rl_zoo3 algorithm of the agents (e.g. td3, ppo)")
-    p.add_argument("--quality", required=True, choices=QUALITIES)
-    p.add_argument("--episodes", type=positive_int, required=True)
+    p.add_argument("--quality", required=True, choices=QUALITIES, help="whose episodes: expert, medium, random, or half each")
+    p.add_argument("--episodes", type=positive_int, required=True, help="episodes in the dataset")
     p.add_argument("--name", required=True, help="Minari dataset id, (namespace/)name-vN")
-    p.add_argument("--model", type=existing_file, default=None, help="agent to record (medium-expert: the medium one)")
+    p.add_argument(
+        "--model",
+        type=existing_file,
+        default=None,
+        help="agent to record (medium-expert: the medium one) instead of training one",
+    )
     p.add_argument("--expert-model", type=existing_file, default=None, help="expert for ref_max_score instead of training one")
-    p.add_argument("--seed", type=non_negative_int, default=0)
+    p.add_argument("--seed", type=non_negative_int, default=0, help="seed of training and of the recorded resets")
     p.add_argument("--policy", default="MlpPolicy", help="policy of trained agents")
     p.add_argument("--ref-episodes", type=positive_int, default=20, help="episodes for ref_min_score / ref_max_score")
     p.add_argument("--save-agents", type=Path, default=None, help="folder for the trained agents (expert.zip, medium.zip)")
-    p.add_argument(
-        "--conf", type=existing_file, default=None, help="dt.yml with the collect settings (default: the package's)"
-    )
+    add_conf(p, "DT YAML file with the collect settings (default: the package's dt.yml)")
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads (1 is fastest for these small networks)")
     p.add_argument("--medium-timesteps", type=positive_int, default=None, help="medium agent's budget (default: dt.yml's)")
     p.add_argument(
         "--allow-below-threshold", action="store_true", help="write the dataset even if the expert misses dt.yml's threshold"
     )
-    for name, help_text in (("dt-train", "train a Decision Transformer"), ("dt-compare", "dt vs equiv-dt over seeds")):
-        p = sub.add_parser(name, help=help_text)
+    parsers = {}
+    for name, help_text in (
+        ("dt-train", "train a (equivariant) Decision Transformer on a local Minari dataset"),
+        ("dt-compare", "train dt and equiv-dt over seeds and compare them"),
+    ):
+        p = parsers[name] = command(name, help_text)
         p.add_argument("--dataset", required=True, help="local Minari dataset id")
-        p.add_argument("--steps", type=positive_int, default=10_000, help="gradient steps")
-        p.add_argument("--conf", type=existing_file, default=None, help="DT YAML file (default: the package's dt.yml)")
-        p.add_argument("--out", type=Path, default=None)
+        p.add_argument("--steps", type=positive_int, default=10_000, help="gradient steps per run")
+        add_conf(p, "DT YAML file (default: the package's dt.yml)")
         p.add_argument("--timestep-embedding", action="store_true", default=None, help="add an (invariant) timestep embedding")
         for key, kind in _dt_options().items():
-            p.add_argument(f"--{key.replace('_', '-')}", type=dt_setting(key, kind), default=None)
-    sub.choices["dt-train"].add_argument("--model", default="equiv-dt", choices=MODELS)
-    sub.choices["dt-train"].add_argument("--seed", type=non_negative_int, default=0)
-    sub.choices["dt-train"].add_argument("--threads", type=positive_int, default=None, help="torch threads")
-    sub.choices["dt-compare"].add_argument("--seeds", type=positive_int, default=5)
-    sub.choices["dt-compare"].add_argument("--jobs", type=positive_int, default=2)
-    sub.choices["dt-compare"].add_argument("--models", default=",".join(MODELS))
-    p = sub.add_parser("dt-eval", help="evaluate a Decision Transformer checkpoint by rollouts")
-    p.add_argument("--checkpoint", type=existing_file, required=True)
-    p.add_argument("--episodes", type=positive_int, default=10)
-    p.add_argument("--target-return", type=finite_float, default=None, help="default: the checkpoint's")
-    p.add_argument("--seed", type=non_negative_int, default=0)
+            default = "the env's dt.yml entry, else " + ("none" if DEFAULTS[key] is None else str(DEFAULTS[key]))
+            p.add_argument(
+                f"--{key.replace('_', '-')}",
+                type=dt_setting(key, kind),
+                default=None,
+                help=f"{HELP[key]} (default: {default})",
+            )
+    p = parsers["dt-train"]
+    add_out(p, "output folder (default: results/dt-DATASET-MODEL-seedSEED)")
+    p.add_argument("--model", default="equiv-dt", choices=MODELS, help="dt (standard) or equiv-dt (the env's group)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="seed of initialisation, batches and evaluation resets")
+    p.add_argument("--threads", type=positive_int, default=None, help="torch threads (default: torch's)")
+    p = parsers["dt-compare"]
+    add_run_options(p, 5, "results/dt-compare-DATASET")
+    p.add_argument("--models", default=",".join(MODELS), help="comma-separated models among dt, equiv-dt")
+    p = command("dt-eval", "evaluate a Decision Transformer checkpoint by returns-to-go-conditioned rollouts")
+    p.add_argument("--checkpoint", type=existing_file, required=True, help="model.pt written by dt-train")
+    p.add_argument("--eval-episodes", type=positive_int, default=10, help="episodes")
+    p.add_argument(
+        "--target-return", type=finite_float, default=None, help="return to condition on (default: the checkpoint's)"
+    )
+    p.add_argument("--seed", type=non_negative_int, default=0, help="seed of the first reset")
 
 
 def run_command(args: argparse.Namespace) -> None:
@@ -227,16 +316,24 @@ def run_command(args: argparse.Namespace) -> None:
         run_offline(args)
         return
     out = args.out or Path("results") / f"{args.command}-{args.algo}-{args.env}"
+    common = dict(
+        seed=args.seed,
+        hyperparams=args.hyperparams,
+        overwrite=args.overwrite,
+        conf=args.conf,
+        eval_freq=args.eval_freq,
+        eval_episodes=args.eval_episodes,
+    )
     if args.command == "compare":
         from sb3_equivariant.experiments.compare import compare
 
-        compare(args.algo, args.env, args.seeds, args.timesteps, args.jobs, args.policies, out, args.conf, args.eval_freq,
-                args.eval_episodes, args.threshold, args.overwrite)  # fmt: skip
+        compare(
+            args.algo, args.env, args.seeds, args.timesteps, args.jobs, args.policies, out, threshold=args.threshold, **common
+        )
     else:
         from sb3_equivariant.experiments.generalize import generalize
 
-        generalize(args.algo, args.env, args.seeds, args.timesteps, args.jobs, out, args.coordinate, args.episodes,
-                   args.conf, args.overwrite)  # fmt: skip
+        generalize(args.algo, args.env, args.seeds, args.timesteps, args.jobs, out, args.coordinate, **common)
     print(f"results in {out}")
 
 
@@ -248,14 +345,27 @@ def run_offline(args: argparse.Namespace) -> None:
 
         th.set_num_threads(args.threads)
 
-        collect(args.env, args.algo, args.quality, args.episodes, args.name, args.model, args.expert_model, args.seed,
-                args.policy, args.ref_episodes, args.save_agents, args.conf, args.medium_timesteps,
-                args.allow_below_threshold)  # fmt: skip
+        collect(
+            args.env,
+            args.algo,
+            args.quality,
+            args.episodes,
+            args.name,
+            args.model,
+            args.expert_model,
+            args.seed,
+            args.policy,
+            args.ref_episodes,
+            args.save_agents,
+            args.conf,
+            args.medium_timesteps,
+            args.allow_below_threshold,
+        )
         return
     if args.command == "dt-eval":
         from sb3_equivariant.offline.train import dt_eval
 
-        dt_eval(args.checkpoint, args.episodes, args.target_return, args.seed)
+        dt_eval(args.checkpoint, args.eval_episodes, args.target_return, args.seed)
         return
     overrides = {key: getattr(args, key) for key in [*_dt_options(), "timestep_embedding"]}
     slug = args.dataset.replace("/", "-")
@@ -274,7 +384,9 @@ def run_offline(args: argparse.Namespace) -> None:
 
         out = args.out or Path("results") / f"dt-compare-{slug}"
         models = [m.strip() for m in args.models.split(",") if m.strip()]
-        dt_compare(args.dataset, args.seeds, args.steps, args.jobs, out, models, args.conf, args.overwrite, **overrides)
+        dt_compare(
+            args.dataset, args.seeds, args.steps, args.jobs, out, models, args.conf, args.overwrite, args.seed, **overrides
+        )
         print(f"results in {out}")
 
 
@@ -290,12 +402,18 @@ def main(argv: list[str] | None = None) -> None:
     """
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["train"]:
-        train(argv[1:])  # rl_zoo3 handles its own Ctrl-C (it saves the model)
+        try:
+            require_extras("sb3-equivariant train", *COMMANDS["train"])
+            train(argv[1:])  # rl_zoo3 handles its own Ctrl-C (it saves the model)
+        except UserError as error:
+            print(f"sb3-equivariant train: error: {_one_line(error)}", file=sys.stderr)
+            raise SystemExit(2) from None
         return
     parser = build_parser()
     args = parser.parse_args(argv)
     name = f"sb3-equivariant {args.command}"
     try:
+        require_extras(name, *COMMANDS[args.command])
         with interrupts_raise():
             run_command(args)
     except Interrupted as interrupt:

@@ -60,6 +60,13 @@ def require_positive(**values: int) -> None:
             raise UserError(f"{name} must be a positive integer, not {value!r}")
 
 
+def require_non_negative(**values: int) -> None:
+    """``UserError`` naming the first value that is not an integer >= 0."""
+    for name, value in values.items():
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise UserError(f"{name} must be an integer >= 0, not {value!r}")
+
+
 def require_finite(**values: float | None) -> None:
     """``UserError`` naming the first value that is given but not a finite number."""
     for name, value in values.items():

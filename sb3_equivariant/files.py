@@ -1,6 +1,6 @@
 """
-Files a reader never sees half-written (``atomic_write``, ``atomic_path``) and folders that one process at a time may
-write (``FolderLock``).
+Files a reader never sees half-written (``atomic_write``, ``atomic_path``), folders that one process at a time may
+write (``FolderLock``) and the data files the package ships (``package_file``).
 """
 
 from __future__ import annotations
@@ -10,7 +10,17 @@ import fcntl
 import os
 import tempfile
 from collections.abc import Iterator
+from importlib import resources
 from pathlib import Path
+
+
+def package_file(name: str) -> Path:
+    """
+    A YAML file of the package's ``hyperparams`` (``ppo.yml``, ``dt.yml``, ...), wherever the package is installed.
+
+    :param name: The file name
+    """
+    return Path(str(resources.files("sb3_equivariant.hyperparams") / name))
 
 
 @contextlib.contextmanager

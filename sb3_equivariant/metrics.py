@@ -56,7 +56,7 @@ def _error(got: list[th.Tensor], expected: list[th.Tensor], reps: list[np.ndarra
 
 def policy_equivariance_error(model: BaseAlgorithm, obs: np.ndarray, group: str | GroupSpec | None = None) -> float:
     """
-    Mean over group elements, states and entries of ``|pi(F_g s) - G_g pi(s)|`` (seed metric 4.3). Actor-critic
+    Mean over group elements, states and entries of ``|pi(F_g s) - G_g pi(s)|``. Actor-critic
     models (PPO, A2C): the distribution's parameters (action probabilities; Gaussian mean, and standard deviation
     transformed by ``abs(G)``). Off-policy models (TD3, DDPG, SAC, TQC): the deterministic action, and for SAC/TQC the
     standard deviation too.
@@ -85,8 +85,7 @@ def q_invariance_error(
     model: BaseAlgorithm, obs: np.ndarray, actions: np.ndarray, group: str | GroupSpec | None = None
 ) -> float:
     """
-    Mean over group elements, states, critics (and quantiles) of ``|Q(F_g s, G_g a) - Q(s, a)|``. Seed metric 4.4
-    for Q.
+    Mean over group elements, states, critics (and quantiles) of ``|Q(F_g s, G_g a) - Q(s, a)|``.
 
     :param model: An SB3 off-policy model (TD3, DDPG, SAC, TQC), equivariant or plain
     :param obs: Observations as the critic receives them, shape (n, obs_dim)
@@ -114,7 +113,7 @@ def q_invariance_error(
 
 def value_invariance_error(model: BaseAlgorithm, obs: np.ndarray, group: str | GroupSpec | None = None) -> float:
     """
-    Mean over group elements and states of ``|V(F_g s) - V(s)|``. Seed metric 4.4 for V.
+    Mean over group elements and states of ``|V(F_g s) - V(s)|``.
 
     :param model: An SB3 actor-critic model (PPO, A2C), equivariant or plain
     :param obs: Observations as the policy receives them, shape (n, obs_dim)

@@ -75,7 +75,7 @@ def test_compare_rejects_bad_arms(tmp_path):
 
 
 def test_generalize_tiny(tmp_path):
-    summary = generalize("ppo", "CartPole-v1", 1, 1000, 2, tmp_path, coordinate=2, episodes=2)
+    summary = generalize("ppo", "CartPole-v1", 1, 1000, 2, tmp_path, coordinate=2, eval_episodes=2)
     rows = (tmp_path / "generalize.csv").read_text().splitlines()
     assert len(rows) == 3
     equivariant = next(r for r in rows if r.startswith("EquivMlpPolicy")).split(",")

@@ -1,8 +1,5 @@
 """Tests of ``GroupSpec`` validation, construction from generators, representations and the registry."""
 
-import ast
-from pathlib import Path
-
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -315,17 +312,3 @@ def test_builtins_fit_real_envs(env_id):
         assert spec.state is not None and spec.simulator is not None
     finally:
         env.close()
-
-
-def test_groups_package_does_not_import_torch():
-    import sb3_equivariant.groups
-
-    for path in Path(sb3_equivariant.groups.__file__).parent.glob("*.py"):
-        for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.Import):
-                modules = [alias.name for alias in node.names]
-            elif isinstance(node, ast.ImportFrom):
-                modules = [node.module or ""]
-            else:
-                continue
-            assert not any(m.split(".")[0] == "torch" for m in modules), f"{path.name} imports torch"

@@ -32,7 +32,7 @@ def test_group_lookup_for_plain_models():
 
 
 def test_identity_element_counts_in_the_mean():
-    # seed metric 4.3 averages over all |G| elements; the identity contributes 0, the mirror the rest
+    # the policy error averages over all |G| elements; the identity contributes 0, the mirror the rest
     obs = np.random.default_rng(1).normal(size=(50, 4)).astype(np.float32)
     plain = PPO("MlpPolicy", "CartPole-v1", seed=0, n_steps=256, batch_size=64, n_epochs=2).learn(512)
     probs = plain.policy.get_distribution(plain.policy.obs_to_tensor(obs)[0]).distribution.probs.detach().numpy()

@@ -292,7 +292,7 @@ def test_dt_train_learns_logs_and_evaluates(cartpole_dataset, tmp_path, capsys):
     """A tiny DT imitates the CartPole expert; the loss falls; TensorBoard keys; dt-eval on the checkpoint."""
     out = tmp_path / "dt"
     main(["dt-train", "--dataset", cartpole_dataset, "--model", "dt", "--steps", "300", "--out", str(out),
-          "--eval-every", "100", *[f"--{k.replace('_', '-')}={v}" for k, v in FAST.items()]])  # fmt: skip
+          "--eval-freq", "100", *[f"--{k.replace('_', '-')}={v}" for k, v in FAST.items()]])  # fmt: skip
     result = json.loads((out / "result.json").read_text())
     assert result["eval_timesteps"] == [100, 200, 300]
     assert result["losses"][-1] < result["losses"][0]
@@ -301,12 +301,12 @@ def test_dt_train_learns_logs_and_evaluates(cartpole_dataset, tmp_path, capsys):
     events = EventAccumulator(str(out / "tb")).Reload()
     assert {"train/loss", "eval/mean_return", "eval/normalized_score", "equivariance/policy"} <= set(events.Tags()["scalars"])
     capsys.readouterr()
-    main(["dt-eval", "--checkpoint", str(out / "model.pt"), "--episodes", "2"])
+    main(["dt-eval", "--checkpoint", str(out / "model.pt"), "--eval-episodes", "2"])
     assert "normalised score" in capsys.readouterr().out
 
 
 def test_equiv_dt_train_stays_equivariant(cartpole_dataset, tmp_path):
-    result = dt_train(cartpole_dataset, "equiv-dt", 60, 1, tmp_path, eval_every=30, **{**FAST, "eval_episodes": 1})
+    result = dt_train(cartpole_dataset, "equiv-dt", 60, 1, tmp_path, eval_freq=30, **{**FAST, "eval_episodes": 1})
     assert max(result["equivariance"]["policy"]) < 1e-5
     agent = DTAgent.load(tmp_path / "model.pt")
     _, episodes = load_episodes(cartpole_dataset)
@@ -317,7 +317,7 @@ def test_equiv_dt_train_stays_equivariant(cartpole_dataset, tmp_path):
 
 def test_dt_compare_tiny(cartpole_dataset, tmp_path, capsys):
     out = tmp_path / "cmp"
-    fast = ["--eval-every", "20", "--eval-episodes", "1", "--hidden", "16", "--n-layers", "1", "--batch-size", "8"]
+    fast = ["--eval-freq", "20", "--eval-episodes", "1", "--hidden", "16", "--n-layers", "1", "--batch-size", "8"]
     args = [
         "dt-compare",
         "--dataset",

@@ -1,4 +1,7 @@
-"""The built-in groups of issue 6: Reacher (C_N of SO(2)), Pendulum, Acrobot, InvertedDoublePendulum, LunarLander."""
+"""
+The built-in groups beyond the mirrors of CartPole and InvertedPendulum: Reacher (C_N of SO(2)), Pendulum, Acrobot,
+InvertedDoublePendulum, LunarLander.
+"""
 
 import gymnasium as gym
 import numpy as np

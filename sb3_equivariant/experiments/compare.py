@@ -9,16 +9,19 @@ from __future__ import annotations
 from pathlib import Path
 
 import sb3_equivariant
-from sb3_equivariant.errors import UserError, require_finite, require_positive
+from sb3_equivariant.errors import UserError, require_finite, require_non_negative, require_positive
 from sb3_equivariant.experiments.report import aggregate
 from sb3_equivariant.experiments.runner import Run, Runner, check_outcome, output_folder, plural
 from sb3_equivariant.experiments.zoo import (
     OFF_POLICY,
     arm_changes,
     arm_group,
+    changed_entry,
+    check_env,
     command,
     default_conf,
     group_record,
+    parse_hyperparams,
     yaml_entry,
     yaml_threshold,
     zoo_spec,
@@ -42,14 +45,15 @@ def zoo_settings(command_name: str, algo: str, env_id: str, entry: dict, arms: l
 
 def compare(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, arms: list[str], out: Path,
             conf: Path | None = None, eval_freq: int | None = None, eval_episodes: int = 10,
-            threshold: float | None = None, overwrite: bool = False) -> str:  # fmt: skip
+            threshold: float | None = None, overwrite: bool = False, seed: int = 0,
+            hyperparams: list[str] | None = None) -> str:  # fmt: skip
     """
     Run and aggregate a comparison; see the module docstring. Re-running the same command resumes: finished runs are
     kept, anything else runs again from scratch. Other settings on the same ``out`` are refused.
 
     :param algo: rl_zoo3 algorithm name (``ppo``, ``td3``, ...)
     :param env_id: Gymnasium id with an entry in the YAML file
-    :param seeds: Seeds per arm (0 .. seeds-1)
+    :param seeds: Seeds per arm (``seed`` .. ``seed + seeds - 1``)
     :param timesteps: Training budget per run
     :param jobs: Runs at a time (one process each, one torch thread each)
     :param arms: Among ``EquivMlpPolicy``, ``EquivMlpPolicy:GROUP``, ``MlpPolicy``, ``augmented`` (off-policy only);
@@ -60,11 +64,15 @@ def compare(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, arms:
     :param eval_episodes: Episodes per evaluation
     :param threshold: Return for timesteps-to-threshold (default: the YAML's ``CumulativeReturnCallback`` threshold)
     :param overwrite: Delete what ``out`` holds first
+    :param seed: The first seed
+    :param hyperparams: Changes to the YAML entry for every arm, as rl_zoo3's ``key:value`` (the arm's policy and the
+        runner's callbacks are set after them)
     :return: The summary (also in ``out/summary.md``)
     :raises IncompleteResults: if a run failed or an arm has no finished run (after writing the summary)
     """
     eval_freq = eval_freq if eval_freq is not None else max(timesteps // 20, 1)
     require_positive(seeds=seeds, timesteps=timesteps, jobs=jobs, eval_freq=eval_freq, eval_episodes=eval_episodes)
+    require_non_negative(seed=seed)
     require_finite(threshold=threshold)
     if eval_freq > timesteps:
         raise UserError(f"eval_freq {eval_freq} is larger than the budget of {timesteps} timesteps: no evaluation would run")
@@ -73,18 +81,20 @@ def compare(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, arms:
     if "augmented" in arms and algo not in OFF_POLICY:
         raise UserError(f"the augmented arm needs a replay buffer (off-policy algorithms), not {algo}")
     conf = Path(conf) if conf is not None else default_conf(algo)
-    entry = yaml_entry(conf, env_id)
+    overrides = parse_hyperparams(hyperparams)
+    entry = changed_entry(yaml_entry(conf, env_id), overrides)
+    check_env(env_id)
     for arm in arms:
         arm_changes(arm, entry)  # a clear error for an unknown arm or group before any run starts
     threshold = threshold if threshold is not None else yaml_threshold(entry)
     settings = zoo_settings("compare", algo, env_id, entry, arms, timesteps=timesteps, eval_freq=eval_freq,
-                            eval_episodes=eval_episodes, threshold=threshold)  # fmt: skip
+                            eval_episodes=eval_episodes, threshold=threshold, hyperparams=overrides)  # fmt: skip
     spec = zoo_spec(
         algo, env_id, timesteps, eval_freq, int(entry.get("n_envs", 1)),
-        lambda run: command(run, algo, env_id, conf, timesteps, eval_freq, eval_episodes, threshold),
+        lambda run: command(run, algo, env_id, conf, timesteps, eval_freq, eval_episodes, threshold, overrides=overrides),
     )  # fmt: skip
     with output_folder(out, settings, overwrite) as out:
-        runs = [Run(arm, seed, out) for arm in arms for seed in range(seeds)]
+        runs = [Run(arm, s, out) for arm in arms for s in range(seed, seed + seeds)]
         results, failures = Runner(spec, jobs).run_all(runs)
         title = f"{algo.upper()} on {env_id}: {', '.join(arms)} ({plural(seeds, 'seed')}, {timesteps} steps)"
         summary = aggregate(results, arms, out, title, threshold, timesteps, failures)

@@ -11,11 +11,22 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from sb3_equivariant.errors import UserError, require_positive
+from sb3_equivariant.errors import UserError, require_non_negative, require_positive
 from sb3_equivariant.experiments.compare import zoo_settings
 from sb3_equivariant.experiments.report import MIN_SEEDS_FOR_INTERVALS, cell
 from sb3_equivariant.experiments.runner import Run, Runner, check_outcome, output_folder, plural
-from sb3_equivariant.experiments.zoo import command, default_conf, yaml_entry, yaml_threshold, zoo_folder, zoo_result, zoo_spec
+from sb3_equivariant.experiments.zoo import (
+    changed_entry,
+    check_env,
+    command,
+    default_conf,
+    parse_hyperparams,
+    yaml_entry,
+    yaml_threshold,
+    zoo_folder,
+    zoo_result,
+    zoo_spec,
+)
 from sb3_equivariant.files import atomic_write
 from sb3_equivariant.wrappers import OneSideReset
 
@@ -50,47 +61,54 @@ def generalize_result(run: Run, algo: str, env_id: str, coordinate: int | None, 
 
 
 def generalize(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, out: Path, coordinate: int | None = None,
-               episodes: int = 20, conf: Path | None = None, overwrite: bool = False) -> str:  # fmt: skip
+               eval_episodes: int = 20, conf: Path | None = None, overwrite: bool = False, seed: int = 0,
+               hyperparams: list[str] | None = None, eval_freq: int | None = None) -> str:  # fmt: skip
     """
     Train both arms on one side (``side=+1`` of ``coordinate``), evaluate on both sides, write ``generalize.csv``
     and ``summary.md``.
 
     :param algo: rl_zoo3 algorithm name
     :param env_id: Gymnasium id whose group carries simulator-state matrices
-    :param seeds: Seeds per arm
+    :param seeds: Seeds per arm (``seed`` .. ``seed + seeds - 1``)
     :param timesteps: Training budget per run
     :param jobs: Runs at a time
     :param out: Results folder
     :param coordinate: Observation coordinate that decides the side (default: the first one the mirror negates)
-    :param episodes: Evaluation episodes per side
+    :param eval_episodes: Episodes of the final evaluation on each side
     :param conf: rl-zoo YAML file (default: the package's)
     :param overwrite: Delete what ``out`` holds first
+    :param seed: The first seed
+    :param hyperparams: Changes to the YAML entry, as rl_zoo3's ``key:value``
+    :param eval_freq: Timesteps between the (5-episode) evaluations during training (default: timesteps / 10)
     :return: The summary
     :raises IncompleteResults: if a run failed (after writing the summary)
     """
-    require_positive(seeds=seeds, timesteps=timesteps, jobs=jobs, episodes=episodes)
-    if timesteps < 10:
-        raise UserError(f"timesteps must be at least 10 (one evaluation every tenth of the budget), not {timesteps}")
+    eval_freq = eval_freq if eval_freq is not None else max(timesteps // 10, 1)
+    require_positive(seeds=seeds, timesteps=timesteps, jobs=jobs, eval_episodes=eval_episodes, eval_freq=eval_freq)
+    require_non_negative(seed=seed)
+    if eval_freq > timesteps:
+        raise UserError(f"eval_freq {eval_freq} is larger than the budget of {timesteps} timesteps: no evaluation would run")
     conf = Path(conf) if conf is not None else default_conf(algo)
-    entry = yaml_entry(conf, env_id)
+    overrides = parse_hyperparams(hyperparams)
+    entry = changed_entry(yaml_entry(conf, env_id), overrides)
+    check_env(env_id)
     try:  # the side's coordinate and the group's simulator matrices, checked before any run
         OneSideReset(gym.make(env_id), side=1, coordinate=coordinate).close()
     except ValueError as error:
         raise UserError(str(error)) from None
     threshold = yaml_threshold(entry)
-    eval_freq = timesteps // 10
     settings = zoo_settings("generalize", algo, env_id, entry, ARMS, timesteps=timesteps, eval_freq=eval_freq,
-                            coordinate=coordinate, episodes=episodes)  # fmt: skip
+                            coordinate=coordinate, eval_episodes=eval_episodes, hyperparams=overrides)  # fmt: skip
     wrapper = repr([{"sb3_equivariant.wrappers.OneSideReset": {"side": 1, "coordinate": coordinate}}])
     spec = zoo_spec(
         algo, env_id, timesteps, eval_freq, int(entry.get("n_envs", 1)),
-        lambda run: command(run, algo, env_id, conf, timesteps, eval_freq, 5, threshold, extra={"env_wrapper": wrapper}),
-        read=lambda run: generalize_result(run, algo, env_id, coordinate, episodes),
+        lambda run: command(run, algo, env_id, conf, timesteps, eval_freq, 5, threshold, {"env_wrapper": wrapper}, overrides),
+        read=lambda run: generalize_result(run, algo, env_id, coordinate, eval_episodes),
     )  # fmt: skip
     with output_folder(out, settings, overwrite) as out:
-        runs = [Run(arm, seed, out) for arm in ARMS for seed in range(seeds)]
+        runs = [Run(arm, s, out) for arm in ARMS for s in range(seed, seed + seeds)]
         results, failures = Runner(spec, jobs).run_all(runs)
-        summary = generalize_summary(results, failures, algo, env_id, timesteps, coordinate, episodes, out)
+        summary = generalize_summary(results, failures, algo, env_id, timesteps, coordinate, eval_episodes, out)
     print(summary, flush=True)
     check_outcome(results, failures, ARMS, out)
     return summary

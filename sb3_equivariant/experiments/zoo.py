@@ -5,19 +5,23 @@ run, and reading what rl_zoo3 wrote into the run's own folder.
 
 from __future__ import annotations
 
+import ast
 import csv
 import json
 import sys
 import zipfile
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import yaml
 
+from sb3_equivariant.errors import UserError
 from sb3_equivariant.experiments.runner import Run, RunSpec
+from sb3_equivariant.extras import MissingExtra
+from sb3_equivariant.files import package_file
 from sb3_equivariant.groups import GroupSpec, get_group, list_groups
 
-HYPERPARAMS = Path(__file__).resolve().parents[2] / "hyperparams"
 OFF_POLICY = {"td3", "ddpg", "sac", "tqc", "dqn", "qrdqn"}
 BUFFER = "__import__('sb3_equivariant.buffers', fromlist=['SymmetricReplayBuffer']).SymmetricReplayBuffer"
 #: What each arm changes in the YAML entry (rl_zoo3 ``--hyperparams`` values, evaluated by rl_zoo3)
@@ -68,8 +72,23 @@ def group_record(group: GroupSpec | None) -> dict | None:
 
 
 def default_conf(algo: str) -> Path:
-    """The package's YAML file for an algorithm."""
-    return HYPERPARAMS / f"{algo}.yml"
+    """The package's YAML file for an algorithm (``UserError`` naming those there are if it has none)."""
+    conf = package_file(f"{algo}.yml")
+    if not conf.is_file():
+        known = sorted(p.stem for p in conf.parent.glob("*.yml") if p.stem != "dt")
+        raise UserError(f"the package has no YAML file for {algo!r} (it has {', '.join(known)}); pass one with --conf")
+    return conf
+
+
+def check_env(env_id: str) -> None:
+    """``UserError`` for an env that gymnasium cannot make here: unknown, or a dependency missing (Box2D)."""
+    try:
+        gym.make(env_id).close()
+    except gym.error.DependencyNotInstalled as error:
+        raise MissingExtra(f"{env_id} needs a package that is not installed ({error}); for Box2D envs: pip install "
+                           '"sb3-equivariant[box2d]"') from None  # fmt: skip
+    except gym.error.Error as error:
+        raise UserError(f"gymnasium cannot make {env_id!r}: {error}") from None
 
 
 def yaml_entry(conf: Path, env_id: str) -> dict:
@@ -99,11 +118,33 @@ def yaml_threshold(entry: dict) -> float | None:
     return None
 
 
+def parse_hyperparams(hyperparams: list[str] | None) -> dict[str, str]:
+    """rl_zoo3's ``--hyperparams key:value ...`` as a dict of the (unevaluated) values."""
+    pairs = [text.partition(":") for text in hyperparams or []]
+    bad = [key + sep + value for key, sep, value in pairs if not sep or not key]
+    if bad:
+        raise UserError(f"hyperparams must be key:value (as rl_zoo3's --hyperparams), not {', '.join(bad)}")
+    return {key: value for key, _, value in pairs}
+
+
+def changed_entry(entry: dict, overrides: dict[str, str]) -> dict:
+    """The YAML entry with rl_zoo3 ``--hyperparams`` overrides, literals (``n_envs:4``) read as Python values."""
+    changed = dict(entry)
+    for key, value in overrides.items():
+        try:
+            changed[key] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):  # an expression rl_zoo3 evaluates, e.g. dict(net_arch=[32])
+            changed[key] = value
+    return changed
+
+
 def command(run: Run, algo: str, env_id: str, conf: Path, timesteps: int, eval_freq: int, eval_episodes: int,
-            threshold: float | None, extra: dict[str, str] | None = None) -> list[str]:  # fmt: skip
+            threshold: float | None, extra: dict[str, str] | None = None,
+            overrides: dict[str, str] | None = None) -> list[str]:  # fmt: skip
     """
-    The rl_zoo3 command line of one run: the YAML entry with the arm's changes, our callbacks and ``extra``. For an
-    env whose group is a subgroup of SO(2) (Reacher), the equivariance callback also logs the off-grid error.
+    The rl_zoo3 command line of one run: the YAML entry with the user's ``overrides``, the arm's changes, our
+    callbacks and ``extra``. For an env whose group is a subgroup of SO(2) (Reacher), the equivariance callback also
+    logs the off-grid error.
     """
     equivariance = {"eval_freq": eval_freq, "log_path": str(run.dir / "equivariance.csv")}
     if env_id in list_groups() and get_group(env_id).rotation_generator is not None:
@@ -117,7 +158,9 @@ def command(run: Run, algo: str, env_id: str, conf: Path, timesteps: int, eval_f
             }
         },
     ]
-    changes = {**arm_changes(run.arm, yaml_entry(conf, env_id)), **(extra or {}), "callback": repr(callbacks)}
+    overrides = overrides or {}
+    entry = changed_entry(yaml_entry(conf, env_id), overrides)
+    changes = {**overrides, **arm_changes(run.arm, entry), **(extra or {}), "callback": repr(callbacks)}
     overrides = [f"{key}:{value}" for key, value in changes.items()]
     return [
         sys.executable, "-m", "rl_zoo3.train", "--algo", algo, "--env", env_id, "--gym-packages", "sb3_equivariant",

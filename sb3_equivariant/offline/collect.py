@@ -29,9 +29,9 @@ from stable_baselines3.common.monitor import Monitor
 
 from sb3_equivariant.errors import UserError, require_positive
 from sb3_equivariant.files import FolderLock
+from sb3_equivariant.offline.config import QUALITIES
 from sb3_equivariant.offline.windows import Episode
 
-QUALITIES = ("expert", "medium", "random", "medium-expert")
 Policy = Callable[[np.ndarray], np.ndarray]
 
 

@@ -8,11 +8,11 @@ import sys
 from pathlib import Path
 
 import sb3_equivariant
-from sb3_equivariant.errors import UserError, require_positive
+from sb3_equivariant.errors import UserError, require_non_negative, require_positive
 from sb3_equivariant.experiments.report import aggregate
 from sb3_equivariant.experiments.runner import Run, Runner, RunSpec, check_outcome, output_folder, plural
 from sb3_equivariant.experiments.zoo import group_record
-from sb3_equivariant.offline.train import MODELS
+from sb3_equivariant.offline.config import MODELS
 
 
 def dt_command(run: Run, dataset: str, steps: int, conf: Path | None, overrides: dict) -> list[str]:
@@ -31,9 +31,9 @@ def dt_command(run: Run, dataset: str, steps: int, conf: Path | None, overrides:
     return command
 
 
-def dt_incomplete(result: dict, steps: int, eval_every: int) -> str | None:
-    """Why a ``dt-train`` result does not prove a complete run (it evaluates every ``eval_every`` steps and at the end)."""
-    expected = steps // eval_every + (steps % eval_every != 0)
+def dt_incomplete(result: dict, steps: int, eval_freq: int) -> str | None:
+    """Why a ``dt-train`` result does not prove a complete run (it evaluates every ``eval_freq`` steps and at the end)."""
+    expected = steps // eval_freq + (steps % eval_freq != 0)
     found = result.get("eval_timesteps", [])
     if len(found) != expected or found[-1] != steps:
         return f"{len(found)} of {expected} evaluations, the last at step {found[-1] if found else 0} of {steps}"
@@ -47,9 +47,9 @@ def dt_progress(run: Run) -> int | None:
 
 
 def dt_compare(dataset: str, seeds: int, steps: int, jobs: int, out: Path, models: list[str] | None = None,
-               conf: Path | None = None, overwrite: bool = False, **overrides) -> str:  # fmt: skip
+               conf: Path | None = None, overwrite: bool = False, seed: int = 0, **overrides) -> str:  # fmt: skip
     """
-    Train each model over seeds ``0 .. seeds-1`` (one process per run, ``jobs`` at a time, finished runs kept) and
+    Train each model over seeds ``seed .. seed + seeds - 1`` (one process per run, ``jobs`` at a time, finished runs kept) and
     aggregate evaluation returns, equivariance errors and gradient steps to the threshold (IQM, bootstrap intervals,
     equivariant / standard ratio) into ``out``.
 
@@ -61,7 +61,8 @@ def dt_compare(dataset: str, seeds: int, steps: int, jobs: int, out: Path, model
     :param models: Among ``dt``, ``equiv-dt`` (default both)
     :param conf: DT YAML file
     :param overwrite: Delete what ``out`` holds first
-    :param overrides: ``dt-train`` settings (``eval_every``, ``eval_episodes``, ``hidden``, ...)
+    :param seed: The first seed
+    :param overrides: ``dt-train`` settings (``eval_freq``, ``eval_episodes``, ``hidden``, ...)
     :return: The summary (also in ``out/summary.md``)
     :raises IncompleteResults: if a run failed or a model has no finished run (after writing the summary)
     """
@@ -70,6 +71,7 @@ def dt_compare(dataset: str, seeds: int, steps: int, jobs: int, out: Path, model
     from sb3_equivariant.offline.train import dt_group
 
     require_positive(seeds=seeds, steps=steps, jobs=jobs)
+    require_non_negative(seed=seed)
     models = list(models or MODELS)
     unknown = [m for m in models if m not in MODELS]
     if unknown or len(set(models)) != len(models):
@@ -92,13 +94,13 @@ def dt_compare(dataset: str, seeds: int, steps: int, jobs: int, out: Path, model
     spec = RunSpec(
         command=lambda run: dt_command(run, dataset, steps, conf, overrides),
         read=lambda run: json.loads(run.record.read_text()),
-        incomplete=lambda result: dt_incomplete(result, steps, int(settings["eval_every"])),
+        incomplete=lambda result: dt_incomplete(result, steps, int(settings["eval_freq"])),
         progress=dt_progress,
         budget=steps,
         unit="gradient steps",
     )
     with output_folder(out, record, overwrite) as out:
-        runs = [Run(model, seed, out) for model in models for seed in range(seeds)]
+        runs = [Run(model, s, out) for model in models for s in range(seed, seed + seeds)]
         results, failures = Runner(spec, jobs).run_all(runs)
         title = f"Decision Transformer on {dataset} ({env_id}): {', '.join(models)} ({plural(seeds, 'seed')}, {steps} steps)"
         reference = "equiv-dt" if "equiv-dt" in models else models[0]

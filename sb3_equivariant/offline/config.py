@@ -8,8 +8,12 @@ from pathlib import Path
 import yaml
 
 from sb3_equivariant.errors import UserError
+from sb3_equivariant.files import package_file
 
-DT_CONF = Path(__file__).resolve().parents[2] / "hyperparams" / "dt.yml"
+#: What ``collect`` records: the expert's episodes, the medium agent's, a random policy's, or half medium, half expert
+QUALITIES = ("expert", "medium", "random", "medium-expert")
+#: The Decision Transformers: the standard one (trivial group) and the equivariant one (the env's group)
+MODELS = ("dt", "equiv-dt")
 
 #: Training defaults after the original Decision Transformer (Chen et al., 2021)
 DEFAULTS = {
@@ -27,12 +31,31 @@ DEFAULTS = {
     "return_scale": 1000.0,
     "target_return": None,  # default: the dataset's best episode return
     "max_episode_steps": 1000,
-    "eval_every": 1000,
+    "eval_freq": 1000,
     "eval_episodes": 10,
     "threshold": None,  # evaluation return whose first reach is reported (gradient steps to threshold)
 }
 
 
+#: What each setting is, for the command line's help
+HELP = {
+    "hidden": "width of the model (a multiple of the group order for equiv-dt)",
+    "n_layers": "transformer blocks",
+    "n_heads": "attention heads",
+    "dropout": "dropout probability",
+    "context": "K: timesteps of (return-to-go, state, action) the model attends to",
+    "batch_size": "windows per gradient step",
+    "learning_rate": "AdamW learning rate",
+    "weight_decay": "AdamW weight decay",
+    "warmup_steps": "gradient steps of linear learning-rate warm-up",
+    "grad_clip": "gradient-norm clipping",
+    "return_scale": "returns-to-go are divided by this",
+    "target_return": "return the rollouts are conditioned on (none: the dataset's best episode return)",
+    "max_episode_steps": "longest episode (size of the timestep embedding)",
+    "eval_freq": "gradient steps between evaluations (and one at the end)",
+    "eval_episodes": "rollouts per evaluation",
+    "threshold": "evaluation return whose first reach is reported (gradient steps to threshold)",
+}
 #: What each setting must be: ``positive``, ``non-negative``, ``fraction`` (0 <= x < 1) or ``finite``; integers where
 #: the default is one
 LIMITS = {
@@ -49,7 +72,7 @@ LIMITS = {
     "return_scale": "positive",
     "target_return": "finite",
     "max_episode_steps": "positive",
-    "eval_every": "positive",
+    "eval_freq": "positive",
     "eval_episodes": "positive",
     "threshold": "finite",
 }
@@ -86,7 +109,7 @@ def dt_entry(env_id: str, conf: Path | None = None) -> dict:
     :param env_id: Environment id
     :param conf: YAML file (default: the package's ``hyperparams/dt.yml``)
     """
-    conf = Path(conf or DT_CONF)
+    conf = Path(conf or package_file("dt.yml"))
     if not conf.is_file():
         raise FileNotFoundError(f"no DT YAML file {conf}")
     entries = yaml.safe_load(conf.read_text()) or {}

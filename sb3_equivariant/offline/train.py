@@ -17,11 +17,10 @@ from sb3_equivariant.errors import require_finite, require_positive
 from sb3_equivariant.files import atomic_path, atomic_write
 from sb3_equivariant.groups import GroupSpec, get_group, list_groups
 from sb3_equivariant.offline.collect import load_episodes
-from sb3_equivariant.offline.config import dt_settings
+from sb3_equivariant.offline.config import MODELS, dt_settings
 from sb3_equivariant.offline.model import DecisionTransformer
 from sb3_equivariant.offline.windows import ActionScaler, StateNormalizer, TrajectoryWindows, left_pad
 
-MODELS = ("dt", "equiv-dt")
 MODEL_KEYS = ("hidden", "n_layers", "n_heads", "dropout")
 
 
@@ -196,7 +195,7 @@ def _loss(prediction: th.Tensor, actions: th.Tensor, mask: th.Tensor, discrete: 
 
 def dt_train(dataset: str, kind: str, steps: int, seed: int, out: Path, conf: Path | None = None, **overrides) -> dict:
     """
-    Train a Decision Transformer on a local Minari dataset, evaluating every ``eval_every`` gradient steps; writes
+    Train a Decision Transformer on a local Minari dataset, evaluating every ``eval_freq`` gradient steps; writes
     TensorBoard logs, ``model.pt`` (the latest checkpoint) and ``result.json`` (evaluation returns per gradient step,
     in the format ``compare`` aggregates) to ``out``.
 
@@ -241,7 +240,7 @@ def dt_train(dataset: str, kind: str, steps: int, seed: int, out: Path, conf: Pa
               "episodes": {}, "equivariance": {"timestep": [], "policy": []}}  # fmt: skip
     start = time.perf_counter()
     losses = []
-    eval_every = int(settings["eval_every"])
+    eval_freq = int(settings["eval_freq"])
     for step in range(1, steps + 1):
         model.train()
         batch = windows.sample(int(settings["batch_size"]), rng)
@@ -255,10 +254,10 @@ def dt_train(dataset: str, kind: str, steps: int, seed: int, out: Path, conf: Pa
         losses.append(loss.item())
         if not math.isfinite(losses[-1]):
             raise FloatingPointError(f"the training loss became {losses[-1]} at step {step}; lower learning_rate")
-        if step % eval_every == 0 or step == steps:
+        if step % eval_freq == 0 or step == steps:
             returns = agent.evaluate(int(settings["eval_episodes"]), target_return, seed=seed * 1000 + step)
             score = float(np.mean(minari.get_normalized_score(data, returns)))
-            mean_loss = float(np.mean(losses[-eval_every:]))
+            mean_loss = float(np.mean(losses[-eval_freq:]))
             writer.add_scalar("train/loss", mean_loss, step)
             writer.add_scalar("eval/mean_return", float(returns.mean()), step)
             writer.add_scalar("eval/normalized_score", score, step)

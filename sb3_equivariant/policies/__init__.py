@@ -1,15 +1,25 @@
-"""SB3 policies built from equivariant networks; importing this registers ``"EquivMlpPolicy"`` for every algorithm."""
+"""
+SB3 policies built from equivariant networks. Importing this registers ``"EquivMlpPolicy"`` for PPO, A2C, TD3, DDPG
+and SAC; importing ``sb3_equivariant.policies.tqc`` does it for sb3-contrib's TQC.
+"""
 
-from sb3_contrib import TQC
 from stable_baselines3 import A2C, PPO, SAC, TD3
 
 from sb3_equivariant.policies.actor_critic import EquivActorCriticPolicy, EquivMlpExtractor
-from sb3_equivariant.policies.off_policy import EquivSACPolicy, EquivTD3Policy, EquivTQCPolicy
+from sb3_equivariant.policies.off_policy import EquivSACPolicy, EquivTD3Policy
 
 # DDPG inherits TD3's alias dict
 for _algo, _policy in ((PPO, EquivActorCriticPolicy), (A2C, EquivActorCriticPolicy), (TD3, EquivTD3Policy)):
     _algo.policy_aliases["EquivMlpPolicy"] = _policy
 SAC.policy_aliases["EquivMlpPolicy"] = EquivSACPolicy
-TQC.policy_aliases["EquivMlpPolicy"] = EquivTQCPolicy
+
+
+def __getattr__(name: str):
+    if name == "EquivTQCPolicy":  # sb3-contrib is imported only when TQC's policy is asked for
+        from sb3_equivariant.policies.tqc import EquivTQCPolicy
+
+        return EquivTQCPolicy
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = ["EquivActorCriticPolicy", "EquivMlpExtractor", "EquivSACPolicy", "EquivTD3Policy", "EquivTQCPolicy"]

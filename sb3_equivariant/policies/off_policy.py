@@ -1,8 +1,8 @@
 """
-Equivariant policies for SB3's off-policy algorithms: TD3 and DDPG (``TD3Policy``), SAC (``SACPolicy``) and
-sb3-contrib's TQC (``TQCPolicy``). Actors are equivariant; every critic Q(s, a), every quantile included, is invariant
-with input representation ``F (+) G``. SB3's own actor and critic classes are kept (so every method they offer keeps
-working); only their networks are replaced by equivariant ones.
+Equivariant policies for SB3's off-policy algorithms: TD3 and DDPG (``TD3Policy``) and SAC (``SACPolicy``); sb3-contrib's
+TQC builds on the same parts in ``tqc.py``. Actors are equivariant; every critic Q(s, a) is invariant with input
+representation ``F (+) G``. SB3's own actor and critic classes are kept (so every method they offer keeps working);
+only their networks are replaced by equivariant ones.
 """
 
 from __future__ import annotations
@@ -10,7 +10,6 @@ from __future__ import annotations
 from typing import Any
 
 import torch as th
-from sb3_contrib.tqc import policies as tqc_policies
 from stable_baselines3.common.policies import ContinuousCritic
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
@@ -61,10 +60,6 @@ class EquivSACActor(_EquivSquashedGaussianActor, sac_policies.Actor):
     """SAC's squashed Gaussian actor, equivariant. :param group: The symmetry group"""
 
 
-class EquivTQCActor(_EquivSquashedGaussianActor, tqc_policies.Actor):
-    """TQC's squashed Gaussian actor, equivariant. :param group: The symmetry group"""
-
-
 class _EquivCritic:
     """Critics whose every output (one Q-value, or ``n_quantiles``) is invariant: Q(F s, G a) = Q(s, a)."""
 
@@ -84,10 +79,6 @@ class _EquivCritic:
 
 class EquivContinuousCritic(_EquivCritic, ContinuousCritic):
     """TD3/DDPG/SAC twin critics, invariant. :param group: The symmetry group"""
-
-
-class EquivTQCCritic(_EquivCritic, tqc_policies.Critic):
-    """TQC's quantile critics, every quantile invariant. :param group: The symmetry group"""
 
 
 class _EquivOffPolicy:
@@ -142,13 +133,3 @@ class EquivSACPolicy(_EquivOffPolicy, sac_policies.SACPolicy):
 
     actor_class = EquivSACActor
     critic_class = EquivContinuousCritic
-
-
-class EquivTQCPolicy(_EquivOffPolicy, tqc_policies.TQCPolicy):
-    """
-    TQC policy with an equivariant squashed Gaussian actor and critics whose every quantile is invariant. Takes
-    ``MlpPolicy``'s arguments (``n_quantiles`` included) plus ``group``; ``use_sde=True`` is refused.
-    """
-
-    actor_class = EquivTQCActor
-    critic_class = EquivTQCCritic

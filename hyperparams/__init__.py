@@ -1,0 +1,1 @@
+"""The rl-zoo YAML hyperparameter files, shipped inside the package as ``sb3_equivariant.hyperparams``."""

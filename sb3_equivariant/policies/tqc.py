@@ -1,0 +1,32 @@
+"""
+The equivariant policy of sb3-contrib's TQC, from the parts of ``off_policy.py``: an equivariant squashed Gaussian
+actor and critics whose every quantile is invariant. Importing it registers ``"EquivMlpPolicy"`` for TQC.
+"""
+
+from __future__ import annotations
+
+from sb3_contrib import TQC
+from sb3_contrib.tqc import policies as tqc_policies
+
+from sb3_equivariant.policies.off_policy import _EquivCritic, _EquivOffPolicy, _EquivSquashedGaussianActor
+
+
+class EquivTQCActor(_EquivSquashedGaussianActor, tqc_policies.Actor):
+    """TQC's squashed Gaussian actor, equivariant. :param group: The symmetry group"""
+
+
+class EquivTQCCritic(_EquivCritic, tqc_policies.Critic):
+    """TQC's quantile critics, every quantile invariant. :param group: The symmetry group"""
+
+
+class EquivTQCPolicy(_EquivOffPolicy, tqc_policies.TQCPolicy):
+    """
+    TQC policy with an equivariant squashed Gaussian actor and critics whose every quantile is invariant. Takes
+    ``MlpPolicy``'s arguments (``n_quantiles`` included) plus ``group``; ``use_sde=True`` is refused.
+    """
+
+    actor_class = EquivTQCActor
+    critic_class = EquivTQCCritic
+
+
+TQC.policy_aliases["EquivMlpPolicy"] = EquivTQCPolicy
