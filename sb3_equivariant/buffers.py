@@ -9,8 +9,8 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
 
+from sb3_equivariant.construction import algorithm_group
 from sb3_equivariant.groups import GroupSpec
-from sb3_equivariant.policies.common import algorithm_group
 
 
 class SymmetricReplayBuffer(ReplayBuffer):

@@ -12,6 +12,7 @@ EXTRAS = {
     "plots": ("scipy", "matplotlib"),  # statistics over seeds and figures of compare, generalize, dt-compare
     "offline": ("minari", "h5py"),  # Minari datasets and the Decision Transformer commands
     "box2d": ("Box2D", "pygame"),  # LunarLander
+    "export": ("onnx", "onnxruntime"),  # ONNX export of actors, and checking it
 }
 #: What each command needs
 COMMANDS = {

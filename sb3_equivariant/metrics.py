@@ -1,6 +1,12 @@
-"""Equivariance and invariance errors of any SB3 model (on- and off-policy), plain ``MlpPolicy`` ones included."""
+"""
+Equivariance and invariance errors of any SB3 model (on- and off-policy), plain ``MlpPolicy`` ones included. The
+symmetry acts on the env's observations, so that is where the errors are measured: with a ``VecNormalize`` in the
+model's env stack, the observations (as the policy receives them) are unnormalised, transformed, and normalised again.
+"""
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import numpy as np
 import torch as th
@@ -8,7 +14,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.distributions import CategoricalDistribution, DiagGaussianDistribution
 from stable_baselines3.common.policies import ActorCriticPolicy
 
-from sb3_equivariant.groups import GroupSpec, get_group, resolve_group
+from sb3_equivariant.groups import GroupSpec, group_for
 
 
 def model_group(model: BaseAlgorithm, group: str | GroupSpec | None = None) -> GroupSpec:
@@ -18,15 +24,27 @@ def model_group(model: BaseAlgorithm, group: str | GroupSpec | None = None) -> G
     :param model: An SB3 model
     :param group: Registry name or ``GroupSpec`` (optional)
     """
-    if group is not None:
-        return resolve_group(group)
     spec = getattr(model.policy, "group_spec", None)
-    if spec is not None:
+    if group is None and spec is not None:
         return spec
     env_spec = model.env.get_attr("spec", indices=[0])[0] if model.env is not None else None
-    if env_spec is None:
-        raise ValueError("cannot tell which group to measure against: pass group=... (a registry name or GroupSpec)")
-    return get_group(env_spec.id)
+    return group_for(group, None if env_spec is None else env_spec.id, "measuring equivariance")
+
+
+def raw_space(model: BaseAlgorithm) -> tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray]]:
+    """
+    From the observations the policy receives to the env's, and back: ``VecNormalize``'s unnormalisation and
+    normalisation when the model's env stack has one that normalises observations, else the identity.
+
+    :param model: An SB3 model
+    """
+    normalizer = model.get_vec_normalize_env() if model.env is not None else None
+    if normalizer is None or not normalizer.norm_obs:
+        return (lambda obs: obs), (lambda obs: obs)
+    return (
+        lambda obs: normalizer.unnormalize_obs(obs).astype(np.float32),
+        lambda obs: normalizer.normalize_obs(obs).astype(np.float32),
+    )
 
 
 def _policy_outputs(model: BaseAlgorithm, obs: np.ndarray) -> list[th.Tensor]:
@@ -72,11 +90,13 @@ def policy_equivariance_error(model: BaseAlgorithm, obs: np.ndarray, group: str 
 
 def _transformed_policy_error(model: BaseAlgorithm, obs: np.ndarray, transforms: list[tuple[np.ndarray, list]]) -> float:
     """Mean ``|pi(F s) - R pi(s)|`` over ``(F, [R for each policy output])`` pairs, states and entries."""
+    to_raw, to_policy = raw_space(model)
+    raw = to_raw(obs)
     errors = []
     with th.no_grad():
-        reference = _policy_outputs(model, obs)
+        reference = _policy_outputs(model, to_policy(raw))
         for obs_matrix, reps in transforms:
-            transformed = (obs @ obs_matrix.T).astype(np.float32)
+            transformed = to_policy((raw @ obs_matrix.T).astype(np.float32))
             errors += _error(_policy_outputs(model, transformed), reference, reps)
     return float(np.mean(errors))
 
@@ -102,11 +122,13 @@ def q_invariance_error(
         out = critic(model.policy.obs_to_tensor(o)[0], th.as_tensor(a, device=model.device))
         return th.cat([q.flatten(1) for q in out], dim=1) if isinstance(out, tuple) else out.flatten(1)
 
+    to_raw, to_policy = raw_space(model)
+    raw = to_raw(obs)
     errors = []
     with th.no_grad():
-        reference = q_values(obs, actions)
+        reference = q_values(to_policy(raw), actions)
         for g in range(spec.order):
-            values = q_values(spec.transform_obs(g, obs), spec.transform_action(g, actions))
+            values = q_values(to_policy(spec.transform_obs(g, raw)), spec.transform_action(g, actions))
             errors.append((values - reference).abs().mean().item())
     return float(np.mean(errors))
 
@@ -122,11 +144,13 @@ def value_invariance_error(model: BaseAlgorithm, obs: np.ndarray, group: str | G
     spec = model_group(model, group)
     obs = np.asarray(obs, dtype=np.float32).reshape(-1, spec.obs_dim)
     policy = model.policy
+    to_raw, to_policy = raw_space(model)
+    raw = to_raw(obs)
     errors = []
     with th.no_grad():
-        reference = policy.predict_values(policy.obs_to_tensor(obs)[0])
+        reference = policy.predict_values(policy.obs_to_tensor(to_policy(raw))[0])
         for g in range(spec.order):
-            values = policy.predict_values(policy.obs_to_tensor(spec.transform_obs(g, obs))[0])
+            values = policy.predict_values(policy.obs_to_tensor(to_policy(spec.transform_obs(g, raw)))[0])
             errors.append((values - reference).abs().mean().item())
     return float(np.mean(errors))
 

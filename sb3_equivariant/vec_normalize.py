@@ -9,8 +9,12 @@ from gymnasium import spaces
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
-from sb3_equivariant.groups import GroupSpec, Representation, get_group, resolve_group
+from sb3_equivariant.groups import GroupSpec, Representation, group_for
 from sb3_equivariant.nn.symmetrizer import invariant_basis
+
+
+class NonFiniteObservation(ValueError):
+    """A NaN or infinite observation, refused before it reaches the statistics."""
 
 
 class SymmetricRunningMeanStd(RunningMeanStd):
@@ -41,6 +45,14 @@ class SymmetricRunningMeanStd(RunningMeanStd):
         return self._mean_projector @ mean, orbit_var[self._orbits]
 
     def update(self, arr: np.ndarray) -> None:
+        bad = np.argwhere(~np.isfinite(arr))
+        if len(bad):
+            env, coordinate = bad[0][0], bad[0][-1]
+            raise NonFiniteObservation(
+                f"non-finite observation (env {env}, coordinate {coordinate}: {arr[tuple(bad[0])]}): the symmetric "
+                "statistics mix each coordinate with its images, so it would spoil all of them; they are left "
+                "unchanged. Find what made the env return it"
+            )
         # the statistics of the augmented batch (every image F_g x) are the symmetric ones
         super().update(np.concatenate([arr @ f.T for f in self.obs_matrices]))
 
@@ -67,13 +79,9 @@ class SymmetricVecNormalize(VecNormalize):
 
     def __init__(self, venv: VecEnv, group: str | GroupSpec | None = None, **kwargs) -> None:
         super().__init__(venv, **kwargs)
-        if group is None:
-            env_spec = venv.get_attr("spec", indices=[0])[0]
-            if env_spec is None:
-                raise ValueError("SymmetricVecNormalize cannot tell the env id: pass group= (a registry name or GroupSpec)")
-            group = env_spec.id
-            get_group(group)  # a clear error if it is not registered
-        spec = resolve_group(group)
+        env_spec = venv.get_attr("spec", indices=[0])[0] if group is None else None
+        spec = group_for(group, None if env_spec is None else env_spec.id, "SymmetricVecNormalize")
+        group = group if group is not None else env_spec.id
         if not isinstance(self.observation_space, spaces.Box) or self.observation_space.shape != (spec.obs_dim,):
             raise ValueError(
                 f"SymmetricVecNormalize with group '{spec.name}' needs flat Box observations of size {spec.obs_dim}, "
@@ -85,5 +93,13 @@ class SymmetricVecNormalize(VecNormalize):
                 "clipping does not commute with it: pass clip_obs=np.inf"
             )
         self.group = group
+        self.steps = 0
         if self.norm_obs:
             self.obs_rms = SymmetricRunningMeanStd(spec.obs)
+
+    def step_wait(self):
+        self.steps = getattr(self, "steps", 0) + 1  # (files saved before the counter existed lack it)
+        try:
+            return super().step_wait()
+        except NonFiniteObservation as error:
+            raise NonFiniteObservation(f"SymmetricVecNormalize, vectorised step {self.steps}: {error}") from None

@@ -5,7 +5,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from sb3_equivariant.groups import GroupSpec, get_group, resolve_group
+from sb3_equivariant.groups import GroupSpec, group_for
 from sb3_equivariant.groups.simulator import Simulator
 
 
@@ -31,7 +31,7 @@ class OneSideReset(gym.Wrapper):
         element: int = 1,
     ) -> None:
         super().__init__(env)
-        spec = resolve_group(group) if group is not None else get_group(env.spec.id)
+        spec = group_for(group, None if env.spec is None else env.spec.id, "OneSideReset")
         if spec.state is None or spec.simulator is None:
             raise ValueError(f"group '{spec.name}' has no simulator-state matrices: OneSideReset cannot mirror a state")
         if side not in (1, -1):

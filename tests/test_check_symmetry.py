@@ -175,7 +175,9 @@ def test_errors():
     mujoco_cartpole = GroupSpec([I4, -I4], [I2, SWAP], "discrete", state_matrices=[I4, -I4], simulator="mujoco")
     with pytest.raises(ValueError, match="needs a MuJoCo env"):
         check_symmetry("CartPole-v1", mujoco_cartpole)
-    with pytest.raises(KeyError, match="no symmetry group is registered for 'MountainCar-v0'"):
+    with pytest.raises(
+        ValueError, match="check_symmetry needs a symmetry group, and no group is registered for 'MountainCar-v0'"
+    ):
         check_symmetry("MountainCar-v0")
     with pytest.raises(ValueError, match="n_states"):
         check_symmetry("CartPole-v1", n_states=0)

@@ -296,8 +296,13 @@ def test_registry_cleaned_up():
 def test_resolve_group(mirror_box):
     assert resolve_group(mirror_box) is mirror_box
     assert resolve_group("CartPole-v1") is get_group("CartPole-v1")
-    with pytest.raises(TypeError, match="registry name or a GroupSpec"):
+    with pytest.raises(TypeError, match="registry name, a GroupSpec or a group record"):
         resolve_group(3)  # type: ignore[arg-type]
+    record = get_group("CartPole-v1").to_record()
+    assert resolve_group(record) is get_group("CartPole-v1")  # the registered group, with its simulator matrices
+    assert GroupSpec.from_record(record).same_matrices(get_group("CartPole-v1"))
+    with pytest.raises(ValueError, match="a group record needs action, obs"):
+        resolve_group({"name": "x", "action_type": "box"})
     with pytest.raises(KeyError):
         resolve_group("NoSuchEnv-v0")
 

@@ -27,7 +27,7 @@ def test_group_lookup_for_plain_models():
     plain = A2C("MlpPolicy", "CartPole-v1")
     assert model_group(plain) is get_group("CartPole-v1")  # from the env id
     assert model_group(plain, "InvertedPendulum-v5") is get_group("InvertedPendulum-v5")
-    with pytest.raises(KeyError, match="no symmetry group is registered for 'MountainCar-v0'"):
+    with pytest.raises(ValueError, match=r"no group is registered for 'MountainCar-v0'\. Registered: .*Pass group="):
         model_group(A2C("MlpPolicy", "MountainCar-v0"))
 
 

@@ -153,18 +153,20 @@ def test_weight_cache_is_reused_and_invalidated():
         assert layer.weight_and_bias()[0].dtype == th.float64
 
 
-def test_writes_through_data_need_cache_off():
+def test_the_cache_sees_writes_that_bypass_the_version_counter():
     spec = GROUPS["C2-signflip"]
     layer = EquivariantLinear(spec.regular, spec.regular, 4, 4, gain=1.0)
     with th.no_grad():
         before = layer.weight_and_bias()[0].clone()
-    layer.coefficients.data.mul_(3.0)  # what SB3's polyak_update does: the version counter does not move
-    with th.no_grad():
-        stale = layer.weight_and_bias()[0]
-    assert th.equal(stale, before)  # why target networks must not cache
-    set_weight_cache(layer, False)
+    layer.coefficients.data.mul_(3.0)  # what SB3's polyak_update and load_from_vector do: no version bump
     with th.no_grad():
         th.testing.assert_close(layer.weight_and_bias()[0], 3 * before, rtol=0, atol=1e-6)
+    layer.coefficients.data = th.zeros_like(layer.coefficients)  # a replaced tensor
+    with th.no_grad():
+        assert not layer.weight_and_bias()[0].any()
+    set_weight_cache(layer, False)
+    with th.no_grad():
+        assert not layer.weight_and_bias()[0].any()
 
 
 def test_cache_not_in_state_dict():

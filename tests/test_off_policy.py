@@ -140,5 +140,5 @@ def test_discrete_group_rejected_for_box_actions():
 
 
 def test_unknown_env_rejected():
-    with pytest.raises(ValueError, match="no registered group"):
+    with pytest.raises(ValueError, match="no group is registered"):
         SAC("EquivMlpPolicy", "MountainCarContinuous-v0")

@@ -110,7 +110,9 @@ def test_explicit_group_name_and_spec():
 
 
 def test_unknown_env_lists_registered_groups():
-    with pytest.raises(ValueError, match=r"no registered group.*CartPole-v1.*policy_kwargs=dict\(group="):
+    with pytest.raises(
+        ValueError, match=r"no group is registered for 'MountainCar-v0'.*CartPole-v1.*policy_kwargs=dict\(group="
+    ):
         PPO("EquivMlpPolicy", "MountainCar-v0")
 
 

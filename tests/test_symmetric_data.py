@@ -69,7 +69,9 @@ def test_plain_vecnormalize_breaks_equivariance_and_symmetric_one_does_not(tmp_p
 
 
 def test_symmetric_vecnormalize_errors():
-    with pytest.raises(KeyError, match="no symmetry group is registered for 'MountainCar-v0'"):
+    with pytest.raises(
+        ValueError, match="SymmetricVecNormalize needs a symmetry group, and no group is registered for 'MountainCar"
+    ):
         SymmetricVecNormalize(make_vec_env("MountainCar-v0", n_envs=1))
     with pytest.raises(ValueError, match="flat Box observations of size 4"):
         SymmetricVecNormalize(make_vec_env("Acrobot-v1", n_envs=1), group="CartPole-v1")
@@ -88,7 +90,7 @@ def test_replay_buffer_stores_every_image():
     model = TD3("MlpPolicy", "InvertedPendulum-v5", replay_buffer_class=SymmetricReplayBuffer, learning_starts=50, seed=0)
     model.learn(100)
     buffer, spec = model.replay_buffer, get_group("InvertedPendulum-v5")
-    assert model.replay_buffer_kwargs == {"group": "InvertedPendulum-v5"}  # recorded, so save/load rebuild it
+    assert model.replay_buffer_kwargs == {"group": {**spec.to_record(), "name": "InvertedPendulum-v5"}}  # for save/load
     assert buffer.pos == 200  # 100 transitions and their mirror images
     original, image = slice(0, 200, 2), slice(1, 200, 2)
     np.testing.assert_array_equal(buffer.observations[image], spec.transform_obs(1, buffer.observations[original]))

@@ -63,12 +63,7 @@ def arm_group(arm: str, env_id: str) -> GroupSpec | None:
 
 def group_record(group: GroupSpec | None) -> dict | None:
     """A group as the settings of a comparison keep it: its name and its matrices."""
-    if group is None:
-        return None
-    return {
-        "name": group.name,
-        **{what: np.asarray(rep.matrices).tolist() for what, rep in (("obs", group.obs), ("action", group.action))},
-    }
+    return None if group is None else group.to_record()
 
 
 def default_conf(algo: str) -> Path:

@@ -1,7 +1,7 @@
 """Finite symmetry groups of environments, their representations and the registry (numpy only, no torch)."""
 
 from sb3_equivariant.groups.check import SymmetryReport, check_symmetry
-from sb3_equivariant.groups.registry import get_group, list_groups, register_group, resolve_group
+from sb3_equivariant.groups.registry import get_group, group_for, list_groups, register_group, resolve_group
 from sb3_equivariant.groups.representation import Representation, regular_representation
 from sb3_equivariant.groups.spec import GroupSpec
 
@@ -11,6 +11,7 @@ __all__ = [
     "SymmetryReport",
     "check_symmetry",
     "get_group",
+    "group_for",
     "list_groups",
     "register_group",
     "regular_representation",

@@ -28,7 +28,7 @@ from typing import Literal
 import gymnasium as gym
 import numpy as np
 
-from sb3_equivariant.groups.registry import get_group, resolve_group
+from sb3_equivariant.groups.registry import group_for
 from sb3_equivariant.groups.simulator import Simulator
 from sb3_equivariant.groups.spec import GroupSpec
 
@@ -163,11 +163,7 @@ def check_symmetry(
         raise ValueError(f"n_states must be at least 1, got {n_states}")
     owned = isinstance(env, str)
     env_id = env if isinstance(env, str) else _env_id(env)
-    if spec is None:
-        if env_id is None:
-            raise ValueError("the env has no id to look its group up by; pass spec=")
-        spec = get_group(env_id)
-    spec = resolve_group(spec)
+    spec = group_for(spec, env_id, "check_symmetry", "Pass spec=... (a registry name or a GroupSpec)")
     env_id = env_id or type(env.unwrapped).__name__
     if spec.state is None or spec.simulator is None:
         return SymmetryReport(

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from sb3_equivariant.groups.spec import GroupSpec, rotation_matrix
@@ -18,6 +20,8 @@ def register_group(env_id: str, spec: GroupSpec, overwrite: bool = False) -> Non
     :param spec: The group
     :param overwrite: Replace an existing entry instead of raising
     """
+    if not isinstance(env_id, str) or not env_id:
+        raise TypeError(f"register_group needs a non-empty string as the name, got {env_id!r}")
     if not isinstance(spec, GroupSpec):
         raise TypeError(f"register_group needs a GroupSpec, got {type(spec).__name__}")
     if env_id in _REGISTRY and not overwrite:
@@ -46,17 +50,56 @@ def get_group(env_id: str) -> GroupSpec:
         ) from None
 
 
-def resolve_group(group: str | GroupSpec) -> GroupSpec:
+def resolve_group(group: str | GroupSpec | dict) -> GroupSpec:
     """
-    A ``GroupSpec`` from a registry name or a spec.
+    A ``GroupSpec`` from a registry name, a spec, or a record (``GroupSpec.to_record``, as model files keep it).
 
-    :param group: Registry name or ``GroupSpec``
+    A record gives the registered group of its name when that has the same matrices (with everything else it
+    carries, such as its simulator matrices), and otherwise the recorded group: a model stays exact to the group it
+    was trained with, with a warning when its name now stands for another group.
+
+    :param group: Registry name, ``GroupSpec`` or record
     """
     if isinstance(group, GroupSpec):
         return group
     if isinstance(group, str):
         return get_group(group)
-    raise TypeError(f"group must be a registry name or a GroupSpec, got {type(group).__name__}")
+    if isinstance(group, dict):
+        recorded = GroupSpec.from_record(group)
+        registered = _REGISTRY.get(recorded.name)
+        if registered is not None and registered.same_matrices(recorded):
+            return registered
+        if registered is not None:
+            warnings.warn(
+                f"the group '{recorded.name}' recorded in this model differs from the group registered as "
+                f"'{recorded.name}' now; using the recorded one, so the model stays exactly as trained",
+                stacklevel=2,
+            )
+        return recorded
+    raise TypeError(f"group must be a registry name, a GroupSpec or a group record, got {type(group).__name__}")
+
+
+def group_for(group: str | GroupSpec | dict | None, env_id: str | None, who: str,
+              fix: str = "Pass group=... (a registry name or a GroupSpec)") -> GroupSpec:  # fmt: skip
+    """
+    The one lookup of the group a component works with: ``group`` if given (a registry name, a spec or a record),
+    else the group registered under the env id; a ``ValueError`` that says how to give one otherwise.
+
+    :param group: The group as given, or ``None``
+    :param env_id: The env id to fall back on (``None`` if unknown)
+    :param who: The component, for the message
+    :param fix: How the component takes a group, for the message
+    """
+    if group is not None:
+        return resolve_group(group)
+    if env_id is None:
+        raise ValueError(f"{who} needs a symmetry group and cannot tell the env id. {fix}")
+    if env_id not in _REGISTRY:
+        raise ValueError(
+            f"{who} needs a symmetry group, and no group is registered for '{env_id}'. Registered: "
+            f"{', '.join(list_groups())}. {fix}, or register one with register_group('{env_id}', spec)"
+        )
+    return _REGISTRY[env_id]
 
 
 def _mirror(dim: int, flipped: list[int], swapped: list[tuple[int, int]] = ()) -> np.ndarray:

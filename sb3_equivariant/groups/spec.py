@@ -45,6 +45,19 @@ def rotation_matrix(generator: np.ndarray, theta: float) -> np.ndarray:
     return np.where(np.abs(matrix - rounded) < 1e-12, rounded, matrix)
 
 
+def check_flat_box(observation_space: spaces.Space, who: str) -> None:
+    """``ValueError`` naming the space unless it is a flat ``Box`` (what the groups act on)."""
+    if isinstance(observation_space, spaces.Box) and len(observation_space.shape) == 1:
+        return
+    kind = type(observation_space).__name__
+    if isinstance(observation_space, spaces.Box):
+        kind = f"multi-dimensional Box (shape {observation_space.shape}: an image?)"
+    raise ValueError(
+        f"{who} needs a flat Box observation space, but this one is {kind}: {observation_space}. Flatten it first "
+        "(e.g. gymnasium.wrappers.FlattenObservation, for a group written for the flat vector)"
+    )
+
+
 class GroupSpec:
     """
     A finite symmetry group of an environment: per element an observation matrix ``F_g`` and an action matrix ``G_g``.
@@ -283,6 +296,55 @@ class GroupSpec:
                 table[i, j] = min(matches)
         return table
 
+    def stacked(self, n_stack: int) -> GroupSpec:
+        """
+        The group acting on ``n_stack`` frames of observations side by side (``VecFrameStack(n_stack)`` on flat
+        observations): every element acts on each frame alike, ``kron(I, F_g)``; actions as before.
+
+        :param n_stack: Frames per observation
+        """
+        if isinstance(n_stack, bool) or not isinstance(n_stack, int) or n_stack < 1:
+            raise ValueError(f"n_stack must be a positive integer, not {n_stack!r}")
+        eye = np.eye(n_stack)
+        generator = None if self.rotation_generator is None else np.kron(eye, self.rotation_generator)
+        return GroupSpec([np.kron(eye, f) for f in self.obs.matrices], self.action.matrices, self.action_type,
+                         f"{self.name}x{n_stack}", rotation_generator=generator)  # fmt: skip
+
+    # ----------------------------------------------------------------- records (model files, settings)
+    def to_record(self) -> dict:
+        """
+        What a policy needs of the group, as JSON-friendly data: its name, action type, observation and action
+        matrices, and the rotation generator if it has one. Model files keep this, so they stay exact wherever loaded.
+        """
+        record = {"name": self.name, "action_type": self.action_type, "obs": self.obs.matrices.tolist(),
+                  "action": self.action.matrices.tolist()}  # fmt: skip
+        if self.rotation_generator is not None:
+            record["rotation_generator"] = self.rotation_generator.tolist()
+        return record
+
+    @classmethod
+    def from_record(cls, record: dict) -> GroupSpec:
+        """
+        The group of a ``to_record`` record (validated as any other).
+
+        :param record: The record
+        """
+        missing = {"name", "action_type", "obs", "action"} - set(record)
+        if missing:
+            raise ValueError(f"a group record needs {', '.join(sorted(missing))}; it has {', '.join(sorted(record))}")
+        return cls(np.asarray(record["obs"]), np.asarray(record["action"]), record["action_type"], record["name"],
+                   rotation_generator=record.get("rotation_generator"))  # fmt: skip
+
+    def same_matrices(self, other: GroupSpec) -> bool:
+        """Whether ``other`` has exactly these observation and action matrices, in the same order."""
+        return (
+            self.action_type == other.action_type
+            and self.obs.matrices.shape == other.obs.matrices.shape
+            and self.action.matrices.shape == other.action.matrices.shape
+            and np.array_equal(self.obs.matrices, other.obs.matrices)
+            and np.array_equal(self.action.matrices, other.action.matrices)
+        )
+
     # ----------------------------------------------------------------- properties and actions
     @property
     def order(self) -> int:
@@ -336,15 +398,18 @@ class GroupSpec:
         :param observation_space: Must be a flat ``Box`` of size ``obs_dim``
         :param action_space: ``Box`` of size ``action_dim`` whose bounds ``G`` maps onto themselves, or ``Discrete(n)``
         """
-        if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
-            raise ValueError(
-                f"group '{self.name}' needs a flat Box observation space, got {observation_space}; "
-                "image and dict observations are not supported"
-            )
+        check_flat_box(observation_space, f"group '{self.name}'")
         if observation_space.shape[0] != self.obs_dim:
+            n, rest = divmod(observation_space.shape[0], self.obs_dim)
+            stacked = (
+                f"; if the env stacks {n} frames (VecFrameStack({n})), use the group over the stack: "
+                f"group=GroupSpec.stacked(..., {n}), e.g. get_group('{self.name}').stacked({n})"
+                if n > 1 and rest == 0
+                else ""
+            )
             raise ValueError(
                 f"group '{self.name}' acts on {self.obs_dim}-dimensional observations, "
-                f"but the observation space has shape {observation_space.shape}"
+                f"but the observation space has shape {observation_space.shape}{stacked}"
             )
         if self.action_type == "discrete":
             if not isinstance(action_space, spaces.Discrete):

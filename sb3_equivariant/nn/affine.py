@@ -40,6 +40,16 @@ def _gather_plan(basis: th.Tensor, out_channels: int, in_channels: int, offset: 
     return index.reshape(-1), signs.reshape(-1)
 
 
+def _same(snapshot: th.Tensor, tensor: th.Tensor) -> bool:
+    """Whether ``tensor`` still holds exactly the values of ``snapshot``."""
+    return (
+        snapshot.shape == tensor.shape
+        and snapshot.dtype == tensor.dtype
+        and snapshot.device == tensor.device
+        and th.equal(snapshot, tensor.detach())
+    )
+
+
 def _combine(coefficients: th.Tensor, basis: th.Tensor) -> th.Tensor:
     """
     ``sum_k coefficients[o, i, k] basis[k, a, b]`` laid out (o, a, i, b): ``einsum("oik,kab->oaib")`` as one matmul,
@@ -97,10 +107,12 @@ class EquivariantMaps(nn.Module):
     supports, i.e. signed-permutation representations) or an einsum per map (other bases). Features are
     channel-major: feature ``c * dim + i`` is coordinate i of channel c.
 
-    Without gradients the assembled weights are cached until the coefficients change (optimiser steps and
-    ``load_state_dict`` bump the parameter's version counter). Writes through ``.data`` (SB3's ``polyak_update``) do
-    not: pass ``cache_weight=False`` (or call ``set_weight_cache``) for modules updated that way. The cache is not
-    part of the ``state_dict``.
+    Without gradients the assembled weights are cached, together with a copy of the coefficients they were assembled
+    from; every call compares the coefficients with that copy (a few microseconds), so any write (an optimiser step,
+    ``load_state_dict``, SB3's ``load_from_vector``, ``vector_to_parameters``, ``.data`` writes, a replaced
+    ``.data``) is seen and the weights are assembled again. Modules whose coefficients change before every call (target
+    networks under ``polyak_update``) gain nothing from the cache: pass ``cache_weight=False`` (or call
+    ``set_weight_cache``). The cache is not part of the ``state_dict``.
 
     :param specs: The maps
     :param cache_weight: Whether gradient-free calls may reuse the assembled weights
@@ -109,7 +121,7 @@ class EquivariantMaps(nn.Module):
     def __init__(self, specs: list[AffineSpec], cache_weight: bool = True) -> None:
         super().__init__()
         self.cache_weight = cache_weight
-        self._cache: tuple[int, list[tuple[th.Tensor, th.Tensor | None]]] | None = None
+        self._cache: tuple[th.Tensor, list[tuple[th.Tensor, th.Tensor | None]]] | None = None
         layers: list[_Affine] = []
         index, signs, sizes = [], [], []
         offset = 0
@@ -238,9 +250,9 @@ class EquivariantMaps(nn.Module):
             self._cache = None
             return self.assemble()
         cache = self._cache
-        if cache is None or cache[0] != coefficients._version:
+        if cache is None or not _same(cache[0], coefficients):
             with th.no_grad():
-                cache = self._cache = (coefficients._version, self.assemble())
+                cache = self._cache = (coefficients.detach().clone(), self.assemble())
         return cache[1]
 
     def _apply(self, fn, recurse=True):  # .to(), .double(), ...: new tensors, so the cache goes

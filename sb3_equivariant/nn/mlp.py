@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numbers
+
 import torch as th
 from torch import nn
 from torch.nn import functional as F
@@ -17,6 +19,8 @@ def hidden_channels(units: int, order: int) -> int:
     :param units: Hidden units, as in a plain MLP's ``net_arch``
     :param order: Order of the group
     """
+    if isinstance(units, bool) or not isinstance(units, numbers.Integral):
+        raise ValueError(f"hidden layer sizes must be integers, got {units!r} (write net_arch=[64, 64], not [64.0, 64.0])")
     if units <= 0 or units % order:
         raise ValueError(
             f"hidden layer size {units} is not a positive multiple of the group order {order}: hidden features are "

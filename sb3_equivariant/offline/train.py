@@ -15,7 +15,7 @@ from torch.nn import functional as F
 
 from sb3_equivariant.errors import require_finite, require_positive
 from sb3_equivariant.files import atomic_path, atomic_write
-from sb3_equivariant.groups import GroupSpec, get_group, list_groups
+from sb3_equivariant.groups import GroupSpec, get_group, group_for, list_groups
 from sb3_equivariant.offline.collect import load_episodes
 from sb3_equivariant.offline.config import MODELS, dt_settings
 from sb3_equivariant.offline.model import DecisionTransformer
@@ -32,9 +32,7 @@ def dt_group(kind: str, env_id: str, observation_space: gym.Space, action_space:
     if kind == "dt":
         n = int(action_space.n) if discrete else int(np.prod(action_space.shape))
         return GroupSpec.trivial_group(int(np.prod(observation_space.shape)), n, "discrete" if discrete else "box")
-    if env_id not in list_groups():
-        raise ValueError(f"equiv-dt needs a registered group for {env_id}; registered: {', '.join(list_groups())}")
-    group = get_group(env_id)
+    group = group_for(None, env_id, "equiv-dt", "Train the standard model (--model dt) instead")
     group.check_spaces(observation_space, action_space)
     return group
 

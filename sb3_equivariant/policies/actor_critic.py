@@ -13,6 +13,7 @@ from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 
+from sb3_equivariant.construction import record_of
 from sb3_equivariant.groups import GroupSpec
 from sb3_equivariant.nn import EquivariantLinear, EquivariantMLP
 from sb3_equivariant.policies.common import reject_unsupported, resolve_policy_group
@@ -111,7 +112,7 @@ class EquivActorCriticPolicy(ActorCriticPolicy):
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
-        data.update(group=self.group)
+        data.update(group=record_of(self.group, self.group_spec))
         return data
 
     def _build_mlp_extractor(self) -> None:

@@ -2,59 +2,56 @@
 
 from __future__ import annotations
 
-import inspect
+import warnings
 
+import gymnasium as gym
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.torch_layers import FlattenExtractor
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper, VecNormalize
 
-from sb3_equivariant.groups import GroupSpec, list_groups, resolve_group
-
-
-def _constructing_algorithm() -> BaseAlgorithm | None:
-    """The SB3 algorithm whose ``_setup_model`` is building the caller, if any."""
-    frame = inspect.currentframe()
-    while frame is not None:
-        owner = frame.f_locals.get("self")
-        if isinstance(owner, BaseAlgorithm):
-            return owner
-        frame = frame.f_back
-    return None
+from sb3_equivariant.construction import algorithm_group, constructing_algorithm
+from sb3_equivariant.groups import GroupSpec
+from sb3_equivariant.groups.spec import check_flat_box
 
 
-def _env_id(algorithm: BaseAlgorithm) -> str | None:
-    if algorithm.env is None:
-        return None
-    env_spec = algorithm.env.get_attr("spec", indices=[0])[0]
-    return None if env_spec is None else env_spec.id
-
-
-def algorithm_group(group: str | GroupSpec | None, kwargs_attribute: str, who: str) -> tuple[str | GroupSpec, GroupSpec]:
+def symmetry_breaking_wrappers(algorithm: BaseAlgorithm) -> list[str]:
     """
-    The group of a component an SB3 algorithm builds from ``<kwargs_attribute>`` (``policy_kwargs``,
-    ``replay_buffer_kwargs``).
+    What in an algorithm's env stack changes the observations before the policy sees them in a way that may not
+    commute with the group: a plain ``VecNormalize`` that normalises observations, and gymnasium observation wrappers
+    (seen through ``DummyVecEnv``).
 
-    Without ``group``, the registered group of the env id of the SB3 algorithm constructing the component is used, and
-    its name is written into that algorithm's ``kwargs_attribute`` so that ``save``/``load`` rebuild the same one.
-
-    :param group: Registry name, ``GroupSpec`` or ``None``
-    :param kwargs_attribute: The algorithm's attribute holding the component's keyword arguments
-    :param who: Name of the component, for messages
-    :return: The group as given (or its registry name) and the resolved spec
+    :param algorithm: The SB3 algorithm
     """
-    if group is None:
-        algorithm = _constructing_algorithm()
-        env_id = _env_id(algorithm) if algorithm is not None else None
-        if algorithm is None or env_id is None or env_id not in list_groups():
-            found = f"the env '{env_id}' has no registered group" if env_id else "the env id is unknown"
-            raise ValueError(
-                f"{who} needs a symmetry group, and {found}. Registered groups: {', '.join(list_groups())}. "
-                f"Pass one with {kwargs_attribute}=dict(group='CartPole-v1') (a registry name) or "
-                f"{kwargs_attribute}=dict(group=GroupSpec(...)); see sb3_equivariant.groups.register_group"
-            )
-        group = env_id
-        setattr(algorithm, kwargs_attribute, {**getattr(algorithm, kwargs_attribute), "group": env_id})
-    return group, resolve_group(group)
+    from sb3_equivariant.vec_normalize import SymmetricVecNormalize
+
+    found, env = [], algorithm.env
+    while isinstance(env, VecEnvWrapper):
+        if isinstance(env, VecNormalize) and env.norm_obs and not isinstance(env, SymmetricVecNormalize):
+            found.append("VecNormalize (its running mean of a symmetric task is not symmetric: use SymmetricVecNormalize)")
+        env = env.venv
+    wrapper = env.envs[0] if isinstance(env, DummyVecEnv) and env.envs else None
+    while isinstance(wrapper, gym.Wrapper):
+        if isinstance(wrapper, (gym.ObservationWrapper, gym.wrappers.TransformObservation)):
+            found.append(f"{type(wrapper).__name__} (an observation wrapper: equivariant only if it commutes with the group)")
+        wrapper = wrapper.env
+    return found
+
+
+def warn_symmetry_breaking_wrappers(algorithm: BaseAlgorithm | None) -> None:
+    """Warn once per algorithm if its env stack may break the equivariance of its policy (see above)."""
+    if algorithm is None or algorithm.env is None or getattr(algorithm, "_symmetry_wrappers_checked", False):
+        return
+    algorithm._symmetry_wrappers_checked = True
+    found = symmetry_breaking_wrappers(algorithm)
+    if found:
+        warnings.warn(
+            "EquivMlpPolicy is exactly equivariant to the observations it receives, and these pass through "
+            f"{'; '.join(found)}. The policy may then not be equivariant to the env's observations. The metrics "
+            "measure in the env's observation space behind a VecNormalize, so its effect shows there; they cannot see "
+            "behind a gymnasium wrapper",
+            stacklevel=2,
+        )
 
 
 def resolve_policy_group(
@@ -68,8 +65,10 @@ def resolve_policy_group(
     :param action_space: The policy's action space
     :return: The group as given (or its registry name) and the resolved spec
     """
+    check_flat_box(observation_space, "EquivMlpPolicy")  # the actual space named, before any group lookup
     group, spec = algorithm_group(group, "policy_kwargs", "EquivMlpPolicy")
     spec.check_spaces(observation_space, action_space)
+    warn_symmetry_breaking_wrappers(constructing_algorithm())
     return group, spec
 
 

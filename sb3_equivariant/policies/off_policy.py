@@ -17,25 +17,35 @@ from stable_baselines3.sac import policies as sac_policies
 from stable_baselines3.td3 import policies as td3_policies
 from torch import nn
 
-from sb3_equivariant.groups import GroupSpec
+from sb3_equivariant.construction import record_of
+from sb3_equivariant.groups import GroupSpec, resolve_group
 from sb3_equivariant.nn import EquivariantMLP, set_weight_cache
 from sb3_equivariant.policies.common import reject_unsupported, resolve_policy_group
 
 
-class EquivTD3Actor(td3_policies.Actor):
+class _GroupActor:
+    """An actor built for a group (a ``GroupSpec`` or its record), which its own save file keeps as a record."""
+
+    group_spec: GroupSpec
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        return {**super()._get_constructor_parameters(), "group": self.group_spec.to_record()}  # type: ignore[misc]
+
+
+class EquivTD3Actor(_GroupActor, td3_policies.Actor):
     """
     TD3's deterministic actor with ``mu = tanh(equivariant MLP)``: tanh commutes with signed permutations.
 
-    :param group: The symmetry group
+    :param group: The symmetry group (or its record)
     """
 
-    def __init__(self, *args, group: GroupSpec, **kwargs) -> None:
+    def __init__(self, *args, group: GroupSpec | dict, **kwargs) -> None:
         super().__init__(*args, **kwargs)
-        self.group_spec = group
+        self.group_spec = group = resolve_group(group)
         self.mu = nn.Sequential(EquivariantMLP(group.obs, self.net_arch, group.action, self.activation_fn), nn.Tanh())
 
 
-class _EquivSquashedGaussianActor:
+class _EquivSquashedGaussianActor(_GroupActor):
     """
     SAC/TQC actor as one equivariant network ``net`` from the observation to (mean, log-std): the mean transforms
     with ``G``, the log-std with ``abs(G)`` (a permutation, so SB3's clamping commutes with it), and the tanh squashing
@@ -43,9 +53,9 @@ class _EquivSquashedGaussianActor:
     one weight assembly per training pass.
     """
 
-    def __init__(self, *args, group: GroupSpec, **kwargs) -> None:
+    def __init__(self, *args, group: GroupSpec | dict, **kwargs) -> None:
         super().__init__(*args, **kwargs)  # type: ignore[call-arg]
-        self.group_spec = group
+        self.group_spec = group = resolve_group(group)
         del self.latent_pi, self.mu, self.log_std
         heads = group.action.direct_sum(group.abs_action)
         self.net = EquivariantMLP(group.obs, self.net_arch, heads, self.activation_fn)
@@ -103,7 +113,7 @@ class _EquivOffPolicy:
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()  # type: ignore[misc]
-        data.update(group=self.group)
+        data.update(group=record_of(self.group, self.group_spec))
         return data
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None):

@@ -1,0 +1,59 @@
+"""
+What an SB3 component (a policy, a replay buffer) learns from the algorithm constructing it: SB3 builds them inside
+``_setup_model`` without passing the algorithm, so this one place walks the call stack to find it, for its env id and
+for where to record the component's group.
+"""
+
+from __future__ import annotations
+
+import inspect
+
+from stable_baselines3.common.base_class import BaseAlgorithm
+
+from sb3_equivariant.groups import GroupSpec, group_for
+
+
+def constructing_algorithm() -> BaseAlgorithm | None:
+    """The SB3 algorithm whose ``_setup_model`` is building the caller, if any."""
+    frame = inspect.currentframe()
+    while frame is not None:
+        owner = frame.f_locals.get("self")
+        if isinstance(owner, BaseAlgorithm):
+            return owner
+        frame = frame.f_back
+    return None
+
+
+def _env_id(algorithm: BaseAlgorithm) -> str | None:
+    if algorithm.env is None:
+        return None
+    env_spec = algorithm.env.get_attr("spec", indices=[0])[0]
+    return None if env_spec is None else env_spec.id
+
+
+def algorithm_group(group: str | GroupSpec | None, kwargs_attribute: str, who: str) -> tuple[str | GroupSpec, GroupSpec]:
+    """
+    The group of a component an SB3 algorithm builds from ``<kwargs_attribute>`` (``policy_kwargs``,
+    ``replay_buffer_kwargs``).
+
+    Without ``group``, the registered group of the env id of the SB3 algorithm constructing the component is used.
+    The group's record (name and matrices, ``GroupSpec.to_record``) is written into the constructing algorithm's
+    ``kwargs_attribute``, so that its model file rebuilds exactly this group wherever it is loaded.
+
+    :param group: Registry name, ``GroupSpec`` or ``None``
+    :param kwargs_attribute: The algorithm's attribute holding the component's keyword arguments
+    :param who: Name of the component, for messages
+    :return: The group as given (or its registry name) and the resolved spec
+    """
+    algorithm = constructing_algorithm()
+    env_id = _env_id(algorithm) if algorithm is not None and group is None else None
+    spec = group_for(group, env_id, who, f"Pass {kwargs_attribute}=dict(group=...) (a registry name or a GroupSpec)")
+    group = env_id if group is None else group
+    if algorithm is not None and isinstance(getattr(algorithm, kwargs_attribute, None), dict):
+        setattr(algorithm, kwargs_attribute, {**getattr(algorithm, kwargs_attribute), "group": record_of(group, spec)})
+    return group, spec
+
+
+def record_of(group: str | GroupSpec | dict, spec: GroupSpec) -> dict:
+    """What a file keeps of a component's group: the spec's record, under the name the group was found by."""
+    return {**spec.to_record(), "name": group} if isinstance(group, str) else spec.to_record()
