@@ -56,4 +56,5 @@ def algorithm_group(group: str | GroupSpec | None, kwargs_attribute: str, who: s
 
 def record_of(group: str | GroupSpec | dict, spec: GroupSpec) -> dict:
     """What a file keeps of a component's group: the spec's record, under the name the group was found by."""
-    return {**spec.to_record(), "name": group} if isinstance(group, str) else spec.to_record()
+    name = group if isinstance(group, str) else group.get("name", spec.name) if isinstance(group, dict) else spec.name
+    return {**spec.to_record(), "name": name}

@@ -40,14 +40,26 @@ def _gather_plan(basis: th.Tensor, out_channels: int, in_channels: int, offset: 
     return index.reshape(-1), signs.reshape(-1)
 
 
-def _same(snapshot: th.Tensor, tensor: th.Tensor) -> bool:
-    """Whether ``tensor`` still holds exactly the values of ``snapshot``."""
-    return (
-        snapshot.shape == tensor.shape
-        and snapshot.dtype == tensor.dtype
-        and snapshot.device == tensor.device
-        and th.equal(snapshot, tensor.detach())
-    )
+class _Snapshot:
+    """
+    The values a tensor had, to tell whether it still has them: one byte comparison of its memory on the CPU (about a
+    microsecond for a policy's coefficients), ``torch.equal`` elsewhere. A tensor replaced (``param.data = ...``) has
+    another address and never compares equal.
+
+    :param tensor: The tensor
+    """
+
+    def __init__(self, tensor: th.Tensor) -> None:
+        tensor = tensor.detach()
+        self.key = (tensor.data_ptr(), tensor.shape, tensor.dtype, tensor.device)
+        self.view = tensor.numpy() if tensor.device.type == "cpu" and tensor.is_contiguous() else None
+        self.values = self.view.tobytes() if self.view is not None else tensor.clone()
+
+    def same(self, tensor: th.Tensor) -> bool:
+        tensor = tensor.detach()
+        if (tensor.data_ptr(), tensor.shape, tensor.dtype, tensor.device) != self.key:
+            return False
+        return self.view.tobytes() == self.values if self.view is not None else th.equal(self.values, tensor)
 
 
 def _combine(coefficients: th.Tensor, basis: th.Tensor) -> th.Tensor:
@@ -108,7 +120,7 @@ class EquivariantMaps(nn.Module):
     channel-major: feature ``c * dim + i`` is coordinate i of channel c.
 
     Without gradients the assembled weights are cached, together with a copy of the coefficients they were assembled
-    from; every call compares the coefficients with that copy (a few microseconds), so any write (an optimiser step,
+    from; every call compares the coefficients with that copy (about a microsecond), so any write (an optimiser step,
     ``load_state_dict``, SB3's ``load_from_vector``, ``vector_to_parameters``, ``.data`` writes, a replaced
     ``.data``) is seen and the weights are assembled again. Modules whose coefficients change before every call (target
     networks under ``polyak_update``) gain nothing from the cache: pass ``cache_weight=False`` (or call
@@ -121,7 +133,7 @@ class EquivariantMaps(nn.Module):
     def __init__(self, specs: list[AffineSpec], cache_weight: bool = True) -> None:
         super().__init__()
         self.cache_weight = cache_weight
-        self._cache: tuple[th.Tensor, list[tuple[th.Tensor, th.Tensor | None]]] | None = None
+        self._cache: tuple[_Snapshot, list[tuple[th.Tensor, th.Tensor | None]]] | None = None
         layers: list[_Affine] = []
         index, signs, sizes = [], [], []
         offset = 0
@@ -250,9 +262,9 @@ class EquivariantMaps(nn.Module):
             self._cache = None
             return self.assemble()
         cache = self._cache
-        if cache is None or not _same(cache[0], coefficients):
+        if cache is None or not cache[0].same(coefficients):
             with th.no_grad():
-                cache = self._cache = (coefficients.detach().clone(), self.assemble())
+                cache = self._cache = (_Snapshot(coefficients), self.assemble())
         return cache[1]
 
     def _apply(self, fn, recurse=True):  # .to(), .double(), ...: new tensors, so the cache goes
