@@ -4,7 +4,7 @@ Cost of equivariance, measured side by side in one run with 1 torch thread at eq
 of TD3 and SAC on InvertedPendulum-v5, the same for SAC on Reacher-v5 with the groups C2, C4 and C8 (the cost of
 the group's order), and basis construction time. Writes ``benchmarks/results/overhead.md``.
 
-    python benchmarks/overhead.py [--train-steps 50000] [--off-policy-steps 5000] [--repeats 3]
+    python benchmarks/overhead.py [--train-steps 50000] [--off-policy-steps 5000] [--repeats 3] [--predict-repeats 9]
 """
 
 import argparse
@@ -141,7 +141,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--train-steps", type=int, default=50_000)
     parser.add_argument("--off-policy-steps", type=int, default=5_000)
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=3, help="interleaved repeats of each training run")
+    parser.add_argument("--predict-repeats", type=int, default=9, help="interleaved repeats of each predict() timing")
     args = parser.parse_args()
     th.set_num_threads(1)
 
@@ -149,7 +150,8 @@ def main() -> None:
         "# Overhead of equivariance",
         "",
         f"Command: `python benchmarks/overhead.py --train-steps {args.train_steps} --off-policy-steps "
-        f"{args.off_policy_steps} --repeats {args.repeats}` (1 torch thread, {platform.machine()}, Python "
+        f"{args.off_policy_steps} --repeats {args.repeats} --predict-repeats {args.predict_repeats}` "
+        f"(1 torch thread, {platform.machine()}, Python "
         f"{platform.python_version()}, torch {th.__version__}). Equal hidden units (64, 64) for both arms; medians over "
         "interleaved repeats. Ratios are equivariant / plain.",
         "",
@@ -165,7 +167,7 @@ def main() -> None:
         (SAC, "InvertedPendulum-v5"),
     ):
         for batch in (1, 256):
-            t = predict_latency(algo, env_id, batch, args.repeats)
+            t = predict_latency(algo, env_id, batch, args.predict_repeats)
             lines.append(ratio_row([algo.__name__, env_id, batch], t, 1, "<= 1.05x"))
             print(lines[-1], flush=True)
     lines += [
@@ -198,7 +200,7 @@ def main() -> None:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for batch in (1, 256):
-        t = predict_latency(SAC, "Reacher-v5", batch, args.repeats, arms=REACHER_ARMS)
+        t = predict_latency(SAC, "Reacher-v5", batch, args.predict_repeats, arms=REACHER_ARMS)
         lines.append(group_row([f"`predict()` batch {batch} (µs)"], t, 1))
         print(lines[-1], flush=True)
     t = training_time(sac_reacher, args.off_policy_steps, args.repeats, arms=tuple(REACHER_ARMS))
