@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from sb3_equivariant.errors import IncompleteResults, Interrupted, UserError, interrupts_raise
-from sb3_equivariant.experiments.zoo import ARMS, default_conf
+from sb3_equivariant.experiments.zoo import ARMS, default_conf, parse_hyperparams
 from sb3_equivariant.extras import COMMANDS, require_extras
 
 
@@ -99,8 +99,10 @@ def dt_setting(key: str, kind: type):
 
 
 def hyperparameter(text: str) -> str:
-    if ":" not in text or not text.partition(":")[0]:
-        raise argparse.ArgumentTypeError(f"{text!r} is not key:value (as rl_zoo3's --hyperparams, e.g. n_envs:4)")
+    try:
+        parse_hyperparams([text])
+    except UserError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
     return text
 
 

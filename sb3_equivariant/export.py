@@ -7,6 +7,7 @@ dynamic batch axis, checked against ``predict`` and for equivariance before it i
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -18,8 +19,7 @@ from torch import nn
 
 from sb3_equivariant.extras import require_extras
 from sb3_equivariant.files import atomic_path
-from sb3_equivariant.groups import GroupSpec
-from sb3_equivariant.metrics import model_group
+from sb3_equivariant.groups import GroupSpec, resolve_group
 from sb3_equivariant.nn import set_weight_cache
 
 FORMATS = ("torchscript", "onnx")
@@ -67,15 +67,21 @@ def _observations(model: BaseAlgorithm, n: int, seed: int) -> np.ndarray:
     return obs.astype(np.float32)
 
 
-def _run(path: Path, kind: str, obs: np.ndarray) -> np.ndarray:
+def _loaded(path: Path, kind: str) -> Callable[[np.ndarray], np.ndarray]:
+    """The exported graph, loaded once, as a function of a batch of observations."""
     if kind == "torchscript":
-        with th.no_grad():
-            return th.jit.load(str(path))(th.as_tensor(obs)).numpy()
+        graph = th.jit.load(str(path))
+
+        def run(obs: np.ndarray) -> np.ndarray:
+            with th.no_grad():
+                return graph(th.as_tensor(obs)).numpy()
+
+        return run
     require_extras("checking an ONNX export", "export")
     import onnxruntime
 
     session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-    return session.run(None, {"observation": obs})[0]
+    return lambda obs: session.run(None, {"observation": obs})[0]
 
 
 def _group_errors(group: GroupSpec, obs: np.ndarray, act, discrete: bool) -> float:
@@ -107,8 +113,8 @@ def verify(model: BaseAlgorithm, path: str | Path, kind: str, n: int = 256, seed
     """
     obs = _observations(model, n, seed)
     expected = model.predict(obs, deterministic=True)[0]
-    got = _run(Path(path), kind, obs)
-    one = _run(Path(path), kind, obs[:1])
+    act = _loaded(Path(path), kind)
+    got, one = act(obs), act(obs[:1])
     scale = max(float(np.abs(expected).max()), 1.0)
     errors = {
         "predict_error": max(float(np.abs(got - expected).max()), float(np.abs(one - expected[:1]).max())) / scale,
@@ -116,9 +122,8 @@ def verify(model: BaseAlgorithm, path: str | Path, kind: str, n: int = 256, seed
     }
     group = group if group is not None else getattr(model.policy, "group_spec", None)
     if group is not None:
-        group = model_group(model, group)
         errors["equivariance_error"] = _group_errors(
-            group, obs, lambda o: _run(Path(path), kind, o), isinstance(model.action_space, spaces.Discrete)
+            resolve_group(group), obs, act, isinstance(model.action_space, spaces.Discrete)
         )
     bad = {k: v for k, v in errors.items() if v > tolerance}
     if bad:

@@ -8,39 +8,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import sb3_equivariant
-from sb3_equivariant.errors import UserError, require_finite, require_non_negative, require_positive
+from sb3_equivariant.errors import UserError, require_finite
 from sb3_equivariant.experiments.report import aggregate
 from sb3_equivariant.experiments.runner import Run, Runner, check_outcome, output_folder, plural
-from sb3_equivariant.experiments.zoo import (
-    OFF_POLICY,
-    arm_changes,
-    arm_group,
-    changed_entry,
-    check_env,
-    command,
-    default_conf,
-    group_record,
-    parse_hyperparams,
-    yaml_entry,
-    yaml_threshold,
-    zoo_spec,
-)
-from sb3_equivariant.groups import get_group, list_groups
-
-
-def zoo_settings(command_name: str, algo: str, env_id: str, entry: dict, arms: list[str], **settings) -> dict:
-    """The settings a comparison's folder keeps: what is shared, and per arm its YAML changes and group matrices."""
-    return {
-        "command": command_name,
-        "algo": algo,
-        "env": env_id,
-        **settings,
-        "yaml_entry": entry,
-        "group": group_record(get_group(env_id)) if env_id in list_groups() else None,
-        "version": sb3_equivariant.__version__,
-        "arms": {arm: {"changes": arm_changes(arm, entry), "group": group_record(arm_group(arm, env_id))} for arm in arms},
-    }
+from sb3_equivariant.experiments.zoo import OFF_POLICY, command, prepare, yaml_threshold, zoo_settings, zoo_spec
 
 
 def compare(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, arms: list[str], out: Path,
@@ -71,27 +42,19 @@ def compare(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, arms:
     :raises IncompleteResults: if a run failed or an arm has no finished run (after writing the summary)
     """
     eval_freq = eval_freq if eval_freq is not None else max(timesteps // 20, 1)
-    require_positive(seeds=seeds, timesteps=timesteps, jobs=jobs, eval_freq=eval_freq, eval_episodes=eval_episodes)
-    require_non_negative(seed=seed)
     require_finite(threshold=threshold)
-    if eval_freq > timesteps:
-        raise UserError(f"eval_freq {eval_freq} is larger than the budget of {timesteps} timesteps: no evaluation would run")
     if not arms or len(set(arms)) != len(arms):
         raise UserError(f"arms must be distinct and at least one, not {arms}")
     if "augmented" in arms and algo not in OFF_POLICY:
         raise UserError(f"the augmented arm needs a replay buffer (off-policy algorithms), not {algo}")
-    conf = Path(conf) if conf is not None else default_conf(algo)
-    overrides = parse_hyperparams(hyperparams)
-    entry = changed_entry(yaml_entry(conf, env_id), overrides)
-    check_env(env_id)
-    for arm in arms:
-        arm_changes(arm, entry)  # a clear error for an unknown arm or group before any run starts
+    conf, overrides, entry = prepare(algo, env_id, conf, hyperparams, seeds, seed, timesteps, jobs, eval_freq, eval_episodes)
     threshold = threshold if threshold is not None else yaml_threshold(entry)
+    # the settings hold each arm's changes: an unknown arm or group is refused here, before any run starts
     settings = zoo_settings("compare", algo, env_id, entry, arms, timesteps=timesteps, eval_freq=eval_freq,
                             eval_episodes=eval_episodes, threshold=threshold, hyperparams=overrides)  # fmt: skip
     spec = zoo_spec(
         algo, env_id, timesteps, eval_freq, int(entry.get("n_envs", 1)),
-        lambda run: command(run, algo, env_id, conf, timesteps, eval_freq, eval_episodes, threshold, overrides=overrides),
+        lambda run: command(run, algo, env_id, conf, entry, timesteps, eval_freq, eval_episodes, threshold, None, overrides),
     )  # fmt: skip
     with output_folder(out, settings, overwrite) as out:
         runs = [Run(arm, s, out) for arm in arms for s in range(seed, seed + seeds)]

@@ -11,22 +11,10 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from sb3_equivariant.errors import UserError, require_non_negative, require_positive
-from sb3_equivariant.experiments.compare import zoo_settings
+from sb3_equivariant.errors import UserError
 from sb3_equivariant.experiments.report import MIN_SEEDS_FOR_INTERVALS, cell
 from sb3_equivariant.experiments.runner import Run, Runner, check_outcome, output_folder, plural
-from sb3_equivariant.experiments.zoo import (
-    changed_entry,
-    check_env,
-    command,
-    default_conf,
-    parse_hyperparams,
-    yaml_entry,
-    yaml_threshold,
-    zoo_folder,
-    zoo_result,
-    zoo_spec,
-)
+from sb3_equivariant.experiments.zoo import command, prepare, yaml_threshold, zoo_folder, zoo_result, zoo_settings, zoo_spec
 from sb3_equivariant.files import atomic_write
 from sb3_equivariant.wrappers import OneSideReset
 
@@ -84,14 +72,7 @@ def generalize(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, ou
     :raises IncompleteResults: if a run failed (after writing the summary)
     """
     eval_freq = eval_freq if eval_freq is not None else max(timesteps // 10, 1)
-    require_positive(seeds=seeds, timesteps=timesteps, jobs=jobs, eval_episodes=eval_episodes, eval_freq=eval_freq)
-    require_non_negative(seed=seed)
-    if eval_freq > timesteps:
-        raise UserError(f"eval_freq {eval_freq} is larger than the budget of {timesteps} timesteps: no evaluation would run")
-    conf = Path(conf) if conf is not None else default_conf(algo)
-    overrides = parse_hyperparams(hyperparams)
-    entry = changed_entry(yaml_entry(conf, env_id), overrides)
-    check_env(env_id)
+    conf, overrides, entry = prepare(algo, env_id, conf, hyperparams, seeds, seed, timesteps, jobs, eval_freq, eval_episodes)
     try:  # the side's coordinate and the group's simulator matrices, checked before any run
         OneSideReset(gym.make(env_id), side=1, coordinate=coordinate).close()
     except ValueError as error:
@@ -102,7 +83,8 @@ def generalize(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, ou
     wrapper = repr([{"sb3_equivariant.wrappers.OneSideReset": {"side": 1, "coordinate": coordinate}}])
     spec = zoo_spec(
         algo, env_id, timesteps, eval_freq, int(entry.get("n_envs", 1)),
-        lambda run: command(run, algo, env_id, conf, timesteps, eval_freq, 5, threshold, {"env_wrapper": wrapper}, overrides),
+        lambda run: command(run, algo, env_id, conf, entry, timesteps, eval_freq, 5, threshold, {"env_wrapper": wrapper},
+                            overrides),
         read=lambda run: generalize_result(run, algo, env_id, coordinate, eval_episodes),
     )  # fmt: skip
     with output_folder(out, settings, overwrite) as out:

@@ -11,21 +11,23 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from sb3_equivariant.experiments.stats import curve_iqm_ci
+from sb3_equivariant.experiments.stats import MIN_RUNS_FOR_INTERVALS, curve_iqm_ci, iqm
 from sb3_equivariant.files import atomic_path
 
 DPI = 150
 
 
-def _band(ax, grid: np.ndarray, curves: np.ndarray, label: str, min_runs: int) -> None:
-    """The IQM curve over runs, with its interval band when there are at least ``min_runs`` runs."""
+def _band(ax, grid: np.ndarray, curves: np.ndarray, label: str) -> None:
+    """The IQM curve over runs, with its interval band from ``MIN_RUNS_FOR_INTERVALS`` runs on."""
     valid = np.isfinite(curves).all(axis=0) if len(curves) else np.zeros(len(grid), dtype=bool)
     if not valid.any():
         return
+    if len(curves) < MIN_RUNS_FOR_INTERVALS:
+        ax.plot(grid[valid], iqm(curves[:, valid], axis=0), label=label)
+        return
     mid, low, high = curve_iqm_ci(curves[:, valid])
     (line,) = ax.plot(grid[valid], mid, label=label)
-    if len(curves) >= min_runs:
-        ax.fill_between(grid[valid], low, high, color=line.get_color(), alpha=0.2)
+    ax.fill_between(grid[valid], low, high, color=line.get_color(), alpha=0.2)
 
 
 def _legends(axes) -> None:
@@ -44,7 +46,7 @@ def _save(fig, out: Path, name: str, title: str, wide: bool) -> None:
 
 
 def plot_comparison(grid: np.ndarray, curves: dict, out: Path, title: str, threshold: float | None,
-                    unit: str = "timesteps", min_runs: int = 3) -> None:  # fmt: skip
+                    unit: str = "timesteps") -> None:  # fmt: skip
     """
     Write ``learning_curves.{png,pdf}`` (evaluation return, and the cumulative average return of training episodes
     when logged) and ``equivariance.{png,pdf}`` (policy error, and value / Q error when logged).
@@ -55,15 +57,14 @@ def plot_comparison(grid: np.ndarray, curves: dict, out: Path, title: str, thres
     :param title: Figure title
     :param threshold: Drawn as a labelled line on the evaluation panel
     :param unit: What the x axis counts
-    :param min_runs: Interval bands from this many runs on
     """
     has_cumulative = any(np.isfinite(c.cumulative).any() for c in curves.values())
     fig, axes = plt.subplots(1, 2 if has_cumulative else 1, figsize=(11 if has_cumulative else 6, 4))
     axes = np.atleast_1d(axes)
     for arm, data in curves.items():
-        _band(axes[0], grid, data.returns, arm, min_runs)
+        _band(axes[0], grid, data.returns, arm)
         if has_cumulative:
-            _band(axes[1], grid, data.cumulative, arm, min_runs)
+            _band(axes[1], grid, data.cumulative, arm)
     if threshold is not None:
         axes[0].axhline(threshold, color="grey", linestyle=":", linewidth=1, label=f"threshold {threshold:g}")
     axes[0].set(title="Deterministic evaluation return", xlabel=unit, ylabel="return (IQM over seeds)")
@@ -76,9 +77,9 @@ def plot_comparison(grid: np.ndarray, curves: dict, out: Path, title: str, thres
     fig, axes = plt.subplots(1, 2 if has_second else 1, figsize=(11 if has_second else 6, 4))
     axes = np.atleast_1d(axes)
     for arm, data in curves.items():
-        _band(axes[0], grid, np.maximum(data.policy_error, 1e-12), arm, min_runs)
+        _band(axes[0], grid, np.maximum(data.policy_error, 1e-12), arm)
         if has_second:
-            _band(axes[1], grid, np.maximum(data.second_error, 1e-12), arm, min_runs)
+            _band(axes[1], grid, np.maximum(data.second_error, 1e-12), arm)
     axes[0].set(title="Policy equivariance error", xlabel=unit, ylabel="mean |pi(F s) - G pi(s)|", yscale="log")
     if has_second:
         axes[1].set(

@@ -16,8 +16,7 @@ from sb3_equivariant.experiments import stats
 from sb3_equivariant.experiments.runner import plural
 from sb3_equivariant.files import atomic_write
 
-#: Fewer runs than this give no bootstrap interval worth printing
-MIN_SEEDS_FOR_INTERVALS = 3
+MIN_SEEDS_FOR_INTERVALS = stats.MIN_RUNS_FOR_INTERVALS
 
 
 @dataclass
@@ -102,9 +101,9 @@ def write_curves(out: Path, grid: np.ndarray, curves: dict[str, ArmCurves]) -> N
 
 def cell(values: np.ndarray, digits: int = 1) -> str:
     """IQM over runs, with its 95% bootstrap interval from ``MIN_SEEDS_FOR_INTERVALS`` runs on."""
-    point, low, high = stats.iqm_ci(values)
     if len(values) < MIN_SEEDS_FOR_INTERVALS:
-        return f"{point:.{digits}f}"
+        return f"{float(stats.iqm(np.asarray(values, dtype=float))):.{digits}f}"
+    point, low, high = stats.iqm_ci(values)
     return f"{point:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
 
 
@@ -170,11 +169,11 @@ def threshold_section(curves: dict[str, ArmCurves], threshold: float, budget: in
         if all(s is None for s in steps[reference] + steps[arm]):
             lines += ["", f"{label}: **not reached** (no run of either arm reached {threshold:g})"]
             continue
-        numerator, denominator = ([budget if s is None else s for s in steps[a]] for a in (reference, arm))
-        point, low, high = stats.ratio_ci(np.array(numerator), np.array(denominator))
+        numerator, denominator = (np.array([budget if s is None else s for s in steps[a]]) for a in (reference, arm))
         if min(len(numerator), len(denominator)) < MIN_SEEDS_FOR_INTERVALS:
-            lines += ["", f"{label}: **{point:.2f}** (IQM ratio)"]
+            lines += ["", f"{label}: **{stats.iqm(numerator) / stats.iqm(denominator):.2f}** (IQM ratio)"]
         else:
+            point, low, high = stats.ratio_ci(numerator, denominator)
             lines += ["", f"{label}: **{point:.2f} [{low:.2f}, {high:.2f}]** (IQM ratio, 95% interval)"]
     return lines
 

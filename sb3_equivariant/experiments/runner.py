@@ -16,6 +16,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
@@ -324,6 +325,8 @@ class Runner:
 
     def _eta(self, queued: int) -> str:
         """``; ~N s to go``: the work left (queued runs and the rest of those in flight) shared among ``jobs``."""
+        if not queued and not self.active:
+            return ""
         fractions = {id(a): self._fraction(a) for a in self.active}
         if self.wall_times:
             per_run = sum(self.wall_times) / len(self.wall_times)
@@ -334,15 +337,14 @@ class Runner:
             per_run = sum(rates) / len(rates)
         rest = [1.0 - (fractions[id(a)] or 0.0) for a in self.active]
         work = per_run * (queued + sum(rest))
-        if not queued and not self.active:
-            return ""
         seconds = max(work / self.jobs, per_run * max(rest, default=0.0))
         return f"; ~{_duration(seconds)} to go" if math.isfinite(seconds) else ""
 
     def stop(self) -> int:
         """SIGTERM every child's process group, SIGKILL those still alive after ``GRACE`` s; returns how many."""
         stopped = len(self.active)
-        ignored = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)}  # a second Ctrl-C waits
+        main = threading.current_thread() is threading.main_thread()  # only there can handlers be set
+        ignored = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)} if main else {}
         for active in self.active:
             active.signal(signal.SIGTERM)
         deadline = time.monotonic() + GRACE

@@ -6,6 +6,8 @@ import numpy as np
 from scipy import stats
 
 N_RESAMPLES = 2000
+#: Fewer runs than this give no bootstrap interval worth printing or drawing
+MIN_RUNS_FOR_INTERVALS = 3
 
 
 def iqm(values: np.ndarray, axis: int = -1) -> np.ndarray:

@@ -16,7 +16,8 @@ import gymnasium as gym
 import numpy as np
 import yaml
 
-from sb3_equivariant.errors import UserError
+import sb3_equivariant
+from sb3_equivariant.errors import UserError, require_non_negative, require_positive
 from sb3_equivariant.experiments.runner import Run, RunSpec
 from sb3_equivariant.extras import MissingExtra
 from sb3_equivariant.files import package_file
@@ -59,11 +60,6 @@ def arm_group(arm: str, env_id: str) -> GroupSpec | None:
     if policy != "EquivMlpPolicy":
         return None
     return get_group(group or env_id)
-
-
-def group_record(group: GroupSpec | None) -> dict | None:
-    """A group as the settings of a comparison keep it: its name and its matrices."""
-    return None if group is None else group.to_record()
 
 
 def default_conf(algo: str) -> Path:
@@ -133,13 +129,50 @@ def changed_entry(entry: dict, overrides: dict[str, str]) -> dict:
     return changed
 
 
-def command(run: Run, algo: str, env_id: str, conf: Path, timesteps: int, eval_freq: int, eval_episodes: int,
-            threshold: float | None, extra: dict[str, str] | None = None,
+def prepare(algo: str, env_id: str, conf: Path | None, hyperparams: list[str] | None, seeds: int, seed: int,
+            timesteps: int, jobs: int, eval_freq: int, eval_episodes: int) -> tuple[Path, dict[str, str], dict]:  # fmt: skip
+    """
+    What every rl_zoo3 comparison checks before it creates anything: its numbers, the YAML file, the user's
+    ``-params`` overrides and the env; ``UserError`` naming what is wrong.
+
+    :return: The YAML file, the overrides, and the env's entry with them
+    """
+    require_positive(seeds=seeds, timesteps=timesteps, jobs=jobs, eval_freq=eval_freq, eval_episodes=eval_episodes)
+    require_non_negative(seed=seed)
+    if eval_freq > timesteps:
+        raise UserError(f"eval_freq {eval_freq} is larger than the budget of {timesteps} timesteps: no evaluation would run")
+    conf = Path(conf) if conf is not None else default_conf(algo)
+    overrides = parse_hyperparams(hyperparams)
+    entry = changed_entry(yaml_entry(conf, env_id), overrides)
+    check_env(env_id)
+    return conf, overrides, entry
+
+
+def zoo_settings(command_name: str, algo: str, env_id: str, entry: dict, arms: list[str], **settings) -> dict:
+    """The settings a comparison's folder keeps: what is shared, and per arm its YAML changes and group matrices."""
+
+    def record(group: GroupSpec | None) -> dict | None:
+        return None if group is None else group.to_record()
+
+    return {
+        "command": command_name,
+        "algo": algo,
+        "env": env_id,
+        **settings,
+        "yaml_entry": entry,
+        "group": record(get_group(env_id)) if env_id in list_groups() else None,
+        "version": sb3_equivariant.__version__,
+        "arms": {arm: {"changes": arm_changes(arm, entry), "group": record(arm_group(arm, env_id))} for arm in arms},
+    }
+
+
+def command(run: Run, algo: str, env_id: str, conf: Path, entry: dict, timesteps: int, eval_freq: int,
+            eval_episodes: int, threshold: float | None, extra: dict[str, str] | None = None,
             overrides: dict[str, str] | None = None) -> list[str]:  # fmt: skip
     """
-    The rl_zoo3 command line of one run: the YAML entry with the user's ``overrides``, the arm's changes, our
-    callbacks and ``extra``. For an env whose group is a subgroup of SO(2) (Reacher), the equivariance callback also
-    logs the off-grid error.
+    The rl_zoo3 command line of one run: ``conf``'s entry with the user's ``overrides`` (``entry`` is the two
+    combined, see ``prepare``), the arm's changes, our callbacks and ``extra``. For an env whose group is a subgroup of
+    SO(2) (Reacher), the equivariance callback also logs the off-grid error.
     """
     equivariance = {"eval_freq": eval_freq, "log_path": str(run.dir / "equivariance.csv")}
     if env_id in list_groups() and get_group(env_id).rotation_generator is not None:
@@ -153,15 +186,13 @@ def command(run: Run, algo: str, env_id: str, conf: Path, timesteps: int, eval_f
             }
         },
     ]
-    overrides = overrides or {}
-    entry = changed_entry(yaml_entry(conf, env_id), overrides)
-    changes = {**overrides, **arm_changes(run.arm, entry), **(extra or {}), "callback": repr(callbacks)}
-    overrides = [f"{key}:{value}" for key, value in changes.items()]
+    changes = {**(overrides or {}), **arm_changes(run.arm, entry), **(extra or {}), "callback": repr(callbacks)}
+    arguments = [f"{key}:{value}" for key, value in changes.items()]
     return [
         sys.executable, "-m", "rl_zoo3.train", "--algo", algo, "--env", env_id, "--gym-packages", "sb3_equivariant",
         "-conf", str(conf), "-n", str(timesteps), "--seed", str(run.seed), "--eval-freq", str(eval_freq),
         "--eval-episodes", str(eval_episodes), "--n-eval-envs", "1", "--num-threads", "1", "-f", str(run.dir / "zoo"),
-        "--verbose", "0", "--hyperparams", *overrides,
+        "--verbose", "0", "--hyperparams", *arguments,
     ]  # fmt: skip
 
 

@@ -339,8 +339,6 @@ class GroupSpec:
         """Whether ``other`` has exactly these observation and action matrices, in the same order."""
         return (
             self.action_type == other.action_type
-            and self.obs.matrices.shape == other.obs.matrices.shape
-            and self.action.matrices.shape == other.action.matrices.shape
             and np.array_equal(self.obs.matrices, other.obs.matrices)
             and np.array_equal(self.action.matrices, other.action.matrices)
         )
@@ -402,8 +400,8 @@ class GroupSpec:
         if observation_space.shape[0] != self.obs_dim:
             n, rest = divmod(observation_space.shape[0], self.obs_dim)
             stacked = (
-                f"; if the env stacks {n} frames (VecFrameStack({n})), use the group over the stack: "
-                f"group=GroupSpec.stacked(..., {n}), e.g. get_group('{self.name}').stacked({n})"
+                f"; if the env stacks {n} frames (VecFrameStack({n})), use the group over the stack, "
+                f"spec.stacked({n}) (e.g. get_group('{self.name}').stacked({n}))"
                 if n > 1 and rest == 0
                 else ""
             )

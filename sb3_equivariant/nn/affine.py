@@ -42,9 +42,9 @@ def _gather_plan(basis: th.Tensor, out_channels: int, in_channels: int, offset: 
 
 class _Snapshot:
     """
-    The values a tensor had, to tell whether it still has them: one byte comparison of its memory on the CPU (about a
-    microsecond for a policy's coefficients), ``torch.equal`` elsewhere. A tensor replaced (``param.data = ...``) has
-    another address and never compares equal.
+    The values a tensor had, to tell whether it still has them: one byte comparison of its memory on the CPU (cheaper
+    than ``torch.equal``'s dispatch at a policy's sizes), ``torch.equal`` elsewhere. A tensor replaced
+    (``param.data = ...``) has another address and never compares equal.
 
     :param tensor: The tensor
     """
@@ -120,7 +120,7 @@ class EquivariantMaps(nn.Module):
     channel-major: feature ``c * dim + i`` is coordinate i of channel c.
 
     Without gradients the assembled weights are cached, together with a copy of the coefficients they were assembled
-    from; every call compares the coefficients with that copy (about a microsecond), so any write (an optimiser step,
+    from; every call compares the coefficients with that copy (one byte comparison), so any write (an optimiser step,
     ``load_state_dict``, SB3's ``load_from_vector``, ``vector_to_parameters``, ``.data`` writes, a replaced
     ``.data``) is seen and the weights are assembled again. Modules whose coefficients change before every call (target
     networks under ``polyak_update``) gain nothing from the cache: pass ``cache_weight=False`` (or call

@@ -11,7 +11,6 @@ import sb3_equivariant
 from sb3_equivariant.errors import UserError, require_non_negative, require_positive
 from sb3_equivariant.experiments.report import aggregate
 from sb3_equivariant.experiments.runner import Run, Runner, RunSpec, check_outcome, output_folder, plural
-from sb3_equivariant.experiments.zoo import group_record
 from sb3_equivariant.offline.config import MODELS
 
 
@@ -88,7 +87,7 @@ def dt_compare(dataset: str, seeds: int, steps: int, jobs: int, out: Path, model
         "steps": steps,
         "dt_settings": settings,
         "version": sb3_equivariant.__version__,
-        "arms": {m: {"group": group_record(dt_group(m, env_id, env.observation_space, env.action_space))} for m in models},
+        "arms": {m: {"group": dt_group(m, env_id, env.observation_space, env.action_space).to_record()} for m in models},
     }
     env.close()
     spec = RunSpec(

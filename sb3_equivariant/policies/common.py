@@ -39,10 +39,9 @@ def symmetry_breaking_wrappers(algorithm: BaseAlgorithm) -> list[str]:
 
 
 def warn_symmetry_breaking_wrappers(algorithm: BaseAlgorithm | None) -> None:
-    """Warn once per algorithm if its env stack may break the equivariance of its policy (see above)."""
-    if algorithm is None or algorithm.env is None or getattr(algorithm, "_symmetry_wrappers_checked", False):
+    """Warn if an algorithm's env stack may break the equivariance of its policy (see above)."""
+    if algorithm is None or algorithm.env is None:
         return
-    algorithm._symmetry_wrappers_checked = True
     found = symmetry_breaking_wrappers(algorithm)
     if found:
         warnings.warn(
