@@ -3,12 +3,22 @@
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 
 import numpy as np
 
 from sb3_equivariant.groups.spec import GroupSpec, rotation_matrix
 
 _REGISTRY: dict[str, GroupSpec] = {}
+#: Groups derived on first use (from a MuJoCo model, which takes making the env)
+_DERIVED: dict[str, Callable[[], GroupSpec]] = {}
+
+
+def _registered(name: str) -> GroupSpec | None:
+    """The group registered under a name, derived now if it is derived on first use."""
+    if name in _DERIVED:
+        _REGISTRY[name] = _DERIVED.pop(name)()
+    return _REGISTRY.get(name)
 
 
 def register_group(env_id: str, spec: GroupSpec, overwrite: bool = False) -> None:
@@ -24,14 +34,15 @@ def register_group(env_id: str, spec: GroupSpec, overwrite: bool = False) -> Non
         raise TypeError(f"register_group needs a non-empty string as the name, got {env_id!r}")
     if not isinstance(spec, GroupSpec):
         raise TypeError(f"register_group needs a GroupSpec, got {type(spec).__name__}")
-    if env_id in _REGISTRY and not overwrite:
+    if (env_id in _REGISTRY or env_id in _DERIVED) and not overwrite:
         raise ValueError(f"a group is already registered as '{env_id}'; pass overwrite=True to replace it")
+    _DERIVED.pop(env_id, None)
     _REGISTRY[env_id] = spec
 
 
 def list_groups() -> list[str]:
     """Names of all registered groups, sorted."""
-    return sorted(_REGISTRY)
+    return sorted({*_REGISTRY, *_DERIVED})
 
 
 def get_group(env_id: str) -> GroupSpec:
@@ -40,14 +51,14 @@ def get_group(env_id: str) -> GroupSpec:
 
     :param env_id: Registry name (usually a Gymnasium env id)
     """
-    try:
-        return _REGISTRY[env_id]
-    except KeyError:
+    spec = _registered(env_id)
+    if spec is None:
         raise KeyError(
             f"no symmetry group is registered for '{env_id}'. Registered: {', '.join(list_groups())}. "
             "Define one with GroupSpec(...) or GroupSpec.from_generators(...), then either "
             f"register_group('{env_id}', spec) or pass policy_kwargs=dict(group=spec)"
-        ) from None
+        )
+    return spec
 
 
 def resolve_group(group: str | GroupSpec | dict) -> GroupSpec:
@@ -66,7 +77,7 @@ def resolve_group(group: str | GroupSpec | dict) -> GroupSpec:
         return get_group(group)
     if isinstance(group, dict):
         recorded = GroupSpec.from_record(group)
-        registered = _REGISTRY.get(recorded.name)
+        registered = _registered(recorded.name)
         if registered is not None and registered.same_matrices(recorded):
             return registered
         if registered is not None:
@@ -94,12 +105,13 @@ def group_for(group: str | GroupSpec | dict | None, env_id: str | None, who: str
         return resolve_group(group)
     if env_id is None:
         raise ValueError(f"{who} needs a symmetry group and cannot tell the env id. {fix}")
-    if env_id not in _REGISTRY:
+    spec = _registered(env_id)
+    if spec is None:
         raise ValueError(
             f"{who} needs a symmetry group, and no group is registered for '{env_id}'. Registered: "
             f"{', '.join(list_groups())}. {fix}, or register one with register_group('{env_id}', spec)"
         )
-    return _REGISTRY[env_id]
+    return spec
 
 
 def _mirror(dim: int, flipped: list[int], swapped: list[tuple[int, int]] = ()) -> np.ndarray:
@@ -204,4 +216,26 @@ def _register_builtins() -> None:
         register_group(name, _reflection(name, lander, action, action_type, unchecked_reason=_LUNAR_LANDER_UNCHECKED))
 
 
+#: The mirrors of the MuJoCo walkers, derived from their models: Walker2d's legs swap in their plane; Swimmer, Ant and
+#: the humanoids are reflected through the vertical plane of the direction of travel (y -> -y)
+WALKER_MIRRORS = {
+    "Walker2d-v5": (1, 1, 1),
+    "Swimmer-v5": (1, -1, 1),
+    "Ant-v5": (1, -1, 1),
+    "Humanoid-v5": (1, -1, 1),
+    "HumanoidStandup-v5": (1, -1, 1),
+}
+
+
+def _derived_mirror(env_id: str, reflection: tuple[int, int, int]) -> Callable[[], GroupSpec]:
+    def derive() -> GroupSpec:
+        from sb3_equivariant.groups.mujoco_mirror import mirror_group
+
+        return mirror_group(env_id, reflection)
+
+    return derive
+
+
 _register_builtins()
+for _env_id, _reflection_signs in WALKER_MIRRORS.items():
+    _DERIVED[_env_id] = _derived_mirror(_env_id, _reflection_signs)

@@ -6,8 +6,10 @@ A ``GroupSpec``'s ``state_matrices`` act on a *simulator state vector*; ``spec.s
 - ``"classic"``: ``env.unwrapped.state`` (CartPole, Acrobot, Pendulum, MountainCar), observed with the env's own
   ``_get_obs()`` / ``_get_ob()`` if it has one, else as ``np.array(state, dtype=np.float32)`` (what CartPole returns).
 - ``"mujoco"``: ``concatenate(data.qpos, data.qvel)``, set with ``env.unwrapped.set_state(qpos, qvel)`` and observed
-  with ``env.unwrapped._get_obs()``. Like Gymnasium's ``set_state``, this leaves actuator activations, ``time`` and
-  mocap bodies alone: they are not part of the checked state.
+  with ``env.unwrapped._get_obs()``. Setting a state zeroes the controls and computes the contact forces of the new
+  state (``mj_rnePostConstraint``), so that what is observed before stepping is a function of the state alone. Like
+  Gymnasium's ``set_state``, this leaves actuator activations, ``time`` and mocap bodies alone: they are not part of
+  the checked state.
 
 Coordinates listed as ``angles`` (free hinge joints) appear in the state vector as ``(cos q, sin q)`` in place of
 ``q``, so that rotating the joint is a linear map of the vector; setting the state takes ``q = atan2(sin, cos)``.
@@ -99,10 +101,16 @@ class Simulator:
                 # CartPole counts steps after termination (reward 0 and a warning); a set state is a fresh one
                 self.unwrapped.steps_beyond_terminated = None
             return
-        nq = self.unwrapped.model.nq
-        self.unwrapped.set_state(state[:nq], state[nq:])
+        import mujoco
+
+        model, data = self.unwrapped.model, self.unwrapped.data
+        # Forces observed before stepping (contact forces, actuator forces) are those of this state at rest: no
+        # control left over from the last step, and contact forces computed, not stale
+        data.ctrl[:] = 0.0
+        self.unwrapped.set_state(state[: model.nq], state[model.nq :])
+        mujoco.mj_rnePostConstraint(model, data)
         # The constraint solver starts from the last step's accelerations; give every copy the same (zero) start
-        self.unwrapped.data.qacc_warmstart[:] = 0.0
+        data.qacc_warmstart[:] = 0.0
 
     def observe(self) -> np.ndarray:
         """The observation of the current state, as float64."""
