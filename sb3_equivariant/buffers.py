@@ -1,4 +1,7 @@
-"""``SymmetricReplayBuffer``: the data-augmentation baseline, every transition stored with all its group images."""
+"""
+The data-augmentation baselines: ``SymmetricReplayBuffer`` (off-policy) stores every transition with all its group
+images, ``SymmetricRolloutBuffer`` (PPO, A2C) extends every minibatch with them.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +10,9 @@ from typing import Any
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.buffers import ReplayBuffer, RolloutBuffer
+from stable_baselines3.common.type_aliases import RolloutBufferSamples
+from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_equivariant.construction import algorithm_group
 from sb3_equivariant.groups import GroupSpec
@@ -71,3 +76,63 @@ class SymmetricReplayBuffer(ReplayBuffer):
         for g in range(spec.order):
             action_g = spec.transform_action(g, np.asarray(action))
             super().add(spec.transform_obs(g, obs), spec.transform_obs(g, next_obs), action_g, reward, done, infos)
+
+
+class SymmetricRolloutBuffer(RolloutBuffer):
+    """
+    Rollout buffer whose every minibatch comes with its images under every non-identity group element: mirror data
+    augmentation for PPO and A2C, as in rsl_rl's symmetry extension (Mittal et al., ICRA 2024). Observations are
+    transformed by ``F_g`` and actions by ``G_g`` (``Discrete`` actions permuted); advantages, returns, old values and
+    old log-probabilities are repeated unchanged. The old log-probability of an image is thus taken equal to the
+    original's, as rsl_rl does: exact when the rollout policy is equivariant, an approximation otherwise. A minibatch
+    of ``batch_size`` samples becomes ``batch_size * |G|`` samples (original first, then one block per element, in
+    group order); the number of minibatches per epoch is unchanged, and A2C's ``get(None)`` (the whole buffer) is
+    augmented alike. Use it through ``rollout_buffer_class=SymmetricRolloutBuffer`` with any policy; the stored
+    rollout itself is not augmented. Dict observations (``DictRolloutBuffer``) are not supported.
+
+    :param buffer_size: Max number of element in the buffer
+    :param observation_space: Observation space (a flat ``Box``)
+    :param action_space: Action space
+    :param device: PyTorch device
+    :param gae_lambda: Factor for trade-off of bias vs variance for Generalized Advantage Estimator
+    :param gamma: Discount factor
+    :param n_envs: Number of parallel environments
+    :param group: Registry name or ``GroupSpec``; default: the group registered for the algorithm's env id
+    """
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        device: th.device | str = "auto",
+        gae_lambda: float = 1,
+        gamma: float = 0.99,
+        n_envs: int = 1,
+        group: str | GroupSpec | None = None,
+    ) -> None:
+        if isinstance(observation_space, spaces.Dict):
+            raise ValueError(
+                "SymmetricRolloutBuffer does not support Dict observation spaces (DictRolloutBuffer); the groups act on "
+                "flat Box observations: flatten them first (e.g. gymnasium.wrappers.FlattenObservation)"
+            )
+        self.group, self.group_spec = algorithm_group(group, "rollout_buffer_kwargs", "SymmetricRolloutBuffer")
+        self.group_spec.check_spaces(observation_space, action_space)
+        super().__init__(
+            buffer_size, observation_space, action_space, device=device, gae_lambda=gae_lambda, gamma=gamma, n_envs=n_envs
+        )
+
+    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> RolloutBufferSamples:
+        samples = super()._get_samples(batch_inds, env)
+        spec = self.group_spec
+        obs, actions = self.observations[batch_inds], self.actions[batch_inds]
+        images = [spec.transform_obs(g, obs) for g in range(1, spec.order)]
+        image_actions = [spec.transform_action(g, actions).astype(np.float32, copy=False) for g in range(1, spec.order)]
+        return RolloutBufferSamples(
+            observations=th.cat([samples.observations, *map(self.to_torch, images)]),
+            actions=th.cat([samples.actions, *map(self.to_torch, image_actions)]),
+            old_values=samples.old_values.repeat(spec.order),
+            old_log_prob=samples.old_log_prob.repeat(spec.order),
+            advantages=samples.advantages.repeat(spec.order),
+            returns=samples.returns.repeat(spec.order),
+        )

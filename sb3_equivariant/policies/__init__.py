@@ -1,17 +1,22 @@
 """
 SB3 policies built from equivariant networks. Importing this registers ``"EquivMlpPolicy"`` for PPO, A2C, TD3, DDPG
-and SAC; importing ``sb3_equivariant.policies.tqc`` does it for sb3-contrib's TQC.
+and SAC; importing ``sb3_equivariant.policies.tqc`` does it for sb3-contrib's TQC. It also registers the mirror-loss
+baseline ``"MirrorLossMlpPolicy"`` (plain networks, soft symmetry loss) for PPO, A2C and SAC; not for TD3 and DDPG,
+whose actor is called several times per gradient step.
 """
 
 from stable_baselines3 import A2C, PPO, SAC, TD3
 
 from sb3_equivariant.policies.actor_critic import EquivActorCriticPolicy, EquivMlpExtractor
+from sb3_equivariant.policies.mirror_loss import MirrorLossActorCriticPolicy, MirrorLossSACPolicy
 from sb3_equivariant.policies.off_policy import EquivSACPolicy, EquivTD3Policy
 
 # DDPG inherits TD3's alias dict
 for _algo, _policy in ((PPO, EquivActorCriticPolicy), (A2C, EquivActorCriticPolicy), (TD3, EquivTD3Policy)):
     _algo.policy_aliases["EquivMlpPolicy"] = _policy
 SAC.policy_aliases["EquivMlpPolicy"] = EquivSACPolicy
+for _algo, _policy in ((PPO, MirrorLossActorCriticPolicy), (A2C, MirrorLossActorCriticPolicy), (SAC, MirrorLossSACPolicy)):
+    _algo.policy_aliases["MirrorLossMlpPolicy"] = _policy
 
 
 def __getattr__(name: str):
@@ -22,4 +27,12 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["EquivActorCriticPolicy", "EquivMlpExtractor", "EquivSACPolicy", "EquivTD3Policy", "EquivTQCPolicy"]
+__all__ = [
+    "EquivActorCriticPolicy",
+    "EquivMlpExtractor",
+    "EquivSACPolicy",
+    "EquivTD3Policy",
+    "EquivTQCPolicy",
+    "MirrorLossActorCriticPolicy",
+    "MirrorLossSACPolicy",
+]

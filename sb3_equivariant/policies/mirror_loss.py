@@ -1,0 +1,236 @@
+"""
+``MirrorLossMlpPolicy``: SB3's plain ``MlpPolicy`` networks trained with the mirror (symmetry) loss of Yu, Turk & Liu
+(SIGGRAPH 2018), the soft-constraint baseline that exact equivariance is compared with. It works with SB3's own
+``PPO``, ``A2C`` and ``SAC``: the policy adds the gradient of ``w * mirror_loss`` to a tensor the algorithm's loss
+always depends on (the log-probabilities), once per gradient step, before SB3 clips the gradients.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from typing import Any
+
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import ActorCriticPolicy, BasePolicy
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from stable_baselines3.sac import policies as sac_policies
+
+from sb3_equivariant.construction import algorithm_group, record_of
+from sb3_equivariant.groups import GroupSpec, resolve_group
+from sb3_equivariant.groups.spec import check_flat_box
+from sb3_equivariant.nn.mirror import mirror_loss, with_loss_gradient
+
+#: Yu, Turk & Liu (2018) weigh their mean-squared mirror loss by 4
+DEFAULT_MIRROR_LOSS_WEIGHT = 4.0
+
+
+def action_outputs(policy: BasePolicy, obs: th.Tensor) -> th.Tensor:
+    """
+    What the mirror loss compares: the action mean (``Box``) or the logits (``Discrete``) of an SB3 actor-critic
+    policy (``action_net`` on the actor's latent, before any squashing or normalisation), or the pre-tanh mean of a
+    squashed Gaussian actor (SAC's, TQC's) or of a policy holding one as ``actor``.
+
+    :param policy: An ``ActorCriticPolicy`` (plain, equivariant or mirror-loss), a SAC/TQC policy or its actor
+    :param obs: Observations, shape (batch, obs_dim)
+    """
+    if isinstance(policy, ActorCriticPolicy):
+        features = BasePolicy.extract_features(policy, obs, policy.pi_features_extractor)
+        return policy.action_net(policy.mlp_extractor.forward_actor(features))
+    actor = getattr(policy, "actor", policy)
+    if not hasattr(actor, "get_action_dist_params"):
+        raise ValueError(
+            "the mirror loss needs an actor-critic policy or a squashed Gaussian actor (SAC, TQC), "
+            f"not {type(policy).__name__}"
+        )
+    return actor.get_action_dist_params(obs)[0]
+
+
+def policy_mirror_loss(policy: BasePolicy, obs: th.Tensor, group: GroupSpec) -> th.Tensor:
+    """
+    The (unweighted) mirror loss of a policy on a batch of states: the mean over the non-identity elements, the states
+    and the output entries of ``(mu(F_g s) - G_g mu(s))^2``, ``mu`` as in ``action_outputs`` (for ``Discrete``,
+    ``G_g`` permutes the logits). Zero for an exactly equivariant policy; differentiable.
+
+    :param policy: See ``action_outputs``
+    :param obs: Observations as the policy receives them, shape (batch, obs_dim)
+    :param group: The symmetry group
+    """
+    obs = obs.reshape(-1, group.obs_dim)
+    if group.order == 1:
+        return obs.new_zeros((), dtype=th.float32)
+    obs_matrices = th.tensor(group.obs.matrices[1:], dtype=obs.dtype, device=obs.device)
+    images = th.einsum("gij,bj->gbi", obs_matrices, obs).reshape(-1, group.obs_dim)
+    outputs = action_outputs(policy, th.cat([obs, images]))
+    outputs, mirrored = outputs[: len(obs)], outputs[len(obs) :].reshape(group.order - 1, len(obs), -1)
+    action_matrices = th.tensor(group.action.matrices[1:], dtype=outputs.dtype, device=outputs.device)
+    return mirror_loss(outputs, mirrored, action_matrices)
+
+
+def check_mirror_loss_weight(weight: float) -> float:
+    """``weight`` as a float; ``ValueError`` unless it is a finite number >= 0."""
+    if isinstance(weight, bool) or not isinstance(weight, numbers.Real) or not math.isfinite(weight) or weight < 0:
+        raise ValueError(f"mirror_loss_weight must be a finite number >= 0 (0 turns the loss off), got {weight!r}")
+    return float(weight)
+
+
+def _resolve_group(
+    group: str | GroupSpec | None, observation_space: spaces.Space, action_space: spaces.Space
+) -> tuple[str | GroupSpec, GroupSpec]:
+    check_flat_box(observation_space, "MirrorLossMlpPolicy")
+    group, spec = algorithm_group(group, "policy_kwargs", "MirrorLossMlpPolicy")
+    spec.check_spaces(observation_space, action_space)
+    return group, spec
+
+
+class _MirrorLoss:
+    """
+    Adds ``w * policy_mirror_loss`` on the observations of a training pass to the gradients: only with gradients
+    enabled (not in rollouts or SAC's target computation), and keeps the unweighted value as ``last_mirror_loss``.
+    """
+
+    mirror_loss_weight: float
+    group_spec: GroupSpec
+    last_mirror_loss: float
+
+    def _add_mirror_loss(self, carrier: th.Tensor, obs: PyTorchObs) -> th.Tensor:
+        if self.mirror_loss_weight == 0 or self.group_spec.order == 1 or not th.is_grad_enabled():
+            return carrier
+        loss = policy_mirror_loss(self, obs, self.group_spec)  # type: ignore[arg-type]
+        self.last_mirror_loss = loss.item()
+        return with_loss_gradient(carrier, self.mirror_loss_weight * loss)
+
+
+class MirrorLossActorCriticPolicy(_MirrorLoss, ActorCriticPolicy):
+    """
+    PPO/A2C's ``MlpPolicy`` (same networks, same arguments) trained with the mirror loss of Yu, Turk & Liu
+    ("Learning Symmetric and Low-Energy Locomotion", SIGGRAPH 2018): ``w * mean (mu(F_g s) - G_g mu(s))^2`` over the
+    non-identity elements, the minibatch states and the entries of the action mean (``Box``) or the logits
+    (``Discrete``), with their ``w = 4`` as the default. ``evaluate_actions``, which ``PPO.train`` and ``A2C.train``
+    call once per gradient step, adds the loss's gradient to the returned log-probabilities, which every PPO and A2C
+    loss is computed from; the algorithm's ``loss.backward()`` then includes exactly ``d(w * mirror_loss)/d theta``,
+    whatever the other coefficients, before gradient clipping. The state-independent ``log_std`` is left alone.
+
+    :param observation_space: Observation space (a flat ``Box``)
+    :param action_space: Action space (``Box`` or ``Discrete``)
+    :param lr_schedule: Learning rate schedule
+    :param mirror_loss_weight: ``w``; 0 turns the loss off
+    :param group: Registry name or ``GroupSpec``; default: the group registered for the algorithm's env id
+    :param kwargs: Every other ``ActorCriticPolicy`` argument
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        lr_schedule: Schedule,
+        *args: Any,
+        mirror_loss_weight: float = DEFAULT_MIRROR_LOSS_WEIGHT,
+        group: str | GroupSpec | None = None,
+        **kwargs: Any,
+    ) -> None:
+        self.mirror_loss_weight = check_mirror_loss_weight(mirror_loss_weight)
+        self.group, self.group_spec = _resolve_group(group, observation_space, action_space)
+        self.last_mirror_loss = float("nan")
+        super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(mirror_loss_weight=self.mirror_loss_weight, group=record_of(self.group, self.group_spec))
+        return data
+
+    def evaluate_actions(self, obs: PyTorchObs, actions: th.Tensor) -> tuple[th.Tensor, th.Tensor, th.Tensor | None]:
+        """
+        ``ActorCriticPolicy.evaluate_actions``, with the log-probabilities carrying the mirror loss's gradient.
+
+        :param obs: Observations
+        :param actions: Actions
+        :return: Values, log-probabilities (same values) and entropy
+        """
+        values, log_prob, entropy = super().evaluate_actions(obs, actions)
+        return values, self._add_mirror_loss(log_prob, obs), entropy
+
+
+class MirrorLossSACActor(_MirrorLoss, sac_policies.Actor):
+    """
+    SAC's squashed Gaussian actor, whose ``action_log_prob`` (called by ``SAC.train`` once per gradient step with
+    gradients, on the replay observations) adds the mirror loss's gradient, on the pre-tanh mean, to the returned
+    log-probabilities, from which the actor loss is always computed.
+
+    :param mirror_loss_weight: ``w``; 0 turns the loss off
+    :param group: The symmetry group (or its record)
+    """
+
+    def __init__(
+        self, *args: Any, mirror_loss_weight: float = DEFAULT_MIRROR_LOSS_WEIGHT, group: GroupSpec | dict, **kwargs: Any
+    ) -> None:
+        super().__init__(*args, **kwargs)
+        self.mirror_loss_weight = check_mirror_loss_weight(mirror_loss_weight)
+        self.group_spec = resolve_group(group)
+        self.last_mirror_loss = float("nan")
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(mirror_loss_weight=self.mirror_loss_weight, group=self.group_spec.to_record())
+        return data
+
+    def action_log_prob(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
+        actions, log_prob = super().action_log_prob(obs)
+        return actions, self._add_mirror_loss(log_prob, obs)
+
+
+class MirrorLossSACPolicy(sac_policies.SACPolicy):
+    """
+    SAC's ``MlpPolicy`` (same networks, same arguments) whose actor is trained with the mirror loss (see
+    ``MirrorLossActorCriticPolicy``; default ``w = 4`` as in Yu, Turk & Liu 2018). The critics are unchanged.
+
+    :param observation_space: Observation space (a flat ``Box``)
+    :param action_space: Action space (``Box``)
+    :param lr_schedule: Learning rate schedule
+    :param mirror_loss_weight: ``w``; 0 turns the loss off
+    :param group: Registry name or ``GroupSpec``; default: the group registered for the algorithm's env id
+    :param kwargs: Every other ``SACPolicy`` argument
+    """
+
+    actor: MirrorLossSACActor
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        lr_schedule: Schedule,
+        *args: Any,
+        mirror_loss_weight: float = DEFAULT_MIRROR_LOSS_WEIGHT,
+        group: str | GroupSpec | None = None,
+        **kwargs: Any,
+    ) -> None:
+        self.mirror_loss_weight = check_mirror_loss_weight(mirror_loss_weight)
+        self.group, self.group_spec = _resolve_group(group, observation_space, action_space)
+        super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
+
+    @property
+    def last_mirror_loss(self) -> float:
+        """The actor's last (unweighted) mirror loss, NaN before the first gradient step."""
+        return self.actor.last_mirror_loss
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(mirror_loss_weight=self.mirror_loss_weight, group=record_of(self.group, self.group_spec))
+        return data
+
+    def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> MirrorLossSACActor:
+        kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
+        return MirrorLossSACActor(**kwargs, mirror_loss_weight=self.mirror_loss_weight, group=self.group_spec).to(self.device)
+
+
+__all__ = [
+    "DEFAULT_MIRROR_LOSS_WEIGHT",
+    "MirrorLossActorCriticPolicy",
+    "MirrorLossSACActor",
+    "MirrorLossSACPolicy",
+    "action_outputs",
+    "check_mirror_loss_weight",
+    "policy_mirror_loss",
+]
