@@ -1,6 +1,7 @@
-# rl-zoo format, for `python -m rl_zoo3.train --algo ppo --env ENV --gym-packages sb3_equivariant -conf hyperparams/ppo.yml`
-# or `sb3-equivariant train --algo ppo --env ENV`. The plain baseline is the same entry with `policy: 'MlpPolicy'`
-# (e.g. `--hyperparams policy:"'MlpPolicy'"`). No `normalize`: rl_zoo3's VecNormalize breaks equivariance.
+# rl-zoo format, for `sb3-equivariant train --algo ppo --env ENV` (rl_zoo3's train, which also reads the package's
+# keys: symmetric `normalize`, `rollout_buffer_class`). The plain baseline is the same entry with `policy: 'MlpPolicy'`
+# (e.g. `--hyperparams policy:"'MlpPolicy'"`). Plain `normalize` (rl_zoo3's VecNormalize) breaks equivariance;
+# `symmetric=True` in its settings (or `normalize: symmetric`) makes it SymmetricVecNormalize.
 # CartPole-v1: rl-zoo's tuned PPO hyperparameters, unchanged except the policy.
 CartPole-v1:
   n_envs: 8
@@ -129,3 +130,69 @@ InvertedDoublePendulum-v5:
         eval_freq: 10000
     - sb3_equivariant.callbacks.CumulativeReturnCallback:
         threshold: 9000
+
+# The MuJoCo walkers: PPO's settings for MuJoCo (Schulman et al. 2017, SB3's defaults: 2048 steps, minibatches of
+# 64, 10 epochs, learning rate 3e-4), 64 x 64 units for each network, observations and rewards normalised with
+# SymmetricVecNormalize (the same for every arm of a comparison). Thresholds, fixed before any run: 1000 on
+# Walker2d-v5 and Ant-v5 is the return of staying healthy for the whole 1000-step episode without moving (the
+# healthy reward is 1 per step), so reaching it means the agent keeps its body up and does not lose what it gains
+# in control costs; on Swimmer-v5 (no healthy reward) 100 is a swimmer moving forward at 0.1 m/s on average.
+Walker2d-v5:
+  n_envs: 1
+  n_timesteps: !!float 1e6
+  policy: 'EquivMlpPolicy'
+  normalize: "dict(norm_obs=True, norm_reward=True, symmetric=True)"
+  n_steps: 2048
+  batch_size: 64
+  gae_lambda: 0.95
+  gamma: 0.99
+  n_epochs: 10
+  ent_coef: 0.0
+  learning_rate: !!float 3e-4
+  clip_range: 0.2
+  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]))"
+  callback:
+    - sb3_equivariant.callbacks.EquivarianceCallback:
+        eval_freq: 10000
+    - sb3_equivariant.callbacks.CumulativeReturnCallback:
+        threshold: 1000
+
+Ant-v5:
+  n_envs: 1
+  n_timesteps: !!float 1e6
+  policy: 'EquivMlpPolicy'
+  normalize: "dict(norm_obs=True, norm_reward=True, symmetric=True)"
+  n_steps: 2048
+  batch_size: 64
+  gae_lambda: 0.95
+  gamma: 0.99
+  n_epochs: 10
+  ent_coef: 0.0
+  learning_rate: !!float 3e-4
+  clip_range: 0.2
+  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]))"
+  callback:
+    - sb3_equivariant.callbacks.EquivarianceCallback:
+        eval_freq: 10000
+    - sb3_equivariant.callbacks.CumulativeReturnCallback:
+        threshold: 1000
+
+Swimmer-v5:
+  n_envs: 1
+  n_timesteps: !!float 1e6
+  policy: 'EquivMlpPolicy'
+  normalize: "dict(norm_obs=True, norm_reward=True, symmetric=True)"
+  n_steps: 2048
+  batch_size: 64
+  gae_lambda: 0.95
+  gamma: 0.9999
+  n_epochs: 10
+  ent_coef: 0.0
+  learning_rate: !!float 3e-4
+  clip_range: 0.2
+  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]))"
+  callback:
+    - sb3_equivariant.callbacks.EquivarianceCallback:
+        eval_freq: 10000
+    - sb3_equivariant.callbacks.CumulativeReturnCallback:
+        threshold: 100

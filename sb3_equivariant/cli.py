@@ -107,7 +107,10 @@ def hyperparameter(text: str) -> str:
 
 
 def train(argv: list[str]) -> None:
-    """rl_zoo3's ``train`` with the plugin imported, the package's YAML file by default and the progress bar on."""
+    """
+    rl_zoo3's ``train`` with the package's YAML keys (``sb3_equivariant.experiments.zoo_train``), the plugin imported,
+    the package's YAML file by default and the progress bar on.
+    """
     known = argparse.ArgumentParser(add_help=False)
     known.add_argument("--algo", default="ppo")
     known.add_argument("-conf", "--conf-file", dest="conf", default=None)
@@ -121,10 +124,9 @@ def train(argv: list[str]) -> None:
         args += ["-conf", str(default_conf(found.algo))]
     if not found.progress:
         args.append("--progress")
-    from rl_zoo3.train import train as zoo_train
+    from sb3_equivariant.experiments.zoo_train import main as zoo_train
 
-    sys.argv = ["sb3-equivariant train", *args]
-    zoo_train()
+    zoo_train(args, prog="sb3-equivariant train")
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
@@ -208,8 +210,12 @@ def build_parser() -> Parser:
     def command(name: str, help_text: str) -> argparse.ArgumentParser:
         return sub.add_parser(name, help=help_text, description=help_text, formatter_class=HelpFormatter)
 
-    command("train", "rl_zoo3's train with the plugin imported and the package's YAML file (takes rl_zoo3's options)")
-    p = command("compare", "train arms (equivariant, plain, augmented) over seeds with rl_zoo3 and compare them")
+    command(
+        "train",
+        "rl_zoo3's train with the plugin imported, the package's YAML file and its YAML keys (symmetric normalize, "
+        "rollout_buffer_class; takes rl_zoo3's options)",
+    )
+    p = command("compare", "train arms (equivariant, plain, augmented, mirror loss) over seeds with rl_zoo3 and compare them")
     add_zoo_options(p, "timesteps / 20", 10, "episodes per evaluation")
     add_run_options(p, 3, "results/compare-ALGO-ENV")
     p.add_argument(
@@ -217,7 +223,9 @@ def build_parser() -> Parser:
         type=arm_list,
         default=["EquivMlpPolicy", "MlpPolicy"],
         help=f"comma-separated arms among {', '.join(ARMS)}, or EquivMlpPolicy:GROUP for a registered group (e.g. "
-        "EquivMlpPolicy:Reacher-v5/C8); the first arm's timesteps to threshold are divided by each other's",
+        "EquivMlpPolicy:Reacher-v5/C8); augmented is MlpPolicy trained on every transition and its group images "
+        "(SymmetricRolloutBuffer for ppo and a2c, SymmetricReplayBuffer off-policy), mirror-loss is "
+        "MirrorLossMlpPolicy (ppo, a2c, sac); the first arm's timesteps to threshold are divided by each other's",
     )
     p.add_argument(
         "--threshold",

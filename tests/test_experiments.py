@@ -6,15 +6,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.policies import ActorCriticPolicy
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 import sb3_equivariant  # noqa: F401
+from sb3_equivariant.buffers import SymmetricRolloutBuffer
 from sb3_equivariant.callbacks import CumulativeReturnCallback, EquivarianceCallback
+from sb3_equivariant.errors import UserError
 from sb3_equivariant.experiments import stats
 from sb3_equivariant.experiments.compare import compare
 from sb3_equivariant.experiments.generalize import generalize
 from sb3_equivariant.experiments.zoo import yaml_threshold
 from sb3_equivariant.groups import get_group
+from sb3_equivariant.policies.mirror_loss import MirrorLossActorCriticPolicy
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -70,8 +74,24 @@ def test_compare_end_to_end_and_resume(tmp_path, capsys):
 def test_compare_rejects_bad_arms(tmp_path):
     with pytest.raises(ValueError, match="unknown arm 'Equiv'"):
         compare("ppo", "CartPole-v1", 1, 1000, 1, ["Equiv"], tmp_path)
-    with pytest.raises(ValueError, match="augmented arm needs a replay buffer"):
-        compare("ppo", "CartPole-v1", 1, 1000, 1, ["augmented"], tmp_path)
+    with pytest.raises(UserError, match="the mirror-loss arm is for ppo, a2c, sac only, not td3"):
+        compare("td3", "InvertedPendulum-v5", 1, 1000, 1, ["EquivMlpPolicy", "mirror-loss"], tmp_path)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_compare_on_policy_augmented_and_mirror_loss_arms(tmp_path):
+    """PPO's augmented arm trains through SymmetricRolloutBuffer, its mirror-loss arm with MirrorLossMlpPolicy."""
+    compare("ppo", "CartPole-v1", 1, 1000, 2, ["augmented", "mirror-loss"], tmp_path, eval_freq=500, eval_episodes=1)
+    arms = json.loads((tmp_path / "settings.json").read_text())["arms"]
+    assert arms["augmented"]["changes"] == {
+        "policy": "'MlpPolicy'",
+        "rollout_buffer_class": "'sb3_equivariant.buffers.SymmetricRolloutBuffer'",
+    }
+    assert arms["mirror-loss"]["changes"] == {"policy": "'MirrorLossMlpPolicy'"}
+    augmented = PPO.load(next((tmp_path / "runs" / "augmented" / "seed0").rglob("CartPole-v1.zip")), device="cpu")
+    assert type(augmented.rollout_buffer) is SymmetricRolloutBuffer and type(augmented.policy) is ActorCriticPolicy
+    mirror = PPO.load(next((tmp_path / "runs" / "mirror-loss" / "seed0").rglob("CartPole-v1.zip")), device="cpu")
+    assert type(mirror.policy) is MirrorLossActorCriticPolicy
 
 
 def test_generalize_tiny(tmp_path):
@@ -144,6 +164,7 @@ def test_every_yaml_entry_builds_an_equivariant_model(algo, env_id):
     assert params["policy"] == "EquivMlpPolicy" and params["n_timesteps"] > 0
     assert yaml_threshold(params) is not None
     params.pop("callback")
+    params.pop("normalize", None)  # rl_zoo3 wraps the env with it (tests/test_zoo_train.py); not an algorithm setting
     env = make_vec_env(env_id, n_envs=min(params.pop("n_envs", 1), 2))
     params.pop("n_timesteps")
     if "noise_type" in params:

@@ -234,13 +234,13 @@ def test_off_grid_callback_and_errors(tmp_path):
 
 def test_compare_group_arms():
     entry = {"policy_kwargs": "dict(net_arch=[64, 64])"}
-    changes = arm_changes("EquivMlpPolicy:Reacher-v5/C8", entry)
+    changes = arm_changes("EquivMlpPolicy:Reacher-v5/C8", entry, "sac")
     assert changes["policy"] == "'EquivMlpPolicy'"
     assert eval(changes["policy_kwargs"]) == dict(net_arch=[64, 64], group="Reacher-v5/C8")
-    assert eval(arm_changes("EquivMlpPolicy:Reacher-v5/C4", {})["policy_kwargs"]) == dict(group="Reacher-v5/C4")
+    assert eval(arm_changes("EquivMlpPolicy:Reacher-v5/C4", {}, "sac")["policy_kwargs"]) == dict(group="Reacher-v5/C4")
     with pytest.raises(KeyError, match="no symmetry group is registered for 'Reacher-v5/C5'"):
-        arm_changes("EquivMlpPolicy:Reacher-v5/C5", entry)
+        arm_changes("EquivMlpPolicy:Reacher-v5/C5", entry, "sac")
     with pytest.raises(ValueError, match="only EquivMlpPolicy arms take a group"):
-        arm_changes("MlpPolicy:Reacher-v5/C8", entry)
+        arm_changes("MlpPolicy:Reacher-v5/C8", entry, "sac")
     with pytest.raises(ValueError, match="unknown arm"):
-        arm_changes("Equiv", entry)
+        arm_changes("Equiv", entry, "sac")

@@ -1,6 +1,6 @@
 """
-``compare``: train several arms (equivariant, plain, augmented) over several seeds with rl_zoo3, one process per
-(arm, seed), then aggregate evaluation returns, cumulative average returns, equivariance errors and timesteps to a
+``compare``: train several arms (equivariant, plain, augmented, mirror loss) over several seeds with rl_zoo3, one
+process per (arm, seed), then aggregate evaluation returns, cumulative average returns, equivariance errors and timesteps to a
 threshold with IQMs and bootstrap intervals, into CSVs, ``summary.md`` and figures.
 """
 
@@ -11,7 +11,7 @@ from pathlib import Path
 from sb3_equivariant.errors import UserError, require_finite
 from sb3_equivariant.experiments.report import aggregate
 from sb3_equivariant.experiments.runner import Run, Runner, check_outcome, output_folder, plural
-from sb3_equivariant.experiments.zoo import OFF_POLICY, command, prepare, yaml_threshold, zoo_settings, zoo_spec
+from sb3_equivariant.experiments.zoo import arm_changes, command, prepare, yaml_threshold, zoo_settings, zoo_spec
 
 
 def compare(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, arms: list[str], out: Path,
@@ -27,8 +27,10 @@ def compare(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, arms:
     :param seeds: Seeds per arm (``seed`` .. ``seed + seeds - 1``)
     :param timesteps: Training budget per run
     :param jobs: Runs at a time (one process each, one torch thread each)
-    :param arms: Among ``EquivMlpPolicy``, ``EquivMlpPolicy:GROUP``, ``MlpPolicy``, ``augmented`` (off-policy only);
-        the first one's timesteps to threshold are divided by each other's
+    :param arms: Among ``EquivMlpPolicy``, ``EquivMlpPolicy:GROUP``, ``MlpPolicy``, ``augmented`` (``MlpPolicy``
+        with ``SymmetricRolloutBuffer`` for PPO and A2C, ``SymmetricReplayBuffer`` off-policy), ``mirror-loss``
+        (``MirrorLossMlpPolicy``: PPO, A2C, SAC); see ``zoo.arm_changes``. The first one's timesteps to threshold are
+        divided by each other's
     :param out: Results folder
     :param conf: rl-zoo YAML file (default: the package's)
     :param eval_freq: Timesteps between deterministic evaluations (default: timesteps / 20)
@@ -45,8 +47,8 @@ def compare(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, arms:
     require_finite(threshold=threshold)
     if not arms or len(set(arms)) != len(arms):
         raise UserError(f"arms must be distinct and at least one, not {arms}")
-    if "augmented" in arms and algo not in OFF_POLICY:
-        raise UserError(f"the augmented arm needs a replay buffer (off-policy algorithms), not {algo}")
+    for arm in arms:  # an unknown arm, or one the algorithm has no form of, is refused before anything else
+        arm_changes(arm, {}, algo)
     conf, overrides, entry = prepare(algo, env_id, conf, hyperparams, seeds, seed, timesteps, jobs, eval_freq, eval_episodes)
     threshold = threshold if threshold is not None else yaml_threshold(entry)
     # the settings hold each arm's changes: an unknown arm or group is refused here, before any run starts

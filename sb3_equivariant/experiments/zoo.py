@@ -1,6 +1,7 @@
 """
-The rl_zoo3 side of a comparison: the YAML entries, what each arm changes in them, the ``rl_zoo3.train`` command of a
-run, and reading what rl_zoo3 wrote into the run's own folder.
+The rl_zoo3 side of a comparison: the YAML entries, what each arm changes in them per algorithm, the training command
+of a run (rl_zoo3's train through ``sb3_equivariant.experiments.zoo_train``, which reads the package's YAML keys), and
+reading what rl_zoo3 wrote into the run's own folder.
 """
 
 from __future__ import annotations
@@ -24,34 +25,51 @@ from sb3_equivariant.files import package_file
 from sb3_equivariant.groups import GroupSpec, get_group, list_groups
 
 OFF_POLICY = {"td3", "ddpg", "sac", "tqc", "dqn", "qrdqn"}
-BUFFER = "__import__('sb3_equivariant.buffers', fromlist=['SymmetricReplayBuffer']).SymmetricReplayBuffer"
-#: What each arm changes in the YAML entry (rl_zoo3 ``--hyperparams`` values, evaluated by rl_zoo3)
-ARMS = {
-    "EquivMlpPolicy": {"policy": "'EquivMlpPolicy'"},
-    "MlpPolicy": {"policy": "'MlpPolicy'"},
-    "augmented": {"policy": "'MlpPolicy'", "replay_buffer_class": BUFFER},
+#: Dotted class paths as strings, which ``zoo_train`` imports (the saved config.yml keeps the string: rl_zoo3.enjoy
+#: looks for ``HerReplayBuffer`` in it)
+REPLAY_BUFFER = "'sb3_equivariant.buffers.SymmetricReplayBuffer'"
+ROLLOUT_BUFFER = "'sb3_equivariant.buffers.SymmetricRolloutBuffer'"
+PLAIN = {"policy": "'MlpPolicy'"}
+#: What each arm changes in the YAML entry, per algorithm (``None``: every algorithm), as rl_zoo3 ``--hyperparams``
+#: values (evaluated by rl_zoo3). No arm changes the entry's ``policy_kwargs``: every arm has the same hidden units.
+ARMS: dict[str, dict[str | None, dict[str, str]]] = {
+    "EquivMlpPolicy": {None: {"policy": "'EquivMlpPolicy'"}},
+    "MlpPolicy": {None: PLAIN},
+    "augmented": {
+        **{algo: {**PLAIN, "rollout_buffer_class": ROLLOUT_BUFFER} for algo in ("ppo", "a2c")},
+        **{algo: {**PLAIN, "replay_buffer_class": REPLAY_BUFFER} for algo in sorted(OFF_POLICY)},
+    },
+    "mirror-loss": {algo: {"policy": "'MirrorLossMlpPolicy'"} for algo in ("ppo", "a2c", "sac")},
 }
 
 
-def arm_changes(arm: str, entry: dict) -> dict[str, str]:
+def arm_changes(arm: str, entry: dict, algo: str) -> dict[str, str]:
     """
-    What an arm changes in a YAML entry. An arm is one of ``ARMS``, or ``EquivMlpPolicy:GROUP`` for the equivariant
-    policy with the registered group GROUP (e.g. ``EquivMlpPolicy:Reacher-v5/C8``), added to the entry's
-    ``policy_kwargs``.
+    What an arm changes in a YAML entry for an algorithm. An arm is one of ``ARMS``: ``EquivMlpPolicy``,
+    ``MlpPolicy``, ``augmented`` (``MlpPolicy`` trained on every transition and its group images: through
+    ``SymmetricRolloutBuffer`` for PPO and A2C, ``SymmetricReplayBuffer`` off-policy), ``mirror-loss``
+    (``MirrorLossMlpPolicy``: PPO, A2C, SAC); or ``EquivMlpPolicy:GROUP`` for the equivariant policy with the
+    registered group GROUP (e.g. ``EquivMlpPolicy:Reacher-v5/C8``), added to the entry's ``policy_kwargs``.
 
     :param arm: The arm
     :param entry: The env's YAML entry
+    :param algo: rl_zoo3 algorithm name
+    :raises UserError: for an arm the algorithm has no form of
     """
     policy, _, group = arm.partition(":")
     if policy not in ARMS:
         raise ValueError(f"unknown arm {arm!r}; choose among {', '.join(ARMS)}, or EquivMlpPolicy:GROUP")
+    forms = ARMS[policy]
+    changes = forms.get(algo, forms.get(None))
+    if changes is None:
+        raise UserError(f"the {policy} arm is for {', '.join(forms)} only, not {algo}")
     if not group:
-        return ARMS[policy]
+        return dict(changes)
     if policy != "EquivMlpPolicy":
         raise ValueError(f"arm {arm!r}: only EquivMlpPolicy arms take a group")
     get_group(group)  # a clear error for an unregistered name
     kwargs = entry.get("policy_kwargs") or "dict()"
-    return {**ARMS[policy], "policy_kwargs": f"dict(**{kwargs}, group={group!r})"}
+    return {**changes, "policy_kwargs": f"dict(**{kwargs}, group={group!r})"}
 
 
 def arm_group(arm: str, env_id: str) -> GroupSpec | None:
@@ -149,7 +167,10 @@ def prepare(algo: str, env_id: str, conf: Path | None, hyperparams: list[str] | 
 
 
 def zoo_settings(command_name: str, algo: str, env_id: str, entry: dict, arms: list[str], **settings) -> dict:
-    """The settings a comparison's folder keeps: what is shared, and per arm its YAML changes and group matrices."""
+    """
+    The settings a comparison's folder keeps: what is shared, and per arm its YAML changes for ``algo`` and group
+    matrices.
+    """
 
     def record(group: GroupSpec | None) -> dict | None:
         return None if group is None else group.to_record()
@@ -162,7 +183,7 @@ def zoo_settings(command_name: str, algo: str, env_id: str, entry: dict, arms: l
         "yaml_entry": entry,
         "group": record(get_group(env_id)) if env_id in list_groups() else None,
         "version": sb3_equivariant.__version__,
-        "arms": {arm: {"changes": arm_changes(arm, entry), "group": record(arm_group(arm, env_id))} for arm in arms},
+        "arms": {arm: {"changes": arm_changes(arm, entry, algo), "group": record(arm_group(arm, env_id))} for arm in arms},
     }
 
 
@@ -170,9 +191,10 @@ def command(run: Run, algo: str, env_id: str, conf: Path, entry: dict, timesteps
             eval_episodes: int, threshold: float | None, extra: dict[str, str] | None = None,
             overrides: dict[str, str] | None = None) -> list[str]:  # fmt: skip
     """
-    The rl_zoo3 command line of one run: ``conf``'s entry with the user's ``overrides`` (``entry`` is the two
-    combined, see ``prepare``), the arm's changes, our callbacks and ``extra``. For an env whose group is a subgroup of
-    SO(2) (Reacher), the equivariance callback also logs the off-grid error.
+    The training command line of one run, rl_zoo3.train's arguments to ``sb3_equivariant.experiments.zoo_train``:
+    ``conf``'s entry with the user's ``overrides`` (``entry`` is the two combined, see ``prepare``), the arm's changes
+    for ``algo``, our callbacks and ``extra``. For an env whose group is a subgroup of SO(2) (Reacher), the
+    equivariance callback also logs the off-grid error.
     """
     equivariance = {"eval_freq": eval_freq, "log_path": str(run.dir / "equivariance.csv")}
     if env_id in list_groups() and get_group(env_id).rotation_generator is not None:
@@ -186,13 +208,13 @@ def command(run: Run, algo: str, env_id: str, conf: Path, entry: dict, timesteps
             }
         },
     ]
-    changes = {**(overrides or {}), **arm_changes(run.arm, entry), **(extra or {}), "callback": repr(callbacks)}
+    changes = {**(overrides or {}), **arm_changes(run.arm, entry, algo), **(extra or {}), "callback": repr(callbacks)}
     arguments = [f"{key}:{value}" for key, value in changes.items()]
     return [
-        sys.executable, "-m", "rl_zoo3.train", "--algo", algo, "--env", env_id, "--gym-packages", "sb3_equivariant",
-        "-conf", str(conf), "-n", str(timesteps), "--seed", str(run.seed), "--eval-freq", str(eval_freq),
-        "--eval-episodes", str(eval_episodes), "--n-eval-envs", "1", "--num-threads", "1", "-f", str(run.dir / "zoo"),
-        "--verbose", "0", "--hyperparams", *arguments,
+        sys.executable, "-m", "sb3_equivariant.experiments.zoo_train", "--algo", algo, "--env", env_id,
+        "--gym-packages", "sb3_equivariant", "-conf", str(conf), "-n", str(timesteps), "--seed", str(run.seed),
+        "--eval-freq", str(eval_freq), "--eval-episodes", str(eval_episodes), "--n-eval-envs", "1", "--num-threads", "1",
+        "-f", str(run.dir / "zoo"), "--verbose", "0", "--hyperparams", *arguments,
     ]  # fmt: skip
 
 

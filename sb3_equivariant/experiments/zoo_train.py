@@ -1,0 +1,162 @@
+"""
+rl_zoo3's ``train`` with the YAML keys of the package: ``python -m sb3_equivariant.experiments.zoo_train`` takes
+exactly rl_zoo3.train's arguments and runs rl_zoo3's own ``train()`` with ``EquivariantExperimentManager``, which
+also reads
+
+- ``rollout_buffer_class`` (PPO, A2C): a dotted class path (``sb3_equivariant.buffers.SymmetricRolloutBuffer``) or a
+  Python expression, as rl_zoo3 reads ``replay_buffer_class`` (which also takes a dotted class path here), and
+  ``rollout_buffer_kwargs`` (``"dict(...)"``);
+- symmetric normalisation: ``normalize: symmetric``, or ``symmetric=True`` (and optionally ``group='NAME'``) among
+  rl_zoo3's ``normalize`` settings, e.g. ``normalize: "dict(norm_obs=True, norm_reward=False, symmetric=True)"``:
+  the envs are wrapped in ``SymmetricVecNormalize`` (the env id's registered group, or ``group``) instead of
+  ``VecNormalize``. rl_zoo3 saves the statistics as ``vecnormalize.pkl``; ``rl_zoo3.enjoy`` and ``-i`` (continue
+  training) load them as the class they were saved as.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import sys
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import rl_zoo3.exp_manager
+import rl_zoo3.train
+from rl_zoo3.exp_manager import ExperimentManager
+from rl_zoo3.utils import get_class_by_name
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_equivariant.errors import UserError
+from sb3_equivariant.vec_normalize import SymmetricVecNormalize
+
+#: Keys whose string value names a class: a dotted path, or an expression evaluated as rl_zoo3 does
+CLASS_KEYS = ("rollout_buffer_class", "replay_buffer_class")
+#: Keys whose string value is an expression evaluated as rl_zoo3 does (``"dict(...)"``)
+KWARGS_KEYS = ("rollout_buffer_kwargs",)
+#: The short form of symmetric normalisation, and what the saved ``config.yml`` keeps of it (rl_zoo3.enjoy evaluates it)
+SYMMETRIC = "symmetric"
+SYMMETRIC_SETTINGS = "dict(symmetric=True)"
+_DOTTED = re.compile(r"[A-Za-z_]\w*(\.[A-Za-z_]\w*)+")
+
+
+def zoo_eval(key: str, text: str) -> Any:
+    """A YAML string evaluated as rl_zoo3 evaluates ``policy_kwargs`` (with the names of its ``exp_manager``)."""
+    try:
+        return eval(text, vars(rl_zoo3.exp_manager))
+    except Exception as error:
+        raise UserError(f"{key}: cannot evaluate {text!r}: {type(error).__name__}: {error}") from None
+
+
+def class_value(key: str, value: Any) -> Any:
+    """
+    The class a YAML value names: a dotted path (``package.module.Class``), any other string evaluated as rl_zoo3
+    does (``"__import__('package.module', fromlist=['Class']).Class"``), anything else as it is.
+
+    :param key: The YAML key, for messages
+    :param value: Its value
+    """
+    if not isinstance(value, str):
+        return value
+    text = value.strip()
+    if not _DOTTED.fullmatch(text):
+        return zoo_eval(key, text)
+    try:
+        return get_class_by_name(text)
+    except (ImportError, AttributeError) as error:
+        raise UserError(f"{key}: cannot import {text!r}: {error}") from None
+
+
+class EquivariantExperimentManager(ExperimentManager):
+    """
+    rl_zoo3's ``ExperimentManager`` that also reads ``rollout_buffer_class``, ``rollout_buffer_kwargs`` and symmetric
+    normalisation (see the module docstring). Takes ``ExperimentManager``'s arguments.
+    """
+
+    #: Whether ``normalize`` asks for ``SymmetricVecNormalize``, and its group (``None``: the env id's)
+    symmetric_normalize: bool = False
+    normalize_group: str | None = None
+
+    def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        hyperparams, saved_hyperparams = super().read_hyperparameters()
+        if isinstance(hyperparams.get("normalize"), str) and hyperparams["normalize"].strip() == SYMMETRIC:
+            # saved as settings rl_zoo3.enjoy can evaluate (it evaluates a string ``normalize``)
+            hyperparams["normalize"] = saved_hyperparams["normalize"] = SYMMETRIC_SETTINGS
+        return hyperparams, saved_hyperparams
+
+    def _preprocess_normalization(self, hyperparams: dict[str, Any]) -> dict[str, Any]:
+        hyperparams = super()._preprocess_normalization(hyperparams)
+        # a copy: a YAML mapping is also the saved config's, which keeps the two keys
+        self.normalize_kwargs = dict(self.normalize_kwargs)
+        self.symmetric_normalize = bool(self.normalize_kwargs.pop("symmetric", False))
+        self.normalize_group = self.normalize_kwargs.pop("group", None)
+        if self.normalize_group is not None and not self.symmetric_normalize:
+            raise UserError("normalize: group=... is for symmetric normalisation; add symmetric=True")
+        return hyperparams
+
+    def _preprocess_hyperparams(
+        self, hyperparams: dict[str, Any]
+    ) -> tuple[dict[str, Any], Callable | None, list[BaseCallback], Callable | None]:
+        for key in CLASS_KEYS:
+            if key in hyperparams:
+                hyperparams[key] = class_value(key, hyperparams[key])
+        for key in KWARGS_KEYS:
+            if isinstance(hyperparams.get(key), str):
+                hyperparams[key] = zoo_eval(key, hyperparams[key])
+        return super()._preprocess_hyperparams(hyperparams)
+
+    def saved_statistics(self) -> str:
+        """Where rl_zoo3 looks for the statistics of the agent training continues from (``-i``)."""
+        return os.path.join(os.path.dirname(self.trained_agent), self.env_name, "vecnormalize.pkl")
+
+    def _maybe_normalize(self, env: VecEnv, eval_env: bool) -> VecEnv:
+        if not self.symmetric_normalize:
+            return super()._maybe_normalize(env, eval_env)
+        if os.path.exists(self.saved_statistics()):
+            env = super()._maybe_normalize(env, eval_env)  # loaded as the class they were saved as
+            if not isinstance(env, SymmetricVecNormalize):
+                raise UserError(
+                    f"{self.saved_statistics()} holds plain VecNormalize statistics, and normalize asks for symmetric "
+                    "ones: continue without symmetric=True, or train from scratch"
+                )
+            return env
+        kwargs = dict(self.normalize_kwargs, group=self.normalize_group)
+        if eval_env:  # as rl_zoo3's: no reward normalisation, statistics synced from the training env, never updated
+            kwargs.update(norm_reward=False, training=False)
+        if self.verbose > 0:
+            print(f"Symmetric normalization activated: {kwargs}")
+        return SymmetricVecNormalize(env, **kwargs)
+
+
+@contextlib.contextmanager
+def experiment_manager(manager: type[ExperimentManager]) -> Iterator[None]:
+    """Within the block, ``rl_zoo3.train.train()`` builds its experiment with ``manager``."""
+    original = rl_zoo3.train.ExperimentManager
+    rl_zoo3.train.ExperimentManager = manager
+    try:
+        yield
+    finally:
+        rl_zoo3.train.ExperimentManager = original
+
+
+def main(argv: list[str] | None = None, prog: str | None = None) -> None:
+    """
+    rl_zoo3's ``train`` with ``EquivariantExperimentManager``.
+
+    :param argv: rl_zoo3.train's arguments (default: the command line's)
+    :param prog: The program name in rl_zoo3's messages (default: the command line's)
+    """
+    command_line = sys.argv
+    if argv is not None:
+        sys.argv = [prog or sys.argv[0], *argv]
+    try:
+        with experiment_manager(EquivariantExperimentManager):
+            rl_zoo3.train.train()
+    finally:
+        sys.argv = command_line
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,210 @@
+"""
+rl_zoo3's train with the package's YAML keys (``python -m sb3_equivariant.experiments.zoo_train``): symmetric
+normalisation saved with the model and loaded by stock ``rl_zoo3.enjoy`` and by ``-i``, ``rollout_buffer_class`` from
+the YAML, and the arms of ``compare`` per algorithm. Real processes and real training.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pickle
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch as th
+import yaml
+from rl_zoo3.utils import get_saved_hyperparams
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import EvalCallback
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import VecNormalize
+
+from sb3_equivariant.buffers import SymmetricRolloutBuffer
+from sb3_equivariant.errors import UserError
+from sb3_equivariant.experiments.runner import Run
+from sb3_equivariant.experiments.zoo import ARMS, arm_changes, command
+from sb3_equivariant.experiments.zoo_train import EquivariantExperimentManager
+from sb3_equivariant.groups import get_group
+from sb3_equivariant.vec_normalize import SymmetricVecNormalize
+
+ENV = "InvertedPendulum-v5"
+EPSILON = 1e-4  # the initial count of running statistics
+PENDULUM = {
+    "n_envs": 2,
+    "n_timesteps": 2048,
+    "policy": "EquivMlpPolicy",
+    "n_steps": 256,
+    "batch_size": 128,
+    "n_epochs": 2,
+    "policy_kwargs": "dict(net_arch=[32, 32])",
+    "normalize": "dict(norm_obs=True, norm_reward=False, symmetric=True)",
+}
+
+
+def write_conf(path: Path, env_id: str, entry: dict) -> Path:
+    path.write_text(yaml.safe_dump({env_id: entry}))
+    return path
+
+
+def zoo_train(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    command = [sys.executable, "-m", "sb3_equivariant.experiments.zoo_train", "--gym-packages", "sb3_equivariant",
+               "--num-threads", "1", "--seed", "0", *args]  # fmt: skip
+    return subprocess.run(command, cwd=cwd, capture_output=True, text=True, timeout=600)
+
+
+def statistics(folder: Path) -> SymmetricVecNormalize:
+    """The normalisation rl_zoo3 saved with the model in an experiment folder, unpickled as it was saved."""
+    with (folder / ENV / "vecnormalize.pkl").open("rb") as f:
+        return pickle.load(f)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory) -> Path:
+    """An rl_zoo3 log folder with a PPO agent trained behind symmetric normalisation, evaluated during training."""
+    work = tmp_path_factory.mktemp("zoo")
+    conf = write_conf(work / "conf.yml", ENV, PENDULUM)
+    done = zoo_train("--algo", "ppo", "--env", ENV, "-conf", str(conf), "--eval-freq", "512", "--eval-episodes", "2",
+                     "-f", "logs", cwd=work)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    return work
+
+
+def test_symmetric_statistics_are_saved_with_the_model_and_stock_enjoy_loads_them(trained):
+    folder = trained / "logs" / "ppo" / f"{ENV}_1"
+    assert type(statistics(folder)) is SymmetricVecNormalize
+    saved, _ = get_saved_hyperparams(str(folder / ENV), test_mode=True)  # what rl_zoo3.enjoy reads
+    assert saved["normalize"] == PENDULUM["normalize"] and saved["normalize_kwargs"]["symmetric"]
+    enjoy = [sys.executable, "-m", "rl_zoo3.enjoy", "--algo", "ppo", "--env", ENV, "-f", "logs", "--exp-id", "1", "-n", "50",
+             "--no-render", "--gym-packages", "sb3_equivariant"]  # fmt: skip
+    enjoyed = subprocess.run(enjoy, cwd=trained, capture_output=True, text=True, timeout=600)
+    assert enjoyed.returncode == 0, enjoyed.stderr[-3000:]
+    assert "Loading running average" in enjoyed.stdout
+
+
+def test_the_normalised_policy_is_exactly_equivariant_in_raw_observations(trained):
+    folder = trained / "logs" / "ppo" / f"{ENV}_1"
+    model = PPO.load(folder / f"{ENV}.zip", device="cpu")
+    norm = VecNormalize.load(str(folder / ENV / "vecnormalize.pkl"), make_vec_env(ENV))
+    spec = get_group(ENV)
+    # only training steps (and the first reset of each env), each with its group images, reached the statistics:
+    # the evaluations did not add theirs
+    assert norm.obs_rms.count == pytest.approx((model.num_timesteps + PENDULUM["n_envs"]) * spec.order + EPSILON)
+    assert np.ptp(norm.obs_rms.var) > 1e-3  # learnt statistics, not the identity
+
+    raw = np.random.default_rng(0).normal(scale=[0.5, 0.2, 1.0, 1.0], size=(256, 4)).astype(np.float32)
+
+    def actions(obs: np.ndarray) -> np.ndarray:
+        with th.no_grad():
+            distribution = model.policy.get_distribution(th.as_tensor(norm.normalize_obs(obs)))
+        return distribution.distribution.mean.numpy()  # unclipped: no saturation hides an error
+
+    for g in range(spec.order):
+        error = np.abs(actions(spec.transform_obs(g, raw)) - spec.transform_action(g, actions(raw))).max()
+        assert error < 1e-5, (g, error)
+    norm.obs_rms.mean = norm.obs_rms.mean + 0.3  # a mean off the invariant subspace, as plain VecNormalize learns
+    assert np.abs(actions(spec.transform_obs(1, raw)) - spec.transform_action(1, actions(raw))).max() > 1e-3
+
+
+def test_continuing_training_loads_the_symmetric_statistics(trained):
+    first = statistics(trained / "logs" / "ppo" / f"{ENV}_1")
+    conf = write_conf(trained / "continue.yml", ENV, PENDULUM)
+    agent = trained / "logs" / "ppo" / f"{ENV}_1" / f"{ENV}.zip"
+    done = zoo_train("--algo", "ppo", "--env", ENV, "-conf", str(conf), "-i", str(agent), "-n", "512", "--eval-freq", "-1",
+                     "-f", "logs", cwd=trained)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    second = statistics(trained / "logs" / "ppo" / f"{ENV}_2")
+    # the statistics went on from the saved ones: 512 more steps and one reset per env, with their images
+    assert type(second) is SymmetricVecNormalize
+    assert second.obs_rms.count == pytest.approx(first.obs_rms.count + (512 + PENDULUM["n_envs"]) * get_group(ENV).order)
+
+
+def manager(tmp_path: Path, env_id: str, entry: dict, **kwargs) -> EquivariantExperimentManager:
+    tmp_path.mkdir(exist_ok=True)
+    conf = write_conf(tmp_path / "conf.yml", env_id, entry)
+    args = argparse.Namespace(algo="ppo", env=env_id, seed=0)
+    return EquivariantExperimentManager(args, "ppo", env_id, str(tmp_path / "logs"), seed=0, config=str(conf), verbose=0,
+                                        log_interval=-1, **kwargs)  # fmt: skip
+
+
+def test_the_evaluation_env_is_symmetric_synced_from_training_and_never_updated(tmp_path):
+    experiment = manager(tmp_path, ENV, {**PENDULUM, "normalize": "symmetric"}, n_timesteps=1024, eval_freq=384,
+                         n_eval_episodes=2)  # fmt: skip
+    model, saved = experiment.setup_experiment()
+    assert saved["normalize"] == "dict(symmetric=True)"  # the short form, saved as settings rl_zoo3.enjoy evaluates
+    experiment.learn(model)
+    evaluation = next(c for c in experiment.callbacks if isinstance(c, EvalCallback))
+    eval_env, train_env = evaluation.eval_env, model.get_vec_normalize_env()
+    assert type(eval_env) is SymmetricVecNormalize and type(train_env) is SymmetricVecNormalize
+    assert not eval_env.training and not eval_env.norm_reward and train_env.norm_reward
+    order, n_envs = get_group(ENV).order, PENDULUM["n_envs"]
+    assert len(evaluation.evaluations_timesteps) == 2
+    # the evaluation env holds the training statistics of the last evaluation, not one of its own steps more
+    at_last_evaluation = (evaluation.evaluations_timesteps[-1] + n_envs) * order + EPSILON
+    assert eval_env.obs_rms.count == pytest.approx(at_last_evaluation)
+    assert train_env.obs_rms.count == pytest.approx((model.num_timesteps + n_envs) * order + EPSILON)
+    assert train_env.obs_rms.count > at_last_evaluation
+
+
+CARTPOLE = {"n_envs": 2, "n_timesteps": 1024, "policy": "MlpPolicy", "n_steps": 64, "batch_size": 64, "n_epochs": 2}
+
+
+def test_a_yaml_rollout_buffer_class_trains(tmp_path):
+    entry = {**CARTPOLE, "rollout_buffer_class": "sb3_equivariant.buffers.SymmetricRolloutBuffer"}
+    conf = write_conf(tmp_path / "conf.yml", "CartPole-v1", entry)
+    done = zoo_train("--algo", "ppo", "--env", "CartPole-v1", "-conf", str(conf), "--eval-freq", "-1", "-f", "logs",
+                     cwd=tmp_path)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    folder = tmp_path / "logs" / "ppo" / "CartPole-v1_1"
+    model = PPO.load(folder / "CartPole-v1.zip", device="cpu")
+    assert type(model.rollout_buffer) is SymmetricRolloutBuffer and model.num_timesteps == 1024
+    saved, _ = get_saved_hyperparams(str(folder / "CartPole-v1"))
+    assert saved["rollout_buffer_class"] == entry["rollout_buffer_class"]
+
+
+def test_rollout_buffer_expressions_and_kwargs_are_evaluated_and_bad_paths_named(tmp_path):
+    expression = "__import__('sb3_equivariant.buffers', fromlist=['SymmetricRolloutBuffer']).SymmetricRolloutBuffer"
+    entry = {**CARTPOLE, "rollout_buffer_class": expression, "rollout_buffer_kwargs": "dict(group='CartPole-v1')"}
+    model, _ = manager(tmp_path / "a", "CartPole-v1", entry, eval_freq=-1).setup_experiment()
+    assert type(model.rollout_buffer) is SymmetricRolloutBuffer and model.rollout_buffer.group == "CartPole-v1"
+    entry = {**CARTPOLE, "rollout_buffer_class": "sb3_equivariant.buffers.NoSuchBuffer"}
+    with pytest.raises(UserError, match=r"rollout_buffer_class: cannot import 'sb3_equivariant\.buffers\.NoSuchBuffer'"):
+        manager(tmp_path / "b", "CartPole-v1", entry, eval_freq=-1).setup_experiment()
+    entry = {**CARTPOLE, "normalize": "dict(group='CartPole-v1')"}
+    with pytest.raises(UserError, match=r"group=\.\.\. is for symmetric normalisation"):
+        manager(tmp_path / "c", "CartPole-v1", entry, eval_freq=-1).setup_experiment()
+
+
+def test_arms_per_algorithm(tmp_path):
+    rollout = "'sb3_equivariant.buffers.SymmetricRolloutBuffer'"
+    replay = "'sb3_equivariant.buffers.SymmetricReplayBuffer'"
+    for algo in ("ppo", "a2c"):
+        assert arm_changes("augmented", {}, algo) == {"policy": "'MlpPolicy'", "rollout_buffer_class": rollout}
+    for algo in ("sac", "td3", "tqc"):
+        assert arm_changes("augmented", {}, algo) == {"policy": "'MlpPolicy'", "replay_buffer_class": replay}
+    for algo in ("ppo", "a2c", "sac"):
+        assert arm_changes("mirror-loss", {}, algo) == {"policy": "'MirrorLossMlpPolicy'"}
+    with pytest.raises(UserError, match=r"^the mirror-loss arm is for ppo, a2c, sac only, not td3$"):
+        arm_changes("mirror-loss", {}, "td3")
+    with pytest.raises(UserError, match=r"the augmented arm is for ppo, a2c, .* only, not trpo"):
+        arm_changes("augmented", {}, "trpo")
+    entry = {"policy_kwargs": "dict(net_arch=[64, 64])"}
+    for algo in ("ppo", "sac"):  # every arm keeps the entry's hidden units
+        forms = [arm for arm in ARMS if algo in ARMS[arm] or None in ARMS[arm]]
+        assert all("policy_kwargs" not in arm_changes(arm, entry, algo) for arm in forms)
+    kwargs = arm_changes("EquivMlpPolicy:Reacher-v5/C8", entry, "sac")["policy_kwargs"]
+    assert eval(kwargs) == {"net_arch": [64, 64], "group": "Reacher-v5/C8"}
+    line = command(Run("augmented", 0, tmp_path), "ppo", "CartPole-v1", tmp_path / "c.yml", {}, 1000, 500, 2, None)
+    assert line[1:3] == ["-m", "sb3_equivariant.experiments.zoo_train"]
+    assert f"rollout_buffer_class:{rollout}" in line
+
+
+def test_compare_refuses_an_arm_the_algorithm_lacks_in_one_line(tmp_path):
+    done = subprocess.run([sys.executable, "-m", "sb3_equivariant.cli", "compare", "--algo", "td3", "--env", ENV,
+                           "--policies", "EquivMlpPolicy,mirror-loss"], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=300)  # fmt: skip
+    assert done.returncode == 2, done.stderr
+    assert done.stderr == "sb3-equivariant compare: error: the mirror-loss arm is for ppo, a2c, sac only, not td3\n"
+    assert list(tmp_path.iterdir()) == []
