@@ -64,6 +64,11 @@ def test_compare_end_to_end_and_resume(tmp_path, capsys):
     assert "EquivMlpPolicy / MlpPolicy" in summary
     result = json.loads((out / "runs" / "EquivMlpPolicy" / "seed0" / "result.json").read_text())
     assert result["eval_timesteps"][-1] > 1500 and max(result["equivariance"]["policy"]) < 1e-5
+    # the summary gives each arm's median wall time per run, from the records
+    row = next(line for line in summary.splitlines() if line.startswith("| EquivMlpPolicy |"))
+    records = [out / "runs" / "EquivMlpPolicy" / f"seed{s}" / "result.json" for s in (0, 1)]
+    times = [json.loads(path.read_text())["wall_time"] for path in records]
+    assert "wall time per run (median)" in summary and row.endswith(f"| {np.median(times) / 60:.1f} min |")
     # a second call finds every run finished and only aggregates
     capsys.readouterr()
     compare("ppo", "CartPole-v1", 2, 2000, 2, ["EquivMlpPolicy", "MlpPolicy"], out, eval_freq=500, eval_episodes=2)

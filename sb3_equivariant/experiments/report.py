@@ -108,12 +108,17 @@ def cell(values: np.ndarray, digits: int = 1) -> str:
 
 
 def arm_table(curves: dict[str, ArmCurves]) -> list[str]:
-    """Per arm: seeds, final evaluation return, cumulative average return, policy (and off-grid) errors."""
+    """
+    Per arm: seeds, final evaluation return, cumulative average return, policy (and off-grid) errors, and the median
+    wall time of a run (as the runner measured it, runs sharing the machine with ``--jobs`` others).
+    """
     finished = [r for data in curves.values() for r in data.runs]
     has_cumulative = any(r["episodes"] for r in finished)  # training episodes (online runs only)
     has_off_grid = any(r["equivariance"].get("policy_off_grid") for r in finished)  # C_N groups of SO(2)
+    has_wall_time = any("wall_time" in r for r in finished)  # records from before the runner kept it have none
     header = "| arm | seeds | final evaluation return |" + (" cumulative average return |" if has_cumulative else "")
     header += " policy equivariance error |" + (" off-grid policy error |" if has_off_grid else "")
+    header += " wall time per run (median) |" if has_wall_time else ""
     lines = [header, "|---" * header.count(" |") + "|"]
     for arm, data in curves.items():
         if not data.runs:
@@ -129,6 +134,9 @@ def arm_table(curves: dict[str, ArmCurves]) -> list[str]:
                 r["equivariance"]["policy_off_grid"][-1] for r in data.runs if r["equivariance"].get("policy_off_grid")
             ]
             cells.append(f"{np.mean(off_grid):.1e}" if off_grid else "-")
+        if has_wall_time:
+            times = [r["wall_time"] for r in data.runs if "wall_time" in r]
+            cells.append(f"{np.median(times) / 60:.1f} min" if times else "-")
         lines.append("| " + " | ".join(cells) + " |")
     return lines
 
