@@ -83,6 +83,15 @@ def arm_list(text: str) -> list[str]:
     return arms
 
 
+def ray_address(text: str) -> str:
+    from sb3_equivariant.experiments.ray_backend import check_address
+
+    try:
+        return check_address(text)
+    except UserError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
 def dt_setting(key: str, kind: type):
     """The argparse type of a DT setting: parsed as ``kind`` and checked against the setting's limits."""
     from sb3_equivariant.offline.config import check_setting
@@ -161,9 +170,29 @@ def add_run_options(p: argparse.ArgumentParser, seeds: int, out: str) -> None:
     """What every comparison takes: seeds, first seed, jobs, output folder, --overwrite."""
     p.add_argument("--seeds", type=positive_int, default=seeds, help="seeds per arm")
     p.add_argument("--seed", type=non_negative_int, default=0, help="first seed: the runs use seed, seed + 1, ...")
-    p.add_argument("--jobs", type=positive_int, default=2, help="runs at a time (one process and one torch thread each)")
+    p.add_argument(
+        "--jobs",
+        type=positive_int,
+        default=2,
+        help="runs at a time (one process and one torch thread each; with --ray, tasks in flight: the cluster's CPUs)",
+    )
     add_out(p, f"results folder (default: {out})")
     p.add_argument("--overwrite", action="store_true", help="delete the runs in the results folder first instead of resuming")
+    p.add_argument(
+        "--ray",
+        metavar="ADDRESS",
+        type=ray_address,
+        default=None,
+        help="run each run as a Ray task of one CPU: auto (this machine's cluster, or RAY_ADDRESS), HOST:PORT of a head "
+        "node, ray://HOST:PORT (Ray client), or local (a new instance on 127.0.0.1); the runs' files come back into the "
+        "results folder (default: local child processes)",
+    )
+    p.add_argument(
+        "--ray-keep-models",
+        action="store_true",
+        help="with --ray, also ship back the models the results are not read from (rl_zoo3's best model and "
+        "checkpoints, dt-train's model.pt)",
+    )
 
 
 def add_zoo_options(p: argparse.ArgumentParser, eval_freq: str, eval_episodes: int, what: str) -> None:
@@ -321,6 +350,15 @@ def add_offline_parsers(command) -> None:
     p.add_argument("--seed", type=non_negative_int, default=0, help="seed of the first reset")
 
 
+def backend(args: argparse.Namespace):
+    """The runner's backend of ``--ray`` (``None``: local child processes)."""
+    if args.ray is None:
+        return None
+    from sb3_equivariant.experiments.ray_backend import RayBackend
+
+    return RayBackend(args.ray, args.ray_keep_models)
+
+
 def run_command(args: argparse.Namespace) -> None:
     if args.command in OFFLINE:
         run_offline(args)
@@ -333,6 +371,7 @@ def run_command(args: argparse.Namespace) -> None:
         conf=args.conf,
         eval_freq=args.eval_freq,
         eval_episodes=args.eval_episodes,
+        backend=backend(args),
     )
     if args.command == "compare":
         from sb3_equivariant.experiments.compare import compare
@@ -394,9 +433,8 @@ def run_offline(args: argparse.Namespace) -> None:
 
         out = args.out or Path("results") / f"dt-compare-{slug}"
         models = [m.strip() for m in args.models.split(",") if m.strip()]
-        dt_compare(
-            args.dataset, args.seeds, args.steps, args.jobs, out, models, args.conf, args.overwrite, args.seed, **overrides
-        )
+        dt_compare(args.dataset, args.seeds, args.steps, args.jobs, out, models, args.conf, args.overwrite, args.seed,
+                   backend(args), **overrides)  # fmt: skip
         print(f"results in {out}")
 
 
@@ -424,6 +462,8 @@ def main(argv: list[str] | None = None) -> None:
     name = f"sb3-equivariant {args.command}"
     try:
         require_extras(name, *COMMANDS[args.command])
+        if getattr(args, "ray", None) is not None:
+            require_extras(f"{name} --ray", "ray")
         with interrupts_raise():
             run_command(args)
     except Interrupted as interrupt:

@@ -13,6 +13,7 @@ EXTRAS = {
     "offline": ("minari", "h5py"),  # Minari datasets and the Decision Transformer commands
     "box2d": ("Box2D", "pygame"),  # LunarLander
     "export": ("onnx", "onnxruntime"),  # ONNX export of actors, and checking it
+    "ray": ("ray",),  # runs of compare, generalize and dt-compare as tasks on a Ray cluster (--ray)
 }
 #: What each command needs
 COMMANDS = {

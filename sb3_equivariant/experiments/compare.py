@@ -10,14 +10,14 @@ from pathlib import Path
 
 from sb3_equivariant.errors import UserError, require_finite
 from sb3_equivariant.experiments.report import aggregate
-from sb3_equivariant.experiments.runner import Run, Runner, check_outcome, output_folder, plural
+from sb3_equivariant.experiments.runner import Backend, ProcessBackend, Run, Runner, check_outcome, output_folder, plural
 from sb3_equivariant.experiments.zoo import arm_changes, command, prepare, yaml_threshold, zoo_settings, zoo_spec
 
 
 def compare(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, arms: list[str], out: Path,
             conf: Path | None = None, eval_freq: int | None = None, eval_episodes: int = 10,
             threshold: float | None = None, overwrite: bool = False, seed: int = 0,
-            hyperparams: list[str] | None = None) -> str:  # fmt: skip
+            hyperparams: list[str] | None = None, backend: Backend | None = None) -> str:  # fmt: skip
     """
     Run and aggregate a comparison; see the module docstring. Re-running the same command resumes: finished runs are
     kept, anything else runs again from scratch. Other settings on the same ``out`` are refused.
@@ -40,6 +40,7 @@ def compare(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, arms:
     :param seed: The first seed
     :param hyperparams: Changes to the YAML entry for every arm, as rl_zoo3's ``key:value`` (the arm's policy and the
         runner's callbacks are set after them)
+    :param backend: Where the runs execute (default: local child processes; ``RayBackend`` for a Ray cluster)
     :return: The summary (also in ``out/summary.md``)
     :raises IncompleteResults: if a run failed or an arm has no finished run (after writing the summary)
     """
@@ -58,9 +59,9 @@ def compare(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, arms:
         algo, env_id, timesteps, eval_freq, int(entry.get("n_envs", 1)),
         lambda run: command(run, algo, env_id, conf, entry, timesteps, eval_freq, eval_episodes, threshold, None, overrides),
     )  # fmt: skip
-    with output_folder(out, settings, overwrite) as out:
+    with backend or ProcessBackend() as backend, output_folder(out, settings, overwrite) as out:
         runs = [Run(arm, s, out) for arm in arms for s in range(seed, seed + seeds)]
-        results, failures = Runner(spec, jobs).run_all(runs)
+        results, failures = Runner(spec, jobs, backend=backend).run_all(runs)
         title = f"{algo.upper()} on {env_id}: {', '.join(arms)} ({plural(seeds, 'seed')}, {timesteps} steps)"
         summary = aggregate(results, arms, out, title, threshold, timesteps, failures)
     print(summary, flush=True)

@@ -13,7 +13,7 @@ import numpy as np
 
 from sb3_equivariant.errors import UserError
 from sb3_equivariant.experiments.report import MIN_SEEDS_FOR_INTERVALS, cell
-from sb3_equivariant.experiments.runner import Run, Runner, check_outcome, output_folder, plural
+from sb3_equivariant.experiments.runner import Backend, ProcessBackend, Run, Runner, check_outcome, output_folder, plural
 from sb3_equivariant.experiments.zoo import command, prepare, yaml_threshold, zoo_folder, zoo_result, zoo_settings, zoo_spec
 from sb3_equivariant.files import atomic_write
 from sb3_equivariant.wrappers import OneSideReset
@@ -50,7 +50,8 @@ def generalize_result(run: Run, algo: str, env_id: str, coordinate: int | None, 
 
 def generalize(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, out: Path, coordinate: int | None = None,
                eval_episodes: int = 20, conf: Path | None = None, overwrite: bool = False, seed: int = 0,
-               hyperparams: list[str] | None = None, eval_freq: int | None = None) -> str:  # fmt: skip
+               hyperparams: list[str] | None = None, eval_freq: int | None = None,
+               backend: Backend | None = None) -> str:  # fmt: skip
     """
     Train both arms on one side (``side=+1`` of ``coordinate``), evaluate on both sides, write ``generalize.csv``
     and ``summary.md``.
@@ -68,6 +69,7 @@ def generalize(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, ou
     :param seed: The first seed
     :param hyperparams: Changes to the YAML entry, as rl_zoo3's ``key:value``
     :param eval_freq: Timesteps between the (5-episode) evaluations during training (default: timesteps / 10)
+    :param backend: Where the runs execute (default: local child processes; ``RayBackend`` for a Ray cluster)
     :return: The summary
     :raises IncompleteResults: if a run failed (after writing the summary)
     """
@@ -87,9 +89,9 @@ def generalize(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, ou
                             overrides),
         read=lambda run: generalize_result(run, algo, env_id, coordinate, eval_episodes),
     )  # fmt: skip
-    with output_folder(out, settings, overwrite) as out:
+    with backend or ProcessBackend() as backend, output_folder(out, settings, overwrite) as out:
         runs = [Run(arm, s, out) for arm in ARMS for s in range(seed, seed + seeds)]
-        results, failures = Runner(spec, jobs).run_all(runs)
+        results, failures = Runner(spec, jobs, backend=backend).run_all(runs)
         summary = generalize_summary(results, failures, algo, env_id, timesteps, coordinate, eval_episodes, out)
     print(summary, flush=True)
     check_outcome(results, failures, ARMS, out)

@@ -1,8 +1,9 @@
 """
-The runner of ``compare``, ``generalize`` and ``dt-compare``: each (arm, seed) run is one child process in its own
-process group, trained into a folder of its own, and recorded in ``result.json`` only when its output proves it
-complete. The output folder holds the comparison's settings and is locked by one process at a time; SIGINT and
-SIGTERM stop every child and record nothing partial.
+The runner of ``compare``, ``generalize`` and ``dt-compare``: each (arm, seed) run is one process trained into a
+folder of its own (a local child in its own process group by default, or a Ray task: ``ray_backend``), and recorded
+in ``result.json`` only when its output proves it complete, whatever the backend. The output folder holds the
+comparison's settings and is locked by one process at a time; SIGINT and SIGTERM stop every run and record nothing
+partial.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import IO
 
 from sb3_equivariant.errors import IncompleteResults, Interrupted, UserError
 from sb3_equivariant.files import FolderBusyError, FolderLock, atomic_write
@@ -63,13 +65,16 @@ class RunSpec:
     """
     What the runner needs to know of a kind of run.
 
-    :param command: The command line of a run
+    :param command: The command line of a run, built for the folder of the run it is given (a remote backend gives it
+        a run in a temporary folder of its own)
     :param read: The result of a run whose process exited 0 (``arm``, ``seed``, ``eval_timesteps``, ``eval_returns``,
         ...); may raise
     :param incomplete: Why a result does not prove a complete run (budget not reached, evaluations missing), or ``None``
     :param progress: How far an in-flight run is, in ``unit`` (``None`` if not known yet)
     :param budget: Each run's budget, in ``unit``
     :param unit: What the budget counts
+    :param models: Glob patterns (in the run's folder) of the trained models that ``read`` does not need: a remote
+        backend ships them back only when asked to
     """
 
     command: Callable[[Run], list[str]]
@@ -78,6 +83,7 @@ class RunSpec:
     progress: Callable[[Run], int | None]
     budget: int
     unit: str = "timesteps"
+    models: tuple[str, ...] = ()
 
 
 def finished_result(run: Run, spec: RunSpec) -> dict | None:
@@ -174,7 +180,7 @@ def output_folder(out: Path, settings: dict, overwrite: bool = False) -> Iterato
         lock.release()
 
 
-# ------------------------------------------------------------------------------------------------ child processes
+# ------------------------------------------------------------------------------------------------ backends
 def _die_with_parent() -> None:
     """In the child, before exec: receive SIGTERM if the runner dies (even by SIGKILL), so no run trains orphaned."""
     with contextlib.suppress(Exception):
@@ -197,22 +203,100 @@ def _duration(seconds: float) -> str:
     return f"{seconds / 3600:.1f} h"
 
 
-class _Active:
-    """A run in flight."""
+def fresh_folder(run: Run) -> None:
+    """Empty the run's folder: whatever an earlier attempt left is never read."""
+    shutil.rmtree(run.dir, ignore_errors=True)
+    run.dir.mkdir(parents=True)
+
+
+def start_process(command: list[str], log: IO) -> subprocess.Popen:
+    """A run's command as a child in a process group of its own, output to ``log``, ended when its parent dies."""
+    popen = {"preexec_fn": _die_with_parent} if sys.platform.startswith("linux") else {}
+    return subprocess.Popen(
+        command, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True, **popen
+    )
+
+
+class Job:
+    """
+    A run in flight on a backend.
+
+    :param run: The run
+    """
+
+    #: What progress lines say of the run while its progress is not known
+    waiting = "starting"
+
+    def __init__(self, run: Run) -> None:
+        self.run, self.start = run, time.monotonic()
+        #: Why the run failed other than by its exit code, once ``poll`` has returned
+        self.failure: str | None = None
+
+    def poll(self) -> int | None:
+        """The run's exit code once it ended and its files are in ``run.dir``, else ``None``."""
+        raise NotImplementedError
+
+    def progress(self, spec: RunSpec) -> int | None:
+        """How far the run is, in ``spec.unit``."""
+        return spec.progress(self.run)
+
+
+class Backend:
+    """Where runs execute: ``start`` gives a ``Job`` whose files end up in its run's folder; ``stop`` ends jobs."""
+
+    def __enter__(self) -> Backend:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        return None
+
+    def start(self, run: Run, spec: RunSpec) -> Job:
+        raise NotImplementedError
+
+    def stop(self, jobs: list[Job]) -> None:
+        """End ``jobs`` (nothing of them is recorded), waiting until they have."""
+        raise NotImplementedError
+
+
+class _Process(Job):
+    """A run as a local child process."""
 
     def __init__(self, run: Run, command: list[str]) -> None:
-        shutil.rmtree(run.dir, ignore_errors=True)  # whatever an earlier attempt left is never read
-        run.dir.mkdir(parents=True)
-        self.run, self.start = run, time.monotonic()
+        super().__init__(run)
+        fresh_folder(run)
         self.log = (run.dir / "log.txt").open("w")
-        popen = {"preexec_fn": _die_with_parent} if sys.platform.startswith("linux") else {}
-        self.process = subprocess.Popen(
-            command, stdout=self.log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True, **popen
-        )
+        self.process = start_process(command, self.log)
+
+    def poll(self) -> int | None:
+        code = self.process.poll()
+        if code is not None:
+            self.log.close()
+        return code
 
     def signal(self, signum: int) -> None:
         with contextlib.suppress(ProcessLookupError, PermissionError):
             os.killpg(self.process.pid, signum)
+
+
+class ProcessBackend(Backend):
+    """Runs as child processes of this one, each in its own process group (the default)."""
+
+    def start(self, run: Run, spec: RunSpec) -> Job:
+        return _Process(run, spec.command(run))
+
+    def stop(self, jobs: list[Job]) -> None:
+        """SIGTERM every child's process group, SIGKILL those still alive after ``GRACE`` s."""
+        for job in jobs:
+            job.signal(signal.SIGTERM)
+        deadline = time.monotonic() + GRACE
+        for job in jobs:
+            try:
+                job.process.wait(timeout=max(deadline - time.monotonic(), 0.1))
+            except subprocess.TimeoutExpired:
+                job.signal(signal.SIGKILL)
+                job.process.wait()
+            job.signal(signal.SIGKILL)  # anything the child left in its group
+            job.log.close()
 
 
 class Runner:
@@ -222,11 +306,13 @@ class Runner:
     :param spec: The kind of run
     :param jobs: Runs at a time
     :param progress_every: Seconds between progress lines
+    :param backend: Where the runs execute (default: local child processes)
     """
 
-    def __init__(self, spec: RunSpec, jobs: int, progress_every: float = 30.0) -> None:
+    def __init__(self, spec: RunSpec, jobs: int, progress_every: float = 30.0, backend: Backend | None = None) -> None:
         self.spec, self.jobs, self.progress_every = spec, jobs, progress_every
-        self.active: list[_Active] = []
+        self.backend = backend if backend is not None else ProcessBackend()
+        self.active: list[Job] = []
         self.wall_times: list[float] = []
 
     def run_all(self, runs: list[Run]) -> tuple[list[dict], list[str]]:
@@ -266,14 +352,14 @@ class Runner:
         while todo or self.active:
             while todo and len(self.active) < self.jobs:
                 run = todo.popleft()
-                self.active.append(_Active(run, self.spec.command(run)))
+                self.active.append(self.backend.start(run, self.spec))
                 print(f"start {run.name} ({len(results) + len(failures) + len(self.active)}/{total})", flush=True)
-            for active in [a for a in self.active if a.process.poll() is not None]:
+            ended = [(a, code) for a in self.active if (code := a.poll()) is not None]
+            for active, code in ended:
                 self.active.remove(active)
-                active.log.close()
                 done = len(results) + len(failures) + 1
                 try:
-                    result = self._record(active)
+                    result = self._record(active, code)
                 except RuntimeError as error:
                     failures.append(f"{active.run.name}: {error}")
                     print(f"[{done}/{total}] {active.run.name} FAILED: {error}", flush=True)
@@ -290,10 +376,14 @@ class Runner:
                 print(f"in flight: {flight}; {len(results)}/{total} finished{self._eta(len(todo))}", flush=True)
             time.sleep(0.1)
 
-    def _record(self, active: _Active) -> dict:
-        """Check a finished child's output and write its record; ``RuntimeError`` if it failed or is incomplete."""
+    def _record(self, active: Job, code: int) -> dict:
+        """
+        Check the output of an ended run (whatever its backend) and write its record; ``RuntimeError`` if it failed or
+        is incomplete.
+        """
         run, log = active.run, active.run.dir / "log.txt"
-        code = active.process.returncode
+        if active.failure is not None:
+            raise RuntimeError(f"{active.failure} (log: {log})" if log.exists() else active.failure)
         if code != 0:
             last = _last_line(log)
             raise RuntimeError(f"exit code {code}{': ' + last if last else ''} (log: {log})")
@@ -310,17 +400,17 @@ class Runner:
         atomic_write(run.record, json.dumps(record))
         return record
 
-    def _fraction(self, active: _Active) -> float | None:
+    def _fraction(self, active: Job) -> float | None:
         with contextlib.suppress(Exception):
-            done = self.spec.progress(active.run)
+            done = active.progress(self.spec)
             if done is not None:
                 return min(max(done / self.spec.budget, 0.0), 1.0)
         return None
 
-    def _where(self, active: _Active) -> str:
+    def _where(self, active: Job) -> str:
         fraction = self._fraction(active)
         if fraction is None:
-            return f"{active.run.name} starting"
+            return f"{active.run.name} {active.waiting}"
         return f"{active.run.name} at {round(fraction * self.spec.budget):,}/{self.spec.budget:,} {self.spec.unit}"
 
     def _eta(self, queued: int) -> str:
@@ -341,22 +431,14 @@ class Runner:
         return f"; ~{_duration(seconds)} to go" if math.isfinite(seconds) else ""
 
     def stop(self) -> int:
-        """SIGTERM every child's process group, SIGKILL those still alive after ``GRACE`` s; returns how many."""
+        """End every run in flight through the backend, signals ignored meanwhile; returns how many."""
         stopped = len(self.active)
         main = threading.current_thread() is threading.main_thread()  # only there can handlers be set
         ignored = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)} if main else {}
-        for active in self.active:
-            active.signal(signal.SIGTERM)
-        deadline = time.monotonic() + GRACE
-        for active in self.active:
-            try:
-                active.process.wait(timeout=max(deadline - time.monotonic(), 0.1))
-            except subprocess.TimeoutExpired:
-                active.signal(signal.SIGKILL)
-                active.process.wait()
-            active.signal(signal.SIGKILL)  # anything the child left in its group
-            active.log.close()
-        self.active = []
-        for s, handler in ignored.items():
-            signal.signal(s, handler)
+        try:
+            self.backend.stop(self.active)
+        finally:
+            self.active = []
+            for s, handler in ignored.items():
+                signal.signal(s, handler)
         return stopped

@@ -30,6 +30,9 @@ OFF_POLICY = {"td3", "ddpg", "sac", "tqc", "dqn", "qrdqn"}
 REPLAY_BUFFER = "'sb3_equivariant.buffers.SymmetricReplayBuffer'"
 ROLLOUT_BUFFER = "'sb3_equivariant.buffers.SymmetricRolloutBuffer'"
 PLAIN = {"policy": "'MlpPolicy'"}
+#: The models of a run that its result is not read from (the final model is: its timesteps, the generalisation test):
+#: rl_zoo3's best model, checkpoints and replay buffers
+MODELS = ("zoo/*/*/best_model.zip", "zoo/*/*/rl_model_*", "zoo/*/*/*replay_buffer*")
 #: What each arm changes in the YAML entry, per algorithm (``None``: every algorithm), as rl_zoo3 ``--hyperparams``
 #: values (evaluated by rl_zoo3). No arm changes the entry's ``policy_kwargs``: every arm has the same hidden units.
 ARMS: dict[str, dict[str | None, dict[str, str]]] = {
@@ -305,4 +308,5 @@ def zoo_spec(algo: str, env_id: str, timesteps: int, eval_freq: int, n_envs: int
         incomplete=lambda result: zoo_incomplete(result, timesteps, step),
         progress=lambda run: last_timestep(run.dir / "episodes.csv"),
         budget=timesteps,
+        models=MODELS,
     )

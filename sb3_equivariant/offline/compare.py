@@ -10,7 +10,16 @@ from pathlib import Path
 import sb3_equivariant
 from sb3_equivariant.errors import UserError, require_non_negative, require_positive
 from sb3_equivariant.experiments.report import aggregate
-from sb3_equivariant.experiments.runner import Run, Runner, RunSpec, check_outcome, output_folder, plural
+from sb3_equivariant.experiments.runner import (
+    Backend,
+    ProcessBackend,
+    Run,
+    Runner,
+    RunSpec,
+    check_outcome,
+    output_folder,
+    plural,
+)
 from sb3_equivariant.offline.config import MODELS
 
 
@@ -46,7 +55,8 @@ def dt_progress(run: Run) -> int | None:
 
 
 def dt_compare(dataset: str, seeds: int, steps: int, jobs: int, out: Path, models: list[str] | None = None,
-               conf: Path | None = None, overwrite: bool = False, seed: int = 0, **overrides) -> str:  # fmt: skip
+               conf: Path | None = None, overwrite: bool = False, seed: int = 0, backend: Backend | None = None,
+               **overrides) -> str:  # fmt: skip
     """
     Train each model over seeds ``seed .. seed + seeds - 1`` (one process per run, ``jobs`` at a time, finished runs kept) and
     aggregate evaluation returns, equivariance errors and gradient steps to the threshold (IQM, bootstrap intervals,
@@ -61,6 +71,7 @@ def dt_compare(dataset: str, seeds: int, steps: int, jobs: int, out: Path, model
     :param conf: DT YAML file
     :param overwrite: Delete what ``out`` holds first
     :param seed: The first seed
+    :param backend: Where the runs execute (default: local child processes; ``RayBackend`` for a Ray cluster)
     :param overrides: ``dt-train`` settings (``eval_freq``, ``eval_episodes``, ``hidden``, ...)
     :return: The summary (also in ``out/summary.md``)
     :raises IncompleteResults: if a run failed or a model has no finished run (after writing the summary)
@@ -97,10 +108,11 @@ def dt_compare(dataset: str, seeds: int, steps: int, jobs: int, out: Path, model
         progress=dt_progress,
         budget=steps,
         unit="gradient steps",
+        models=("model.pt",),
     )
-    with output_folder(out, record, overwrite) as out:
+    with backend or ProcessBackend() as backend, output_folder(out, record, overwrite) as out:
         runs = [Run(model, s, out) for model in models for s in range(seed, seed + seeds)]
-        results, failures = Runner(spec, jobs).run_all(runs)
+        results, failures = Runner(spec, jobs, backend=backend).run_all(runs)
         title = f"Decision Transformer on {dataset} ({env_id}): {', '.join(models)} ({plural(seeds, 'seed')}, {steps} steps)"
         reference = "equiv-dt" if "equiv-dt" in models else models[0]
         summary = aggregate(results, models, out, title, settings["threshold"], steps, failures, reference, "gradient steps")

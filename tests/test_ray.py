@@ -1,0 +1,154 @@
+"""
+Comparisons on Ray as a user runs them: real ``sb3-equivariant`` drivers on a real Ray instance bound to 127.0.0.1.
+The same seeds give the same results as local runs; an interrupt cancels every task and records nothing; a worker
+that dies has its run retried; a missing extra or a bad address is one line.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from sb3_equivariant.experiments.ray_backend import SCRATCH
+
+pytestmark = pytest.mark.ray
+
+CLI = [sys.executable, "-m", "sb3_equivariant.cli"]
+ENV = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
+TINY = ["compare", "--policies", "EquivMlpPolicy,MlpPolicy", "--seeds", "2", "--timesteps", "2048", "--eval-freq", "512",
+        "--eval-episodes", "1", "--jobs", "2"]  # fmt: skip
+
+
+def cli(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run([*CLI, *args], cwd=cwd, env=ENV, capture_output=True, text=True, timeout=timeout)
+
+
+def records(out: Path) -> dict[str, dict]:
+    return {str(p.parent.relative_to(out / "runs")): json.loads(p.read_text()) for p in (out / "runs").glob("*/*/result.json")}
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """A Ray instance on 127.0.0.1 with 2 CPUs, shared by the module's drivers (``--ray ADDRESS``)."""
+    ray = pytest.importorskip("ray")
+    context = ray.init(address="local", _node_ip_address="127.0.0.1", num_cpus=2, include_dashboard=False,
+                       object_store_memory=200 * 1024**2, log_to_driver=False)  # fmt: skip
+    yield context.address_info["gcs_address"]
+    ray.shutdown()
+
+
+def trainers() -> list:
+    """The training processes that Ray tasks started under this process (the instance's raylet is its child)."""
+    import psutil
+
+    found = []
+    for process in psutil.Process().children(recursive=True):
+        try:
+            command = " ".join(process.cmdline())
+        except psutil.Error:
+            continue
+        if "sb3_equivariant.experiments.zoo_train" in command and SCRATCH in command:
+            found.append(process)
+    return found
+
+
+def wait_for_trainers(n: int, driver: subprocess.Popen, timeout: float = 120) -> list:
+    deadline = time.monotonic() + timeout
+    while len(found := trainers()) < n:
+        assert driver.poll() is None and time.monotonic() < deadline, driver.communicate()
+        time.sleep(0.2)
+    return found
+
+
+# ------------------------------------------------------------------------------------------------ same results
+def test_a_comparison_on_ray_gives_the_local_backends_results_for_the_same_seeds(tmp_path):
+    pytest.importorskip("ray")
+    local = cli(*TINY, "--out", "local", cwd=tmp_path)
+    assert local.returncode == 0, local.stderr
+    on_ray = cli(*TINY, "--out", "ray", "--ray", "local", cwd=tmp_path)
+    assert on_ray.returncode == 0, on_ray.stderr
+    assert "Traceback" not in on_ray.stderr
+    expected, found = records(tmp_path / "local"), records(tmp_path / "ray")
+    assert sorted(found) == sorted(expected) and len(found) == 4
+    for name, record in expected.items():  # bitwise: CPU PPO on CartPole, one torch thread
+        del record["wall_time"], found[name]["wall_time"]
+        assert found[name] == record, name
+    for table in ("eval_returns.csv", "cumulative_returns.csv", "threshold.csv", "equivariance.csv"):
+        assert (tmp_path / "ray" / table).read_text() == (tmp_path / "local" / table).read_text(), table
+
+    def summary(folder: str) -> list[str]:  # the wall-time column aside
+        lines = (tmp_path / folder / "summary.md").read_text().splitlines()
+        return [line.rsplit("|", 2)[0] if line.count("|") == 7 else line for line in lines]
+
+    assert summary("ray") == summary("local")
+    run = tmp_path / "ray" / "runs" / "MlpPolicy" / "seed1"
+    zoo = run / "zoo" / "ppo" / "CartPole-v1_1"
+    assert (run / "log.txt").exists() and (run / "episodes.csv").exists() and (zoo / "evaluations.npz").exists()
+    assert (zoo / "CartPole-v1.zip").exists() and not (zoo / "best_model.zip").exists()  # no --ray-keep-models
+
+
+# ------------------------------------------------------------------------------------------------ interrupts, retries
+def test_sigint_cancels_every_task_records_nothing_and_leaves_no_run_training(tmp_path, cluster):
+    args = ["compare", "--policies", "EquivMlpPolicy", "--seeds", "2", "--timesteps", "50000", "--eval-freq", "5000",
+            "--eval-episodes", "1", "--jobs", "2", "--out", "out", "--ray", cluster]  # fmt: skip
+    driver = subprocess.Popen([*CLI, *args], cwd=tmp_path, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True, start_new_session=True)  # fmt: skip
+    running = wait_for_trainers(2, driver)
+    workers = [process.parent() for process in running]
+    os.killpg(driver.pid, signal.SIGINT)  # Ctrl-C: the driver's process group (the instance is not in it)
+    _, stderr = driver.communicate(timeout=60)
+    assert driver.returncode == 130, stderr
+    assert "0 of 2 runs finished; 2 runs stopped and not recorded. Re-run the same command to resume." in stderr
+    assert "Traceback" not in stderr
+    assert records(tmp_path / "out") == {}
+    deadline = time.monotonic() + 30
+    while any(p.is_running() and p.status() != "zombie" for p in running + workers):
+        assert time.monotonic() < deadline, "a run or its worker went on after the interrupt"
+        time.sleep(0.2)
+    assert trainers() == []
+
+
+def test_a_run_whose_worker_is_killed_is_retried_and_the_comparison_completes(tmp_path, cluster):
+    args = ["compare", "--policies", "EquivMlpPolicy", "--seeds", "2", "--timesteps", "4096", "--eval-freq", "1024",
+            "--eval-episodes", "1", "--jobs", "2", "--out", "out", "--ray", cluster]  # fmt: skip
+    driver = subprocess.Popen([*CLI, *args], cwd=tmp_path, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True)  # fmt: skip
+    victim = wait_for_trainers(1, driver)[0]
+    worker = victim.parent()
+    worker.kill()  # SIGKILL to the Ray worker executing the task
+    worker.wait(timeout=30)
+    victim.wait(timeout=30)  # the run it started ends with it
+    stdout, stderr = driver.communicate(timeout=300)
+    assert driver.returncode == 0, stderr
+    assert "FAILED" not in stdout
+    found = records(tmp_path / "out")
+    assert len(found) == 2
+    for record in found.values():
+        assert record["status"] == "finished" and record["eval_timesteps"] == [1024, 2048, 3072, 4096]
+
+
+# ------------------------------------------------------------------------------------------------ one-line errors
+def test_ray_without_the_extra_names_the_install_in_one_line(tmp_path):
+    hide = "import sys\nsys.modules['ray'] = None  # as if not installed\nfrom sb3_equivariant.cli import main\n"
+    code = hide + f"main({[*TINY, '--out', 'out', '--ray', 'local']!r})"
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=ENV, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count("\n") == 1 and 'pip install "sb3-equivariant[ray]"' in done.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("address", ["no-port", "127.0.0.1:1"], ids=["malformed", "nothing-listens"])
+def test_a_bad_ray_address_is_one_line_and_exit_code_2(tmp_path, address):
+    pytest.importorskip("ray")
+    start = time.monotonic()
+    done = cli(*TINY, "--out", "out", "--ray", address, cwd=tmp_path, timeout=120)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count("\n") == 1 and address in done.stderr and time.monotonic() - start < 60
+    assert list(tmp_path.iterdir()) == []
