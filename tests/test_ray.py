@@ -95,16 +95,25 @@ def test_a_comparison_on_ray_gives_the_local_backends_results_for_the_same_seeds
 
 
 # ------------------------------------------------------------------------------------------------ interrupts, retries
-def test_sigint_cancels_every_task_records_nothing_and_leaves_no_run_training(tmp_path, cluster):
+@pytest.mark.parametrize(
+    "signum, to_group, code",
+    [(signal.SIGINT, True, 130), (signal.SIGTERM, False, 143)],
+    ids=["SIGINT to the process group", "SIGTERM to the driver"],
+)
+def test_an_interrupt_cancels_every_task_records_nothing_and_leaves_no_run_training(tmp_path, cluster, signum, to_group,
+                                                                                     code):  # fmt: skip
     args = ["compare", "--policies", "EquivMlpPolicy", "--seeds", "2", "--timesteps", "50000", "--eval-freq", "5000",
             "--eval-episodes", "1", "--jobs", "2", "--out", "out", "--ray", cluster]  # fmt: skip
     driver = subprocess.Popen([*CLI, *args], cwd=tmp_path, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                               text=True, start_new_session=True)  # fmt: skip
     running = wait_for_trainers(2, driver)
     workers = [process.parent() for process in running]
-    os.killpg(driver.pid, signal.SIGINT)  # Ctrl-C: the driver's process group (the instance is not in it)
+    if to_group:
+        os.killpg(driver.pid, signum)  # Ctrl-C: the driver's process group (the instance is not in it)
+    else:
+        driver.send_signal(signum)  # kill PID: the driver alone
     _, stderr = driver.communicate(timeout=60)
-    assert driver.returncode == 130, stderr
+    assert driver.returncode == code, stderr
     assert "0 of 2 runs finished; 2 runs stopped and not recorded. Re-run the same command to resume." in stderr
     assert "Traceback" not in stderr
     assert records(tmp_path / "out") == {}
@@ -152,3 +161,14 @@ def test_a_bad_ray_address_is_one_line_and_exit_code_2(tmp_path, address):
     assert done.returncode == 2, done.stderr
     assert done.stderr.count("\n") == 1 and address in done.stderr and time.monotonic() - start < 60
     assert list(tmp_path.iterdir()) == []
+
+
+def test_generalize_on_ray_gives_the_local_backends_results(tmp_path, cluster):
+    """generalize evaluates the trained models after the runs: they come back from the workers."""
+    args = ["generalize", "--algo", "ppo", "--env", "CartPole-v1", "--seeds", "1", "--timesteps", "1000", "--jobs", "2",
+            "--coordinate", "2", "--eval-episodes", "2"]  # fmt: skip
+    local = cli(*args, "--out", "local", cwd=tmp_path)
+    assert local.returncode == 0, local.stderr
+    on_ray = cli(*args, "--out", "ray", "--ray", cluster, cwd=tmp_path)
+    assert on_ray.returncode == 0, on_ray.stderr
+    assert (tmp_path / "ray" / "generalize.csv").read_text() == (tmp_path / "local" / "generalize.csv").read_text()
