@@ -13,7 +13,7 @@ from pathlib import Path
 import gymnasium as gym
 
 from sb3_equivariant.groups import check_symmetry, get_group, list_groups
-from sb3_equivariant.groups.mujoco_mirror import MirrorError, mirror_asymmetries, mirror_group
+from sb3_equivariant.groups.mujoco_mirror import MirrorError, make_symmetric, mirror_asymmetries, mirror_group
 from sb3_equivariant.groups.registry import WALKER_MIRRORS
 
 #: MuJoCo walkers without a mirror: what the derivation says of them
@@ -21,15 +21,6 @@ NO_MIRROR = {"Hopper-v5": (1, -1, 1), "HalfCheetah-v5": (1, -1, 1)}
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results" / "symmetries.md"
-
-
-def symmetric_humanoid(env: gym.Env) -> gym.Env:
-    """A humanoid whose right knee and hip_y have the parameters of the left ones (the model differs in those)."""
-    model = env.unwrapped.model
-    model.jnt_stiffness[model.joint("right_knee").id] = model.jnt_stiffness[model.joint("left_knee").id]
-    model.dof_armature[model.joint("right_hip_y").dofadr[0]] = model.dof_armature[model.joint("left_hip_y").dofadr[0]]
-    model.jnt_range[model.joint("right_hip_y").id] = model.jnt_range[model.joint("left_hip_y").id]
-    return env
 
 
 def main() -> None:
@@ -68,9 +59,11 @@ def main() -> None:
             notes.append(f"- {name}: derived from the MuJoCo model; parameters that differ between mirror images: "
                          f"{'; '.join(found) if found else 'none'}")  # fmt: skip
     for name in ("Humanoid-v5", "HumanoidStandup-v5"):
-        report = check_symmetry(symmetric_humanoid(gym.make(name)), name, n_states=args.states, seed=0)
-        notes.append(f"- {name} with the right knee's stiffness, the right hip_y's armature and range set to the left's: "
-                     f"{report.summary()}")  # fmt: skip
+        env = gym.make(name)
+        removed = make_symmetric(env, WALKER_MIRRORS[name])
+        report = check_symmetry(env, name, n_states=args.states, seed=0)
+        notes.append(f"- {name} made symmetric with `make_symmetric` ({len(removed)} parameters of the right side set to "
+                     f"the left's): {report.summary()}")  # fmt: skip
     for name, reflection in NO_MIRROR.items():
         try:
             mirror_group(name, reflection)

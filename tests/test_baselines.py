@@ -2,16 +2,13 @@
 
 from functools import partial
 
-import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from cartpole_runs import assert_plays_cartpole, learn_cartpole
 from gymnasium import spaces
 from stable_baselines3 import A2C, PPO, SAC, TD3
-from stable_baselines3.common.callbacks import EvalCallback, StopTrainingOnRewardThreshold
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.evaluation import evaluate_policy
-from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.sac.policies import Actor
 
@@ -202,45 +199,15 @@ def test_injected_gradient_is_the_gradient_of_the_weighted_mirror_loss(algo, env
 
 
 # ----------------------------------------------------------------- learning
-def learn_cartpole(**kwargs) -> tuple[PPO, EvalCallback]:
-    """rl-zoo's CartPole-v1 PPO hyperparameters, stopping at a mean evaluation return of 400."""
-    th.set_num_threads(1)
-    model = PPO(
-        env=make_vec_env("CartPole-v1", n_envs=8, seed=0),
-        n_steps=32,
-        batch_size=256,
-        gae_lambda=0.8,
-        gamma=0.98,
-        n_epochs=20,
-        ent_coef=0.0,
-        learning_rate=lambda p: 1e-3 * p,
-        clip_range=lambda p: 0.2 * p,
-        seed=0,
-        **kwargs,
-    )
-    stop = StopTrainingOnRewardThreshold(reward_threshold=400, verbose=0)
-    evaluation = EvalCallback(Monitor(gym.make("CartPole-v1")), eval_freq=250, n_eval_episodes=10, callback_on_new_best=stop)
-    model.learn(30_000, callback=evaluation)
-    return model, evaluation
-
-
-def assert_plays_cartpole(model: PPO, evaluation: EvalCallback) -> None:
-    assert evaluation.best_mean_reward >= 400 and model.num_timesteps <= 30_000
-    eval_env = Monitor(gym.make("CartPole-v1"))
-    eval_env.reset(seed=123)
-    mean_return, _ = evaluate_policy(model, eval_env, n_eval_episodes=10)
-    assert mean_return >= 150  # a random policy gets ~22
-
-
 def test_ppo_with_symmetric_rollout_buffer_learns_cartpole():
     model, evaluation = learn_cartpole(policy="MlpPolicy", rollout_buffer_class=SymmetricRolloutBuffer)
-    assert_plays_cartpole(model, evaluation)
+    assert_plays_cartpole(model, evaluation, min_return=150)
 
 
 def test_ppo_with_mirror_loss_learns_cartpole():
     model, evaluation = learn_cartpole(policy="MirrorLossMlpPolicy")
     assert isinstance(model.policy, MirrorLossActorCriticPolicy) and np.isfinite(model.policy.last_mirror_loss)
-    assert_plays_cartpole(model, evaluation)
+    assert_plays_cartpole(model, evaluation, min_return=150)
 
 
 def test_sac_with_mirror_loss_becomes_more_symmetric_than_plain_sac():

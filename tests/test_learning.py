@@ -1,10 +1,10 @@
 import gymnasium as gym
 import numpy as np
 import torch as th
+from cartpole_runs import assert_plays_cartpole, learn_cartpole
 from policy_checks import assert_actor_critic_exact
-from stable_baselines3 import PPO, SAC
+from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import EvalCallback, StopTrainingOnRewardThreshold
-from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
@@ -12,32 +12,9 @@ import sb3_equivariant  # noqa: F401
 
 
 def test_ppo_equivariant_learns_cartpole_within_30k_steps():
-    th.set_num_threads(1)
-    # rl-zoo's CartPole-v1 hyperparameters (hyperparams/ppo.yml), fixed seed
-    env = make_vec_env("CartPole-v1", n_envs=8, seed=0)
-    model = PPO(
-        "EquivMlpPolicy",
-        env,
-        n_steps=32,
-        batch_size=256,
-        gae_lambda=0.8,
-        gamma=0.98,
-        n_epochs=20,
-        ent_coef=0.0,
-        learning_rate=lambda p: 1e-3 * p,
-        clip_range=lambda p: 0.2 * p,
-        seed=0,
-    )
-    stop = StopTrainingOnRewardThreshold(reward_threshold=400, verbose=0)
-    evaluation = EvalCallback(Monitor(gym.make("CartPole-v1")), eval_freq=250, n_eval_episodes=10, callback_on_new_best=stop)
-    model.learn(30_000, callback=evaluation)
-    assert evaluation.best_mean_reward >= 400
-    assert model.num_timesteps <= 30_000
+    model, evaluation = learn_cartpole(policy="EquivMlpPolicy")
     # the trained policy really plays well and is still exactly equivariant
-    eval_env = Monitor(gym.make("CartPole-v1"))
-    eval_env.reset(seed=123)
-    mean_return, _ = evaluate_policy(model, eval_env, n_eval_episodes=10)
-    assert mean_return >= 400
+    assert_plays_cartpole(model, evaluation, min_return=400)
     obs = np.random.default_rng(0).normal(size=(256, 4)).astype(np.float32)
     assert_actor_critic_exact(model, obs)
 

@@ -8,7 +8,14 @@ import numpy as np
 import pytest
 
 from sb3_equivariant.groups import GroupSpec, check_symmetry, get_group
-from sb3_equivariant.groups.mujoco_mirror import MirrorError, MujocoMirror, Reflection, mirror_asymmetries, mirror_group
+from sb3_equivariant.groups.mujoco_mirror import (
+    MirrorError,
+    MujocoMirror,
+    Reflection,
+    make_symmetric,
+    mirror_asymmetries,
+    mirror_group,
+)
 from sb3_equivariant.groups.registry import WALKER_MIRRORS
 
 STATES = 40
@@ -23,15 +30,6 @@ BLOCKS = {
     "Humanoid-v5": {"cinert": range(45, 175), "cvel": range(175, 253), "qfrc_actuator": range(253, 270),
                     "cfrc_ext": range(270, 348)},
 }  # fmt: skip
-
-
-def symmetric_humanoid(env: gym.Env) -> gym.Env:
-    """The humanoid with the parameters in which its left and right differ made equal (right as left)."""
-    model = env.unwrapped.model
-    model.jnt_stiffness[model.joint("right_knee").id] = model.jnt_stiffness[model.joint("left_knee").id]
-    model.dof_armature[model.joint("right_hip_y").dofadr[0]] = model.dof_armature[model.joint("left_hip_y").dofadr[0]]
-    model.jnt_range[model.joint("right_hip_y").id] = model.jnt_range[model.joint("left_hip_y").id]
-    return env
 
 
 @pytest.mark.parametrize("env_id", ["Walker2d-v5", "Swimmer-v5", "Ant-v5"])
@@ -50,7 +48,10 @@ def test_the_humanoids_are_reported_broken_for_their_own_asymmetries_and_close_w
     assert any("right_knee / left_knee stiffness: 0.0 vs 1.0" in a for a in asymmetries), asymmetries
     assert any("right_hip_y / left_hip_y armature" in a for a in asymmetries), asymmetries
     assert check_symmetry(env_id, n_states=STATES).verdict == "broken"
-    env = symmetric_humanoid(gym.make(env_id))
+    env = gym.make(env_id)
+    assert make_symmetric(env, WALKER_MIRRORS[env_id]) == asymmetries
+    assert MujocoMirror(env.unwrapped.model, Reflection(WALKER_MIRRORS[env_id])).asymmetries() == []
+    assert env.unwrapped.model.jnt_stiffness[env.unwrapped.model.joint("right_knee").id] == 1.0  # the first takes the second's
     report = check_symmetry(env, get_group(env_id), n_states=STATES)
     assert report.verdict == "approximate", report
     assert report.relative_gap < 0.005
@@ -130,7 +131,7 @@ def test_one_wrong_sign_in_any_block_is_reported_broken(env_id, kind, where):
     spec = get_group(env_id)
     env = gym.make(env_id)
     if env_id.startswith("Humanoid"):
-        env = symmetric_humanoid(env)  # approximate: a flip must take it to broken
+        make_symmetric(env, WALKER_MIRRORS[env_id])  # approximate: a flip must take it to broken
     row = where if isinstance(where, int) else busiest_row(env, BLOCKS[env_id][where])
     report = check_symmetry(env, flipped(spec, kind, row), n_states=STATES)
     assert report.verdict == "broken", report

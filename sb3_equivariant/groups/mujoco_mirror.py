@@ -30,7 +30,8 @@ compare may make a mirror approximate, or no symmetry at all.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -278,53 +279,72 @@ class MujocoMirror:
             action[image, i] = self.joint_sign[joint] * np.sign(gear * image_gear)
         return action
 
-    def asymmetries(self) -> list[str]:
+    def _paired_parameters(self) -> Iterator[tuple[str, np.ndarray, Any, Any, Callable[[np.ndarray], np.ndarray]]]:
         """
-        The physical parameters in which a part differs from its mirror image (masses, joint stiffness, damping,
-        armature, friction loss, ranges and spring positions, geom contact parameters, control ranges): what the
-        pairing does not compare and ``check_symmetry`` then measures. Each pair once.
+        Each physical parameter of a part and of its mirror image, once per pair: its description, the model's array,
+        the part's index, the image's index, and the map from the part's value to the value the image must have (an
+        involution: ranges mirror with the joint's or actuator's sign).
         """
-        m, found = self.model.m, []
+        m, same = self.model.m, np.asarray
 
-        def differ(what: str, a: np.ndarray, b: np.ndarray) -> None:
-            if not np.allclose(a, b, atol=TOLERANCE):
-                found.append(f"{what}: {np.round(a, 6).tolist()} vs {np.round(b, 6).tolist()}")
+        def mirrored(sign: float) -> Callable[[np.ndarray], np.ndarray]:
+            return same if sign > 0 else lambda value: -value[::-1]
 
         for body, image in enumerate(self.body_partner):
             if image < body:
                 continue
             names = f"{self.model.body_label(body)} / {self.model.body_label(image)}"
-            differ(f"{names} mass", m.body_mass[body], m.body_mass[image])
-            differ(f"{names} principal inertia", m.body_inertia[body], m.body_inertia[image])
+            yield f"{names} mass", m.body_mass, body, image, same
+            yield f"{names} principal inertia", m.body_inertia, body, image, same
             for g, h in zip(self.model.geoms(body), self.model.geoms(image), strict=True):
                 for field in ("friction", "contype", "conaffinity", "condim", "solref", "solimp", "margin", "gap", "priority"):
-                    values = getattr(m, f"geom_{field}")
-                    differ(f"{names} geom {m.geom(g).name or g} {field}", values[g], values[h])
+                    yield f"{names} geom {m.geom(g).name or g} {field}", getattr(m, f"geom_{field}"), g, h, same
         for j, k in enumerate(self.joint_partner):
             if k < j:
                 continue
             names, sign = f"joint {self.model.joint_names[j]} / {self.model.joint_names[k]}", self.joint_sign[j]
-            differ(f"{names} stiffness", m.jnt_stiffness[j], m.jnt_stiffness[k])
+            yield f"{names} stiffness", m.jnt_stiffness, j, k, same
+            n = {0: 6, 1: 3}.get(int(m.jnt_type[j]), 1)
+            dofs, images = slice(m.jnt_dofadr[j], m.jnt_dofadr[j] + n), slice(m.jnt_dofadr[k], m.jnt_dofadr[k] + n)
             for field in ("damping", "armature", "frictionloss"):
-                values = getattr(m, f"dof_{field}")
-                start, image = m.jnt_dofadr[j], m.jnt_dofadr[k]
-                n = {0: 6, 1: 3}.get(int(m.jnt_type[j]), 1)
-                differ(f"{names} {field}", values[start : start + n], values[image : image + n])
+                yield f"{names} {field}", getattr(m, f"dof_{field}"), dofs, images, same
             if int(m.jnt_type[j]) in (2, 3):  # slide, hinge: ranges and spring positions mirror with the sign
                 if m.jnt_limited[j] or m.jnt_limited[k]:
-                    expected = m.jnt_range[j] if sign > 0 else -m.jnt_range[j][::-1]
-                    differ(f"{names} range (mirrored)", expected, m.jnt_range[k])
-                differ(f"{names} spring position (mirrored)", sign * m.qpos_spring[m.jnt_qposadr[j]],
-                       m.qpos_spring[m.jnt_qposadr[k]])  # fmt: skip
+                    yield f"{names} range (mirrored)", m.jnt_range, j, k, mirrored(sign)
+                yield (f"{names} spring position (mirrored)", m.qpos_spring, m.jnt_qposadr[j], m.jnt_qposadr[k],
+                       lambda value, sign=sign: sign * value)  # fmt: skip
         for i in range(m.nu):
             image = int(np.flatnonzero(self.action[:, i])[0])
             if image < i:
                 continue
-            sign = self.action[image, i]
-            expected = m.actuator_ctrlrange[i] if sign > 0 else -m.actuator_ctrlrange[i][::-1]
-            differ(f"actuator {m.actuator(i).name or i} / {m.actuator(image).name or image} control range (mirrored)",
-                   expected, m.actuator_ctrlrange[image])  # fmt: skip
+            names = f"actuator {m.actuator(i).name or i} / {m.actuator(image).name or image}"
+            yield f"{names} control range (mirrored)", m.actuator_ctrlrange, i, image, mirrored(self.action[image, i])
+
+    def asymmetries(self) -> list[str]:
+        """
+        The physical parameters in which a part differs from its mirror image (masses, joint stiffness, damping,
+        armature, friction loss, ranges and spring positions, geom contact parameters, control ranges): what the
+        pairing does not compare and ``check_symmetry`` then measures. Each pair once, as ``what: expected vs found``.
+        """
+        found = []
+        for what, values, part, image, image_of in self._paired_parameters():
+            expected, value = image_of(values[part]), values[image]
+            if not np.allclose(expected, value, atol=TOLERANCE):
+                found.append(f"{what}: {np.round(expected, 6).tolist()} vs {np.round(value, 6).tolist()}")
         return found
+
+    def symmetrize(self) -> list[str]:
+        """
+        Remove the ``asymmetries`` from the model, in place: of each pair, the part first in the model's order takes
+        the parameters of its mirror image (mirrored where they mirror). Then only what the model's pairing cannot
+        see (contacts, round-off) keeps the mirror from being exact.
+
+        :return: The ``asymmetries`` that were removed
+        """
+        removed = self.asymmetries()
+        for _, values, part, image, image_of in self._paired_parameters():
+            values[part] = image_of(values[image])
+        return removed
 
     @property
     def state(self) -> np.ndarray:
@@ -434,6 +454,19 @@ def mirror_asymmetries(env_id: str, reflection: Sequence[float], **env_kwargs) -
     :param env_kwargs: As for ``mirror_group``
     """
     return _derive(env_id, reflection, env_kwargs)[0].asymmetries()
+
+
+def make_symmetric(env: gym.Env, reflection: Sequence[float]) -> list[str]:
+    """
+    Remove the physical asymmetries between mirror images from a made MuJoCo env's model, in place
+    (``MujocoMirror.symmetrize``: of each pair, the part first in the model's order takes its image's parameters), to
+    measure a mirror without the model's own asymmetries, e.g. ``check_symmetry(env, "Humanoid-v5")``.
+
+    :param env: A gymnasium MuJoCo env (wrapped or not)
+    :param reflection: As for ``mirror_group``
+    :return: The asymmetries that were removed (``mirror_asymmetries``' descriptions)
+    """
+    return MujocoMirror(env.unwrapped.model, Reflection(reflection)).symmetrize()
 
 
 def mirror_group(env_id: str, reflection: Sequence[float], name: str | None = None, **env_kwargs) -> GroupSpec:
