@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from sb3_equivariant.errors import IncompleteResults, Interrupted, UserError, interrupts_raise
-from sb3_equivariant.experiments.zoo import ARMS, default_conf, parse_hyperparams
+from sb3_equivariant.experiments.zoo import ARMS, default_conf, parse_arm, parse_hyperparams
 from sb3_equivariant.extras import COMMANDS, require_extras
 
 
@@ -76,8 +76,10 @@ def arm_list(text: str) -> list[str]:
             f"{text!r} names no arm; give a comma-separated list such as EquivMlpPolicy,MlpPolicy"
         )
     for arm in arms:
-        if arm.partition(":")[0] not in ARMS:
-            raise argparse.ArgumentTypeError(f"unknown arm {arm!r}; choose among {', '.join(ARMS)}, or EquivMlpPolicy:GROUP")
+        try:
+            parse_arm(arm)
+        except ValueError as error:
+            raise argparse.ArgumentTypeError(str(error)) from None
     if len(set(arms)) != len(arms):
         raise argparse.ArgumentTypeError(f"{text!r} names an arm twice")
     return arms
@@ -252,7 +254,8 @@ def build_parser() -> Parser:
         type=arm_list,
         default=["EquivMlpPolicy", "MlpPolicy"],
         help=f"comma-separated arms among {', '.join(ARMS)}, or EquivMlpPolicy:GROUP for a registered group (e.g. "
-        "EquivMlpPolicy:Reacher-v5/C8); augmented is MlpPolicy trained on every transition and its group images "
+        "EquivMlpPolicy:Reacher-v5/C8), any arm with @WIDTHS for other hidden units than the YAML entry's (e.g. "
+        "EquivMlpPolicy@96x96); augmented is MlpPolicy trained on every transition and its group images "
         "(SymmetricRolloutBuffer for ppo and a2c, SymmetricReplayBuffer off-policy), mirror-loss is "
         "MirrorLossMlpPolicy (ppo, a2c, sac); the first arm's timesteps to threshold are divided by each other's",
     )

@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch as th
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.policies import ActorCriticPolicy
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
@@ -16,7 +17,7 @@ from sb3_equivariant.errors import UserError
 from sb3_equivariant.experiments import stats
 from sb3_equivariant.experiments.compare import compare
 from sb3_equivariant.experiments.generalize import generalize
-from sb3_equivariant.experiments.zoo import yaml_threshold
+from sb3_equivariant.experiments.zoo import arm_changes, yaml_threshold
 from sb3_equivariant.groups import get_group
 from sb3_equivariant.policies.mirror_loss import MirrorLossActorCriticPolicy
 
@@ -82,6 +83,30 @@ def test_compare_rejects_bad_arms(tmp_path):
     with pytest.raises(UserError, match="the mirror-loss arm is for ppo, a2c, sac only, not td3"):
         compare("td3", "InvertedPendulum-v5", 1, 1000, 1, ["EquivMlpPolicy", "mirror-loss"], tmp_path)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_arm_widths_change_only_that_arms_hidden_units(tmp_path):
+    """EquivMlpPolicy@16x16 trains 16 x 16 networks next to a plain arm with the entry's units; the widths are checked."""
+    compare("ppo", "CartPole-v1", 1, 1000, 2, ["EquivMlpPolicy@16x16", "MlpPolicy"], tmp_path, eval_freq=500, eval_episodes=1)
+    arms = json.loads((tmp_path / "settings.json").read_text())["arms"]
+    assert "policy_kwargs" not in arms["MlpPolicy"]["changes"] and arms["EquivMlpPolicy@16x16"]["group"] is not None
+    for arm, units in (("EquivMlpPolicy@16x16", 16), ("MlpPolicy", 64)):
+        model = PPO.load(next((tmp_path / "runs" / arm / "seed0").rglob("CartPole-v1.zip")), device="cpu")
+        assert model.policy.mlp_extractor.latent_dim_pi == units and model.policy.mlp_extractor.latent_dim_vf == units
+        assert (arm == "MlpPolicy") == (type(model.policy) is ActorCriticPolicy)
+    assert "EquivMlpPolicy@16x16 / MlpPolicy" in (tmp_path / "summary.md").read_text()
+    entry = {"policy_kwargs": "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.Tanh)"}
+    kwargs = arm_changes("EquivMlpPolicy:Reacher-v5/C8@96x96", entry, "sac")["policy_kwargs"]
+    assert eval(kwargs, {"nn": th.nn}) == dict(net_arch=[96, 96], activation_fn=th.nn.Tanh, group="Reacher-v5/C8")
+    for arm, message in (("MlpPolicy@", "@WIDTHS are the hidden layers' units joined by x"), ("MlpPolicy@64x0", "joined by x"),
+                         ("MlpPolicy@64,64", "joined by x"), ("Mlp@64", "unknown arm 'Mlp@64'"),
+                         ("augmented:CartPole-v1@8", "only EquivMlpPolicy arms take a group")):  # fmt: skip
+        with pytest.raises(ValueError, match=message):
+            arm_changes(arm, entry, "ppo")
+    cli = subprocess.run([sys.executable, "-m", "sb3_equivariant.cli", "compare", "--policies", "MlpPolicy@64x0",
+                          "--out", str(tmp_path / "cli")], capture_output=True, text=True)  # fmt: skip
+    assert cli.returncode == 2 and "joined by x" in cli.stderr and "Traceback" not in cli.stderr
+    assert not (tmp_path / "cli").exists()
 
 
 def test_compare_on_policy_augmented_and_mirror_loss_arms(tmp_path):

@@ -34,7 +34,8 @@ PLAIN = {"policy": "'MlpPolicy'"}
 #: rl_zoo3's best model, checkpoints and replay buffers
 MODELS = ("zoo/*/*/best_model.zip", "zoo/*/*/rl_model_*", "zoo/*/*/*replay_buffer*")
 #: What each arm changes in the YAML entry, per algorithm (``None``: every algorithm), as rl_zoo3 ``--hyperparams``
-#: values (evaluated by rl_zoo3). No arm changes the entry's ``policy_kwargs``: every arm has the same hidden units.
+#: values (evaluated by rl_zoo3). No arm changes the entry's ``policy_kwargs``: every arm has the same hidden units
+#: unless its name asks for others (``parse_arm``).
 ARMS: dict[str, dict[str | None, dict[str, str]]] = {
     "EquivMlpPolicy": {None: {"policy": "'EquivMlpPolicy'"}},
     "MlpPolicy": {None: PLAIN},
@@ -46,38 +47,61 @@ ARMS: dict[str, dict[str | None, dict[str, str]]] = {
 }
 
 
+def parse_arm(arm: str) -> tuple[str, str, list[int] | None]:
+    """
+    An arm's parts: ``POLICY[:GROUP][@WIDTHS]``, e.g. ``EquivMlpPolicy:Reacher-v5/C8`` or ``EquivMlpPolicy@96x96``.
+
+    :param arm: The arm
+    :return: The policy (one of ``ARMS``), the group name (``""``: the env's) and the hidden layer widths (``None``:
+        the YAML entry's)
+    :raises ValueError: for an unknown policy, a group on an arm other than ``EquivMlpPolicy`` or malformed widths
+    """
+    name, at, widths_text = arm.partition("@")
+    policy, _, group = name.partition(":")
+    if policy not in ARMS:
+        raise ValueError(f"unknown arm {arm!r}; choose among {', '.join(ARMS)}, with :GROUP (EquivMlpPolicy) or @WIDTHS")
+    if group and policy != "EquivMlpPolicy":
+        raise ValueError(f"arm {arm!r}: only EquivMlpPolicy arms take a group")
+    if not at:
+        return policy, group, None
+    widths = widths_text.split("x")
+    if not all(w.isdigit() and int(w) > 0 for w in widths):
+        raise ValueError(f"arm {arm!r}: @WIDTHS are the hidden layers' units joined by x, e.g. {policy}@96x96")
+    return policy, group, [int(w) for w in widths]
+
+
 def arm_changes(arm: str, entry: dict, algo: str) -> dict[str, str]:
     """
     What an arm changes in a YAML entry for an algorithm. An arm is one of ``ARMS``: ``EquivMlpPolicy``,
     ``MlpPolicy``, ``augmented`` (``MlpPolicy`` trained on every transition and its group images: through
     ``SymmetricRolloutBuffer`` for PPO and A2C, ``SymmetricReplayBuffer`` off-policy), ``mirror-loss``
-    (``MirrorLossMlpPolicy``: PPO, A2C, SAC); or ``EquivMlpPolicy:GROUP`` for the equivariant policy with the
-    registered group GROUP (e.g. ``EquivMlpPolicy:Reacher-v5/C8``), added to the entry's ``policy_kwargs``.
+    (``MirrorLossMlpPolicy``: PPO, A2C, SAC); with ``:GROUP`` for the equivariant policy with the registered group
+    GROUP (e.g. ``EquivMlpPolicy:Reacher-v5/C8``) and ``@WIDTHS`` for other hidden units than the entry's, the same for
+    every network (e.g. ``EquivMlpPolicy@96x96``: as many parameters as a 64 x 64 plain network for a mirror), both
+    added to the entry's ``policy_kwargs``.
 
-    :param arm: The arm
+    :param arm: The arm (see ``parse_arm``)
     :param entry: The env's YAML entry
     :param algo: rl_zoo3 algorithm name
     :raises UserError: for an arm the algorithm has no form of
     """
-    policy, _, group = arm.partition(":")
-    if policy not in ARMS:
-        raise ValueError(f"unknown arm {arm!r}; choose among {', '.join(ARMS)}, or EquivMlpPolicy:GROUP")
+    policy, group, widths = parse_arm(arm)
     forms = ARMS[policy]
     changes = forms.get(algo, forms.get(None))
     if changes is None:
         raise UserError(f"the {policy} arm is for {', '.join(forms)} only, not {algo}")
-    if not group:
+    if group:
+        get_group(group)  # a clear error for an unregistered name
+    added = {**({"group": group} if group else {}), **({"net_arch": widths} if widths else {})}
+    if not added:
         return dict(changes)
-    if policy != "EquivMlpPolicy":
-        raise ValueError(f"arm {arm!r}: only EquivMlpPolicy arms take a group")
-    get_group(group)  # a clear error for an unregistered name
     kwargs = entry.get("policy_kwargs") or "dict()"
-    return {**changes, "policy_kwargs": f"dict(**{kwargs}, group={group!r})"}
+    return {**changes, "policy_kwargs": f"{{**{kwargs}, **{added!r}}}"}
 
 
 def arm_group(arm: str, env_id: str) -> GroupSpec | None:
     """The group an arm's policy is equivariant to (``None`` for plain policies)."""
-    policy, _, group = arm.partition(":")
+    policy, group, _ = parse_arm(arm)
     if policy != "EquivMlpPolicy":
         return None
     return get_group(group or env_id)
