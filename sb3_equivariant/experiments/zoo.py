@@ -77,7 +77,7 @@ def arm_changes(arm: str, entry: dict, algo: str) -> dict[str, str]:
     ``SymmetricRolloutBuffer`` for PPO and A2C, ``SymmetricReplayBuffer`` off-policy), ``mirror-loss``
     (``MirrorLossMlpPolicy``: PPO, A2C, SAC); with ``:GROUP`` for the equivariant policy with the registered group
     GROUP (e.g. ``EquivMlpPolicy:Reacher-v5/C8``) and ``@WIDTHS`` for other hidden units than the entry's, the same for
-    every network (e.g. ``EquivMlpPolicy@96x96``: as many parameters as a 64 x 64 plain network for a mirror), both
+    every network (e.g. ``EquivMlpPolicy@96x96``: about the parameters of a 64 x 64 plain network for a mirror), both
     added to the entry's ``policy_kwargs``.
 
     :param arm: The arm (see ``parse_arm``)
