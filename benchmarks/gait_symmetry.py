@@ -1,0 +1,164 @@
+"""
+How symmetric the gaits of a finished locomotion comparison are: each run's final model (with its saved
+normalisation statistics) walks deterministic episodes from seeded resets, and three measures are taken per episode.
+
+- **Stance asymmetry**: for each body and its mirror image that touch the floor, the fraction of steps each is in
+  contact; the largest difference over the pairs (0: both feet of a walker share the ground time equally).
+- **Side difference**: ``mean_t |o(t) - F o(t)|^2 / (2 mean_t |o(t) - mean o|^2)``, how far each state is from its
+  own mirror image: 0 when the two sides move in unison (a walker hopping on both legs together, which is what an
+  exactly equivariant policy does from an exactly symmetric state: it cannot break the symmetry), about 1 for states
+  unrelated to their images.
+- **Mirror-shift error**: a symmetric alternating gait is its own mirror image half a period later,
+  ``o(t + tau) = F o(t)``: ``min over tau >= 1 of mean_t |o(t + tau) - F o(t)|^2``, normalised as above (0: a
+  symmetric gait, in unison or alternating; about 1: no such relation). ``tau`` up to half the steps measured.
+
+The last two are taken over an episode's steps after its first 50, in raw observations; episodes of fewer than 200
+steps get no mirror-shift error. The runs' models are read from the results folder, where ``compare`` keeps them
+(they are not committed: re-running the comparison's command makes them). The table gives each arm's IQM over runs of the per-run means, and each run. Writes
+``benchmarks/results/gait_symmetry-ENV.md``.
+
+    python benchmarks/gait_symmetry.py docs/results/ppo-Walker2d-v5 [--episodes 3]
+"""
+
+import argparse
+import json
+import sys
+import warnings
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from stable_baselines3 import PPO
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+import sb3_equivariant  # noqa: F401
+from sb3_equivariant.experiments.stats import iqm
+from sb3_equivariant.groups import get_group
+from sb3_equivariant.groups.mujoco_mirror import MujocoMirror, Reflection
+from sb3_equivariant.groups.registry import WALKER_MIRRORS
+
+ROOT = Path(__file__).resolve().parent.parent
+SETTLE = 50
+MIN_STEPS = 200
+MEASURES = {
+    "stance_asymmetry": "stance asymmetry",
+    "side_difference": "side difference",
+    "mirror_shift_error": "mirror-shift error",
+}
+
+
+def number(value: float) -> str:
+    """Three decimals, or n/a for NaN."""
+    return f"{value:.3f}" if np.isfinite(value) else "n/a"
+
+
+def floor_contacts(env: gym.Env) -> set[int]:
+    """The bodies touching the world body's geoms (the floor) in the current state."""
+    model, data = env.unwrapped.model, env.unwrapped.data
+    bodies = set()
+    for contact in data.contact[: data.ncon]:
+        a, b = model.geom_bodyid[contact.geom1], model.geom_bodyid[contact.geom2]
+        if a == 0 or b == 0:
+            bodies.add(int(a or b))
+    return bodies
+
+
+def side_measures(obs: np.ndarray, mirror: np.ndarray) -> tuple[float, float]:
+    """The side difference and mirror-shift error (module docstring) of ``obs`` (steps, dim); ``mirror`` is ``F``."""
+    obs = obs[SETTLE:]
+    images = obs @ mirror.T
+    scale = 2 * np.mean(np.sum((obs - obs.mean(0)) ** 2, axis=1))
+    difference = np.mean(np.sum((obs - images) ** 2, axis=1)) / scale
+    if len(obs) + SETTLE < MIN_STEPS:
+        return float(difference), float("nan")
+    shifted = [np.mean(np.sum((obs[tau:] - images[:-tau]) ** 2, axis=1)) for tau in range(1, len(obs) // 2)]
+    return float(difference), float(min(shifted) / scale)
+
+
+def walk(model_path: Path, stats_path: Path, env_id: str, episodes: int) -> list[dict]:
+    """Deterministic episodes of one run's final model, with its measures."""
+    env = gym.make(env_id)
+    venv = VecNormalize.load(str(stats_path), DummyVecEnv([lambda: env]))
+    venv.training, venv.norm_reward = False, False
+    model = PPO.load(model_path, device="cpu")
+    spec = get_group(env_id)
+    partner = MujocoMirror(env.unwrapped.model, Reflection(WALKER_MIRRORS[env_id])).body_partner
+    out = []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=1000 + episode)
+        raw, contacts, total, done = [obs], [], 0.0, False
+        while not done:
+            action, _ = model.predict(venv.normalize_obs(obs[None]), deterministic=True)
+            obs, reward, terminated, truncated, _ = env.step(action[0])
+            raw.append(obs)
+            contacts.append(floor_contacts(env))
+            total, done = total + float(reward), terminated or truncated
+        touching = {b for step in contacts for b in step}
+        pairs = {tuple(sorted((b, partner[b]))) for b in touching}
+        fraction = {b: np.mean([b in step for step in contacts]) for pair in pairs for b in pair}
+        out.append({
+            "return": total,
+            "length": len(contacts),
+            "stance": {env.unwrapped.model.body(b).name: round(float(f), 3) for b, f in sorted(fraction.items())},
+            "stance_asymmetry": max((abs(fraction[a] - fraction[b]) for a, b in pairs), default=0.0),
+        })  # fmt: skip
+        out[-1]["side_difference"], out[-1]["mirror_shift_error"] = side_measures(np.array(raw), spec.obs.matrices[1])
+    venv.close()
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("results", type=Path, help="a compare results folder of a MuJoCo walker with a mirror")
+    parser.add_argument("--episodes", type=int, default=3)
+    args = parser.parse_args()
+    args.results = args.results.resolve()
+    th.set_num_threads(1)
+    settings = json.loads((args.results / "settings.json").read_text())
+    env_id = settings["env"]
+    lines = [
+        f"# Gait symmetry of the final models in `{args.results.relative_to(ROOT)}`",
+        "",
+        f"Command: `python benchmarks/gait_symmetry.py {args.results.relative_to(ROOT)} --episodes {args.episodes}`. "
+        f"{args.episodes} deterministic episodes per run (resets seeded 1000 on), in raw observations. Stance "
+        "asymmetry: the largest difference in floor-contact fraction between a body and its mirror image. Side "
+        "difference: how far each state is from its own mirror image (0: both sides in unison; about 1: unrelated). "
+        "Mirror-shift error: how far a state is from the mirror image of an earlier one, at the best time shift (0: a "
+        "symmetric gait, in unison or alternating; about 1: none); only episodes of 200 steps or more.",
+        "",
+        f"| arm | runs | return (IQM) | episode length (IQM) | {' | '.join(f'{m} (IQM)' for m in MEASURES.values())} |",
+        f"|---|---|---|---|{'---|' * len(MEASURES)}",
+    ]
+    rows = []
+    for arm in settings["arms"]:
+        per_run = []
+        for seed_dir in sorted((args.results / "runs" / arm.replace("/", "-")).glob("seed*")):
+            models = sorted(seed_dir.glob(f"zoo/*/{env_id}_*/{env_id}.zip"))
+            if not models or not (seed_dir / "result.json").exists():
+                continue
+            episodes = walk(models[-1], models[-1].parent / env_id / "vecnormalize.pkl", env_id, args.episodes)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # no episode long enough for the mirror-shift error
+                run = {key: float(np.nanmean([e[key] for e in episodes])) for key in ("return", "length", *MEASURES)}
+            per_run.append(run)
+            stance = "; ".join(f"{k} {v}" for k, v in episodes[0]["stance"].items())
+            rows.append(f"| {arm} | {seed_dir.name} | {run['return']:.0f} | {run['length']:.0f} | "
+                        f"{' | '.join(number(run[m]) for m in MEASURES)} | {stance} |")  # fmt: skip
+            print(rows[-1], flush=True)
+        if per_run:
+            values = {key: np.array([r[key] for r in per_run]) for key in ("return", "length", *MEASURES)}
+            measured = [number(iqm(v[np.isfinite(v)])) + ("" if np.isfinite(v).all() else f" ({np.isfinite(v).sum()} runs)")
+                        for v in (values[m] for m in MEASURES)]  # fmt: skip
+            lines.append(f"| {arm} | {len(per_run)} | {iqm(values['return']):.0f} | {iqm(values['length']):.0f} | "
+                         f"{' | '.join(measured)} |")  # fmt: skip
+    lines += ["", "Each run (means over its episodes; stance fractions of its first episode):", "",
+              f"| arm | run | return | episode length | {' | '.join(MEASURES.values())} | stance fractions |",
+              f"|---|---|---|---|{'---|' * len(MEASURES)}---|", *rows]  # fmt: skip
+    out = ROOT / "benchmarks" / "results" / f"gait_symmetry-{env_id}.md"
+    out.write_text("\n".join(lines) + "\n")
+    print(f"wrote {out.relative_to(ROOT)}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
