@@ -14,8 +14,8 @@ normalisation statistics) walks deterministic episodes from seeded resets, and t
 
 The last two are taken over an episode's steps after its first 50, in raw observations; episodes of fewer than 200
 steps get no mirror-shift error. The runs' models are read from the results folder, where ``compare`` keeps them
-(they are not committed: re-running the comparison's command makes them). The table gives each arm's IQM over runs of the per-run means, and each run. Writes
-``benchmarks/results/gait_symmetry-ENV.md``.
+(they are not committed: re-running the comparison's command makes them). The table gives each arm's IQM over runs of
+the per-run means, and each run. Writes ``benchmarks/results/gait_symmetry-ENV.md``.
 
     python benchmarks/gait_symmetry.py docs/results/ppo-Walker2d-v5 [--episodes 3]
 """
