@@ -148,6 +148,17 @@ def test_the_evaluation_env_is_symmetric_synced_from_training_and_never_updated(
     assert train_env.obs_rms.count > at_last_evaluation
 
 
+@pytest.mark.parametrize("eval_env_kwargs", [None, {"reset_noise_scale": 0.0}])
+def test_the_evaluation_env_gets_the_yaml_env_kwargs_unless_eval_env_kwargs_are_given(tmp_path, eval_env_kwargs):
+    entry = {**PENDULUM, "env_kwargs": {"reset_noise_scale": 0.05}}
+    experiment = manager(tmp_path, ENV, entry, n_timesteps=256, eval_freq=128, n_eval_episodes=1,
+                         eval_env_kwargs=eval_env_kwargs)  # fmt: skip
+    model, _ = experiment.setup_experiment()
+    evaluation = next(c for c in experiment.callbacks if isinstance(c, EvalCallback))
+    assert model.get_env().get_attr("_reset_noise_scale") == [0.05, 0.05]
+    assert evaluation.eval_env.get_attr("_reset_noise_scale") == [0.05 if eval_env_kwargs is None else 0.0]
+
+
 CARTPOLE = {"n_envs": 2, "n_timesteps": 1024, "policy": "MlpPolicy", "n_steps": 64, "batch_size": 64, "n_epochs": 2}
 
 

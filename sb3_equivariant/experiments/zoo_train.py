@@ -11,6 +11,10 @@ also reads
   the envs are wrapped in ``SymmetricVecNormalize`` (the env id's registered group, or ``group``) instead of
   ``VecNormalize``. rl_zoo3 saves the statistics as ``vecnormalize.pkl``; ``rl_zoo3.enjoy`` and ``-i`` (continue
   training) load them as the class they were saved as.
+
+It also evaluates in the env it trains in: rl_zoo3 gives ``env_kwargs`` from the YAML (or ``--hyperparams``) to the
+training env only, and its evaluation env is the default one unless ``--eval-env-kwargs`` is given; here the
+evaluation env gets them too (``--eval-env-kwargs`` still decides when given).
 """
 
 from __future__ import annotations
@@ -72,7 +76,8 @@ def class_value(key: str, value: Any) -> Any:
 class EquivariantExperimentManager(ExperimentManager):
     """
     rl_zoo3's ``ExperimentManager`` that also reads ``rollout_buffer_class``, ``rollout_buffer_kwargs`` and symmetric
-    normalisation (see the module docstring). Takes ``ExperimentManager``'s arguments.
+    normalisation, and evaluates with the YAML's ``env_kwargs`` (see the module docstring). Takes
+    ``ExperimentManager``'s arguments.
     """
 
     #: Whether ``normalize`` asks for ``SymmetricVecNormalize``, and its group (``None``: the env id's)
@@ -105,7 +110,10 @@ class EquivariantExperimentManager(ExperimentManager):
         for key in KWARGS_KEYS:
             if isinstance(hyperparams.get(key), str):
                 hyperparams[key] = zoo_eval(key, hyperparams[key])
-        return super()._preprocess_hyperparams(hyperparams)
+        processed = super()._preprocess_hyperparams(hyperparams)
+        if self._eval_env_kwargs_args is None:  # rl_zoo3 gives the YAML's env_kwargs to the training env only
+            self.eval_env_kwargs = self.env_kwargs
+        return processed
 
     def saved_statistics(self) -> str:
         """Where rl_zoo3 looks for the statistics of the agent training continues from (``-i``)."""
