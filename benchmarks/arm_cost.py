@@ -1,6 +1,6 @@
 """
-Per-step training cost of each arm of the locomotion comparison, measured side by side in one run with 1 torch
-thread: PPO with ``hyperparams/ppo.yml``'s entry of an env (64 x 64 units, symmetric normalisation) as
+Per-step training cost of each arm of the locomotion comparison, measured side by side in one run with 1 thread
+for torch and for BLAS: PPO with ``hyperparams/ppo.yml``'s entry of an env (64 x 64 units, symmetric normalisation) as
 ``EquivMlpPolicy``, ``MlpPolicy``, ``MlpPolicy`` with ``SymmetricRolloutBuffer`` (augmented: every minibatch doubled)
 and ``MirrorLossMlpPolicy``. Each repeat trains every arm for the same steps from a fresh model, arms interleaved;
 the table gives the median steps per second and the ratio to ``MlpPolicy``. Appends to
@@ -8,6 +8,12 @@ the table gives the median steps per second and the ratio to ``MlpPolicy``. Appe
 
     python benchmarks/arm_cost.py [--env Walker2d-v5] [--steps 8192] [--repeats 3]
 """
+
+import os
+
+# one thread for BLAS too, set before numpy loads it, as in every run of a comparison: threaded BLAS on busy cores is
+# several times slower
+os.environ.update(OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
 
 import argparse
 import platform
@@ -71,8 +77,9 @@ def main() -> None:
         f"## PPO on {args.env}",
         "",
         f"Command: `python benchmarks/arm_cost.py --env {args.env} --steps {args.steps} --repeats {args.repeats}` "
-        f"({platform.processor() or platform.machine()}, torch {th.__version__}, 1 thread). Median of {args.repeats} "
-        "interleaved repeats of training a fresh model; time includes collecting the rollouts and the updates.",
+        f"({platform.processor() or platform.machine()}, torch {th.__version__}, 1 thread for torch and for BLAS). "
+        f"Median of {args.repeats} interleaved repeats of training a fresh model; time includes collecting the rollouts "
+        "and the updates.",
         "",
         "| arm | steps/s | time per step / MlpPolicy's | repeats (steps/s) |",
         "|---|---|---|---|",

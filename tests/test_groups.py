@@ -213,6 +213,27 @@ def test_transform_box(d4):
     np.testing.assert_allclose(d4.transform_obs(rot90, np.array([1.0, 0.0])), [0.0, 1.0])
 
 
+def test_signed_permutations_are_applied_exactly_as_their_matrix_product_and_others_by_it():
+    """Ant's mirror (a 105 x 105 signed permutation) and Reacher's C8 (rotations) give what their matrices give."""
+    rng = np.random.default_rng(0)
+    for name in ("Ant-v5", "Reacher-v5/C8"):
+        spec = get_group(name)
+        assert spec.obs.is_signed_permutation() == (name == "Ant-v5")
+        for dtype in (np.float32, np.float64):
+            obs = rng.normal(size=(3, 4, spec.obs_dim)).astype(dtype)
+            actions = rng.normal(size=(7, spec.action_dim)).astype(dtype)
+            for g in range(spec.order):
+                product = (obs.astype(np.float64) @ spec.obs.matrices[g].T).astype(dtype)
+                out = spec.transform_obs(g, obs)
+                assert out.dtype == dtype and out.shape == obs.shape
+                if name == "Ant-v5":
+                    np.testing.assert_array_equal(out, product)
+                else:
+                    np.testing.assert_allclose(out, product, rtol=1e-6, atol=1e-6)
+                expected = (actions.astype(np.float64) @ spec.action.matrices[g].T).astype(dtype)
+                np.testing.assert_array_equal(spec.transform_action(g, actions), expected)
+
+
 def test_transform_discrete():
     cycle = np.roll(np.eye(3), 1, axis=0)  # e_a -> e_{a+1}
     c3 = GroupSpec.from_generators([rotation(2 * np.pi / 3)], [cycle], action_type="discrete", name="C3")

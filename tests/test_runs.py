@@ -342,6 +342,18 @@ with open(folder + "/result.json", "w") as f:
 """
 
 
+def test_a_run_process_gets_one_thread_per_numerical_library(tmp_path, monkeypatch):
+    from sb3_equivariant.experiments.runner import ONE_THREAD, start_process
+
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "8")  # overridden: a run is one core's work
+    monkeypatch.setenv("SB3_EQUIVARIANT_KEPT", "yes")  # the rest of the environment is passed on
+    show = f"import json, os; print(json.dumps({{k: os.environ.get(k) for k in {[*ONE_THREAD, 'SB3_EQUIVARIANT_KEPT']}}}))"
+    with (tmp_path / "log.txt").open("w") as log:
+        assert start_process([sys.executable, "-c", show], log).wait() == 0
+    seen = json.loads((tmp_path / "log.txt").read_text())
+    assert seen == {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "SB3_EQUIVARIANT_KEPT": "yes"}
+
+
 def test_runner_reports_progress_with_an_eta_for_its_jobs_and_refuses_incomplete_output(tmp_path, capsys):
     from sb3_equivariant.experiments.runner import Run, Runner, RunSpec
 

@@ -209,11 +209,25 @@ def fresh_folder(run: Run) -> None:
     run.dir.mkdir(parents=True)
 
 
+#: A run is one core's work (``jobs`` runs at a time), so its numerical libraries get one thread each: threaded BLAS
+#: on cores other runs keep busy is several times slower, even for the small matrices of a group's transforms
+ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
 def start_process(command: list[str], log: IO) -> subprocess.Popen:
-    """A run's command as a child in a process group of its own, output to ``log``, ended when its parent dies."""
+    """
+    A run's command as a child in a process group of its own, with ``ONE_THREAD``, output to ``log``, ended when its
+    parent dies.
+    """
     popen = {"preexec_fn": _die_with_parent} if sys.platform.startswith("linux") else {}
     return subprocess.Popen(
-        command, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True, **popen
+        command,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        stdin=subprocess.DEVNULL,
+        start_new_session=True,
+        env={**os.environ, **ONE_THREAD},
+        **popen,
     )
 
 

@@ -23,6 +23,14 @@ def is_signed_permutation(matrix: np.ndarray, allow_signs: bool = True) -> bool:
     return bool(np.all(ones.sum(axis=0) == 1) and np.all(ones.sum(axis=1) == 1))
 
 
+def _as_signed_permutation(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(source, sign)`` with ``(M x)_i = sign_i x_source[i]`` if ``M`` is a signed permutation, else ``None``."""
+    if not is_signed_permutation(matrix):
+        return None
+    source = np.argmax(np.abs(matrix), axis=1)
+    return source, np.sign(matrix[np.arange(len(matrix)), source])
+
+
 class Representation:
     """
     A real orthogonal representation of a finite group: one matrix per group element, in the group's element order.
@@ -37,6 +45,7 @@ class Representation:
         self.matrices.setflags(write=False)
         self.table = table
         self.name = name
+        self._signed_permutations: list[tuple[np.ndarray, np.ndarray] | None] | None = None
 
     @property
     def dim(self) -> int:
@@ -60,6 +69,25 @@ class Representation:
     def is_signed_permutation(self) -> bool:
         """Whether every matrix is a signed permutation."""
         return all(is_signed_permutation(m) for m in self.matrices)
+
+    def apply(self, element: int, x: np.ndarray) -> np.ndarray:
+        """
+        The matrix of ``element`` applied to a batch of vectors (last axis), in ``x``'s dtype. A signed permutation is
+        applied as one: indexing and signs, exact and without a matrix product (whose threaded BLAS is slow on busy
+        cores).
+
+        :param element: Index of the group element
+        :param x: Vectors, shape (..., dim)
+        """
+        x = np.asarray(x)
+        parts = getattr(self, "_signed_permutations", None)  # a representation unpickled from before the cache has none
+        if parts is None:
+            parts = self._signed_permutations = [_as_signed_permutation(m) for m in self.matrices]
+        indexed = parts[element]
+        if indexed is None:
+            return (x @ self.matrices[element].T).astype(x.dtype)
+        source, sign = indexed
+        return x[..., source] * sign.astype(x.dtype)
 
     def orbits(self) -> np.ndarray:
         """

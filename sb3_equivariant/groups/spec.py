@@ -375,7 +375,7 @@ class GroupSpec:
         :param element: Index of the group element
         :param obs: Observations, shape (..., obs_dim)
         """
-        return (np.asarray(obs) @ self.obs.matrices[element].T).astype(np.asarray(obs).dtype)
+        return self.obs.apply(element, obs)
 
     def transform_action(self, element: int, action: np.ndarray) -> np.ndarray:
         """
@@ -387,7 +387,7 @@ class GroupSpec:
         action = np.asarray(action)
         if self.action_type == "discrete":
             return self.action_permutations()[element][action]
-        return (action @ self.action.matrices[element].T).astype(action.dtype)
+        return self.action.apply(element, action)
 
     def check_spaces(self, observation_space: spaces.Space, action_space: spaces.Space) -> None:
         """
