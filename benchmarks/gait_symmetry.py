@@ -46,6 +46,7 @@ MEASURES = {
     "side_difference": "side difference",
     "mirror_shift_error": "mirror-shift error",
 }
+KEYS = ("return", "length", "distance", *MEASURES)
 
 
 def number(value: float) -> str:
@@ -83,11 +84,12 @@ def walk(model_path: Path, stats_path: Path, env_id: str, episodes: int) -> list
     venv.training, venv.norm_reward = False, False
     model = PPO.load(model_path, device="cpu")
     spec = get_group(env_id)
-    partner = MujocoMirror(env.unwrapped.model, Reflection(WALKER_MIRRORS[env_id])).body_partner
+    mirror = MujocoMirror(env.unwrapped.model, Reflection(WALKER_MIRRORS[env_id]))
+    partner = mirror.body_partner
     out = []
     for episode in range(episodes):
         obs, _ = env.reset(seed=1000 + episode)
-        raw, contacts, total, done = [obs], [], 0.0, False
+        raw, contacts, total, done, start = [obs], [], 0.0, False, float(env.unwrapped.data.qpos[0])
         while not done:
             action, _ = model.predict(venv.normalize_obs(obs[None]), deterministic=True)
             obs, reward, terminated, truncated, _ = env.step(action[0])
@@ -100,7 +102,8 @@ def walk(model_path: Path, stats_path: Path, env_id: str, episodes: int) -> list
         out.append({
             "return": total,
             "length": len(contacts),
-            "stance": {env.unwrapped.model.body(b).name: round(float(f), 3) for b, f in sorted(fraction.items())},
+            "distance": float(env.unwrapped.data.qpos[0]) - start,
+            "stance": {mirror.model.body_label(b): round(float(f), 3) for b, f in sorted(fraction.items())},
             "stance_asymmetry": max((abs(fraction[a] - fraction[b]) for a, b in pairs), default=0.0),
         })  # fmt: skip
         out[-1]["side_difference"], out[-1]["mirror_shift_error"] = side_measures(np.array(raw), spec.obs.matrices[1])
@@ -121,14 +124,16 @@ def main() -> None:
         f"# Gait symmetry of the final models in `{args.results.relative_to(ROOT)}`",
         "",
         f"Command: `python benchmarks/gait_symmetry.py {args.results.relative_to(ROOT)} --episodes {args.episodes}`. "
-        f"{args.episodes} deterministic episodes per run (resets seeded 1000 on), in raw observations. Stance "
-        "asymmetry: the largest difference in floor-contact fraction between a body and its mirror image. Side "
+        f"{args.episodes} deterministic episodes per run (resets seeded 1000 on), in raw observations; the distance is "
+        "the root's x displacement over an episode. Stance asymmetry: the largest difference in floor-contact "
+        "fraction between a body and its mirror image. Side "
         "difference: how far each state is from its own mirror image (0: both sides in unison; about 1: unrelated). "
         "Mirror-shift error: how far a state is from the mirror image of an earlier one, at the best time shift (0: a "
         "symmetric gait, in unison or alternating; about 1: none); only episodes of 200 steps or more.",
         "",
-        f"| arm | runs | return (IQM) | episode length (IQM) | {' | '.join(f'{m} (IQM)' for m in MEASURES.values())} |",
-        f"|---|---|---|---|{'---|' * len(MEASURES)}",
+        f"| arm | runs | return (IQM) | episode length (IQM) | distance along x (IQM) | "
+        f"{' | '.join(f'{m} (IQM)' for m in MEASURES.values())} |",
+        f"|---|---|---|---|---|{'---|' * len(MEASURES)}",
     ]
     rows = []
     for arm in settings["arms"]:
@@ -140,21 +145,21 @@ def main() -> None:
             episodes = walk(models[-1], models[-1].parent / env_id / "vecnormalize.pkl", env_id, args.episodes)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)  # no episode long enough for the mirror-shift error
-                run = {key: float(np.nanmean([e[key] for e in episodes])) for key in ("return", "length", *MEASURES)}
+                run = {key: float(np.nanmean([e[key] for e in episodes])) for key in KEYS}
             per_run.append(run)
             stance = "; ".join(f"{k} {v}" for k, v in episodes[0]["stance"].items())
-            rows.append(f"| {arm} | {seed_dir.name} | {run['return']:.0f} | {run['length']:.0f} | "
+            rows.append(f"| {arm} | {seed_dir.name} | {run['return']:.0f} | {run['length']:.0f} | {run['distance']:.2f} | "
                         f"{' | '.join(number(run[m]) for m in MEASURES)} | {stance} |")  # fmt: skip
             print(rows[-1], flush=True)
         if per_run:
-            values = {key: np.array([r[key] for r in per_run]) for key in ("return", "length", *MEASURES)}
+            values = {key: np.array([r[key] for r in per_run]) for key in KEYS}
             measured = [number(iqm(v[np.isfinite(v)])) + ("" if np.isfinite(v).all() else f" ({np.isfinite(v).sum()} runs)")
                         for v in (values[m] for m in MEASURES)]  # fmt: skip
             lines.append(f"| {arm} | {len(per_run)} | {iqm(values['return']):.0f} | {iqm(values['length']):.0f} | "
-                         f"{' | '.join(measured)} |")  # fmt: skip
+                         f"{iqm(values['distance']):.2f} | {' | '.join(measured)} |")  # fmt: skip
     lines += ["", "Each run (means over its episodes; stance fractions of its first episode):", "",
-              f"| arm | run | return | episode length | {' | '.join(MEASURES.values())} | stance fractions |",
-              f"|---|---|---|---|{'---|' * len(MEASURES)}---|", *rows]  # fmt: skip
+              f"| arm | run | return | episode length | distance along x | {' | '.join(MEASURES.values())} | "
+              "stance fractions |", f"|---|---|---|---|---|{'---|' * len(MEASURES)}---|", *rows]  # fmt: skip
     out = ROOT / "benchmarks" / "results" / f"gait_symmetry-{env_id}.md"
     out.write_text("\n".join(lines) + "\n")
     print(f"wrote {out.relative_to(ROOT)}", file=sys.stderr)
