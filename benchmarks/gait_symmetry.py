@@ -15,7 +15,8 @@ normalisation statistics) walks deterministic episodes from seeded resets, and t
 The last two are taken over an episode's steps after its first 50, in raw observations; episodes of fewer than 200
 steps get no mirror-shift error. The runs' models are read from the results folder, where ``compare`` keeps them
 (they are not committed: re-running the comparison's command makes them). The table gives each arm's IQM over runs of
-the per-run means, and each run. Writes ``benchmarks/results/gait_symmetry-ENV.md``.
+the per-run means, and each run. Writes ``benchmarks/results/gait_symmetry-FOLDER.md``, FOLDER the results folder's
+name.
 
     python benchmarks/gait_symmetry.py docs/results/ppo-Walker2d-v5 [--episodes 3]
 """
@@ -160,7 +161,7 @@ def main() -> None:
     lines += ["", "Each run (means over its episodes; stance fractions of its first episode):", "",
               f"| arm | run | return | episode length | distance along x | {' | '.join(MEASURES.values())} | "
               "stance fractions |", f"|---|---|---|---|---|{'---|' * len(MEASURES)}---|", *rows]  # fmt: skip
-    out = ROOT / "benchmarks" / "results" / f"gait_symmetry-{env_id}.md"
+    out = ROOT / "benchmarks" / "results" / f"gait_symmetry-{args.results.name}.md"
     out.write_text("\n".join(lines) + "\n")
     print(f"wrote {out.relative_to(ROOT)}", file=sys.stderr)
 
