@@ -34,7 +34,9 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 import sb3_equivariant  # noqa: F401
+from sb3_equivariant.experiments.runner import Run
 from sb3_equivariant.experiments.stats import iqm
+from sb3_equivariant.experiments.zoo import zoo_folder
 from sb3_equivariant.groups import get_group
 from sb3_equivariant.groups.mujoco_mirror import MujocoMirror, Reflection
 from sb3_equivariant.groups.registry import WALKER_MIRRORS
@@ -139,11 +141,10 @@ def main() -> None:
     rows = []
     for arm in settings["arms"]:
         per_run = []
-        for seed_dir in sorted((args.results / "runs" / arm.replace("/", "-")).glob("seed*")):
-            models = sorted(seed_dir.glob(f"zoo/*/{env_id}_*/{env_id}.zip"))
-            if not models or not (seed_dir / "result.json").exists():
-                continue
-            episodes = walk(models[-1], models[-1].parent / env_id / "vecnormalize.pkl", env_id, args.episodes)
+        for record in sorted(Run(arm, 0, args.results).dir.parent.glob("seed*/result.json")):
+            seed_dir = record.parent
+            folder = zoo_folder(Run(arm, int(seed_dir.name.removeprefix("seed")), args.results), settings["algo"], env_id)
+            episodes = walk(folder / f"{env_id}.zip", folder / env_id / "vecnormalize.pkl", env_id, args.episodes)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)  # no episode long enough for the mirror-shift error
                 run = {key: float(np.nanmean([e[key] for e in episodes])) for key in KEYS}

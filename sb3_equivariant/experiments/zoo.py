@@ -90,9 +90,12 @@ def arm_changes(arm: str, entry: dict, algo: str) -> dict[str, str]:
     changes = forms.get(algo, forms.get(None))
     if changes is None:
         raise UserError(f"the {policy} arm is for {', '.join(forms)} only, not {algo}")
+    added: dict[str, object] = {}
     if group:
         get_group(group)  # a clear error for an unregistered name
-    added = {**({"group": group} if group else {}), **({"net_arch": widths} if widths else {})}
+        added["group"] = group
+    if widths:
+        added["net_arch"] = widths
     if not added:
         return dict(changes)
     kwargs = entry.get("policy_kwargs") or "dict()"
