@@ -253,11 +253,13 @@ def build_parser() -> Parser:
         "--policies",
         type=arm_list,
         default=["EquivMlpPolicy", "MlpPolicy"],
-        help=f"comma-separated arms among {', '.join(ARMS)}, or EquivMlpPolicy:GROUP for a registered group (e.g. "
-        "EquivMlpPolicy:Reacher-v5/C8), any arm with @WIDTHS for other hidden units than the YAML entry's (e.g. "
-        "EquivMlpPolicy@96x96); augmented is MlpPolicy trained on every transition and its group images "
-        "(SymmetricRolloutBuffer for ppo and a2c, SymmetricReplayBuffer off-policy), mirror-loss is "
-        "MirrorLossMlpPolicy (ppo, a2c, sac); the first arm's timesteps to threshold are divided by each other's",
+        help=f"comma-separated arms among {', '.join(ARMS)}, or EquivMlpPolicy:GROUP (relaxed:GROUP) for a registered "
+        "group (e.g. EquivMlpPolicy:Reacher-v5/C8), any arm with +clock[=PERIOD] for a gait clock on the env (e.g. "
+        "MlpPolicy+clock) and @WIDTHS for other hidden units than the YAML entry's (e.g. EquivMlpPolicy@96x96); "
+        "augmented is MlpPolicy trained on every transition and its group images (SymmetricRolloutBuffer for ppo and "
+        "a2c, SymmetricReplayBuffer off-policy), mirror-loss is MirrorLossMlpPolicy (ppo, a2c, sac), relaxed[=WEIGHT] "
+        "is RelaxedEquivMlpPolicy (ppo, a2c, sac, td3, ddpg); the first arm's timesteps to threshold are divided by "
+        "each other's",
     )
     p.add_argument(
         "--threshold",

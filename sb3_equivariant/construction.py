@@ -9,6 +9,7 @@ from __future__ import annotations
 import inspect
 
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_equivariant.groups import GroupSpec, group_for
 
@@ -24,10 +25,18 @@ def constructing_algorithm() -> BaseAlgorithm | None:
     return None
 
 
-def _env_id(algorithm: BaseAlgorithm) -> str | None:
-    if algorithm.env is None:
+def vec_env_group_name(venv: VecEnv | None) -> str | None:
+    """
+    The registry name of a vectorised env's group, from its first env: what a wrapper declares as
+    ``symmetry_group_name`` (``GaitClock``), else the env id; ``None`` when neither is known.
+
+    :param venv: The vectorised env (or ``None``)
+    """
+    if venv is None:
         return None
-    env_spec = algorithm.env.get_attr("spec", indices=[0])[0]
+    if venv.has_attr("symmetry_group_name"):
+        return venv.get_attr("symmetry_group_name", indices=[0])[0]
+    env_spec = venv.get_attr("spec", indices=[0])[0]
     return None if env_spec is None else env_spec.id
 
 
@@ -36,7 +45,8 @@ def algorithm_group(group: str | GroupSpec | None, kwargs_attribute: str, who: s
     The group of a component an SB3 algorithm builds from ``<kwargs_attribute>`` (``policy_kwargs``,
     ``replay_buffer_kwargs``).
 
-    Without ``group``, the registered group of the env id of the SB3 algorithm constructing the component is used.
+    Without ``group``, the registered group of the env of the SB3 algorithm constructing the component is used (see
+    ``vec_env_group_name``).
     The group's record (name and matrices, ``GroupSpec.to_record``) is written into the constructing algorithm's
     ``kwargs_attribute``, so that its model file rebuilds exactly this group wherever it is loaded.
 
@@ -46,7 +56,7 @@ def algorithm_group(group: str | GroupSpec | None, kwargs_attribute: str, who: s
     :return: The group as given (or its registry name) and the resolved spec
     """
     algorithm = constructing_algorithm()
-    env_id = _env_id(algorithm) if algorithm is not None and group is None else None
+    env_id = vec_env_group_name(algorithm.env) if algorithm is not None and group is None else None
     spec = group_for(group, env_id, who, f"Pass {kwargs_attribute}=dict(group=...) (a registry name or a GroupSpec)")
     group = env_id if group is None else group
     if algorithm is not None and isinstance(getattr(algorithm, kwargs_attribute, None), dict):

@@ -14,6 +14,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.distributions import CategoricalDistribution, DiagGaussianDistribution
 from stable_baselines3.common.policies import ActorCriticPolicy
 
+from sb3_equivariant.construction import vec_env_group_name
 from sb3_equivariant.groups import GroupSpec, group_for
 
 
@@ -27,8 +28,7 @@ def model_group(model: BaseAlgorithm, group: str | GroupSpec | None = None) -> G
     spec = getattr(model.policy, "group_spec", None)
     if group is None and spec is not None:
         return spec
-    env_spec = model.env.get_attr("spec", indices=[0])[0] if model.env is not None else None
-    return group_for(group, None if env_spec is None else env_spec.id, "measuring equivariance")
+    return group_for(group, vec_env_group_name(model.env), "measuring equivariance")
 
 
 def raw_space(model: BaseAlgorithm) -> tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray]]:

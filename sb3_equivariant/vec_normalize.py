@@ -9,6 +9,7 @@ from gymnasium import spaces
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
+from sb3_equivariant.construction import vec_env_group_name
 from sb3_equivariant.groups import GroupSpec, Representation, group_for
 from sb3_equivariant.nn.symmetrizer import invariant_basis
 
@@ -79,9 +80,9 @@ class SymmetricVecNormalize(VecNormalize):
 
     def __init__(self, venv: VecEnv, group: str | GroupSpec | None = None, **kwargs) -> None:
         super().__init__(venv, **kwargs)
-        env_spec = venv.get_attr("spec", indices=[0])[0] if group is None else None
-        spec = group_for(group, None if env_spec is None else env_spec.id, "SymmetricVecNormalize")
-        group = group if group is not None else env_spec.id
+        name = vec_env_group_name(venv) if group is None else None
+        spec = group_for(group, name, "SymmetricVecNormalize")
+        group = group if group is not None else name
         if not isinstance(self.observation_space, spaces.Box) or self.observation_space.shape != (spec.obs_dim,):
             raise ValueError(
                 f"SymmetricVecNormalize with group '{spec.name}' needs flat Box observations of size {spec.obs_dim}, "

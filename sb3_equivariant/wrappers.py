@@ -2,11 +2,86 @@
 
 from __future__ import annotations
 
+import math
+
 import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
 
 from sb3_equivariant.groups import GroupSpec, group_for
+from sb3_equivariant.groups.registry import env_group_name
 from sb3_equivariant.groups.simulator import Simulator
+from sb3_equivariant.groups.spec import CLOCK_SUFFIX, check_flat_box
+
+#: Default period of ``GaitClock`` in seconds (see ``benchmarks/results/gait_clock_period.md``)
+DEFAULT_PERIOD = 0.8
+
+
+class GaitClock(gym.Wrapper):
+    """
+    A gait clock: appends ``(cos phi, sin phi)`` to the observation. The phase ``phi`` advances by
+    ``2 pi dt / period`` per step and is drawn uniformly from ``[0, 2 pi)`` at every reset, with the env's seeded
+    random generator, so the initial-state distribution is the same for ``phi`` and ``phi + pi``.
+
+    The clock does not act on the env; a mirror acts on it as ``phi -> phi + pi`` (both entries negated), which is
+    again a symmetry of the clocked env, and one that leaves no state equal to its own image: at a symmetric body
+    state an equivariant policy may then pick a leg, while what the left leg does now, the right leg does half a period
+    later. The group of a clocked env is its group with a clock, ``GroupSpec.with_clock()``, registered as
+    ``NAME+clock``; equivariant policies, ``SymmetricVecNormalize``, the baselines and the metrics find it through the
+    wrapper's ``symmetry_group_name``, and ``check_symmetry`` mirrors and verifies the clock as part of the state.
+
+    :param env: The env (flat ``Box`` observations)
+    :param period: Gait period in seconds of simulated time
+    :param dt: Seconds per step (default: the env's ``dt``, as MuJoCo envs have it)
+    """
+
+    def __init__(self, env: gym.Env, period: float = DEFAULT_PERIOD, dt: float | None = None) -> None:
+        super().__init__(env)
+        check_flat_box(env.observation_space, "GaitClock")
+        base = env_group_name(env)
+        if base is not None and base.endswith(CLOCK_SUFFIX):
+            raise ValueError("this env already has a GaitClock: wrap it once")
+        dt = getattr(env.unwrapped, "dt", None) if dt is None else dt
+        if dt is None:
+            raise ValueError(f"{type(env.unwrapped).__name__} has no dt: pass GaitClock(env, dt=seconds per step)")
+        for name, value in (("period", period), ("dt", dt)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+                raise ValueError(f"GaitClock's {name} must be a positive number of seconds, got {value!r}")
+        self.period, self.dt = float(period), float(dt)
+        #: How far the phase moves per step
+        self.increment = 2 * math.pi * self.dt / self.period
+        self.phase = 0.0
+        #: The registry name of this env's group: the wrapped env's with a clock
+        self.symmetry_group_name = None if base is None else base + CLOCK_SUFFIX
+        box = env.observation_space
+        assert isinstance(box, spaces.Box)
+        self.observation_space = spaces.Box(
+            np.concatenate([box.low, [-1.0, -1.0]]).astype(box.dtype),
+            np.concatenate([box.high, [1.0, 1.0]]).astype(box.dtype),
+            dtype=box.dtype,  # type: ignore[arg-type]
+        )
+
+    def set_phase(self, phase: float) -> None:
+        """Set the phase (radians, taken modulo 2 pi)."""
+        self.phase = float(phase) % (2 * math.pi)
+
+    def clock(self) -> np.ndarray:
+        """The clock's observation entries, ``(cos phi, sin phi)``."""
+        return np.array([math.cos(self.phase), math.sin(self.phase)])
+
+    def observation(self, obs: np.ndarray) -> np.ndarray:
+        """An observation of the wrapped env with the clock appended."""
+        return np.concatenate([obs, self.clock()]).astype(self.observation_space.dtype)
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self.set_phase(self.np_random.uniform(0.0, 2 * math.pi))
+        return self.observation(obs), info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.set_phase(self.phase + self.increment)
+        return self.observation(obs), reward, terminated, truncated, info
 
 
 class OneSideReset(gym.Wrapper):
@@ -31,7 +106,7 @@ class OneSideReset(gym.Wrapper):
         element: int = 1,
     ) -> None:
         super().__init__(env)
-        spec = group_for(group, None if env.spec is None else env.spec.id, "OneSideReset")
+        spec = group_for(group, env_group_name(env), "OneSideReset")
         if spec.state is None or spec.simulator is None:
             raise ValueError(f"group '{spec.name}' has no simulator-state matrices: OneSideReset cannot mirror a state")
         if side not in (1, -1):

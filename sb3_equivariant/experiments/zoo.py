@@ -9,8 +9,10 @@ from __future__ import annotations
 import ast
 import csv
 import json
+import math
 import sys
 import zipfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import gymnasium as gym
@@ -23,6 +25,7 @@ from sb3_equivariant.experiments.runner import Run, RunSpec
 from sb3_equivariant.extras import MissingExtra
 from sb3_equivariant.files import package_file
 from sb3_equivariant.groups import GroupSpec, get_group, list_groups
+from sb3_equivariant.groups.spec import CLOCK_SUFFIX
 
 OFF_POLICY = {"td3", "ddpg", "sac", "tqc", "dqn", "qrdqn"}
 #: Dotted class paths as strings, which ``zoo_train`` imports (the saved config.yml keeps the string: rl_zoo3.enjoy
@@ -44,30 +47,87 @@ ARMS: dict[str, dict[str | None, dict[str, str]]] = {
         **{algo: {**PLAIN, "replay_buffer_class": REPLAY_BUFFER} for algo in sorted(OFF_POLICY)},
     },
     "mirror-loss": {algo: {"policy": "'MirrorLossMlpPolicy'"} for algo in ("ppo", "a2c", "sac")},
+    "relaxed": {algo: {"policy": "'RelaxedEquivMlpPolicy'"} for algo in ("ppo", "a2c", "sac", "td3", "ddpg")},
 }
+#: The arms whose policy is equivariant to a group (``:GROUP`` chooses it)
+EQUIVARIANT_ARMS = ("EquivMlpPolicy", "relaxed")
+#: What an arm's ``+clock`` adds to the env (rl_zoo3's ``env_wrapper``)
+GAIT_CLOCK = "sb3_equivariant.wrappers.GaitClock"
 
 
-def parse_arm(arm: str) -> tuple[str, str, list[int] | None]:
+@dataclass(frozen=True)
+class Arm:
     """
-    An arm's parts: ``POLICY[:GROUP][@WIDTHS]``, e.g. ``EquivMlpPolicy:Reacher-v5/C8`` or ``EquivMlpPolicy@96x96``.
+    One arm of a comparison, from its name ``POLICY[=WEIGHT][:GROUP][+clock[=PERIOD]][@WIDTHS]``, e.g.
+    ``EquivMlpPolicy:Reacher-v5/C8``, ``EquivMlpPolicy@96x96``, ``MlpPolicy+clock``, ``relaxed=0.1+clock=1.2``.
+
+    :param policy: One of ``ARMS``
+    :param group: The group name (``""``: the env's); equivariant arms only
+    :param widths: Hidden layer widths (``None``: the YAML entry's)
+    :param clock: The ``GaitClock`` period in seconds, ``0`` for the default one, ``None`` for no clock
+    :param weight: The relaxed arm's ``relaxed_weight`` (``None``: the default)
+    """
+
+    policy: str
+    group: str = ""
+    widths: tuple[int, ...] | None = None
+    clock: float | None = None
+    weight: float | None = None
+
+
+def _number(arm: str, text: str, what: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not math.isfinite(value) or value < 0:
+        raise ValueError(f"arm {arm!r}: {what} must be a number >= 0, not {text!r}")
+    return value
+
+
+def parse_arm(arm: str) -> Arm:
+    """
+    An arm's parts (see ``Arm``).
 
     :param arm: The arm
-    :return: The policy (one of ``ARMS``), the group name (``""``: the env's) and the hidden layer widths (``None``:
-        the YAML entry's)
-    :raises ValueError: for an unknown policy, a group on an arm other than ``EquivMlpPolicy`` or malformed widths
+    :raises ValueError: for an unknown policy, a group or weight on an arm that takes none, or malformed numbers
     """
     name, at, widths_text = arm.partition("@")
+    name, plus, clock_text = name.partition("+clock")
     policy, _, group = name.partition(":")
+    policy, equals, weight_text = policy.partition("=")
     if policy not in ARMS:
-        raise ValueError(f"unknown arm {arm!r}; choose among {', '.join(ARMS)}, with :GROUP (EquivMlpPolicy) or @WIDTHS")
-    if group and policy != "EquivMlpPolicy":
-        raise ValueError(f"arm {arm!r}: only EquivMlpPolicy arms take a group")
-    if not at:
-        return policy, group, None
-    widths = widths_text.split("x")
-    if not all(w.isdigit() and int(w) > 0 for w in widths):
-        raise ValueError(f"arm {arm!r}: @WIDTHS are the hidden layers' units joined by x, e.g. {policy}@96x96")
-    return policy, group, [int(w) for w in widths]
+        raise ValueError(
+            f"unknown arm {arm!r}; choose among {', '.join(ARMS)}, with :GROUP ({', '.join(EQUIVARIANT_ARMS)}), "
+            "+clock[=PERIOD] or @WIDTHS"
+        )
+    if group and policy not in EQUIVARIANT_ARMS:
+        raise ValueError(f"arm {arm!r}: only {' and '.join(EQUIVARIANT_ARMS)} arms take a group")
+    if equals and policy != "relaxed":
+        raise ValueError(f"arm {arm!r}: only the relaxed arm takes a weight (relaxed=WEIGHT)")
+    clock = None
+    if plus:
+        if clock_text and not clock_text.startswith("="):
+            raise ValueError(f"arm {arm!r}: write +clock or +clock=PERIOD (seconds), e.g. {policy}+clock=0.8")
+        clock = _number(arm, clock_text[1:], "the clock period") if clock_text else 0.0
+        if clock_text and clock == 0:
+            raise ValueError(f"arm {arm!r}: the clock period must be positive")
+    widths = None
+    if at:
+        parts = widths_text.split("x")
+        if not all(w.isdigit() and int(w) > 0 for w in parts):
+            raise ValueError(f"arm {arm!r}: @WIDTHS are the hidden layers' units joined by x, e.g. {policy}@96x96")
+        widths = tuple(int(w) for w in parts)
+    weight = _number(arm, weight_text, "the weight") if equals else None
+    return Arm(policy, group, widths, clock, weight)
+
+
+def _wrappers(entry: dict) -> list:
+    """The YAML entry's ``env_wrapper`` as a list."""
+    wrappers = entry.get("env_wrapper")
+    if wrappers is None:
+        return []
+    return list(wrappers) if isinstance(wrappers, list) else [wrappers]
 
 
 def arm_changes(arm: str, entry: dict, algo: str) -> dict[str, str]:
@@ -75,39 +135,48 @@ def arm_changes(arm: str, entry: dict, algo: str) -> dict[str, str]:
     What an arm changes in a YAML entry for an algorithm. An arm is one of ``ARMS``: ``EquivMlpPolicy``,
     ``MlpPolicy``, ``augmented`` (``MlpPolicy`` trained on every transition and its group images: through
     ``SymmetricRolloutBuffer`` for PPO and A2C, ``SymmetricReplayBuffer`` off-policy), ``mirror-loss``
-    (``MirrorLossMlpPolicy``: PPO, A2C, SAC); with ``:GROUP`` for the equivariant policy with the registered group
-    GROUP (e.g. ``EquivMlpPolicy:Reacher-v5/C8``) and ``@WIDTHS`` for other hidden units than the entry's, the same for
-    every network (e.g. ``EquivMlpPolicy@96x96``: about the parameters of a 64 x 64 plain network for a mirror), both
-    added to the entry's ``policy_kwargs``.
+    (``MirrorLossMlpPolicy``: PPO, A2C, SAC), ``relaxed`` (``RelaxedEquivMlpPolicy``: PPO, A2C, SAC, TD3, DDPG;
+    ``relaxed=W`` for ``relaxed_weight=W``); with ``:GROUP`` for an equivariant policy with the registered group
+    GROUP (e.g. ``EquivMlpPolicy:Reacher-v5/C8``), ``+clock`` for a ``GaitClock`` on the env (``+clock=PERIOD`` for
+    another period; every arm's group is then the env's with the clock) and ``@WIDTHS`` for other hidden units than
+    the entry's, the same for every network (e.g. ``EquivMlpPolicy@96x96``: about the parameters of a 64 x 64 plain
+    network for a mirror), added to the entry's ``policy_kwargs``.
 
     :param arm: The arm (see ``parse_arm``)
     :param entry: The env's YAML entry
     :param algo: rl_zoo3 algorithm name
     :raises UserError: for an arm the algorithm has no form of
     """
-    policy, group, widths = parse_arm(arm)
-    forms = ARMS[policy]
+    parsed = parse_arm(arm)
+    forms = ARMS[parsed.policy]
     changes = forms.get(algo, forms.get(None))
     if changes is None:
-        raise UserError(f"the {policy} arm is for {', '.join(forms)} only, not {algo}")
+        raise UserError(f"the {parsed.policy} arm is for {', '.join(forms)} only, not {algo}")
+    changes = dict(changes)
     added: dict[str, object] = {}
-    if group:
+    if parsed.group:
+        group = parsed.group + (CLOCK_SUFFIX if parsed.clock is not None else "")
         get_group(group)  # a clear error for an unregistered name
         added["group"] = group
-    if widths:
-        added["net_arch"] = widths
-    if not added:
-        return dict(changes)
-    kwargs = entry.get("policy_kwargs") or "dict()"
-    return {**changes, "policy_kwargs": f"{{**{kwargs}, **{added!r}}}"}
+    if parsed.widths:
+        added["net_arch"] = list(parsed.widths)
+    if parsed.weight is not None:
+        added["relaxed_weight"] = parsed.weight
+    if parsed.clock is not None:
+        clock = {GAIT_CLOCK: {"period": parsed.clock}} if parsed.clock else GAIT_CLOCK
+        changes["env_wrapper"] = repr([*_wrappers(entry), clock])
+    if added:
+        kwargs = entry.get("policy_kwargs") or "dict()"
+        changes["policy_kwargs"] = f"{{**{kwargs}, **{added!r}}}"
+    return changes
 
 
 def arm_group(arm: str, env_id: str) -> GroupSpec | None:
     """The group an arm's policy is equivariant to (``None`` for plain policies)."""
-    policy, group, _ = parse_arm(arm)
-    if policy != "EquivMlpPolicy":
+    parsed = parse_arm(arm)
+    if parsed.policy not in EQUIVARIANT_ARMS:
         return None
-    return get_group(group or env_id)
+    return get_group((parsed.group or env_id) + (CLOCK_SUFFIX if parsed.clock is not None else ""))
 
 
 def default_conf(algo: str) -> Path:

@@ -28,7 +28,7 @@ from typing import Literal
 import gymnasium as gym
 import numpy as np
 
-from sb3_equivariant.groups.registry import group_for
+from sb3_equivariant.groups.registry import env_group_name, group_for
 from sb3_equivariant.groups.simulator import Simulator
 from sb3_equivariant.groups.spec import GroupSpec
 
@@ -163,7 +163,8 @@ def check_symmetry(
         raise ValueError(f"n_states must be at least 1, got {n_states}")
     owned = isinstance(env, str)
     env_id = env if isinstance(env, str) else _env_id(env)
-    spec = group_for(spec, env_id, "check_symmetry", "Pass spec=... (a registry name or a GroupSpec)")
+    group_name = env if isinstance(env, str) else env_group_name(env)
+    spec = group_for(spec, group_name, "check_symmetry", "Pass spec=... (a registry name or a GroupSpec)")
     env_id = env_id or type(env.unwrapped).__name__
     if spec.state is None or spec.simulator is None:
         return SymmetryReport(
@@ -183,6 +184,33 @@ def check_symmetry(
     finally:
         if owned:
             env_instance.close()
+
+
+def _clock_failures(spec: GroupSpec) -> list[str]:
+    """
+    What is wrong with how a group acts on an env's gait clock (the last two state entries): each element must keep
+    it or shift it by half a period (negate both entries), and some element must shift it. Any of these is a symmetry
+    of the dynamics (the clock does not act on the body), but only a shifted clock is the gait clock's mirror: one
+    left unmirrored keeps every symmetric body state its own image, and one reflected (a single entry negated) is not
+    carried along by the clock's advance.
+    """
+    assert spec.state is not None
+    blocks = spec.state.matrices[:, -2:, -2:]
+    eye = np.eye(2)
+    kept = [bool(np.allclose(b, eye)) for b in blocks]
+    shifted = [bool(np.allclose(b, -eye)) for b in blocks]
+    wrong = [g for g in range(1, spec.order) if not (kept[g] or shifted[g])]
+    if wrong:
+        return [
+            f"element {wrong[0]} neither keeps the gait clock nor shifts it by half a period (negates both (cos phi, "
+            "sin phi) entries): a wrongly signed clock. Build the group with GroupSpec.with_clock()"
+        ]
+    if not any(shifted):
+        return [
+            "no element shifts the gait clock by half a period: a clock left unmirrored keeps every symmetric body "
+            "state its own mirror image. Build the group with GroupSpec.with_clock()"
+        ]
+    return []
 
 
 def _check(env: gym.Env, env_id: str, spec: GroupSpec, n_states: int, seed: int) -> SymmetryReport:
@@ -247,6 +275,10 @@ def _check(env: gym.Env, env_id: str, spec: GroupSpec, n_states: int, seed: int)
         gap_per_dim=next_gaps.max(axis=(0, 1)) if n_other else np.zeros(obs_dim),
     )
 
+    clock_failures = _clock_failures(spec) if sim.clock is not None else []
+    if clock_failures:
+        report.reason = "; ".join(clock_failures)
+        return report
     exact_tol = EXACT_ATOL * max(1.0, next_scale)
     if (
         max_abs_gap <= exact_tol

@@ -5,20 +5,49 @@ from __future__ import annotations
 import warnings
 from collections.abc import Callable
 
+import gymnasium as gym
 import numpy as np
 
-from sb3_equivariant.groups.spec import GroupSpec, rotation_matrix
+from sb3_equivariant.groups.spec import CLOCK_SUFFIX, GroupSpec, rotation_matrix
 
 _REGISTRY: dict[str, GroupSpec] = {}
 #: Groups derived on first use (from a MuJoCo model, which takes making the env)
 _DERIVED: dict[str, Callable[[], GroupSpec]] = {}
+#: Groups with a gait clock made so far, by the name of the group they extend (with that group)
+_CLOCKED: dict[str, tuple[GroupSpec, GroupSpec]] = {}
 
 
 def _registered(name: str) -> GroupSpec | None:
     """The group registered under a name, derived now if it is derived on first use."""
     if name in _DERIVED:
         _REGISTRY[name] = _DERIVED.pop(name)()
+    if name not in _REGISTRY and name.endswith(CLOCK_SUFFIX):
+        return _clocked(name[: -len(CLOCK_SUFFIX)])
     return _REGISTRY.get(name)
+
+
+def _clocked(base_name: str) -> GroupSpec | None:
+    """``NAME+clock``: the registered group ``NAME`` with a gait clock (kept while ``NAME`` stays the same group)."""
+    base = _registered(base_name)
+    if base is None or base.rotation_generator is not None or base.order > 2:
+        return None
+    cached = _CLOCKED.get(base_name)
+    if cached is None or cached[0] is not base:
+        cached = _CLOCKED[base_name] = (base, base.with_clock())
+    return cached[1]
+
+
+def env_group_name(env: gym.Env) -> str | None:
+    """
+    The registry name of an env's group: what a wrapper declares as ``symmetry_group_name`` (``GaitClock``: the
+    group of the env it wraps, with its clock), else the env id; ``None`` when neither is known.
+
+    :param env: The env, wrapped or not
+    """
+    try:
+        return env.get_wrapper_attr("symmetry_group_name")
+    except AttributeError:
+        return None if env.spec is None else env.spec.id
 
 
 def register_group(env_id: str, spec: GroupSpec, overwrite: bool = False) -> None:
@@ -54,7 +83,8 @@ def get_group(env_id: str) -> GroupSpec:
     spec = _registered(env_id)
     if spec is None:
         raise KeyError(
-            f"no symmetry group is registered for '{env_id}'. Registered: {', '.join(list_groups())}. "
+            f"no symmetry group is registered for '{env_id}'. Registered: {', '.join(list_groups())} (and the mirror "
+            f"groups with a gait clock, as NAME{CLOCK_SUFFIX}). "
             "Define one with GroupSpec(...) or GroupSpec.from_generators(...), then either "
             f"register_group('{env_id}', spec) or pass policy_kwargs=dict(group=spec)"
         )

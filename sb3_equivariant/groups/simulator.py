@@ -13,6 +13,10 @@ A ``GroupSpec``'s ``state_matrices`` act on a *simulator state vector*; ``spec.s
 
 Coordinates listed as ``angles`` (free hinge joints) appear in the state vector as ``(cos q, sin q)`` in place of
 ``q``, so that rotating the joint is a linear map of the vector; setting the state takes ``q = atan2(sin, cos)``.
+
+An env with a gait clock (a wrapper with ``phase``, ``set_phase`` and ``increment``, as ``GaitClock`` has) has the
+clock in its state: ``(cos phi, sin phi)`` after the simulator's own entries, appended to what is observed, set with
+the rest, and advanced by a step as the wrapper advances it.
 """
 
 from __future__ import annotations
@@ -48,6 +52,11 @@ class Simulator:
             self._obs_fn = getattr(self.unwrapped, "_get_obs", None) or getattr(self.unwrapped, "_get_ob", None)
         else:
             self._obs_fn = self.unwrapped._get_obs
+        clocks = [w for w in _wrappers(env) if all(hasattr(w, a) for a in ("phase", "set_phase", "increment"))]
+        if len(clocks) > 1:
+            raise ValueError("the env has more than one gait clock")
+        #: The env's gait clock, if it has one
+        self.clock = clocks[0] if clocks else None
 
     def get_state(self) -> np.ndarray:
         """The current simulator state vector (a float64 copy)."""
@@ -56,7 +65,12 @@ class Simulator:
         for i in self.angles:
             parts += [raw[start:i], [np.cos(raw[i]), np.sin(raw[i])]]
             start = i + 1
-        return np.concatenate([*parts, raw[start:]])
+        return np.concatenate([*parts, raw[start:], self._clock()])
+
+    def _clock(self) -> np.ndarray:
+        if self.clock is None:
+            return np.zeros(0)
+        return np.array([np.cos(self.clock.phase), np.sin(self.clock.phase)])
 
     def _decode(self, state: np.ndarray) -> np.ndarray:
         """The raw state of a state vector: each ``(cos, sin)`` pair back to its angle."""
@@ -83,7 +97,7 @@ class Simulator:
         """Length of the simulator state vector."""
         if self.kind == "classic":
             return len(self.get_state())
-        return int(self.unwrapped.model.nq + self.unwrapped.model.nv) + len(self.angles)
+        return int(self.unwrapped.model.nq + self.unwrapped.model.nv) + len(self.angles) + len(self._clock())
 
     def set_state(self, state: np.ndarray) -> None:
         """
@@ -94,6 +108,9 @@ class Simulator:
         state = np.asarray(state, dtype=np.float64)
         if state.shape != (self.state_dim,):
             raise ValueError(f"simulator state has shape {state.shape}, expected ({self.state_dim},)")
+        if self.clock is not None:
+            self.clock.set_phase(np.arctan2(state[-1], state[-2]))
+            state = state[:-2]
         state = self._decode(state)
         if self.kind == "classic":
             self.unwrapped.state = state.copy()
@@ -115,8 +132,10 @@ class Simulator:
     def observe(self) -> np.ndarray:
         """The observation of the current state, as float64."""
         if self._obs_fn is not None:
-            return np.array(self._obs_fn(), dtype=np.float64)
-        return np.array(np.array(self.unwrapped.state, dtype=np.float32), dtype=np.float64)
+            obs = np.array(self._obs_fn(), dtype=np.float64)
+        else:
+            obs = np.array(np.array(self.unwrapped.state, dtype=np.float32), dtype=np.float64)
+        return np.concatenate([obs, self._clock()])
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool]:
         """
@@ -126,4 +145,15 @@ class Simulator:
         :return: next observation (float64), reward, terminated, truncated
         """
         obs, reward, terminated, truncated, _ = self.unwrapped.step(action)
-        return np.array(obs, dtype=np.float64), float(reward), bool(terminated), bool(truncated)
+        if self.clock is not None:
+            self.clock.set_phase(self.clock.phase + self.clock.increment)
+        obs = np.concatenate([np.array(obs, dtype=np.float64), self._clock()])
+        return obs, float(reward), bool(terminated), bool(truncated)
+
+
+def _wrappers(env: gym.Env) -> list[gym.Env]:
+    """The env and every env it wraps, outermost first."""
+    chain = [env]
+    while isinstance(chain[-1], gym.Wrapper):
+        chain.append(chain[-1].env)
+    return chain

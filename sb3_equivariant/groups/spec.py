@@ -14,6 +14,8 @@ ActionType = Literal["box", "discrete"]
 #: How a spec's simulator-state matrices reach the simulator: ``"classic"`` sets ``env.unwrapped.state``
 #: (CartPole, Acrobot, Pendulum), ``"mujoco"`` calls ``env.unwrapped.set_state(qpos, qvel)``.
 SIMULATORS = ("classic", "mujoco")
+#: What ``GroupSpec.with_clock`` appends to a group's name; the registry gives ``NAME+clock`` for every group ``NAME``
+CLOCK_SUFFIX = "+clock"
 
 
 def _as_matrices(matrices: Sequence[np.ndarray] | np.ndarray, what: str) -> list[np.ndarray]:
@@ -309,6 +311,51 @@ class GroupSpec:
         generator = None if self.rotation_generator is None else np.kron(eye, self.rotation_generator)
         return GroupSpec([np.kron(eye, f) for f in self.obs.matrices], self.action.matrices, self.action_type,
                          f"{self.name}x{n_stack}", rotation_generator=generator)  # fmt: skip
+
+    def with_clock(self, shifted: Sequence[int] | None = None) -> GroupSpec:
+        """
+        The group of the env with a gait clock (``sb3_equivariant.wrappers.GaitClock``): the observation (and the
+        simulator state) gain the two entries ``(cos phi, sin phi)``, which the ``shifted`` elements negate (the phase
+        moves by half a period, ``phi -> phi + pi``) and the others keep. A mirror that shifts the clock leaves no state
+        equal to its own image, so an equivariant policy can break the left/right tie of a symmetric body, while what
+        the left leg does now, the right leg does half a period later, exactly.
+
+        :param shifted: Elements that shift the clock by half a period (they must form, with the identity kept, a
+            homomorphism onto the two-element group: the spec is validated as any other). Default: the mirror of a
+            two-element group (nothing for the trivial group)
+        """
+        if self.rotation_generator is not None:
+            raise ValueError(f"group '{self.name}' is a rotation group: a gait clock is for mirror groups")
+        if shifted is None:
+            if self.order > 2:
+                raise ValueError(
+                    f"group '{self.name}' has {self.order} elements: say which of them shift the gait clock by half a "
+                    "period, with_clock(shifted=[...])"
+                )
+            shifted = range(1, self.order)
+        shifted = set(int(g) for g in shifted)
+        if not shifted <= set(range(1, self.order)):
+            raise ValueError(f"shifted must list non-identity elements of group '{self.name}' (1 to {self.order - 1})")
+
+        def extended(matrices: np.ndarray) -> list[np.ndarray]:
+            out = []
+            for g, m in enumerate(matrices):
+                block = np.zeros((len(m) + 2, len(m) + 2))
+                block[: len(m), : len(m)] = m
+                block[len(m) :, len(m) :] = -np.eye(2) if g in shifted else np.eye(2)
+                out.append(block)
+            return out
+
+        return GroupSpec(
+            extended(self.obs.matrices),
+            self.action.matrices,
+            self.action_type,
+            f"{self.name}{CLOCK_SUFFIX}",
+            state_matrices=None if self.state is None else extended(self.state.matrices),
+            simulator=self.simulator,
+            state_angles=self.state_angles,
+            unchecked_reason=self.unchecked_reason,
+        )
 
     # ----------------------------------------------------------------- records (model files, settings)
     def to_record(self) -> dict:

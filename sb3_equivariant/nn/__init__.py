@@ -3,6 +3,7 @@
 from sb3_equivariant.nn.affine import AffineSpec, EquivariantMaps, set_weight_cache
 from sb3_equivariant.nn.linear import EquivariantLinear
 from sb3_equivariant.nn.mlp import EquivariantMLP, hidden_channels
+from sb3_equivariant.nn.relaxed import ResidualPathway
 from sb3_equivariant.nn.symmetrizer import equivariant_basis, invariant_basis
 
 __all__ = [
@@ -10,6 +11,7 @@ __all__ = [
     "EquivariantLinear",
     "EquivariantMLP",
     "EquivariantMaps",
+    "ResidualPathway",
     "equivariant_basis",
     "hidden_channels",
     "invariant_basis",

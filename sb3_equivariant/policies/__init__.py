@@ -1,8 +1,9 @@
 """
 SB3 policies built from equivariant networks. Importing this registers ``"EquivMlpPolicy"`` for PPO, A2C, TD3, DDPG
-and SAC; importing ``sb3_equivariant.policies.tqc`` does it for sb3-contrib's TQC. It also registers the mirror-loss
-baseline ``"MirrorLossMlpPolicy"`` (plain networks, soft symmetry loss) for PPO, A2C and SAC; not for TD3 and DDPG,
-whose actor is called several times per gradient step.
+and SAC (importing ``sb3_equivariant.policies.tqc`` does it for sb3-contrib's TQC), and ``"RelaxedEquivMlpPolicy"``
+(the same with a residual pathway prior on the actor) for PPO, A2C, TD3, DDPG and SAC. It also registers the
+mirror-loss baseline ``"MirrorLossMlpPolicy"`` (plain networks, soft symmetry loss) for PPO, A2C and SAC; not for TD3
+and DDPG, whose actor is called several times per gradient step.
 """
 
 from stable_baselines3 import A2C, PPO, SAC, TD3
@@ -10,11 +11,17 @@ from stable_baselines3 import A2C, PPO, SAC, TD3
 from sb3_equivariant.policies.actor_critic import EquivActorCriticPolicy, EquivMlpExtractor
 from sb3_equivariant.policies.mirror_loss import MirrorLossActorCriticPolicy, MirrorLossSACPolicy
 from sb3_equivariant.policies.off_policy import EquivSACPolicy, EquivTD3Policy
+from sb3_equivariant.policies.relaxed import RelaxedEquivActorCriticPolicy, RelaxedEquivSACPolicy, RelaxedEquivTD3Policy
 
 # DDPG inherits TD3's alias dict
 for _algo, _policy in ((PPO, EquivActorCriticPolicy), (A2C, EquivActorCriticPolicy), (TD3, EquivTD3Policy)):
     _algo.policy_aliases["EquivMlpPolicy"] = _policy
 SAC.policy_aliases["EquivMlpPolicy"] = EquivSACPolicy
+for _algo, _policy in (
+    (PPO, RelaxedEquivActorCriticPolicy), (A2C, RelaxedEquivActorCriticPolicy), (TD3, RelaxedEquivTD3Policy),
+    (SAC, RelaxedEquivSACPolicy),
+):  # fmt: skip
+    _algo.policy_aliases["RelaxedEquivMlpPolicy"] = _policy
 for _algo, _policy in ((PPO, MirrorLossActorCriticPolicy), (A2C, MirrorLossActorCriticPolicy), (SAC, MirrorLossSACPolicy)):
     _algo.policy_aliases["MirrorLossMlpPolicy"] = _policy
 
@@ -35,4 +42,7 @@ __all__ = [
     "EquivTQCPolicy",
     "MirrorLossActorCriticPolicy",
     "MirrorLossSACPolicy",
+    "RelaxedEquivActorCriticPolicy",
+    "RelaxedEquivSACPolicy",
+    "RelaxedEquivTD3Policy",
 ]

@@ -128,10 +128,8 @@ class EquivActorCriticPolicy(ActorCriticPolicy):
         """
         self._build_mlp_extractor()
         spec, extractor = self.group_spec, self.mlp_extractor
-        pi, vf = extractor.policy_net, extractor.value_net
-        self.action_net = EquivariantLinear(
-            pi.out_rep, spec.action, pi.out_channels, 1, gain=0.01 if self.ortho_init else None
-        )
+        vf = extractor.value_net
+        self.action_net = self._make_action_net()
         self.value_net = EquivariantLinear(vf.out_rep, spec.trivial, vf.out_channels, 1, gain=1.0 if self.ortho_init else None)
         if isinstance(self.action_dist, DiagGaussianDistribution):
             orbits = spec.action.orbits()
@@ -140,6 +138,13 @@ class EquivActorCriticPolicy(ActorCriticPolicy):
         elif not isinstance(self.action_dist, CategoricalDistribution):
             raise ValueError(f"EquivMlpPolicy supports Box and Discrete actions, not {self.action_space}")
         self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
+
+    def _make_action_net(self) -> nn.Module:
+        """The head from the actor's latent features to the action mean or the logits."""
+        pi = self.mlp_extractor.policy_net
+        return EquivariantLinear(
+            pi.out_rep, self.group_spec.action, pi.out_channels, 1, gain=0.01 if self.ortho_init else None
+        )
 
     def _get_action_dist_from_latent(self, latent_pi: th.Tensor) -> Distribution:
         mean_actions = self.action_net(latent_pi)

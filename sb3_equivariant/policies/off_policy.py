@@ -118,7 +118,11 @@ class _EquivOffPolicy:
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None):
         kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)  # type: ignore[attr-defined]
-        return self.actor_class(**kwargs, group=self.group_spec).to(self.device)  # type: ignore[attr-defined]
+        return self.actor_class(**kwargs, group=self.group_spec, **self._actor_options()).to(self.device)  # type: ignore[attr-defined]
+
+    def _actor_options(self) -> dict[str, Any]:
+        """Further keyword arguments of the actor class."""
+        return {}
 
     def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None):
         kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)  # type: ignore[attr-defined]
