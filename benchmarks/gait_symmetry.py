@@ -36,10 +36,11 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 import sb3_equivariant  # noqa: F401
 from sb3_equivariant.experiments.runner import Run
 from sb3_equivariant.experiments.stats import iqm
-from sb3_equivariant.experiments.zoo import zoo_folder
+from sb3_equivariant.experiments.zoo import parse_arm, zoo_folder
 from sb3_equivariant.groups import get_group
 from sb3_equivariant.groups.mujoco_mirror import MujocoMirror, Reflection
 from sb3_equivariant.groups.registry import WALKER_MIRRORS
+from sb3_equivariant.wrappers import DEFAULT_PERIOD, GaitClock
 
 ROOT = Path(__file__).resolve().parent.parent
 SETTLE = 50
@@ -48,6 +49,7 @@ MEASURES = {
     "stance_asymmetry": "stance asymmetry",
     "side_difference": "side difference",
     "mirror_shift_error": "mirror-shift error",
+    "phase_lag": "phase lag",
 }
 KEYS = ("return", "length", "distance", *MEASURES)
 
@@ -80,9 +82,37 @@ def side_measures(obs: np.ndarray, mirror: np.ndarray) -> tuple[float, float]:
     return float(difference), float(min(shifted) / scale)
 
 
-def walk(model_path: Path, stats_path: Path, env_id: str, episodes: int) -> list[dict]:
-    """Deterministic episodes of one run's final model, with its measures."""
+def phase_lag(obs: np.ndarray, mirror: np.ndarray) -> float:
+    """The phase lag (module docstring) of ``obs`` (steps, dim); ``mirror`` is ``F``; NaN without a period."""
+    obs = obs[SETTLE:]
+    dim = len(mirror)
+    pairs = [(i, j) for i in range(dim) for j in range(i + 1, dim) if abs(mirror[i, j]) == 1]
+    if not pairs or len(obs) + SETTLE < MIN_STEPS:
+        return float("nan")
+    i, j = max(pairs, key=lambda p: obs[:, p[0]].var() + obs[:, p[1]].var())
+    x, y = obs[:, i] - obs[:, i].mean(), mirror[i, j] * obs[:, j]
+    y = y - y.mean()
+
+    def correlation(a: np.ndarray, b: np.ndarray, tau: int) -> float:
+        a, b = a[tau:], b[: len(b) - tau]
+        return float(np.dot(a, b) / (np.linalg.norm(a) * np.linalg.norm(b) + 1e-12))
+
+    auto = np.array([correlation(x, x, tau) for tau in range(len(x) // 2)])
+    below = np.flatnonzero(auto < 0)
+    if not len(below):
+        return float("nan")
+    period = int(below[0] + np.argmax(auto[below[0] :]))
+    if auto[period] <= 0:
+        return float("nan")
+    lag = int(np.argmax([correlation(y, x, tau) for tau in range(period)]))
+    return lag / period
+
+
+def walk(model_path: Path, stats_path: Path, env_id: str, episodes: int, clock: float | None) -> list[dict]:
+    """Deterministic episodes of one run's final model (with a gait clock of that period, 0 the default), measured."""
     env = gym.make(env_id)
+    if clock is not None:
+        env = GaitClock(env, period=clock or DEFAULT_PERIOD)
     venv = VecNormalize.load(str(stats_path), DummyVecEnv([lambda: env]))
     venv.training, venv.norm_reward = False, False
     model = PPO.load(model_path, device="cpu")
@@ -109,7 +139,9 @@ def walk(model_path: Path, stats_path: Path, env_id: str, episodes: int) -> list
             "stance": {mirror.model.body_label(b): round(float(f), 3) for b, f in sorted(fraction.items())},
             "stance_asymmetry": max((abs(fraction[a] - fraction[b]) for a, b in pairs), default=0.0),
         })  # fmt: skip
-        out[-1]["side_difference"], out[-1]["mirror_shift_error"] = side_measures(np.array(raw), spec.obs.matrices[1])
+        body = np.array(raw)[:, : spec.obs_dim]
+        out[-1]["side_difference"], out[-1]["mirror_shift_error"] = side_measures(body, spec.obs.matrices[1])
+        out[-1]["phase_lag"] = phase_lag(body, spec.obs.matrices[1])
     venv.close()
     return out
 
@@ -118,6 +150,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("results", type=Path, help="a compare results folder of a MuJoCo walker with a mirror")
     parser.add_argument("--episodes", type=int, default=3)
+    parser.add_argument("--arms", type=lambda text: text.split(","), help="comma-separated arms (default: all)")
     args = parser.parse_args()
     args.results = args.results.resolve()
     th.set_num_threads(1)
@@ -132,19 +165,22 @@ def main() -> None:
         "fraction between a body and its mirror image. Side "
         "difference: how far each state is from its own mirror image (0: both sides in unison; about 1: unrelated). "
         "Mirror-shift error: how far a state is from the mirror image of an earlier one, at the best time shift (0: a "
-        "symmetric gait, in unison or alternating; about 1: none); only episodes of 200 steps or more.",
+        "symmetric gait, in unison or alternating; about 1: none). Phase lag: the time shift between the two legs' "
+        "most moving joint, as a fraction of the motion's period (0: in unison, 0.5: alternating). The last three on "
+        "the body's observation (a gait clock left out), only episodes of 200 steps or more.",
         "",
         f"| arm | runs | return (IQM) | episode length (IQM) | distance along x (IQM) | "
         f"{' | '.join(f'{m} (IQM)' for m in MEASURES.values())} |",
         f"|---|---|---|---|---|{'---|' * len(MEASURES)}",
     ]
     rows = []
-    for arm in settings["arms"]:
+    for arm in args.arms or settings["arms"]:
         per_run = []
         for record in sorted(Run(arm, 0, args.results).dir.parent.glob("seed*/result.json")):
             seed_dir = record.parent
             folder = zoo_folder(Run(arm, int(seed_dir.name.removeprefix("seed")), args.results), settings["algo"], env_id)
-            episodes = walk(folder / f"{env_id}.zip", folder / env_id / "vecnormalize.pkl", env_id, args.episodes)
+            clock = parse_arm(arm).clock
+            episodes = walk(folder / f"{env_id}.zip", folder / env_id / "vecnormalize.pkl", env_id, args.episodes, clock)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)  # no episode long enough for the mirror-shift error
                 run = {key: float(np.nanmean([e[key] for e in episodes])) for key in KEYS}

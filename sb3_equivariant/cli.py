@@ -137,7 +137,26 @@ def train(argv: list[str]) -> None:
         args.append("--progress")
     from sb3_equivariant.experiments.zoo_train import main as zoo_train
 
+    if {"-h", "--help"} & set(argv):
+        print(TRAIN_HELP.format(algos=", ".join(yaml_algorithms())) + "\n")
     zoo_train(args, prog="sb3-equivariant train")
+
+
+#: What ``train --help`` says before rl_zoo3's options
+TRAIN_HELP = """\
+sb3-equivariant train: rl_zoo3's train (all its options below), with the package's YAML keys (rollout_buffer_class,
+symmetric normalisation), EquivMlpPolicy, RelaxedEquivMlpPolicy and MirrorLossMlpPolicy registered, and defaults:
+  -conf             the package's YAML file for --algo; it has one for {algos}
+                    (any other algorithm needs -conf)
+  --gym-packages    sb3_equivariant
+  --progress        on
+-params / --hyperparams values and YAML files are Python expressions, evaluated in the training process: give
+trusted input only."""
+
+
+def yaml_algorithms() -> list[str]:
+    """The algorithms the package has a YAML file for."""
+    return sorted(p.stem for p in default_conf("ppo").parent.glob("*.yml") if p.stem != "dt")
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
@@ -462,6 +481,12 @@ def main(argv: list[str] | None = None) -> None:
             print(f"sb3-equivariant train: error: {_one_line(error)}", file=sys.stderr)
             raise SystemExit(2) from None
         return
+    if argv[:1] and argv[0] in COMMANDS and not {"-h", "--help"} & set(argv):
+        try:  # a missing extra is said before any argument is asked for
+            require_extras(f"sb3-equivariant {argv[0]}", *COMMANDS[argv[0]])
+        except UserError as error:
+            print(f"sb3-equivariant {argv[0]}: error: {_one_line(error)}", file=sys.stderr)
+            raise SystemExit(2) from None
     parser = build_parser()
     args = parser.parse_args(argv)
     name = f"sb3-equivariant {args.command}"
@@ -480,7 +505,7 @@ def main(argv: list[str] | None = None) -> None:
         if isinstance(error, IncompleteResults):
             print(f"{name}: {_one_line(error)}", file=sys.stderr)
             raise SystemExit(1) from None
-        if isinstance(error, (ValueError, FileNotFoundError, FileExistsError)):  # UserError is a ValueError
+        if isinstance(error, (UserError, FileNotFoundError, FileExistsError)):  # bad input; any other error is a fault
             print(f"{name}: error: {_one_line(error)}", file=sys.stderr)
             raise SystemExit(2) from None
         print(f"{name}: error: {type(error).__name__}: {_one_line(error)} (--debug shows the traceback)", file=sys.stderr)

@@ -40,6 +40,7 @@ class DeterministicActor(nn.Module):
         self.policy = type(model.policy)(**model.policy._get_constructor_parameters())
         self.policy.load_state_dict(model.policy.state_dict())
         self.policy.to("cpu").set_training_mode(False)
+        self.policy.requires_grad_(False)  # an exported graph's outputs carry no autograd history
         set_weight_cache(self.policy, False)  # the graph assembles the weights from the coefficients (folded in ONNX)
         self.on_policy = isinstance(model.policy, ActorCriticPolicy)
         space = model.action_space

@@ -23,6 +23,13 @@ def package_file(name: str) -> Path:
     return Path(str(resources.files("sb3_equivariant.hyperparams") / name))
 
 
+def _umask() -> int:
+    """The process's umask (read by setting it, and set back at once)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """
@@ -37,6 +44,8 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     os.close(fd)
     try:
         yield Path(partial)
+        # mkstemp makes the file 0600; the result gets the mode any new file gets here (0666 under the umask)
+        os.chmod(partial, 0o666 & ~_umask())
         os.replace(partial, path)
     finally:
         with contextlib.suppress(FileNotFoundError):

@@ -15,7 +15,16 @@ from sb3_equivariant.nn.symmetrizer import invariant_basis
 
 
 class NonFiniteObservation(ValueError):
-    """A NaN or infinite observation, refused before it reaches the statistics."""
+    """A NaN or infinite observation (or reward), refused before it reaches the statistics or the policy."""
+
+
+def _first_non_finite(arr: np.ndarray, what: str) -> str | None:
+    """Where ``arr`` (env first) has its first NaN or infinite entry, in words; ``None`` if it has none."""
+    bad = np.argwhere(~np.isfinite(arr))
+    if not len(bad):
+        return None
+    where = f"env {bad[0][0]}" + (f", coordinate {bad[0][-1]}" if arr.ndim > 1 else "")
+    return f"non-finite {what} ({where}: {arr[tuple(bad[0])]})"
 
 
 class SymmetricRunningMeanStd(RunningMeanStd):
@@ -46,13 +55,11 @@ class SymmetricRunningMeanStd(RunningMeanStd):
         return self._mean_projector @ mean, orbit_var[self._orbits]
 
     def update(self, arr: np.ndarray) -> None:
-        bad = np.argwhere(~np.isfinite(arr))
-        if len(bad):
-            env, coordinate = bad[0][0], bad[0][-1]
+        bad = _first_non_finite(arr, "observation")
+        if bad:
             raise NonFiniteObservation(
-                f"non-finite observation (env {env}, coordinate {coordinate}: {arr[tuple(bad[0])]}): the symmetric "
-                "statistics mix each coordinate with its images, so it would spoil all of them; they are left "
-                "unchanged. Find what made the env return it"
+                f"{bad}: the symmetric statistics mix each coordinate with its images, so it would spoil all of them; "
+                "they are left unchanged. Find what made the env return it"
             )
         # the statistics of the augmented batch (every image F_g x) are the symmetric ones
         super().update(np.concatenate([arr @ f.T for f in self.obs_matrices]))
@@ -99,8 +106,24 @@ class SymmetricVecNormalize(VecNormalize):
             self.obs_rms = SymmetricRunningMeanStd(spec.obs)
 
     def step_wait(self):
-        self.steps = getattr(self, "steps", 0) + 1  # (files saved before the counter existed lack it)
+        self.steps += 1
         try:
             return super().step_wait()
         except NonFiniteObservation as error:
             raise NonFiniteObservation(f"SymmetricVecNormalize, vectorised step {self.steps}: {error}") from None
+
+    def _update_reward(self, reward: np.ndarray) -> None:
+        bad = _first_non_finite(np.asarray(reward, dtype=np.float64), "reward")
+        if bad:
+            raise NonFiniteObservation(
+                f"{bad}: it would spoil the reward statistics for good; they are left unchanged. Find what made the env "
+                "return it"
+            )
+        super()._update_reward(reward)
+
+    def normalize_obs(self, obs):
+        if self.norm_obs and isinstance(obs, np.ndarray):  # in training the statistics' update has checked it already
+            bad = _first_non_finite(obs.reshape(len(obs), -1) if obs.ndim > 1 else obs[None], "observation")
+            if bad:
+                raise NonFiniteObservation(f"{bad}: refused before it reaches the policy. Find what made the env return it")
+        return super().normalize_obs(obs)

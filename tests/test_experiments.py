@@ -100,7 +100,7 @@ def test_arm_widths_change_only_that_arms_hidden_units(tmp_path):
     assert eval(kwargs, {"nn": th.nn}) == dict(net_arch=[96, 96], activation_fn=th.nn.Tanh, group="Reacher-v5/C8")
     for arm, message in (("MlpPolicy@", "@WIDTHS are the hidden layers' units joined by x"), ("MlpPolicy@64x0", "joined by x"),
                          ("MlpPolicy@64,64", "joined by x"), ("Mlp@64", "unknown arm 'Mlp@64'"),
-                         ("augmented:CartPole-v1@8", "only EquivMlpPolicy arms take a group")):  # fmt: skip
+                         ("augmented:CartPole-v1@8", "only EquivMlpPolicy and relaxed arms take a group")):  # fmt: skip
         with pytest.raises(ValueError, match=message):
             arm_changes(arm, entry, "ppo")
     cli = subprocess.run([sys.executable, "-m", "sb3_equivariant.cli", "compare", "--policies", "MlpPolicy@64x0",

@@ -11,7 +11,15 @@ from pathlib import Path
 from sb3_equivariant.errors import UserError, require_finite
 from sb3_equivariant.experiments.report import aggregate
 from sb3_equivariant.experiments.runner import Backend, ProcessBackend, Run, Runner, check_outcome, output_folder, plural
-from sb3_equivariant.experiments.zoo import arm_changes, command, prepare, yaml_threshold, zoo_settings, zoo_spec
+from sb3_equivariant.experiments.zoo import (
+    arm_changes,
+    check_arm_groups,
+    command,
+    prepare,
+    yaml_threshold,
+    zoo_settings,
+    zoo_spec,
+)
 
 
 def compare(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, arms: list[str], out: Path,
@@ -51,6 +59,7 @@ def compare(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, arms:
     for arm in arms:  # an unknown arm, or one the algorithm has no form of, is refused before anything else
         arm_changes(arm, {}, algo)
     conf, overrides, entry = prepare(algo, env_id, conf, hyperparams, seeds, seed, timesteps, jobs, eval_freq, eval_episodes)
+    check_arm_groups(arms, env_id)
     threshold = threshold if threshold is not None else yaml_threshold(entry)
     # the settings hold each arm's changes: an unknown arm or group is refused here, before any run starts
     settings = zoo_settings("compare", algo, env_id, entry, arms, timesteps=timesteps, eval_freq=eval_freq,

@@ -88,6 +88,7 @@ def generalize(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, ou
         lambda run: command(run, algo, env_id, conf, entry, timesteps, eval_freq, 5, threshold, {"env_wrapper": wrapper},
                             overrides),
         read=lambda run: generalize_result(run, algo, env_id, coordinate, eval_episodes),
+        numbers=("trained_side", "mirrored_side"),
     )  # fmt: skip
     with backend or ProcessBackend() as backend, output_folder(out, settings, overwrite) as out:
         runs = [Run(arm, s, out) for arm in ARMS for s in range(seed, seed + seeds)]

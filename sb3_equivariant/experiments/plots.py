@@ -76,11 +76,18 @@ def plot_comparison(grid: np.ndarray, curves: dict, out: Path, title: str, thres
     has_second = any(np.isfinite(c.second_error).any() for c in curves.values())
     fig, axes = plt.subplots(1, 2 if has_second else 1, figsize=(11 if has_second else 6, 4))
     axes = np.atleast_1d(axes)
+    off_grid = False  # measurements that no evaluation point has at or after it (a budget of one rollout)
     for arm, data in curves.items():
-        _band(axes[0], grid, np.maximum(data.policy_error, 1e-12), arm)
+        if np.isfinite(data.policy_error).any() or not any(r["equivariance"].get("policy") for r in data.runs):
+            _band(axes[0], grid, np.maximum(data.policy_error, 1e-12), arm)
+        else:
+            off_grid = True
+            points = [(t, v) for r in data.runs for t, v in zip(r["equivariance"]["timestep"], r["equivariance"]["policy"])]
+            axes[0].scatter(*zip(*points), label=arm, s=12)
         if has_second:
             _band(axes[1], grid, np.maximum(data.second_error, 1e-12), arm)
-    axes[0].set(title="Policy equivariance error", xlabel=unit, ylabel="mean |pi(F s) - G pi(s)|", yscale="log")
+    policy_title = "Policy equivariance error" + (" (dots: measured after the last evaluation)" if off_grid else "")
+    axes[0].set(title=policy_title, xlabel=unit, ylabel="mean |pi(F s) - G pi(s)|", yscale="log")
     if has_second:
         axes[1].set(
             title="Value / Q invariance error",

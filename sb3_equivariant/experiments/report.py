@@ -109,8 +109,9 @@ def cell(values: np.ndarray, digits: int = 1) -> str:
 
 def arm_table(curves: dict[str, ArmCurves]) -> list[str]:
     """
-    Per arm: seeds, final evaluation return, cumulative average return, policy (and off-grid) errors, and the median
-    wall time of a run (as the runner measured it, runs sharing the machine with ``--jobs`` others).
+    Per arm: seeds, final evaluation return, cumulative average return, policy (and off-grid) errors (each run's last
+    measurement, which may come after its last evaluation), and the median wall time of a run (as the runner measured
+    it, runs sharing the machine with ``--jobs`` others).
     """
     finished = [r for data in curves.values() for r in data.runs]
     has_cumulative = any(r["episodes"] for r in finished)  # training episodes (online runs only)
@@ -127,8 +128,8 @@ def arm_table(curves: dict[str, ArmCurves]) -> list[str]:
         cells = [arm, str(len(data.runs)), cell(data.returns[:, -1])]
         if has_cumulative:
             cells.append(cell(np.nan_to_num(data.cumulative[:, -1])))
-        last = data.policy_error[:, -1]
-        cells.append(f"{np.nanmean(last):.1e}" if np.isfinite(last).any() else "-")
+        last = [r["equivariance"]["policy"][-1] for r in data.runs if r["equivariance"].get("policy")]
+        cells.append(f"{np.mean(last):.1e}" if last else "-")
         if has_off_grid:
             off_grid = [
                 r["equivariance"]["policy_off_grid"][-1] for r in data.runs if r["equivariance"].get("policy_off_grid")
@@ -152,14 +153,17 @@ def steps_to_threshold(result: dict, threshold: float) -> float | None:
 def threshold_section(curves: dict[str, ArmCurves], threshold: float, budget: int, unit: str, reference: str,
                       out: Path) -> list[str]:  # fmt: skip
     """
-    Steps to the threshold per arm (a run that never reaches it counts as the budget) and each arm's ratio to the
+    Steps to the threshold per arm (a run that never reaches it counts as the budget), the first evaluation's return
+    beside it (with a warning when the threshold is met there already: a standing start) and each arm's ratio to the
     reference arm; writes ``threshold.csv``.
     """
     lines = ["", f"## {unit.capitalize()} to an evaluation return of {threshold:g}", ""]
     lines += [f"A run that never reaches it counts as the budget, {budget} (censored): the IQM of an arm with such runs"]
-    lines += ["is a lower bound.", "", f"| arm | reached | IQM {unit} | per seed |", "|---|---|---|---|"]
+    lines += ["is a lower bound.", "", f"| arm | reached | IQM {unit} | per seed | first evaluation return |"]
+    lines += ["|---|---|---|---|---|"]
     steps: dict[str, list[float | None]] = {}
     rows = []
+    at_first = []  # runs whose first evaluation already meets the threshold
     for arm, data in curves.items():
         steps[arm] = [steps_to_threshold(r, threshold) for r in data.runs]
         rows += [[arm, r["seed"], "" if s is None else int(s), s is not None] for r, s in zip(data.runs, steps[arm])]
@@ -168,7 +172,19 @@ def threshold_section(curves: dict[str, ArmCurves], threshold: float, budget: in
         censored = np.array([budget if s is None else s for s in steps[arm]])
         per_seed = ", ".join("-" if s is None else str(int(s)) for s in steps[arm])
         reached = sum(s is not None for s in steps[arm])
-        lines.append(f"| {arm} | {reached}/{len(steps[arm])} | {cell(censored, 0)} | {per_seed} |")
+        at_first += [
+            (f"{arm} seed {r['seed']}", r["eval_timesteps"][0]) for r in data.runs if r["eval_returns"][0] >= threshold
+        ]
+        first = cell(data.returns[:, 0])
+        lines.append(f"| {arm} | {reached}/{len(steps[arm])} | {cell(censored, 0)} | {per_seed} | {first} |")
+    if at_first:
+        lines += [
+            "",
+            f"**The threshold is already met at the first evaluation** ({int(at_first[0][1])} {unit}) by "
+            f"{plural(len(at_first), 'run')} ({', '.join(name for name, _ in at_first)}): reaching it does not show "
+            "learning here. "
+            "Compare the arms on cumulative average return and final return (the table above) instead.",
+        ]
     atomic_write(out / "threshold.csv", _csv_text(["arm", "seed", f"{unit.replace(' ', '_')}_to_threshold", "reached"], rows))
     for arm in curves:
         if arm == reference or not steps.get(arm) or not steps.get(reference):

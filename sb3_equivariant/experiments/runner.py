@@ -86,13 +86,54 @@ class RunSpec:
     models: tuple[str, ...] = ()
 
 
+def _numbers(value: object) -> bool:
+    return isinstance(value, list) and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+
+
+def record_problem(run: Run, record: object) -> str | None:
+    """
+    Why a run's record cannot be counted as this run's result: not a finished record, not of this run (a folder copied
+    into another arm's or seed's place), or damaged (keys missing, wrong types). ``None`` when it can.
+
+    :param run: The run the record was found for
+    :param record: The parsed ``result.json``
+    """
+    if not isinstance(record, dict) or record.get("status") != "finished":
+        return "not a finished run's record"
+    if record.get("arm") != run.arm or record.get("seed") != run.seed:
+        return f"the record is of {record.get('arm')} seed {record.get('seed')}, not of {run.name}"
+    timesteps, returns = record.get("eval_timesteps"), record.get("eval_returns")
+    if not (_numbers(timesteps) and _numbers(returns) and len(timesteps) == len(returns) and timesteps):
+        return "its evaluations are missing or damaged"
+    logs = [record.get(key, {}) for key in ("episodes", "equivariance")]
+    if not all(isinstance(log, dict) and all(_numbers(v) for v in log.values()) for log in logs):
+        return "its logs are damaged"
+    if not isinstance(record.get("wall_time", 0.0), (int, float)):
+        return "its wall time is damaged"
+    return None
+
+
 def finished_result(run: Run, spec: RunSpec) -> dict | None:
-    """The run's record if it says the run finished and its content proves it, else ``None``."""
+    """
+    The run's record if it is this run's, says the run finished and its content proves it, else ``None`` (the run is
+    to be made again; a record found but not counted is said so on stdout).
+    """
     try:
         record = json.loads(run.record.read_text())
-    except (FileNotFoundError, json.JSONDecodeError):
+    except FileNotFoundError:
         return None
-    if not isinstance(record, dict) or record.get("status") != "finished" or spec.incomplete(record) is not None:
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        print(f"{run.name}: {run.record} is not JSON: running it again", flush=True)
+        return None
+    problem = record_problem(run, record)
+    if problem is None:
+        try:
+            problem = spec.incomplete(record)
+        except (KeyError, TypeError, ValueError) as error:
+            problem = f"damaged record ({type(error).__name__}: {error})"
+    if problem is not None:
+        if isinstance(record, dict) and record.get("status") == "finished":
+            print(f"{run.name}: {run.record} is not counted ({problem}): running it again", flush=True)
         return None
     return record
 
@@ -132,16 +173,58 @@ def setting_differences(stored: dict, current: dict) -> list[str]:
     return differences
 
 
+#: The commands whose output folders this runner writes (``settings["command"]``)
+COMMANDS = ("compare", "generalize", "dt-compare")
+#: What a comparison writes beside ``runs/`` and its settings: the summary, CSVs and figures
+OUTPUTS = ("*.md", "*.csv", "*.png", "*.pdf")
+
+
+def read_settings(out: Path) -> dict | None:
+    """
+    The settings stored in a results folder (``None`` if it has none); ``UserError`` naming the file for one that is
+    not a comparison's settings.
+    """
+    path = out / SETTINGS
+    if not path.exists():
+        return None
+    fix = "if the folder is a comparison's, --overwrite deletes it and starts again; else use another --out"
+    try:
+        stored = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise UserError(f"{path} is damaged ({error}): {fix}") from None
+    if not isinstance(stored, dict) or stored.get("command") not in COMMANDS or not isinstance(stored.get("arms"), dict):
+        raise UserError(f"{path} is not the settings file of a comparison: {fix}")
+    return stored
+
+
+def _is_comparison(out: Path) -> str | None:
+    """Why ``out`` is not a folder a comparison made (``None`` if it is one): only such a folder may be cleared."""
+    try:
+        if read_settings(out) is None:
+            return f"it has no {SETTINGS}"
+    except UserError:
+        return f"its {SETTINGS} is not a comparison's"
+    runs = out / "runs"
+    if runs.exists():
+        strays = [p for p in runs.iterdir() if not p.is_dir() or any(not s.name.startswith("seed") for s in p.iterdir())]
+        if strays:
+            return f"{strays[0]} is not a run of a comparison"
+    return None
+
+
 def _clear(out: Path) -> None:
-    """Delete what a comparison wrote into ``out`` (refused for a folder that is not a comparison's)."""
-    if not (out / SETTINGS).exists() and not (out / "runs").exists():
-        if any(p.name != ".lock" for p in out.iterdir()):
-            raise UserError(f"--overwrite: {out} holds no comparison (no {SETTINGS}, no runs/); delete it yourself")
+    """Delete what a comparison wrote into ``out`` (refused for a folder that is not a comparison's, and nothing else)."""
+    if not any(p.name != ".lock" for p in out.iterdir()):
         return
-    for path in out.iterdir():
-        if path.name == ".lock":
-            continue
-        shutil.rmtree(path) if path.is_dir() else path.unlink()
+    why = _is_comparison(out)
+    if why is not None:
+        raise UserError(f"--overwrite: {out} is not a comparison's results folder ({why}); nothing was deleted")
+    shutil.rmtree(out / "runs", ignore_errors=True)
+    for pattern in OUTPUTS:
+        for path in out.glob(pattern):
+            if path.is_file():
+                path.unlink()
+    (out / SETTINGS).unlink()
 
 
 @contextlib.contextmanager
@@ -163,8 +246,8 @@ def output_folder(out: Path, settings: dict, overwrite: bool = False) -> Iterato
         path, settings = out / SETTINGS, _json(settings)
         if overwrite:
             _clear(out)
-        if path.exists():
-            stored = json.loads(path.read_text())
+        stored = read_settings(out)
+        if stored is not None:
             differences = setting_differences(stored, settings)
             if differences:
                 raise UserError(

@@ -26,6 +26,7 @@ from sb3_equivariant.extras import MissingExtra
 from sb3_equivariant.files import package_file
 from sb3_equivariant.groups import GroupSpec, get_group, list_groups
 from sb3_equivariant.groups.spec import CLOCK_SUFFIX
+from sb3_equivariant.wrappers import DEFAULT_PERIOD, GaitClock
 
 OFF_POLICY = {"td3", "ddpg", "sac", "tqc", "dqn", "qrdqn"}
 #: Dotted class paths as strings, which ``zoo_train`` imports (the saved config.yml keeps the string: rl_zoo3.enjoy
@@ -81,7 +82,7 @@ def _number(arm: str, text: str, what: str) -> float:
     except ValueError:
         value = float("nan")
     if not math.isfinite(value) or value < 0:
-        raise ValueError(f"arm {arm!r}: {what} must be a number >= 0, not {text!r}")
+        raise UserError(f"arm {arm!r}: {what} must be a number >= 0, not {text!r}")
     return value
 
 
@@ -90,33 +91,33 @@ def parse_arm(arm: str) -> Arm:
     An arm's parts (see ``Arm``).
 
     :param arm: The arm
-    :raises ValueError: for an unknown policy, a group or weight on an arm that takes none, or malformed numbers
+    :raises UserError: for an unknown policy, a group or weight on an arm that takes none, or malformed numbers
     """
     name, at, widths_text = arm.partition("@")
     name, plus, clock_text = name.partition("+clock")
     policy, _, group = name.partition(":")
     policy, equals, weight_text = policy.partition("=")
     if policy not in ARMS:
-        raise ValueError(
+        raise UserError(
             f"unknown arm {arm!r}; choose among {', '.join(ARMS)}, with :GROUP ({', '.join(EQUIVARIANT_ARMS)}), "
             "+clock[=PERIOD] or @WIDTHS"
         )
     if group and policy not in EQUIVARIANT_ARMS:
-        raise ValueError(f"arm {arm!r}: only {' and '.join(EQUIVARIANT_ARMS)} arms take a group")
+        raise UserError(f"arm {arm!r}: only {' and '.join(EQUIVARIANT_ARMS)} arms take a group")
     if equals and policy != "relaxed":
-        raise ValueError(f"arm {arm!r}: only the relaxed arm takes a weight (relaxed=WEIGHT)")
+        raise UserError(f"arm {arm!r}: only the relaxed arm takes a weight (relaxed=WEIGHT)")
     clock = None
     if plus:
         if clock_text and not clock_text.startswith("="):
-            raise ValueError(f"arm {arm!r}: write +clock or +clock=PERIOD (seconds), e.g. {policy}+clock=0.8")
+            raise UserError(f"arm {arm!r}: write +clock or +clock=PERIOD (seconds), e.g. {policy}+clock=0.8")
         clock = _number(arm, clock_text[1:], "the clock period") if clock_text else 0.0
         if clock_text and clock == 0:
-            raise ValueError(f"arm {arm!r}: the clock period must be positive")
+            raise UserError(f"arm {arm!r}: the clock period must be positive")
     widths = None
     if at:
         parts = widths_text.split("x")
-        if not all(w.isdigit() and int(w) > 0 for w in parts):
-            raise ValueError(f"arm {arm!r}: @WIDTHS are the hidden layers' units joined by x, e.g. {policy}@96x96")
+        if not all(w.isascii() and w.isdigit() and int(w) > 0 for w in parts):
+            raise UserError(f"arm {arm!r}: @WIDTHS are the hidden layers' units joined by x, e.g. {policy}@96x96")
         widths = tuple(int(w) for w in parts)
     weight = _number(arm, weight_text, "the weight") if equals else None
     return Arm(policy, group, widths, clock, weight)
@@ -156,14 +157,17 @@ def arm_changes(arm: str, entry: dict, algo: str) -> dict[str, str]:
     added: dict[str, object] = {}
     if parsed.group:
         group = parsed.group + (CLOCK_SUFFIX if parsed.clock is not None else "")
-        get_group(group)  # a clear error for an unregistered name
+        try:
+            get_group(group)
+        except KeyError as error:
+            raise UserError(f"arm {arm}: {error.args[0]}") from None
         added["group"] = group
     if parsed.widths:
         added["net_arch"] = list(parsed.widths)
     if parsed.weight is not None:
         added["relaxed_weight"] = parsed.weight
     if parsed.clock is not None:
-        clock = {GAIT_CLOCK: {"period": parsed.clock}} if parsed.clock else GAIT_CLOCK
+        clock = {GAIT_CLOCK: {"period": parsed.clock or DEFAULT_PERIOD}}  # the default kept: it may change
         changes["env_wrapper"] = repr([*_wrappers(entry), clock])
     if added:
         kwargs = entry.get("policy_kwargs") or "dict()"
@@ -171,12 +175,61 @@ def arm_changes(arm: str, entry: dict, algo: str) -> dict[str, str]:
     return changes
 
 
+def _group_name(arm: Arm, env_id: str) -> str:
+    """The registry name of the group an arm works with: its own or the env's, with its clock."""
+    return (arm.group or env_id) + (CLOCK_SUFFIX if arm.clock is not None else "")
+
+
 def arm_group(arm: str, env_id: str) -> GroupSpec | None:
     """The group an arm's policy is equivariant to (``None`` for plain policies)."""
     parsed = parse_arm(arm)
-    if parsed.policy not in EQUIVARIANT_ARMS:
+    return get_group(_group_name(parsed, env_id)) if parsed.policy in EQUIVARIANT_ARMS else None
+
+
+def measured_group(arm: str, env_id: str) -> str | None:
+    """
+    The name of the group an arm's training uses or is measured against (its policy's or its buffer's, else the
+    env's); ``None`` for a plain arm on an env without a group, which has nothing to be measured against.
+    """
+    parsed = parse_arm(arm)
+    name = _group_name(parsed, env_id)
+    if parsed.policy != "MlpPolicy":
+        return name
+    try:
+        get_group(name)
+    except KeyError:
         return None
-    return get_group((parsed.group or env_id) + (CLOCK_SUFFIX if parsed.clock is not None else ""))
+    return name
+
+
+def check_arm_groups(arms: list[str], env_id: str) -> None:
+    """
+    ``UserError`` for an arm whose group is unknown or does not fit the env's spaces (with the arm's clock), so that
+    it is refused before anything is created. Plain arms need no group.
+
+    :param arms: The arms
+    :param env_id: The env id
+    """
+    for arm in arms:
+        parsed = parse_arm(arm)
+        if parsed.policy == "MlpPolicy":
+            continue
+        name = _group_name(parsed, env_id)
+        try:
+            group = get_group(name)
+        except KeyError:
+            raise UserError(
+                f"arm {arm} needs a symmetry group, and none is registered as '{name}' (see "
+                "sb3_equivariant.list_groups()): use a plain arm (MlpPolicy) or register one"
+            ) from None
+        env = gym.make(env_id)
+        try:
+            env = GaitClock(env) if parsed.clock is not None else env
+            group.check_spaces(env.observation_space, env.action_space)
+        except ValueError as error:
+            raise UserError(f"arm {arm}: {error}") from None
+        finally:
+            env.close()
 
 
 def default_conf(algo: str) -> Path:
@@ -211,7 +264,7 @@ def yaml_entry(conf: Path, env_id: str) -> dict:
         raise FileNotFoundError(f"no YAML file {conf}")
     entries = yaml.safe_load(conf.read_text()) or {}
     if env_id not in entries:
-        raise ValueError(f"{conf} has no entry for {env_id}; it has {', '.join(entries) or 'none'}")
+        raise UserError(f"{conf} has no entry for {env_id}; it has {', '.join(entries) or 'none'}")
     return entries[env_id]
 
 
@@ -256,6 +309,8 @@ def prepare(algo: str, env_id: str, conf: Path | None, hyperparams: list[str] | 
     """
     require_positive(seeds=seeds, timesteps=timesteps, jobs=jobs, eval_freq=eval_freq, eval_episodes=eval_episodes)
     require_non_negative(seed=seed)
+    if seed + seeds > 2**32:
+        raise UserError(f"seeds go up to {seed + seeds - 1}, but a seed must be below 2**32 = {2**32} (numpy's limit)")
     if eval_freq > timesteps:
         raise UserError(f"eval_freq {eval_freq} is larger than the budget of {timesteps} timesteps: no evaluation would run")
     conf = Path(conf) if conf is not None else default_conf(algo)
@@ -298,15 +353,10 @@ def command(run: Run, algo: str, env_id: str, conf: Path, entry: dict, timesteps
     equivariance = {"eval_freq": eval_freq, "log_path": str(run.dir / "equivariance.csv")}
     if env_id in list_groups() and get_group(env_id).rotation_generator is not None:
         equivariance["off_grid"] = True
-    callbacks = [
-        {"sb3_equivariant.callbacks.EquivarianceCallback": equivariance},
-        {
-            "sb3_equivariant.callbacks.CumulativeReturnCallback": {
-                "threshold": threshold,
-                "log_path": str(run.dir / "episodes.csv"),
-            }
-        },
-    ]
+    returns = {"threshold": threshold, "log_path": str(run.dir / "episodes.csv")}
+    callbacks = [{"sb3_equivariant.callbacks.CumulativeReturnCallback": returns}]
+    if measured_group(run.arm, env_id) is not None:  # a plain arm on an env without a group has nothing to measure
+        callbacks.insert(0, {"sb3_equivariant.callbacks.EquivarianceCallback": equivariance})
     changes = {**(overrides or {}), **arm_changes(run.arm, entry, algo), **(extra or {}), "callback": repr(callbacks)}
     arguments = [f"{key}:{value}" for key, value in changes.items()]
     return [
@@ -385,7 +435,8 @@ def last_timestep(path: Path) -> int | None:
     return int(float(lines[-1].split(",")[0])) if len(lines) > 1 else None
 
 
-def zoo_spec(algo: str, env_id: str, timesteps: int, eval_freq: int, n_envs: int, command_for, read=None) -> RunSpec:
+def zoo_spec(algo: str, env_id: str, timesteps: int, eval_freq: int, n_envs: int, command_for, read=None,
+             numbers: tuple[str, ...] = ()) -> RunSpec:  # fmt: skip
     """
     rl_zoo3 runs for the runner.
 
@@ -396,12 +447,18 @@ def zoo_spec(algo: str, env_id: str, timesteps: int, eval_freq: int, n_envs: int
     :param n_envs: Parallel envs of the YAML entry (rl_zoo3 divides ``eval_freq`` by it)
     :param command_for: Run to its command line
     :param read: Run to its result (default: ``zoo_result``)
+    :param numbers: Keys of further numbers a result must hold
     """
     step = evaluation_step(eval_freq, n_envs)
+
+    def incomplete(result: dict) -> str | None:
+        damaged = [key for key in numbers if isinstance(result.get(key), bool) or not isinstance(result.get(key), float | int)]
+        return f"{damaged[0]} is missing or not a number" if damaged else zoo_incomplete(result, timesteps, step)
+
     return RunSpec(
         command=command_for,
         read=read or (lambda run: zoo_result(run, algo, env_id)),
-        incomplete=lambda result: zoo_incomplete(result, timesteps, step),
+        incomplete=incomplete,
         progress=lambda run: last_timestep(run.dir / "episodes.csv"),
         budget=timesteps,
         models=MODELS,

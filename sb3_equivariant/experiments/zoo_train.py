@@ -19,10 +19,12 @@ evaluation env gets them too (``--eval-env-kwargs`` still decides when given).
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import os
 import re
 import sys
+import types
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -149,6 +151,25 @@ def experiment_manager(manager: type[ExperimentManager]) -> Iterator[None]:
         rl_zoo3.train.ExperimentManager = original
 
 
+class _ParserWithDefaults(argparse.ArgumentParser):
+    """rl_zoo3's parser, with every option's default in its help."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", argparse.ArgumentDefaultsHelpFormatter)
+        super().__init__(*args, **kwargs)
+
+
+@contextlib.contextmanager
+def _defaults_in_help() -> Iterator[None]:
+    """Within the block, ``rl_zoo3.train.train()`` builds ``_ParserWithDefaults``."""
+    original = rl_zoo3.train.argparse
+    rl_zoo3.train.argparse = types.SimpleNamespace(**{**vars(argparse), "ArgumentParser": _ParserWithDefaults})
+    try:
+        yield
+    finally:
+        rl_zoo3.train.argparse = original
+
+
 def main(argv: list[str] | None = None, prog: str | None = None) -> None:
     """
     rl_zoo3's ``train`` with ``EquivariantExperimentManager``.
@@ -160,7 +181,7 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> None:
     if argv is not None:
         sys.argv = [prog or sys.argv[0], *argv]
     try:
-        with experiment_manager(EquivariantExperimentManager):
+        with experiment_manager(EquivariantExperimentManager), _defaults_in_help():
             rl_zoo3.train.train()
     finally:
         sys.argv = command_line

@@ -216,13 +216,45 @@ def load_episodes(name: str) -> tuple[minari.MinariDataset, list[Episode]]:
             for e in dataset.iterate_episodes()
         ]
     except Exception as error:  # h5py/json/KeyError...: the files are damaged or not a Minari dataset
-        raise ValueError(
+        raise UserError(
             f"the Minari dataset {name!r} at {path} is unreadable ({type(error).__name__}: {error}); delete it "
             f"(`minari delete {name}`) and collect it again"
         ) from error
     if not episodes:
-        raise ValueError(f"the Minari dataset {name!r} at {path} holds no episodes")
+        raise UserError(f"the Minari dataset {name!r} at {path} holds no episodes")
     return dataset, episodes
+
+
+def loaded_agent(algo: str, path: Path, env_id: str) -> BaseAlgorithm:
+    """
+    A saved SB3 agent, checked to be a model of ``algo`` for ``env_id``'s spaces; ``UserError`` naming what does not fit.
+
+    :param algo: rl_zoo3 algorithm name
+    :param path: The model file
+    :param env_id: The env it must act in
+    """
+    from rl_zoo3.utils import ALGOS
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no model file {path}")
+    try:
+        agent = ALGOS[algo].load(path, device="cpu")
+    except Exception as error:  # a file of another algorithm, or not a model: whatever SB3 raises, it is one message
+        raise UserError(
+            f"{path} is not a {algo.upper()} model ({type(error).__name__}: {' '.join(str(error).split())[:200]}); "
+            "pass the --algo it was trained with"
+        ) from None
+    env = gym.make(env_id)
+    try:
+        if agent.observation_space.shape != env.observation_space.shape or agent.action_space != env.action_space:
+            raise UserError(
+                f"{path} acts on observations of shape {agent.observation_space.shape} with actions {agent.action_space}, "
+                f"but {env_id} has {env.observation_space.shape} and {env.action_space}: pass a model trained on {env_id}"
+            )
+    finally:
+        env.close()
+    return agent
 
 
 def collect_settings(env_id: str, conf: Path | None = None) -> dict:
@@ -231,7 +263,7 @@ def collect_settings(env_id: str, conf: Path | None = None) -> dict:
 
     settings = dt_entry(env_id, conf).get("collect")
     if not settings:
-        raise ValueError(f"the dt.yml entry of {env_id} has no `collect:` settings (threshold, medium_timesteps, ...)")
+        raise UserError(f"the dt.yml entry of {env_id} has no `collect:` settings (threshold, medium_timesteps, ...)")
     return settings
 
 
@@ -273,8 +305,6 @@ def collect(
     :param allow_below_threshold: Write the dataset even if the expert misses the threshold of the ``collect``
         settings (its reference score is then no expert's)
     """
-    from rl_zoo3.utils import ALGOS
-
     if quality not in QUALITIES:
         raise UserError(f"unknown quality {quality!r}; expected one of {', '.join(QUALITIES)}")
     require_positive(episodes=episodes, ref_episodes=ref_episodes)
@@ -287,11 +317,10 @@ def collect(
     if medium_timesteps is not None:
         settings["medium_timesteps"] = medium_timesteps
     threshold = float(settings["threshold"])
-    algo_class = ALGOS[algo]
 
     def trained(kind: str, path: Path | None, scratch: Path) -> BaseAlgorithm:
         if path is not None:
-            return algo_class.load(path, device="cpu")
+            return loaded_agent(algo, path, env_id)
         print(f"training the {kind} {algo.upper()} agent on {env_id} ...", flush=True)
         agent = train_agent(
             algo, env_id, int(settings[f"{kind}_timesteps"]), seed, scratch / kind,

@@ -114,7 +114,7 @@ def dt_entry(env_id: str, conf: Path | None = None) -> dict:
         raise FileNotFoundError(f"no DT YAML file {conf}")
     entries = yaml.safe_load(conf.read_text()) or {}
     if env_id not in entries:
-        raise ValueError(f"{conf} has no entry for {env_id}; it has {', '.join(entries) or 'none'}")
+        raise UserError(f"{conf} has no entry for {env_id}; it has {', '.join(entries) or 'none'}")
     return dict(entries[env_id])
 
 
@@ -130,7 +130,7 @@ def dt_settings(env_id: str, conf: Path | None = None, **overrides) -> dict:
     entry.pop("collect", None)
     unknown = set(entry) - set(DEFAULTS)
     if unknown:
-        raise ValueError(f"unknown DT settings {sorted(unknown)} for {env_id}; known: {', '.join(DEFAULTS)}")
+        raise UserError(f"unknown DT settings {sorted(unknown)} for {env_id}; known: {', '.join(DEFAULTS)}")
     settings = {**DEFAULTS, **entry}
     settings.update({k: v for k, v in overrides.items() if v is not None})
     return {key: check_setting(key, value) for key, value in settings.items()}

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import time
+import warnings
 from pathlib import Path
 
 import gymnasium as gym
@@ -13,7 +14,7 @@ import numpy as np
 import torch as th
 from torch.nn import functional as F
 
-from sb3_equivariant.errors import require_finite, require_positive
+from sb3_equivariant.errors import UserError, require_finite, require_positive
 from sb3_equivariant.files import atomic_path, atomic_write
 from sb3_equivariant.groups import GroupSpec, get_group, group_for, list_groups
 from sb3_equivariant.offline.collect import load_episodes
@@ -27,7 +28,7 @@ MODEL_KEYS = ("hidden", "n_layers", "n_heads", "dropout")
 def dt_group(kind: str, env_id: str, observation_space: gym.Space, action_space: gym.Space) -> GroupSpec:
     """The trivial group (``dt``) or the env's registered group (``equiv-dt``)."""
     if kind not in MODELS:
-        raise ValueError(f"unknown model {kind!r}; expected one of {', '.join(MODELS)}")
+        raise UserError(f"unknown model {kind!r}; expected one of {', '.join(MODELS)}")
     discrete = isinstance(action_space, gym.spaces.Discrete)
     if kind == "dt":
         n = int(action_space.n) if discrete else int(np.prod(action_space.shape))
@@ -68,10 +69,16 @@ class DTAgent:
         checkpoint = {
             "env_id": self.env_id,
             "kind": self.kind,
-            "group": {"obs": g.obs.matrices, "action": g.action.matrices, "type": g.action_type, "name": g.name},
+            # tensors and plain values only: checkpoints are read with torch.load(weights_only=True)
+            "group": {
+                "obs": th.from_numpy(g.obs.matrices.copy()),
+                "action": th.from_numpy(g.action.matrices.copy()),
+                "type": g.action_type,
+                "name": g.name,
+            },
             "config": self.model.config(),
             "state_dict": self.model.state_dict(),
-            "normalizer": {"mean": self.normalizer.mean, "std": self.normalizer.std},
+            "normalizer": {"mean": th.from_numpy(self.normalizer.mean), "std": th.from_numpy(self.normalizer.std)},
             "context": self.context,
             "return_scale": self.return_scale,
             "target_return": self.target_return,
@@ -86,17 +93,30 @@ class DTAgent:
         path = Path(path)
         if not path.exists():
             raise FileNotFoundError(f"no Decision Transformer checkpoint at {path}; train one with `sb3-equivariant dt-train`")
-        checkpoint = th.load(path, map_location="cpu", weights_only=False)
-        g = checkpoint["group"]
-        group = GroupSpec(g["obs"], g["action"], g["type"], g["name"])
-        model = DecisionTransformer(group, **checkpoint["config"])
-        model.load_state_dict(checkpoint["state_dict"])
-        env = gym.make(checkpoint["env_id"])
-        agent = cls(
-            model.eval(), checkpoint["env_id"], checkpoint["kind"], StateNormalizer(**checkpoint["normalizer"]),
-            ActionScaler(env.action_space), checkpoint["context"], checkpoint["return_scale"], checkpoint["target_return"],
-            checkpoint["dataset"],
-        )  # fmt: skip
+        try:
+            # weights_only: a checkpoint holds tensors and plain values, and nothing in it is run (a pickle could be)
+            with warnings.catch_warnings():  # torch warns of a pickle protocol it does not expect: refused below anyway
+                warnings.simplefilter("ignore")
+                checkpoint = th.load(path, map_location="cpu", weights_only=True)
+            g = checkpoint["group"]
+            group = GroupSpec(g["obs"].numpy(), g["action"].numpy(), g["type"], g["name"])
+            model = DecisionTransformer(group, **checkpoint["config"])
+            model.load_state_dict(checkpoint["state_dict"])
+            normalizer = StateNormalizer(**{key: value.numpy() for key, value in checkpoint["normalizer"].items()})
+            env_id = checkpoint["env_id"]
+            fields = [checkpoint[key] for key in ("kind", "context", "return_scale", "target_return", "dataset")]
+        except Exception as error:  # whatever a damaged or foreign file raises, it is one message
+            detail = (
+                f": missing {error}" if isinstance(error, KeyError) else ""
+            )  # torch's own text suggests weights_only=False
+            raise UserError(
+                f"{path} is not a Decision Transformer checkpoint written by dt-train ({type(error).__name__}{detail}); "
+                "train one with `sb3-equivariant dt-train`"
+            ) from None
+        env = gym.make(env_id)
+        kind, context, return_scale, target_return, dataset = fields
+        agent = cls(model.eval(), env_id, kind, normalizer, ActionScaler(env.action_space), context, return_scale,
+                    target_return, dataset)  # fmt: skip
         env.close()
         return agent
 

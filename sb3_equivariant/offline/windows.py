@@ -8,6 +8,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 
+from sb3_equivariant.errors import UserError
 from sb3_equivariant.groups import GroupSpec
 from sb3_equivariant.vec_normalize import SymmetricRunningMeanStd
 
@@ -49,11 +50,11 @@ class ActionScaler:
             self.discrete, self.low, self.high = True, None, None
         elif isinstance(action_space, spaces.Box) and len(action_space.shape) == 1:
             if not (np.isfinite(action_space.low).all() and np.isfinite(action_space.high).all()):
-                raise ValueError(f"the Decision Transformer needs bounded Box actions (tanh head), got {action_space}")
+                raise UserError(f"the Decision Transformer needs bounded Box actions (tanh head), got {action_space}")
             self.discrete = False
             self.low, self.high = action_space.low.astype(np.float64), action_space.high.astype(np.float64)
         else:
-            raise ValueError(f"the Decision Transformer supports Discrete and flat Box actions, got {action_space}")
+            raise UserError(f"the Decision Transformer supports Discrete and flat Box actions, got {action_space}")
 
     def scale(self, actions: np.ndarray) -> np.ndarray:
         if self.discrete:
@@ -141,7 +142,7 @@ class TrajectoryWindows:
         return_scale: float = 1000.0,
     ) -> None:
         if not episodes or not any(len(e) for e in episodes):
-            raise ValueError("no non-empty episodes to train on")
+            raise UserError("no non-empty episodes to train on")
         self.episodes = [e for e in episodes if len(e)]
         self.context, self.return_scale = context, return_scale
         self.normalizer = StateNormalizer.fit(group, np.concatenate([e.states for e in self.episodes]))
