@@ -14,11 +14,37 @@ from stable_baselines3.common.buffers import ReplayBuffer, RolloutBuffer
 from stable_baselines3.common.type_aliases import RolloutBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
-from sb3_equivariant.construction import algorithm_group
+from sb3_equivariant.construction import algorithm_group, constructing_algorithm
 from sb3_equivariant.groups import GroupSpec
 
 
-class SymmetricReplayBuffer(ReplayBuffer):
+class _BufferGroup:
+    """
+    The group of a buffer: the one given, or the env's. A buffer built without either (a model loaded without an env,
+    whose training gets one with ``set_env``) finds the env's group when it is first used, from the algorithm using it.
+    """
+
+    _kwargs_attribute: str
+    _group_spec: GroupSpec | None
+
+    def _find_group(self, group: str | GroupSpec | None, observation_space: spaces.Space, action_space: spaces.Space) -> None:
+        self._group_given, self._spaces = group, (observation_space, action_space)
+        self.group, self._group_spec = None, None
+        algorithm = constructing_algorithm()
+        if group is None and algorithm is not None and algorithm.env is None:
+            return
+        _ = self.group_spec
+
+    @property
+    def group_spec(self) -> GroupSpec:
+        """The buffer's group."""
+        if self._group_spec is None:
+            self.group, self._group_spec = algorithm_group(self._group_given, self._kwargs_attribute, type(self).__name__)
+            self._group_spec.check_spaces(*self._spaces)
+        return self._group_spec
+
+
+class SymmetricReplayBuffer(_BufferGroup, ReplayBuffer):
     """
     Replay buffer that stores, for every transition (s, a, r, s', done), its images (F_g s, G_g a, r, F_g s', done)
     under every group element: symmetry by data augmentation, the baseline that exact equivariance is compared with.
@@ -34,6 +60,8 @@ class SymmetricReplayBuffer(ReplayBuffer):
     :param handle_timeout_termination: As in ``ReplayBuffer``
     :param group: Registry name or ``GroupSpec``; default: the group registered for the algorithm's env id
     """
+
+    _kwargs_attribute = "replay_buffer_kwargs"
 
     def __init__(
         self,
@@ -51,8 +79,7 @@ class SymmetricReplayBuffer(ReplayBuffer):
                 "SymmetricReplayBuffer does not support optimize_memory_usage=True: that mode stores next observations "
                 "in the next slot, which the group images overwrite"
             )
-        self.group, self.group_spec = algorithm_group(group, "replay_buffer_kwargs", "SymmetricReplayBuffer")
-        self.group_spec.check_spaces(observation_space, action_space)
+        self._find_group(group, observation_space, action_space)
         super().__init__(
             buffer_size,
             observation_space,
@@ -78,7 +105,7 @@ class SymmetricReplayBuffer(ReplayBuffer):
             super().add(spec.transform_obs(g, obs), spec.transform_obs(g, next_obs), action_g, reward, done, infos)
 
 
-class SymmetricRolloutBuffer(RolloutBuffer):
+class SymmetricRolloutBuffer(_BufferGroup, RolloutBuffer):
     """
     Rollout buffer whose every minibatch comes with its images under every non-identity group element: mirror data
     augmentation for PPO and A2C, as in rsl_rl's symmetry extension (Mittal et al., ICRA 2024). Observations are
@@ -100,6 +127,8 @@ class SymmetricRolloutBuffer(RolloutBuffer):
     :param group: Registry name or ``GroupSpec``; default: the group registered for the algorithm's env id
     """
 
+    _kwargs_attribute = "rollout_buffer_kwargs"
+
     def __init__(
         self,
         buffer_size: int,
@@ -116,8 +145,7 @@ class SymmetricRolloutBuffer(RolloutBuffer):
                 "SymmetricRolloutBuffer does not support Dict observation spaces (DictRolloutBuffer); the groups act on "
                 "flat Box observations: flatten them first (e.g. gymnasium.wrappers.FlattenObservation)"
             )
-        self.group, self.group_spec = algorithm_group(group, "rollout_buffer_kwargs", "SymmetricRolloutBuffer")
-        self.group_spec.check_spaces(observation_space, action_space)
+        self._find_group(group, observation_space, action_space)
         super().__init__(
             buffer_size, observation_space, action_space, device=device, gae_lambda=gae_lambda, gamma=gamma, n_envs=n_envs
         )

@@ -1,17 +1,19 @@
 """
 What an SB3 component (a policy, a replay buffer) learns from the algorithm constructing it: SB3 builds them inside
-``_setup_model`` without passing the algorithm, so this one place walks the call stack to find it, for its env id and
-for where to record the component's group.
+``_setup_model`` without passing the algorithm, so this one place walks the call stack to find it (for its env), or
+the model file ``BaseAlgorithm.load`` is reading (for the group it records). Nothing it finds is changed.
 """
 
 from __future__ import annotations
 
 import inspect
+import json
 
+import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_equivariant.groups import GroupSpec, group_for
+from sb3_equivariant.groups import GroupSpec, group_for, resolve_group
 
 
 def constructing_algorithm() -> BaseAlgorithm | None:
@@ -40,28 +42,69 @@ def vec_env_group_name(venv: VecEnv | None) -> str | None:
     return None if env_spec is None else env_spec.id
 
 
-def algorithm_group(group: str | GroupSpec | None, kwargs_attribute: str, who: str) -> tuple[str | GroupSpec, GroupSpec]:
+#: The policy buffer that keeps the record of its group (``GroupSpec.to_record`` as UTF-8 JSON bytes) in model files
+GROUP_RECORD = "group_record"
+
+
+def record_tensor(record: dict) -> th.Tensor:
+    """A group record as a tensor a ``state_dict`` can hold: its JSON text's bytes."""
+    return th.tensor(list(json.dumps(record, sort_keys=True).encode()), dtype=th.uint8)
+
+
+def keep_group_record(policy: th.nn.Module, group: str | GroupSpec | dict, spec: GroupSpec) -> None:
+    """
+    Give a policy the record of its group as a buffer, so that its algorithm's model file carries the group (see
+    ``loading_record``) while the algorithm's ``policy_kwargs`` stay as the user gave them.
+
+    :param policy: The policy
+    :param group: The group as given (or its registry name)
+    :param spec: The resolved spec
+    """
+    policy.register_buffer(GROUP_RECORD, record_tensor(record_of(group, spec)))
+
+
+def loading_record() -> dict | None:
+    """
+    The group record in the policy parameters of the model file that ``BaseAlgorithm.load`` is loading, when that
+    load is constructing the caller (the file's parameters are read before the policy is built from its settings).
+    """
+    load = BaseAlgorithm.load.__func__.__code__  # type: ignore[attr-defined]
+    frame = inspect.currentframe()
+    while frame is not None:
+        if frame.f_code is load:
+            params = frame.f_locals.get("params")
+            state = params.get("policy") if isinstance(params, dict) else None
+            if state is None or GROUP_RECORD not in state:
+                return None
+            return json.loads(bytes(state[GROUP_RECORD].tolist()).decode())
+        frame = frame.f_back
+    return None
+
+
+def algorithm_group(
+    group: str | GroupSpec | None, kwargs_attribute: str, who: str
+) -> tuple[str | GroupSpec | dict, GroupSpec]:
     """
     The group of a component an SB3 algorithm builds from ``<kwargs_attribute>`` (``policy_kwargs``,
     ``replay_buffer_kwargs``).
 
-    Without ``group``, the registered group of the env of the SB3 algorithm constructing the component is used (see
-    ``vec_env_group_name``).
-    The group's record (name and matrices, ``GroupSpec.to_record``) is written into the constructing algorithm's
-    ``kwargs_attribute``, so that its model file rebuilds exactly this group wherever it is loaded.
+    A policy built by ``BaseAlgorithm.load`` gets the group recorded in the model file (``loading_record``): a model
+    stays exact to the group it was trained with, wherever it is loaded, with or without an env. Otherwise ``group``
+    is used, or without it the registered group of the env of the SB3 algorithm constructing the component (see
+    ``vec_env_group_name``). The algorithm is only read, never changed.
 
     :param group: Registry name, ``GroupSpec`` or ``None``
     :param kwargs_attribute: The algorithm's attribute holding the component's keyword arguments
     :param who: Name of the component, for messages
-    :return: The group as given (or its registry name) and the resolved spec
+    :return: The group as given (its registry name, or the file's record) and the resolved spec
     """
+    recorded = loading_record() if kwargs_attribute == "policy_kwargs" else None
+    if recorded is not None:
+        return recorded, resolve_group(recorded)
     algorithm = constructing_algorithm()
     env_id = vec_env_group_name(algorithm.env) if algorithm is not None and group is None else None
     spec = group_for(group, env_id, who, f"Pass {kwargs_attribute}=dict(group=...) (a registry name or a GroupSpec)")
-    group = env_id if group is None else group
-    if algorithm is not None and isinstance(getattr(algorithm, kwargs_attribute, None), dict):
-        setattr(algorithm, kwargs_attribute, {**getattr(algorithm, kwargs_attribute), "group": record_of(group, spec)})
-    return group, spec
+    return (env_id if group is None else group), spec
 
 
 def record_of(group: str | GroupSpec | dict, spec: GroupSpec) -> dict:

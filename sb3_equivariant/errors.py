@@ -53,6 +53,27 @@ def interrupts_raise() -> Iterator[None]:
             signal.signal(s, h)
 
 
+def interrupt_in(error: BaseException) -> Interrupted | None:
+    """
+    The interrupt an exception stands for, if any: ``Interrupted`` itself, ``KeyboardInterrupt`` (SIGINT), the
+    ``SystemExit(15)`` of a SIGTERM handler that exits (Ray's), or the ``SystemError`` that an extension function
+    returns when the handler raised inside it (``... returned a result with an exception set``).
+
+    :param error: The exception caught
+    """
+    if isinstance(error, Interrupted):
+        return error
+    if isinstance(error, KeyboardInterrupt):
+        return Interrupted(signal.SIGINT)
+    if isinstance(error, SystemExit) and error.code == signal.SIGTERM:
+        return Interrupted(signal.SIGTERM)
+    if isinstance(error, SystemError):
+        for inner in (error.__cause__, error.__context__):
+            if inner is not None and interrupt_in(inner) is not None:
+                return interrupt_in(inner)
+    return None
+
+
 def require_positive(**values: int) -> None:
     """``UserError`` naming the first value that is not a positive integer."""
     for name, value in values.items():

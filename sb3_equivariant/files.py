@@ -107,6 +107,21 @@ class FolderLock:
         self._file = handle
         return self
 
+    def check_free(self) -> None:
+        """``FolderBusyError`` if another process holds the lock now (nothing is created; the lock is not kept)."""
+        try:
+            handle = open(self.folder / ".lock")
+        except FileNotFoundError:
+            return
+        with handle:
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = handle.read().strip() or "another process"
+                raise FolderBusyError(
+                    f"{self.what} {self.folder} is in use by {holder}: wait for it to finish, or choose another folder"
+                ) from None
+
     def release(self) -> None:
         if self._file is not None:
             self._file.close()  # closing the file releases the flock

@@ -44,7 +44,7 @@ def test_rollout_buffer_minibatches_hold_their_mirror_images(env_id):
     )
     model.learn(n_steps * n_envs)  # one real rollout, and one epoch of training on the augmented minibatches
     buffer, spec = model.rollout_buffer, get_group(env_id)
-    assert model.rollout_buffer_kwargs == {"group": {**spec.to_record(), "name": env_id}}  # for save/load
+    assert model.rollout_buffer_kwargs == {}  # as given: the algorithm is not written into
     stored = buffer.observations, buffer.actions, buffer.values, buffer.log_probs, buffer.advantages, buffer.returns
     firsts = []
     batches = list(buffer.get(batch_size))
@@ -242,7 +242,8 @@ def test_mirror_loss_networks_are_mlp_policy_networks():
     for algo, env_id in ((PPO, "InvertedPendulum-v5"), (SAC, "InvertedPendulum-v5")):
         plain = algo("MlpPolicy", env_id, seed=0).policy.state_dict()
         mirror = algo("MirrorLossMlpPolicy", env_id, seed=0).policy.state_dict()
-        assert plain.keys() == mirror.keys() and all(plain[k].shape == mirror[k].shape for k in plain)
+        assert mirror.keys() - plain.keys() == {"group_record"}  # the group, which the model file keeps
+        assert all(plain[k].shape == mirror[k].shape for k in plain)
 
 
 @pytest.mark.parametrize("algo, env_id", [(PPO, "CartPole-v1"), (SAC, "InvertedPendulum-v5")])
@@ -263,9 +264,10 @@ def test_mirror_loss_model_save_load_round_trip(algo, env_id, tmp_path):
             assert isinstance(policy.actor, MirrorLossSACActor) and policy.actor.mirror_loss_weight == 2.5
     obs = random_obs(16).numpy()
     np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
-    if algo is PPO:  # the augmentation's group comes back with the rollout buffer
-        assert isinstance(loaded.rollout_buffer, SymmetricRolloutBuffer)
-        assert loaded.rollout_buffer.group_spec.same_matrices(spec)
+    if algo is PPO:  # loaded with its env, the augmentation has the env's group at once
+        with_env = algo.load(tmp_path / "model", env=make_vec_env(env_id, n_envs=1))
+        assert isinstance(with_env.rollout_buffer, SymmetricRolloutBuffer)
+        assert with_env.rollout_buffer.group_spec.same_matrices(spec)
 
 
 @pytest.mark.parametrize("weight", [-1.0, float("nan"), float("inf"), "4", True])
@@ -283,3 +285,12 @@ def test_mirror_loss_policy_needs_a_matching_group():
     model = PPO("MirrorLossMlpPolicy", "CartPole-v1", policy_kwargs=dict(mirror_loss_weight=0))
     model.learn(64)  # weight 0: plain PPO, the loss is never computed
     assert np.isnan(model.policy.last_mirror_loss)
+
+
+def test_an_augmented_model_loaded_without_an_env_finds_its_group_when_it_trains(tmp_path):
+    model = PPO("MlpPolicy", "CartPole-v1", n_steps=64, batch_size=32, rollout_buffer_class=SymmetricRolloutBuffer)
+    model.save(tmp_path / "model")
+    loaded = PPO.load(tmp_path / "model")  # no env: the buffer cannot know its group yet
+    loaded.set_env(make_vec_env("CartPole-v1", n_envs=1))
+    loaded.learn(64)
+    assert loaded.rollout_buffer.group_spec.same_matrices(get_group("CartPole-v1"))

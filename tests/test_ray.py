@@ -172,3 +172,41 @@ def test_generalize_on_ray_gives_the_local_backends_results(tmp_path, cluster):
     on_ray = cli(*args, "--out", "ray", "--ray", cluster, cwd=tmp_path)
     assert on_ray.returncode == 0, on_ray.stderr
     assert (tmp_path / "ray" / "generalize.csv").read_text() == (tmp_path / "local" / "generalize.csv").read_text()
+
+
+def test_a_locked_folder_is_refused_before_ray_starts(tmp_path):
+    pytest.importorskip("ray")
+    from sb3_equivariant.files import FolderLock
+
+    lock = FolderLock(tmp_path / "out", "the results folder").acquire()
+    try:
+        start = time.monotonic()
+        done = cli(*TINY, "--out", "out", "--ray", "local", cwd=tmp_path, timeout=120)
+        assert done.returncode == 2 and done.stderr.count("\n") == 1 and "is in use by process" in done.stderr, done.stderr
+        assert time.monotonic() - start < 10  # no Ray instance was started first
+    finally:
+        lock.release()
+
+
+def test_sigterm_during_ray_start_up_stops_cleanly_and_leaves_no_ray_process(tmp_path):
+    psutil = pytest.importorskip("psutil")
+    pytest.importorskip("ray")
+    driver = subprocess.Popen([*CLI, *TINY, "--out", "out", "--ray", "local"], cwd=tmp_path, env=ENV,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    deadline = time.monotonic() + 60
+    started = []
+    while not started:  # Ray's processes appear: its start-up is under way
+        assert time.monotonic() < deadline and driver.poll() is None, "Ray did not start"
+        started = [p for p in psutil.Process(driver.pid).children(recursive=True) if "gcs_server" in p.name()]
+        time.sleep(0.05)
+    ray_processes = psutil.Process(driver.pid).children(recursive=True)
+    driver.send_signal(signal.SIGTERM)
+    _, stderr = driver.communicate(timeout=60)
+    assert driver.returncode == 143, stderr
+    assert "stopped by SIGTERM" in stderr and "Traceback" not in stderr, stderr
+    deadline = time.monotonic() + 30
+    while any(p.is_running() and p.status() != "zombie" for p in ray_processes):
+        assert time.monotonic() < deadline, (
+            f"Ray processes left running: {[p.name() for p in ray_processes if p.is_running()]}"
+        )
+        time.sleep(0.2)

@@ -123,6 +123,25 @@ def test_a_model_file_keeps_its_group_when_the_name_changes_meaning(tmp_path):
         registry_module._REGISTRY.pop("test-mirror", None)
 
 
+@pytest.mark.parametrize(
+    ("algo", "policy", "extra"),
+    [(TD3, "EquivMlpPolicy", {}), (SAC, "EquivMlpPolicy", {"group": "Pendulum-v1"}), (PPO, "EquivMlpPolicy", {}),
+     (PPO, "MirrorLossMlpPolicy", {}), (TQC, "EquivMlpPolicy", {})],
+)  # fmt: skip
+def test_load_takes_the_policy_kwargs_the_model_was_trained_with(tmp_path, algo, policy, extra):
+    """SB3's own large-model round trip, at a small size: ``load(path, env=env, **kwargs)`` with the training kwargs."""
+    env = gym.make("Pendulum-v1")
+    kwargs = dict(policy_kwargs=dict(net_arch=[64, 64], **extra), device="cpu")
+    model = algo(policy, env, **kwargs)
+    plain = algo("MlpPolicy", env, policy_kwargs=dict(net_arch=[64, 64]), device="cpu").policy_kwargs
+    assert model.policy_kwargs == {**plain, **extra}  # the algorithm's kwargs stay as given (SAC adds use_sde itself)
+    model.save(tmp_path / "model.zip")
+    loaded = algo.load(tmp_path / "model.zip", env=env, **kwargs)
+    obs = np.random.default_rng(0).normal(size=(8, 3)).astype(np.float32)
+    assert np.array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+    assert loaded.policy.group_spec.same_matrices(model.policy.group_spec)
+
+
 def test_register_group_needs_a_name():
     with pytest.raises(TypeError, match="non-empty string"):
         register_group(123, get_group("CartPole-v1"))

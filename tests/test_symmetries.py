@@ -11,6 +11,7 @@ from sb3_contrib import TQC
 from stable_baselines3 import PPO, SAC, TD3
 
 from sb3_equivariant.callbacks import EquivarianceCallback
+from sb3_equivariant.errors import UserError
 from sb3_equivariant.experiments.zoo import arm_changes
 from sb3_equivariant.groups import GroupSpec, check_symmetry, get_group
 from sb3_equivariant.groups.registry import reacher_group
@@ -238,9 +239,9 @@ def test_compare_group_arms():
     assert changes["policy"] == "'EquivMlpPolicy'"
     assert eval(changes["policy_kwargs"]) == dict(net_arch=[64, 64], group="Reacher-v5/C8")
     assert eval(arm_changes("EquivMlpPolicy:Reacher-v5/C4", {}, "sac")["policy_kwargs"]) == dict(group="Reacher-v5/C4")
-    with pytest.raises(KeyError, match="no symmetry group is registered for 'Reacher-v5/C5'"):
+    with pytest.raises(UserError, match="no symmetry group is registered for 'Reacher-v5/C5'"):
         arm_changes("EquivMlpPolicy:Reacher-v5/C5", entry, "sac")
-    with pytest.raises(ValueError, match="only EquivMlpPolicy arms take a group"):
+    with pytest.raises(ValueError, match="only EquivMlpPolicy and relaxed arms take a group"):
         arm_changes("MlpPolicy:Reacher-v5/C8", entry, "sac")
     with pytest.raises(ValueError, match="unknown arm"):
         arm_changes("Equiv", entry, "sac")

@@ -10,7 +10,16 @@ from pathlib import Path
 
 from sb3_equivariant.errors import UserError, require_finite
 from sb3_equivariant.experiments.report import aggregate
-from sb3_equivariant.experiments.runner import Backend, ProcessBackend, Run, Runner, check_outcome, output_folder, plural
+from sb3_equivariant.experiments.runner import (
+    Backend,
+    ProcessBackend,
+    Run,
+    Runner,
+    check_folder_free,
+    check_outcome,
+    output_folder,
+    plural,
+)
 from sb3_equivariant.experiments.zoo import (
     arm_changes,
     check_arm_groups,
@@ -68,6 +77,7 @@ def compare(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, arms:
         algo, env_id, timesteps, eval_freq, int(entry.get("n_envs", 1)),
         lambda run: command(run, algo, env_id, conf, entry, timesteps, eval_freq, eval_episodes, threshold, None, overrides),
     )  # fmt: skip
+    check_folder_free(out)  # before a Ray backend takes its time to start
     with backend or ProcessBackend() as backend, output_folder(out, settings, overwrite) as out:
         runs = [Run(arm, s, out) for arm in arms for s in range(seed, seed + seeds)]
         results, failures = Runner(spec, jobs, backend=backend).run_all(runs)

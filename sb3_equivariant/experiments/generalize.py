@@ -13,7 +13,16 @@ import numpy as np
 
 from sb3_equivariant.errors import UserError
 from sb3_equivariant.experiments.report import MIN_SEEDS_FOR_INTERVALS, cell
-from sb3_equivariant.experiments.runner import Backend, ProcessBackend, Run, Runner, check_outcome, output_folder, plural
+from sb3_equivariant.experiments.runner import (
+    Backend,
+    ProcessBackend,
+    Run,
+    Runner,
+    check_folder_free,
+    check_outcome,
+    output_folder,
+    plural,
+)
 from sb3_equivariant.experiments.zoo import command, prepare, yaml_threshold, zoo_folder, zoo_result, zoo_settings, zoo_spec
 from sb3_equivariant.files import atomic_write
 from sb3_equivariant.wrappers import OneSideReset
@@ -90,6 +99,7 @@ def generalize(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, ou
         read=lambda run: generalize_result(run, algo, env_id, coordinate, eval_episodes),
         numbers=("trained_side", "mirrored_side"),
     )  # fmt: skip
+    check_folder_free(out)  # before a Ray backend takes its time to start
     with backend or ProcessBackend() as backend, output_folder(out, settings, overwrite) as out:
         runs = [Run(arm, s, out) for arm in ARMS for s in range(seed, seed + seeds)]
         results, failures = Runner(spec, jobs, backend=backend).run_all(runs)

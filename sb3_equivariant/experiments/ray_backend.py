@@ -19,10 +19,10 @@ import socket
 import tempfile
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
-from sb3_equivariant.errors import UserError
+from sb3_equivariant.errors import UserError, interrupt_in
 from sb3_equivariant.experiments.runner import GRACE, Backend, Job, Run, RunSpec, fresh_folder, start_process
 from sb3_equivariant.extras import require_extras
 
@@ -118,6 +118,21 @@ def execute(command: Callable[[Run], list[str]], arm: str, seed: int, models: tu
         shutil.rmtree(scratch, ignore_errors=True)
 
 
+@contextlib.contextmanager
+def interrupts_surface() -> Iterator[None]:
+    """
+    Within the block, an interrupt that arrived inside one of Ray's extension functions (and came out of it as a
+    ``SystemError``) is raised as the ``Interrupted`` it is.
+    """
+    try:
+        yield
+    except SystemError as error:
+        interrupt = interrupt_in(error)
+        if interrupt is None:
+            raise
+        raise interrupt from None
+
+
 def import_ray():
     """The ``ray`` module; ``MissingExtra`` naming the extra if it is not installed."""
     require_extras("--ray", "ray")
@@ -137,14 +152,15 @@ class _Task(Job):
 
     def poll(self) -> int | None:
         ray = self.backend.ray
-        ready, _ = ray.wait([self.ref], timeout=0)
-        if not ready:
-            return None
-        try:
-            outcome = ray.get(self.ref)
-        except ray.exceptions.RayError as error:  # not the run's own failure: its worker died more than RETRIES times, ...
-            self.failure = f"Ray task failed: {type(error).__name__}: {' '.join(str(error).split())[:300]}"
-            return -1
+        with interrupts_surface():
+            ready, _ = ray.wait([self.ref], timeout=0)
+            if not ready:
+                return None
+            try:
+                outcome = ray.get(self.ref)
+            except ray.exceptions.RayError as error:  # not the run's own failure: its worker died more than RETRIES times
+                self.failure = f"Ray task failed: {type(error).__name__}: {' '.join(str(error).split())[:300]}"
+                return -1
         shipped = 0
         for name, content in outcome["files"].items():
             path = self.run.dir / name
@@ -195,9 +211,16 @@ class RayBackend(Backend):
             ray.init(logging_level=logging.ERROR, **options)
         except (ConnectionError, TimeoutError, RuntimeError, ValueError) as error:
             raise UserError(f"cannot connect to Ray at {self.address}: {' '.join(str(error).split())[:300]}") from None
+        except BaseException as error:  # an interrupt during start-up: what Ray started so far goes too
+            interrupt = interrupt_in(error)
+            with contextlib.suppress(Exception):
+                ray.shutdown()
+            if interrupt is not None:
+                raise interrupt from None
+            raise
         finally:
             if main:
-                signal.signal(signal.SIGTERM, handler)  # ray.init sets its own
+                signal.signal(signal.SIGTERM, handler)  # ray.init sets its own, which exits at once
         self.remote = ray.remote(num_cpus=1, max_retries=RETRIES, retry_exceptions=False)(execute)
         return self
 

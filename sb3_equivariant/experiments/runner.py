@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
-from sb3_equivariant.errors import IncompleteResults, Interrupted, UserError
+from sb3_equivariant.errors import IncompleteResults, Interrupted, UserError, interrupt_in
 from sb3_equivariant.files import FolderBusyError, FolderLock, atomic_write
 
 SETTINGS = "settings.json"
@@ -225,6 +225,14 @@ def _clear(out: Path) -> None:
             if path.is_file():
                 path.unlink()
     (out / SETTINGS).unlink()
+
+
+def check_folder_free(out: Path) -> None:
+    """``UserError`` if another process writes the output folder now: said before a backend (Ray) is started."""
+    try:
+        FolderLock(Path(out), "the results folder").check_free()
+    except FolderBusyError as error:
+        raise UserError(str(error)) from None
 
 
 @contextlib.contextmanager
@@ -433,15 +441,18 @@ class Runner:
             self._loop(todo, results, failures, len(runs))
         except BaseException as error:  # an interrupt, or anything else: no child goes on without its runner
             stopped = self.stop()
+            interrupt = interrupt_in(error)
+            if interrupt is None:
+                raise
+            print(
+                f"interrupted ({signal.Signals(interrupt.signum).name}): {len(results)} of {plural(len(runs), 'run')} "
+                f"finished; {plural(stopped, 'run')} stopped and not recorded. Re-run the same command to resume.",
+                file=sys.stderr,
+                flush=True,
+            )
             if isinstance(error, (Interrupted, KeyboardInterrupt)):
-                name = signal.Signals(error.signum).name if isinstance(error, Interrupted) else "SIGINT"
-                print(
-                    f"interrupted ({name}): {len(results)} of {plural(len(runs), 'run')} finished; "
-                    f"{plural(stopped, 'run')} stopped and not recorded. Re-run the same command to resume.",
-                    file=sys.stderr,
-                    flush=True,
-                )
-            raise
+                raise
+            raise interrupt from None  # an interrupt that came out of an extension function as another error
         return [results[run] for run in runs if run in results], failures
 
     def _loop(self, todo: deque, results: dict, failures: list[str], total: int) -> None:

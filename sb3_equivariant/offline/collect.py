@@ -41,7 +41,10 @@ def check_new_dataset(name: str) -> Path:
 
     :param name: Minari dataset id, ``(namespace/)name-vN``
     """
-    parse_dataset_id(name)  # ValueError naming the expected form
+    try:
+        parse_dataset_id(name)
+    except ValueError as error:  # Minari's message names the expected form
+        raise UserError(str(error)) from None
     target = get_dataset_path(name)
     if target.exists():
         raise FileExistsError(

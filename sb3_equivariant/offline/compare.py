@@ -16,6 +16,7 @@ from sb3_equivariant.experiments.runner import (
     Run,
     Runner,
     RunSpec,
+    check_folder_free,
     check_outcome,
     output_folder,
     plural,
@@ -110,6 +111,7 @@ def dt_compare(dataset: str, seeds: int, steps: int, jobs: int, out: Path, model
         unit="gradient steps",
         models=("model.pt",),
     )
+    check_folder_free(out)  # before a Ray backend takes its time to start
     with backend or ProcessBackend() as backend, output_folder(out, record, overwrite) as out:
         runs = [Run(model, s, out) for model in models for s in range(seed, seed + seeds)]
         results, failures = Runner(spec, jobs, backend=backend).run_all(runs)

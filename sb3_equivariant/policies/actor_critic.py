@@ -13,7 +13,7 @@ from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 
-from sb3_equivariant.construction import record_of
+from sb3_equivariant.construction import keep_group_record, record_of
 from sb3_equivariant.groups import GroupSpec
 from sb3_equivariant.nn import EquivariantLinear, EquivariantMLP
 from sb3_equivariant.policies.common import reject_unsupported, resolve_policy_group
@@ -109,6 +109,7 @@ class EquivActorCriticPolicy(ActorCriticPolicy):
             optimizer_class=optimizer_class,
             optimizer_kwargs=optimizer_kwargs,
         )
+        keep_group_record(self, self.group, self.group_spec)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()

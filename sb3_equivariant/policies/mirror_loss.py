@@ -18,7 +18,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.sac import policies as sac_policies
 
-from sb3_equivariant.construction import algorithm_group, record_of
+from sb3_equivariant.construction import algorithm_group, keep_group_record, record_of
 from sb3_equivariant.groups import GroupSpec, resolve_group
 from sb3_equivariant.groups.spec import check_flat_box
 from sb3_equivariant.nn.mirror import mirror_loss, with_loss_gradient
@@ -135,6 +135,7 @@ class MirrorLossActorCriticPolicy(_MirrorLoss, ActorCriticPolicy):
         self.group, self.group_spec = _resolve_group(group, observation_space, action_space)
         self.last_mirror_loss = float("nan")
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
+        keep_group_record(self, self.group, self.group_spec)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -209,6 +210,7 @@ class MirrorLossSACPolicy(sac_policies.SACPolicy):
         self.mirror_loss_weight = check_mirror_loss_weight(mirror_loss_weight)
         self.group, self.group_spec = _resolve_group(group, observation_space, action_space)
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
+        keep_group_record(self, self.group, self.group_spec)
 
     @property
     def last_mirror_loss(self) -> float:

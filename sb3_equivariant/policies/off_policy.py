@@ -17,7 +17,7 @@ from stable_baselines3.sac import policies as sac_policies
 from stable_baselines3.td3 import policies as td3_policies
 from torch import nn
 
-from sb3_equivariant.construction import record_of
+from sb3_equivariant.construction import keep_group_record, record_of
 from sb3_equivariant.groups import GroupSpec, resolve_group
 from sb3_equivariant.nn import EquivariantMLP, set_weight_cache
 from sb3_equivariant.policies.common import reject_unsupported, resolve_policy_group
@@ -104,6 +104,7 @@ class _EquivOffPolicy:
         reject_unsupported(kwargs.get("use_sde", False), kwargs.get("features_extractor_class", FlattenExtractor))
         self.group, self.group_spec = resolve_policy_group(group, observation_space, action_space)
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)  # type: ignore[call-arg]
+        keep_group_record(self, self.group, self.group_spec)  # type: ignore[arg-type]
 
     def _build(self, lr_schedule: Schedule) -> None:
         super()._build(lr_schedule)  # type: ignore[misc]
