@@ -22,9 +22,12 @@ name.
 """
 
 import argparse
+import io
 import json
 import sys
+import tempfile
 import warnings
+import zipfile
 from pathlib import Path
 
 import gymnasium as gym
@@ -34,9 +37,10 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 import sb3_equivariant  # noqa: F401
+from sb3_equivariant.construction import GROUP_RECORD, record_of, record_tensor
 from sb3_equivariant.experiments.runner import Run
 from sb3_equivariant.experiments.stats import iqm
-from sb3_equivariant.experiments.zoo import parse_arm, zoo_folder
+from sb3_equivariant.experiments.zoo import measured_group, parse_arm, zoo_folder
 from sb3_equivariant.groups import get_group
 from sb3_equivariant.groups.mujoco_mirror import MujocoMirror, Reflection
 from sb3_equivariant.groups.registry import WALKER_MIRRORS
@@ -108,14 +112,37 @@ def phase_lag(obs: np.ndarray, mirror: np.ndarray) -> float:
     return lag / period
 
 
-def walk(model_path: Path, stats_path: Path, env_id: str, episodes: int, clock: float | None) -> list[dict]:
+def load_model(path: Path, group_name: str | None) -> PPO:
+    """
+    A run's final model. Models of equivariant and mirror-loss policies saved before policies kept their group's record
+    in their state lack it; for those the record of the arm's group (the one they were trained with) is added to a
+    copy of the file first. ``group_name`` is ``None`` for plain policies.
+    """
+    with zipfile.ZipFile(path) as archive:
+        state = th.load(io.BytesIO(archive.read("policy.pth")), map_location="cpu", weights_only=True)
+        if group_name is None or GROUP_RECORD in state:
+            return PPO.load(path, device="cpu")
+        state[GROUP_RECORD] = record_tensor(record_of(group_name, get_group(group_name)))
+        buffer = io.BytesIO()
+        th.save(state, buffer)
+        with tempfile.TemporaryDirectory() as scratch:
+            copy = Path(scratch) / path.name
+            with zipfile.ZipFile(copy, "w") as out:
+                for item in archive.infolist():
+                    out.writestr(item, buffer.getvalue() if item.filename == "policy.pth" else archive.read(item))
+            return PPO.load(copy, device="cpu")
+
+
+def walk(
+    model_path: Path, stats_path: Path, env_id: str, episodes: int, clock: float | None, group_name: str | None
+) -> list[dict]:
     """Deterministic episodes of one run's final model (with a gait clock of that period, 0 the default), measured."""
     env = gym.make(env_id)
     if clock is not None:
         env = GaitClock(env, period=clock or DEFAULT_PERIOD)
     venv = VecNormalize.load(str(stats_path), DummyVecEnv([lambda: env]))
     venv.training, venv.norm_reward = False, False
-    model = PPO.load(model_path, device="cpu")
+    model = load_model(model_path, group_name)
     spec = get_group(env_id)
     mirror = MujocoMirror(env.unwrapped.model, Reflection(WALKER_MIRRORS[env_id]))
     partner = mirror.body_partner
@@ -151,6 +178,7 @@ def main() -> None:
     parser.add_argument("results", type=Path, help="a compare results folder of a MuJoCo walker with a mirror")
     parser.add_argument("--episodes", type=int, default=3)
     parser.add_argument("--arms", type=lambda text: text.split(","), help="comma-separated arms (default: all)")
+    parser.add_argument("--suffix", default="", help="appended to the output's name (gait_symmetry-FOLDER-SUFFIX.md)")
     args = parser.parse_args()
     args.results = args.results.resolve()
     th.set_num_threads(1)
@@ -159,7 +187,10 @@ def main() -> None:
     lines = [
         f"# Gait symmetry of the final models in `{args.results.relative_to(ROOT)}`",
         "",
-        f"Command: `python benchmarks/gait_symmetry.py {args.results.relative_to(ROOT)} --episodes {args.episodes}`. "
+        f"Command: `python benchmarks/gait_symmetry.py {args.results.relative_to(ROOT)} --episodes {args.episodes}"
+        + (f" --arms {','.join(args.arms)}" if args.arms else "")
+        + (f" --suffix {args.suffix}" if args.suffix else "")
+        + "`. "
         f"{args.episodes} deterministic episodes per run (resets seeded 1000 on), in raw observations; the distance is "
         "the root's x displacement over an episode. Stance asymmetry: the largest difference in floor-contact "
         "fraction between a body and its mirror image. Side "
@@ -179,8 +210,14 @@ def main() -> None:
         for record in sorted(Run(arm, 0, args.results).dir.parent.glob("seed*/result.json")):
             seed_dir = record.parent
             folder = zoo_folder(Run(arm, int(seed_dir.name.removeprefix("seed")), args.results), settings["algo"], env_id)
-            clock = parse_arm(arm).clock
-            episodes = walk(folder / f"{env_id}.zip", folder / env_id / "vecnormalize.pkl", env_id, args.episodes, clock)
+            parsed = parse_arm(arm)
+            plain = parsed.policy in ("MlpPolicy", "augmented")  # plain policies keep no group
+            clock, group_name = parsed.clock, None if plain else measured_group(arm, env_id)
+            model = folder / f"{env_id}.zip"
+            if not model.exists():  # the runs' models are not committed: only where the comparison ran
+                print(f"{arm} {seed_dir.name}: no model at {model}, skipped", file=sys.stderr)
+                continue
+            episodes = walk(model, folder / env_id / "vecnormalize.pkl", env_id, args.episodes, clock, group_name)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)  # no episode long enough for the mirror-shift error
                 run = {key: float(np.nanmean([e[key] for e in episodes])) for key in KEYS}
@@ -198,7 +235,7 @@ def main() -> None:
     lines += ["", "Each run (means over its episodes; stance fractions of its first episode):", "",
               f"| arm | run | return | episode length | distance along x | {' | '.join(MEASURES.values())} | "
               "stance fractions |", f"|---|---|---|---|---|{'---|' * len(MEASURES)}---|", *rows]  # fmt: skip
-    out = ROOT / "benchmarks" / "results" / f"gait_symmetry-{args.results.name}.md"
+    out = ROOT / "benchmarks" / "results" / f"gait_symmetry-{args.results.name}{'-' + args.suffix if args.suffix else ''}.md"
     out.write_text("\n".join(lines) + "\n")
     print(f"wrote {out.relative_to(ROOT)}", file=sys.stderr)
 
