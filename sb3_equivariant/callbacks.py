@@ -6,6 +6,7 @@ import csv
 from pathlib import Path
 
 import numpy as np
+import torch as th
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
@@ -18,6 +19,7 @@ from sb3_equivariant.metrics import (
     q_invariance_error,
     value_invariance_error,
 )
+from sb3_equivariant.nn import ResidualPathway
 
 
 class _CsvLog:
@@ -42,7 +44,8 @@ class EquivarianceCallback(BaseCallback):
     Every ``eval_freq`` timesteps, log ``equivariance/policy`` and ``equivariance/value`` (on-policy) or
     ``equivariance/q`` (off-policy) to SB3's logger, measured on up to ``n_states`` states from the rollout or
     replay buffer (and actions, for Q). Works for plain and equivariant models alike: for a plain one it shows what
-    the network gets wrong.
+    the network gets wrong. A relaxed policy (``RelaxedEquivMlpPolicy``) also gets ``equivariance/free_pathway``, the
+    mean squared output of its free pathway on those states: its drift from the exact network.
 
     :param eval_freq: Timesteps between measurements
     :param n_states: Number of buffer states to measure on
@@ -76,7 +79,12 @@ class EquivarianceCallback(BaseCallback):
         second = "value" if isinstance(self.model, OnPolicyAlgorithm) else "q"
         if self.off_grid:
             model_group(self.model, self.group).rotation(0.0)  # a clear error now, not at the first measurement
-        self._csv = _CsvLog(self.log_path, ["timestep", "policy", second] + (["policy_off_grid"] if self.off_grid else []))
+        extra = (["policy_off_grid"] if self.off_grid else []) + (["free_pathway"] if self._pathway() is not None else [])
+        self._csv = _CsvLog(self.log_path, ["timestep", "policy", second, *extra])
+
+    def _pathway(self) -> ResidualPathway | None:
+        """The free pathway of a relaxed policy's actor (the online one: built before any target), if it has one."""
+        return next((m for m in self.model.policy.modules() if isinstance(m, ResidualPathway)), None)
 
     def _on_step(self) -> bool:
         return True
@@ -113,6 +121,11 @@ class EquivarianceCallback(BaseCallback):
             errors["q"] = q_invariance_error(self.model, obs, actions, self.group)
         if self.off_grid:
             errors["policy_off_grid"] = off_grid_equivariance_error(self.model, obs, group=self.group)
+        pathway = self._pathway()
+        if pathway is not None:  # how far a relaxed actor has moved from its exact part: mean |free(s)|^2
+            with th.no_grad():
+                free = pathway.free(th.as_tensor(obs, dtype=th.float32, device=self.model.device))
+            errors["free_pathway"] = float(free.pow(2).sum(-1).mean())
         for key, value in errors.items():
             if key != "timestep":
                 self.logger.record(f"equivariance/{key}", value)
