@@ -19,7 +19,7 @@ from sb3_equivariant.policies.actor_critic import EquivActorCriticPolicy, EquivM
 from sb3_equivariant.policies.off_policy import EquivSACActor, EquivSACPolicy, EquivTD3Actor, EquivTD3Policy
 
 #: Default weight of the prior on the free pathway's output (see ``benchmarks/results/relaxed_weight.md``)
-DEFAULT_RELAXED_WEIGHT = 1.0
+DEFAULT_RELAXED_WEIGHT = 0.1
 
 
 class _Relaxed:
