@@ -90,7 +90,7 @@ def test_replay_buffer_stores_every_image():
     model = TD3("MlpPolicy", "InvertedPendulum-v5", replay_buffer_class=SymmetricReplayBuffer, learning_starts=50, seed=0)
     model.learn(100)
     buffer, spec = model.replay_buffer, get_group("InvertedPendulum-v5")
-    assert model.replay_buffer_kwargs == {"group": {**spec.to_record(), "name": "InvertedPendulum-v5"}}  # for save/load
+    assert model.replay_buffer_kwargs == {}  # as given: the algorithm is not written into
     assert buffer.pos == 200  # 100 transitions and their mirror images
     original, image = slice(0, 200, 2), slice(1, 200, 2)
     np.testing.assert_array_equal(buffer.observations[image], spec.transform_obs(1, buffer.observations[original]))
