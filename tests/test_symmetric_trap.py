@@ -133,6 +133,21 @@ def test_the_clocked_policy_is_exact_and_breaks_the_tie_at_a_symmetric_state(tmp
         assert np.array_equal(value, predictions(loaded, obs)[key]), key
 
 
+@pytest.mark.parametrize("algo", [SAC, TD3])
+def test_off_policy_clocked_policies_are_exact_after_training_and_reload(algo, tmp_path):
+    model = algo("EquivMlpPolicy", clocked("Swimmer-v5"), learning_starts=64, batch_size=32, seed=0,
+                 policy_kwargs=dict(net_arch=[32, 32]))  # fmt: skip
+    assert model.policy.group_spec.name == "Swimmer-v5+clock"
+    obs = np.random.default_rng(2).normal(size=(32, 10)).astype(np.float32)
+    assert policy_equivariance_error(model, obs) < 1e-6
+    model.learn(160)
+    assert policy_equivariance_error(model, obs) < 1e-6
+    model.save(tmp_path / "clocked")
+    loaded = algo.load(tmp_path / "clocked", device="cpu")  # no env: the clocked group comes from the file
+    assert loaded.policy.group_spec.name == "Swimmer-v5+clock"
+    assert np.array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+
+
 def test_every_arm_finds_the_clocked_group_through_the_wrapper():
     """The baselines and symmetric normalisation resolve the clocked group from the env, as the policy does."""
     from stable_baselines3.common.env_util import make_vec_env
