@@ -65,8 +65,7 @@ class ResidualPathway(nn.Module):
         )  # fmt: skip
         self.out_features = out_features
         self.weight = check_relaxed_weight(weight)
-        #: ``mean |free(x)|^2`` of the last call with gradients (NaN before the first)
-        self.last_prior = float("nan")
+        self._last_prior: th.Tensor | None = None
 
     def forward(self, x: th.Tensor) -> th.Tensor:
         out, free = self.exact(x), self.free(x)
@@ -74,10 +73,15 @@ class ResidualPathway(nn.Module):
         out = out + free if out.shape[-1] == k else th.cat([out[..., :k] + free, out[..., k:]], dim=-1)
         if th.is_grad_enabled() and free.requires_grad:
             prior = free.pow(2).sum(-1).mean()
-            self.last_prior = float(prior.detach())
+            self._last_prior = prior.detach()  # kept as a tensor: no device sync in the training pass
             if self.weight > 0:
                 out = with_loss_gradient(out, self.weight * prior)
         return out
+
+    @property
+    def last_prior(self) -> float:
+        """``mean |free(x)|^2`` of the last call with gradients (NaN before the first)."""
+        return float("nan") if self._last_prior is None else float(self._last_prior)
 
     def extra_repr(self) -> str:
         return f"relaxed_weight={self.weight}"
