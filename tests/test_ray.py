@@ -210,3 +210,41 @@ def test_sigterm_during_ray_start_up_stops_cleanly_and_leaves_no_ray_process(tmp
             f"Ray processes left running: {[p.name() for p in ray_processes if p.is_running()]}"
         )
         time.sleep(0.2)
+
+
+POLLING_DRIVER = """
+import os, random, signal, sys, threading
+from pathlib import Path
+from sb3_equivariant.errors import Interrupted, interrupts_raise
+from sb3_equivariant.experiments.ray_backend import RayBackend
+from sb3_equivariant.experiments.runner import Run, RunSpec
+
+spec = RunSpec(command=lambda run: ["sleep", "600"], read=dict, incomplete=lambda r: None, progress=lambda r: None, budget=1)
+outcomes = []
+with RayBackend(sys.argv[1]) as backend:
+    job = backend.start(Run("sleeper", 0, Path(sys.argv[2])), spec)
+    for trial in range(int(sys.argv[3])):
+        timer = threading.Timer(random.uniform(0.001, 0.02), os.kill, (os.getpid(), signal.SIGINT))
+        try:
+            with interrupts_raise():
+                timer.start()
+                while job.poll() is None:
+                    pass
+            outcomes.append("finished")
+        except Interrupted:
+            outcomes.append("Interrupted")
+        except BaseException as error:
+            outcomes.append(type(error).__name__)
+        timer.join()
+    backend.stop([job])
+print(" ".join(outcomes))
+"""
+
+
+def test_interrupts_arriving_while_a_task_is_polled_raise_interrupted_every_time(tmp_path, cluster):
+    """Polled without pause, a task spends most of its time inside Ray's extension functions, where signals land."""
+    done = subprocess.run([sys.executable, "-c", POLLING_DRIVER, cluster, str(tmp_path), "50"], env=ENV,
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    outcomes = done.stdout.split()
+    assert outcomes == ["Interrupted"] * 50, sorted(set(outcomes))
