@@ -48,7 +48,7 @@ GROUP_RECORD = "group_record"
 
 def record_tensor(record: dict) -> th.Tensor:
     """A group record as a tensor a ``state_dict`` can hold: its JSON text's bytes."""
-    return th.tensor(list(json.dumps(record, sort_keys=True).encode()), dtype=th.uint8)
+    return th.frombuffer(bytearray(json.dumps(record, sort_keys=True).encode()), dtype=th.uint8)
 
 
 def keep_group_record(policy: th.nn.Module, group: str | GroupSpec | dict, spec: GroupSpec) -> None:
@@ -76,7 +76,7 @@ def loading_record() -> dict | None:
             state = params.get("policy") if isinstance(params, dict) else None
             if state is None or GROUP_RECORD not in state:
                 return None
-            return json.loads(bytes(state[GROUP_RECORD].tolist()).decode())
+            return json.loads(state[GROUP_RECORD].cpu().numpy().tobytes().decode())
         frame = frame.f_back
     return None
 

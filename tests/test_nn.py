@@ -4,9 +4,25 @@ import torch as th
 from groups_zoo import zoo
 
 from sb3_equivariant.groups import GroupSpec
-from sb3_equivariant.nn import AffineSpec, EquivariantLinear, EquivariantMaps, EquivariantMLP, set_weight_cache
+from sb3_equivariant.nn import (
+    AffineSpec,
+    EquivariantLinear,
+    EquivariantMaps,
+    EquivariantMLP,
+    affine,
+    equivariant_basis,
+    set_weight_cache,
+)
 
 GROUPS = zoo()
+
+
+@pytest.fixture(params=["shared", "own"])
+def assembly(request, monkeypatch):
+    """Both ways of gathering sparse weights: one gather for the network (small weights) or one per weight (large)."""
+    if request.param == "own":
+        monkeypatch.setattr(affine, "LARGE_WEIGHT", 0)
+    return request.param
 
 
 def max_equivariance_error(net, spec, rep_in, rep_out, x):
@@ -20,7 +36,7 @@ def max_equivariance_error(net, spec, rep_in, rep_out, x):
 
 @pytest.mark.parametrize("name", GROUPS)
 @pytest.mark.parametrize("activation", [th.nn.ReLU, th.nn.Tanh, th.nn.GELU])
-def test_mlp_exactly_equivariant_at_random_weights(name, activation):
+def test_mlp_exactly_equivariant_at_random_weights(name, activation, assembly):
     spec = GROUPS[name]
     th.manual_seed(0)
     units = 8 * spec.order
@@ -56,7 +72,7 @@ def test_trivial_group_gives_plain_mlp():
     th.testing.assert_close(equiv(x), plain(x), rtol=0, atol=1e-6)
 
 
-def test_fast_path_matches_dense_einsum():
+def test_fast_path_matches_dense_einsum(assembly):
     for spec in GROUPS.values():
         net = EquivariantMLP(spec.obs, [2 * spec.order, 3 * spec.order], spec.action)
         for fast, dense in zip(net.assemble(), net.assemble_dense()):
@@ -64,15 +80,27 @@ def test_fast_path_matches_dense_einsum():
                 th.testing.assert_close(a, b, rtol=0, atol=0)
 
 
+def scaled_basis(rep_in, rep_out) -> th.Tensor:
+    """The orthonormal basis, scaled to largest entries of 1 where its elements have disjoint supports (orbit sums)."""
+    basis = th.tensor(equivariant_basis(rep_in, rep_out), dtype=th.float32)
+    if len(basis) and ((basis != 0).sum(0) <= 1).all():
+        basis = basis / basis.abs().amax(dim=(1, 2), keepdim=True)
+    return basis
+
+
 def test_dense_assembly_is_the_sum_over_the_basis():
-    spec = GROUPS["C8-rotation-obs"]
-    net = EquivariantMLP(spec.obs, [2 * spec.order], spec.action)
-    for i, (weight, bias) in enumerate(net.assemble_dense()):
-        theta, theta_bias = net.layer_coefficients(i)
-        expected = th.einsum("oik,kab->oaib", theta, net.get_buffer(f"weight_basis{i}")).reshape(weight.shape)
-        th.testing.assert_close(weight, expected)
-        expected_bias = th.einsum("oik,kab->oaib", theta_bias, net.get_buffer(f"bias_basis{i}")).reshape(bias.shape)
-        th.testing.assert_close(bias, expected_bias)
+    for spec in (GROUPS["C8-rotation-obs"], GROUPS["D4-plane"]):
+        net = EquivariantMLP(spec.obs, [2 * spec.order], spec.action)
+        for i, (weight, bias) in enumerate(net.assemble_dense()):
+            layer = net.layers[i]
+            theta, theta_bias = net.layer_coefficients(i)
+            expected = th.einsum("oik,kab->oaib", theta, scaled_basis(layer.rep_in, layer.rep_out))
+            th.testing.assert_close(weight, expected.reshape(weight.shape))
+            if theta_bias is None:  # no invariant vector in the output: no bias
+                assert bias is None and len(equivariant_basis(layer.rep_out.trivial(), layer.rep_out)) == 0
+                continue
+            expected = th.einsum("oik,kab->oaib", theta_bias, scaled_basis(layer.rep_out.trivial(), layer.rep_out))
+            th.testing.assert_close(bias, expected.reshape(bias.shape))
 
 
 def test_gather_path_used_for_signed_permutations_only():
@@ -84,7 +112,7 @@ def test_trivial_group_weights_are_the_coefficients():
     """With the trivial group there is nothing to gather: every weight is a view of the flat parameter, in order."""
     spec = GroupSpec.trivial_group(5, 3)
     net = EquivariantMLP(spec.obs, [8, 8], spec.action)
-    assert net.gather_index is None
+    assert net.plain
     flat = th.cat([t.reshape(-1) for weight, bias in net.assemble() for t in (weight, bias)])
     th.testing.assert_close(flat, net.coefficients, rtol=0, atol=0)
     assert net.assemble()[0][0].data_ptr() == net.coefficients.data_ptr()
@@ -177,7 +205,7 @@ def test_cache_not_in_state_dict():
     assert list(net.state_dict()) == ["coefficients"]
 
 
-def test_gradients_flow_through_assembly():
+def test_gradients_flow_through_assembly(assembly):
     spec = GROUPS["C3-cycle"]
     net = EquivariantMLP(spec.obs, [6], spec.action)
     net(th.randn(4, 3)).sum().backward()
@@ -190,3 +218,43 @@ def test_hidden_units_must_divide():
     spec = GROUPS["D4-plane"]
     with pytest.raises(ValueError, match="not a positive multiple of the group order 8"):
         EquivariantMLP(spec.obs, [63], spec.action)
+
+
+@pytest.mark.parametrize("name", ["C2-signflip", "C3-cycle", "D4-plane", "C8-rotation-obs"])
+def test_a_gradient_pass_computes_what_the_assembled_weights_do(name, assembly):
+    """Maps into the regular representation as one product with the gathered input: the same outputs and gradients."""
+    spec = GROUPS[name]
+    th.manual_seed(0)
+    net = EquivariantMLP(spec.obs, [4 * spec.order, 4 * spec.order], spec.action, th.nn.Tanh)
+    stacked = [layer.stacked for layer in net.layers]
+    if assembly == "shared":
+        assert stacked == [False, False, False]
+    else:  # the hidden layers (C8's first is a product with its dense basis)
+        assert stacked[:2] == [name != "C8-rotation-obs", True]
+    x = th.randn(5, 7, spec.obs_dim)  # leading dimensions are kept
+    out = net(x)
+    weights = net.assemble()
+    expected = x
+    for i, (weight, bias) in enumerate(weights):
+        expected = th.nn.functional.linear(expected, weight, bias)
+        expected = th.tanh(expected) if i < 2 else expected
+    th.testing.assert_close(out, expected, rtol=1e-6, atol=1e-6)
+    (grad,) = th.autograd.grad(out.square().sum(), net.coefficients)
+    (expected_grad,) = th.autograd.grad(expected.square().sum(), net.coefficients)
+    th.testing.assert_close(grad, expected_grad, rtol=1e-5, atol=1e-6)
+    with th.no_grad():  # the cached weights
+        th.testing.assert_close(net(x), out.detach(), rtol=1e-6, atol=1e-6)
+
+
+def test_large_weights_are_gathered_with_small_indices():
+    """A wide layer's gather index has the size of one output channel's rows, not of the weight."""
+    spec = GROUPS["D4-plane"]
+    net = EquivariantMLP(spec.obs, [1024, 1024], spec.action)
+    assert [layer.assembly for layer in net.layers] == ["shared", "own", "shared"]
+    assert [layer.stacked for layer in net.layers] == [False, True, False]
+    rows, cols = net.layers[1].shape
+    assert net.get_buffer("weight_index1").numel() == cols * spec.order  # 1024 x 8, for 1024 x 1024 weight entries
+    assert net.shared_index.numel() < rows * cols
+    for fast, dense in zip(net.assemble(), net.assemble_dense()):
+        for a, b in zip(fast, dense):
+            th.testing.assert_close(a, b, rtol=0, atol=0)

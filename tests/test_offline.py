@@ -257,7 +257,7 @@ def test_trivial_group_dt_is_a_standard_dt():
     trivial = GroupSpec.trivial_group(4, 1)
     hidden, layers = 32, 2
     standard = DecisionTransformer(trivial, hidden=hidden, n_layers=layers)
-    assert standard.maps._identity_plan and standard.maps.gather_index is None
+    assert standard.maps.plain
     # nn.Linear counts: 3 embeddings, 4 maps per block, the head; LayerNorm gain + shift: embedding, 2 per block, final
     linear = (1 + 1) * hidden + (4 + 1) * hidden + (1 + 1) * hidden
     block = (hidden + 1) * 3 * hidden + (hidden + 1) * hidden + (hidden + 1) * 4 * hidden + (4 * hidden + 1) * hidden

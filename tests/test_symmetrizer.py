@@ -4,9 +4,47 @@ import numpy as np
 import pytest
 from groups_zoo import zoo
 
+from sb3_equivariant.groups import Representation, get_group
 from sb3_equivariant.nn import equivariant_basis, invariant_basis
+from sb3_equivariant.nn.symmetrizer import sparse_basis
 
 GROUPS = zoo()
+
+
+def projector_basis(rep_in, rep_out) -> np.ndarray:
+    """
+    The reference: the symmetrizer as one dense (d_out d_in)^2 projector, Gram-Schmidt over its columns in order
+    (each column orthogonalised twice against the basis so far, one basis vector at a time).
+    """
+    d_in, d_out = rep_in.dim, rep_out.dim
+    projector = sum(np.kron(g.T, f.T) for f, g in zip(rep_in.matrices, rep_out.matrices)) / rep_in.order
+    scale = np.linalg.norm(projector, axis=0).max(initial=0.0)
+    basis = []
+    for column in projector.T:
+        v, norm = column.copy(), np.linalg.norm(column)
+        if norm <= 1e-9 * max(scale, 1.0):
+            continue
+        for _ in range(2):
+            for b in basis:
+                v -= (b @ v) * b
+        if np.linalg.norm(v) > 1e-6 * norm:
+            basis.append(v / np.linalg.norm(v))
+    return np.array(basis).reshape(-1, d_out, d_in)
+
+
+def random_reps(spec, seed: int) -> dict[str, Representation]:
+    """Representations of the group of a spec: signed permutations and general orthogonal ones, in random bases."""
+    rng = np.random.default_rng(seed)
+    signed = spec.obs.direct_sum(spec.regular).direct_sum(spec.action)
+    d = signed.dim
+    p = np.eye(d)[rng.permutation(d)] * rng.choice([-1.0, 1.0], size=d)  # a random signed permutation
+    q, _ = np.linalg.qr(rng.normal(size=(d, d)))  # a random rotation
+    return {
+        "signed": Representation(p @ signed.matrices @ p.T, spec.table, "signed"),
+        "rotated": Representation(q @ signed.matrices @ q.T, spec.table, "rotated"),
+        "regular": spec.regular,
+        "trivial": spec.trivial,
+    }
 
 
 def rep_pairs(spec):
@@ -71,3 +109,46 @@ def test_basis_construction_time():
 def test_different_groups_rejected():
     with pytest.raises(ValueError, match="different groups"):
         equivariant_basis(GROUPS["C4-rotation"].obs, GROUPS["C3-cycle"].regular)
+
+
+def built_in_reps():
+    for name in ("CartPole-v1", "Walker2d-v5", "Ant-v5", "Reacher-v5/C4", "Reacher-v5/C8", "Acrobot-v1"):
+        spec = get_group(name)
+        yield name, {"obs": spec.obs, "action": spec.action, "regular": spec.regular, "trivial": spec.trivial}
+    for name, spec in GROUPS.items():
+        yield f"zoo {name}", {"obs": spec.obs, "action": spec.action, "regular": spec.regular, "trivial": spec.trivial}
+    for seed in range(3):
+        yield f"random D4 {seed}", random_reps(GROUPS["D4-plane"], seed)
+        yield f"random C3 {seed}", random_reps(GROUPS["C3-cycle"], seed)
+
+
+@pytest.mark.parametrize(("name", "reps"), list(built_in_reps()), ids=[name for name, _ in built_in_reps()])
+def test_bases_equal_the_dense_projectors(name, reps):
+    """The same elements in the same order (orbit sums exactly; other bases to round-off), each exactly equivariant."""
+    for rep_in in reps.values():
+        for rep_out in reps.values():
+            if rep_in.dim * rep_out.dim > 500:  # the reference's projector: (d_out d_in)^2 entries
+                continue
+            basis, reference = equivariant_basis(rep_in, rep_out), projector_basis(rep_in, rep_out)
+            assert basis.shape == reference.shape, (name, rep_in.name, rep_out.name)
+            np.testing.assert_allclose(basis, reference, atol=1e-10, err_msg=f"{name}: {rep_in.name} -> {rep_out.name}")
+            sparse = sparse_basis(rep_in, rep_out)
+            assert (sparse is None) == (not (rep_in.is_signed_permutation() and rep_out.is_signed_permutation()))
+            if sparse is not None:  # orbit sums: entries +-1 on each orbit
+                np.testing.assert_array_equal(sparse.dense(), np.sign(reference.round(12)))
+            for f, g in zip(rep_in.matrices, rep_out.matrices):  # every element exactly equivariant
+                np.testing.assert_allclose(g @ basis, basis @ f, atol=1e-12)
+
+
+def test_large_signed_permutation_bases_are_built_from_orbits():
+    """Humanoid-v5's observations (348 coordinates) to the regular representation, to themselves, and actions."""
+    spec = get_group("Humanoid-v5")
+    rng = np.random.default_rng(0)
+    start = time.perf_counter()
+    for rep_in, rep_out in ((spec.obs, spec.regular), (spec.regular, spec.action), (spec.obs, spec.obs)):
+        sparse = sparse_basis(rep_in, rep_out)
+        assert sparse.size == round(np.mean(rep_out.character() * rep_in.character()))
+        weight = rng.normal(size=sparse.size)[sparse.element] * sparse.value  # any coefficients: an equivariant weight
+        for f, g in zip(rep_in.matrices, rep_out.matrices):
+            np.testing.assert_array_equal(g @ weight, weight @ f)
+    assert time.perf_counter() - start < 30.0  # the dense projector of obs -> obs alone has 121104^2 entries

@@ -31,6 +31,19 @@ def _as_signed_permutation(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray] 
     return source, np.sign(matrix[np.arange(len(matrix)), source])
 
 
+def signed_permutations(stack: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """
+    ``(source, sign)``, each (n, dim) integers, with ``(M_k x)_i = sign[k, i] x[source[k, i]]`` if every matrix of the
+    stack is a signed permutation, else ``None``.
+
+    :param stack: Matrices, shape (n, dim, dim)
+    """
+    parts = [_as_signed_permutation(m) for m in stack]
+    if any(part is None for part in parts):
+        return None
+    return np.stack([p[0] for p in parts]), np.stack([p[1] for p in parts]).astype(np.int64)
+
+
 class Representation:
     """
     A real orthogonal representation of a finite group: one matrix per group element, in the group's element order.
@@ -66,9 +79,16 @@ class Representation:
         """Traces of the matrices, one per element."""
         return np.trace(self.matrices, axis1=1, axis2=2)
 
+    def _signed_permutation_parts(self) -> list[tuple[np.ndarray, np.ndarray] | None]:
+        """Each matrix as ``(source, sign)`` if it is a signed permutation (else ``None``), computed once."""
+        parts = getattr(self, "_signed_permutations", None)  # a representation unpickled from before the cache has none
+        if parts is None:
+            parts = self._signed_permutations = [_as_signed_permutation(m) for m in self.matrices]
+        return parts
+
     def is_signed_permutation(self) -> bool:
         """Whether every matrix is a signed permutation."""
-        return all(is_signed_permutation(m) for m in self.matrices)
+        return all(part is not None for part in self._signed_permutation_parts())
 
     def apply(self, element: int, x: np.ndarray) -> np.ndarray:
         """
@@ -80,10 +100,7 @@ class Representation:
         :param x: Vectors, shape (..., dim)
         """
         x = np.asarray(x)
-        parts = getattr(self, "_signed_permutations", None)  # a representation unpickled from before the cache has none
-        if parts is None:
-            parts = self._signed_permutations = [_as_signed_permutation(m) for m in self.matrices]
-        indexed = parts[element]
+        indexed = self._signed_permutation_parts()[element]
         if indexed is None:
             return (x @ self.matrices[element].T).astype(x.dtype)
         source, sign = indexed

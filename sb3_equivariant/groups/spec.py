@@ -8,7 +8,7 @@ from typing import Literal
 import numpy as np
 from gymnasium import spaces
 
-from sb3_equivariant.groups.representation import MATRIX_ATOL, Representation, is_signed_permutation
+from sb3_equivariant.groups.representation import MATRIX_ATOL, Representation, is_signed_permutation, signed_permutations
 
 ActionType = Literal["box", "discrete"]
 #: How a spec's simulator-state matrices reach the simulator: ``"classic"`` sets ``env.unwrapped.state``
@@ -246,7 +246,7 @@ class GroupSpec:
         for what, stack in stacks.items():
             eye = np.eye(stack.shape[1])
             for i, m in enumerate(stack):
-                if not np.allclose(m @ m.T, eye, atol=MATRIX_ATOL):
+                if not is_signed_permutation(m) and not np.allclose(m @ m.T, eye, atol=MATRIX_ATOL):
                     raise ValueError(f"group '{self.name}': {what} matrix of element {i} is not orthogonal (M M^T != I)")
         for i, m in enumerate(stacks["action"]):
             if self.action_type == "box" and not is_signed_permutation(m):
@@ -274,16 +274,24 @@ class GroupSpec:
 
     def _multiplication_table(self, stacks: dict[str, np.ndarray]) -> np.ndarray:
         n = len(stacks["observation"])
+        # signed permutations compose as index maps (O(dim) a product, exact); others as matrices
+        composed = {what: signed_permutations(stack) for what, stack in stacks.items()}
 
-        def find(stack: np.ndarray, product: np.ndarray) -> set[int]:
-            return set(np.flatnonzero(np.all(np.isclose(stack, product, atol=MATRIX_ATOL), axis=(1, 2))).tolist())
+        def find(what: str, i: int, j: int) -> set[int]:
+            if composed[what] is not None:
+                source, sign = composed[what]
+                product = source[j][source[i]], sign[i] * sign[j][source[i]]
+                same = (source == product[0]).all(axis=1) & (sign == product[1]).all(axis=1)
+                return set(np.flatnonzero(same).tolist())
+            stack = stacks[what]
+            return set(np.flatnonzero(np.all(np.isclose(stack, stack[i] @ stack[j], atol=MATRIX_ATOL), axis=(1, 2))).tolist())
 
         table = np.zeros((n, n), dtype=np.int64)
         for i in range(n):
             for j in range(n):
                 matches = None
-                for what, stack in stacks.items():
-                    found = find(stack, stack[i] @ stack[j])
+                for what in stacks:
+                    found = find(what, i, j)
                     if not found:
                         raise ValueError(
                             f"group '{self.name}': not closed: the product of the {what} matrices of elements {i} and {j} "

@@ -8,36 +8,72 @@ from dataclasses import dataclass
 import numpy as np
 import torch as th
 from torch import nn
+from torch.nn import functional as F
 
 from sb3_equivariant.groups import Representation
-from sb3_equivariant.nn.symmetrizer import equivariant_basis
+from sb3_equivariant.nn.symmetrizer import SparseBasis, equivariant_basis, sparse_basis
 
 
-def _layer_basis(basis: np.ndarray) -> tuple[np.ndarray, bool]:
+def _layer_basis(rep_in: Representation, rep_out: Representation) -> SparseBasis | np.ndarray:
     """
-    The block basis a layer uses, and whether its elements have disjoint supports.
+    The block basis a layer uses: disjoint supports (``SparseBasis``) whenever the basis has them, otherwise the
+    orthonormal array (K, d_out, d_in).
 
-    Signed-permutation representations give disjoint orbit sums (see ``equivariant_basis``); those are rescaled to
-    entries of +-1, so that every free weight entry is one coefficient, exactly as in a plain layer (an optimiser step
-    then moves each weight entry as much as it would move a plain layer's). Other bases stay orthonormal.
+    Signed-permutation representations give orbit sums with entries +-1, so that every free weight entry is one
+    coefficient, exactly as in a plain layer (an optimiser step then moves each weight entry as much as it would move
+    a plain layer's). Another basis with disjoint supports is rescaled to a largest entry of 1 per element.
     """
+    sparse = sparse_basis(rep_in, rep_out)
+    if sparse is not None:
+        return sparse
+    basis = equivariant_basis(rep_in, rep_out)
     if len(basis) == 0 or ((basis != 0).sum(0) > 1).any():
-        return basis, False
-    return basis / np.abs(basis).max(axis=(1, 2), keepdims=True), True
+        return basis
+    basis = basis / np.abs(basis).max(axis=(1, 2), keepdims=True)
+    element = (basis != 0).argmax(0)
+    return SparseBasis(element, np.take_along_axis(basis, element[None], 0)[0], len(basis))
 
 
-def _gather_plan(basis: th.Tensor, out_channels: int, in_channels: int, offset: int) -> tuple[th.Tensor, th.Tensor]:
+def _stack_plan(basis: SparseBasis, in_channels: int) -> tuple[th.Tensor, th.Tensor | None] | None:
     """
-    Flat indices into the coefficient vector and signs with ``W = take(coefficients, index) * signs`` (row-major W),
-    for a disjoint-support basis of +-1 entries whose coefficients start at ``offset``, laid out (out, in, basis).
+    For a block whose every row holds each coefficient once (the output is the regular representation: row a is the
+    first row moved by the element that takes 0 to a), the input gather that gives ``W x`` as one product with the
+    coefficients: ``(W x)[o, a] = sum_{i, k} theta[o, i, k] X[a, i, k]`` with ``X[a, i, k] = value * x[i, source]``.
+    Indices over (d_out, in_channels, basis) into the input features and the values (d_out, 1, basis), or ``None``
+    (values all 1); ``None`` for other blocks.
     """
-    n_basis, d_out, d_in = basis.shape
-    element = (basis != 0).to(th.long).argmax(0)  # (d_out, d_in): the basis element of each block entry
-    sign = basis.gather(0, element[None]).squeeze(0)  # +1, -1, or 0 where no equivariant map reaches the entry
+    d_in = basis.element.shape[1]
+    if basis.size != d_in or (basis.value == 0).any():
+        return None
+    source = np.argsort(basis.element, axis=1)  # source[a, k]: the input coordinate of row a with coefficient k
+    if not (np.take_along_axis(basis.element, source, axis=1) == np.arange(d_in)).all():
+        return None
+    index = th.arange(in_channels)[None, :, None] * d_in + th.tensor(source, dtype=th.long)[:, None, :]
+    value = np.take_along_axis(basis.value, source, axis=1)
+    return index.reshape(-1), None if (value == 1).all() else th.tensor(value, dtype=th.float32)[:, None, :]
+
+
+def _gather_plan(basis: SparseBasis, out_channels: int, in_channels: int, offset: int) -> tuple[th.Tensor, th.Tensor]:
+    """
+    Flat indices into the coefficient vector and values with ``W = take(coefficients, index) * values`` (row-major
+    W), for a layer whose coefficients start at ``offset``, laid out (out, in, basis).
+    """
+    element = th.tensor(basis.element, dtype=th.long)
+    d_out, d_in = element.shape
     channel = th.arange(out_channels)[:, None, None, None] * in_channels + th.arange(in_channels)[None, None, :, None]
-    index = offset + channel * n_basis + element[None, :, None, :]
-    signs = sign[None, :, None, :].expand(out_channels, d_out, in_channels, d_in)
-    return index.reshape(-1), signs.reshape(-1)
+    index = offset + channel * basis.size + element[None, :, None, :]
+    values = th.tensor(basis.value, dtype=th.float32)[None, :, None, :].expand(out_channels, d_out, in_channels, d_in)
+    return index.reshape(-1), values.reshape(-1)
+
+
+def _gather_index(basis: SparseBasis, in_channels: int) -> th.Tensor:
+    """
+    Indices into one output channel's coefficients (in_channels, basis) that lay out its rows of the weight,
+    (d_out, in_channels, d_in) row-major: entry (a, i, b) takes coefficient ``(i, element[a, b])``.
+    """
+    element = th.tensor(basis.element, dtype=th.long)
+    index = th.arange(in_channels)[None, :, None] * basis.size + element[:, None, :]
+    return index.reshape(-1)
 
 
 class _Snapshot:
@@ -97,15 +133,41 @@ class AffineSpec:
         return self.out_channels * self.rep_out.dim, self.in_channels * self.rep_in.dim
 
 
+#: Weights of at least this many entries are gathered on their own, with an index the size of one output channel's
+#: rows; smaller ones share the network's one gather (an index as large as the weights, but one operation for all).
+LARGE_WEIGHT = 1 << 16
+
+
 @dataclass(frozen=True)
 class _Affine(AffineSpec):
-    """Where one map's coefficients sit in the flat vector, and how they become its weight and bias."""
+    """
+    Where one map's coefficients sit in the flat vector, and how they become its weight and bias: ``assembly`` is
+    ``"view"`` (the coefficients are the weight, in order: the trivial group), ``"shared"`` (in the network's one
+    gather), ``"own"`` (a gather of its own) or ``"dense"`` (a product with the basis).
+    """
 
     weight_offset: int = 0
     n_basis: int = 0
     bias_offset: int = 0
     n_bias_basis: int = 0  # 0: no bias
-    sparse: bool = True  # weight (and bias, if any) by gather
+    assembly: str = "dense"
+    stacked: bool = False  # with gradients: one product of the coefficients with the gathered input (see _stack_plan)
+
+    @property
+    def sparse(self) -> bool:
+        """Whether the weight is a gather of the coefficients (parameter sharing)."""
+        return self.assembly != "dense"
+
+
+def _block_norm(basis: SparseBasis | np.ndarray) -> tuple[float, int]:
+    """``sum_k |V_k|^2`` and the number of entries of one block."""
+    if isinstance(basis, SparseBasis):
+        return float(np.square(basis.value).sum()), basis.value.size
+    return float(np.square(basis).sum()), basis[0].size if len(basis) else 0
+
+
+def _size(basis: SparseBasis | np.ndarray | None) -> int:
+    return 0 if basis is None else basis.size if isinstance(basis, SparseBasis) else len(basis)
 
 
 class EquivariantMaps(nn.Module):
@@ -115,9 +177,13 @@ class EquivariantMaps(nn.Module):
 
     Each map's weight is ``W = sum_k theta[:, :, k] (x) V_k`` over a basis ``V_k`` of the equivariant maps of one
     block, and its bias lies in the invariant subspace of its output. All coefficients of all maps live in one flat
-    parameter, ``coefficients``; a training forward pass assembles every weight in one gather (bases with disjoint
-    supports, i.e. signed-permutation representations) or an einsum per map (other bases). Features are
-    channel-major: feature ``c * dim + i`` is coordinate i of channel c.
+    parameter, ``coefficients``. Bases with disjoint supports (signed-permutation representations: parameter
+    sharing) make each weight a gather of the coefficients: one gather for all weights below ``LARGE_WEIGHT``
+    entries, and for each larger one a gather with an index the size of one output channel's rows. With the trivial
+    group the weights are views of the coefficients; other bases need one product with the basis. In a pass that
+    needs gradients, a large map into the regular representation assembles no weight at all: it is one product of its
+    coefficients with a gather of its input (``_stack_plan``). Features are channel-major: feature ``c * dim + i`` is
+    coordinate i of channel c.
 
     Without gradients the assembled weights are cached, together with a copy of the coefficients they were assembled
     from; every call compares the coefficients with that copy (one byte comparison), so any write (an optimiser step,
@@ -134,51 +200,66 @@ class EquivariantMaps(nn.Module):
         super().__init__()
         self.cache_weight = cache_weight
         self._cache: tuple[_Snapshot, list[tuple[th.Tensor, th.Tensor | None]]] | None = None
+        self._bases: list[tuple[SparseBasis | np.ndarray, SparseBasis | np.ndarray | None]] = []
+        self._part_sizes: list[int] = []  # the weight and bias coefficients of each layer, in order
         layers: list[_Affine] = []
-        index, signs, sizes = [], [], []
+        shared_index, shared_values, self._shared_sizes = [], [], []
         offset = 0
         for i, spec in enumerate(specs):
             r_in, r_out, c_in, c_out = spec.rep_in, spec.rep_out, spec.in_channels, spec.out_channels
             if r_in.order == 1:  # the trivial group: one channel per feature lays the coefficients out as the weights
                 r_in, r_out, c_in, c_out = r_in.trivial(), r_out.trivial(), c_in * r_in.dim, c_out * r_out.dim
-            weight_basis, weight_sparse = _layer_basis(equivariant_basis(r_in, r_out))
-            bias_basis, bias_sparse = (
-                _layer_basis(equivariant_basis(r_out.trivial(), r_out)) if spec.bias else (np.zeros((0,)), True)
-            )
+            weight_basis = _layer_basis(r_in, r_out)
+            bias_basis = _layer_basis(r_out.trivial(), r_out) if spec.bias else None
+            n_basis, n_bias = _size(weight_basis), _size(bias_basis)
+            bases = (weight_basis, bias_basis) if n_bias else (weight_basis,)
+            sparse = all(isinstance(basis, SparseBasis) and basis.size for basis in bases)
+            ones = sparse and all((basis.value == 1).all() for basis in bases)
+            entries = c_out * r_out.dim * c_in * r_in.dim
+            if sparse and ones and all(basis.value.size == 1 for basis in bases):
+                assembly = "view"
+            elif sparse:
+                assembly = "shared" if entries < LARGE_WEIGHT else "own"
+            else:
+                assembly = "dense"
+            plan = _stack_plan(weight_basis, c_in) if assembly == "own" else None
+            stacked = plan is not None and (not n_bias or (bias_basis.size == 1 and bool((bias_basis.value == 1).all())))
+            if stacked:
+                self.register_buffer(f"stack_index{i}", plan[0], persistent=False)
+                self.register_buffer(f"stack_value{i}", plan[1], persistent=False)
             layer = _Affine(
                 r_in, r_out, c_in, c_out, spec.gain, spec.bias,
-                weight_offset=offset, n_basis=len(weight_basis),
-                bias_offset=offset + c_out * c_in * len(weight_basis), n_bias_basis=len(bias_basis),
-                sparse=weight_sparse and (bias_sparse or len(bias_basis) == 0),
+                weight_offset=offset, n_basis=n_basis, bias_offset=offset + c_out * c_in * n_basis, n_bias_basis=n_bias,
+                assembly=assembly, stacked=stacked,
             )  # fmt: skip
-            offset = layer.bias_offset + c_out * len(bias_basis)
-            self.register_buffer(f"weight_basis{i}", th.tensor(weight_basis, dtype=th.float32), persistent=False)
-            self.register_buffer(
-                f"bias_basis{i}", th.tensor(bias_basis, dtype=th.float32).reshape(-1, r_out.dim, 1), persistent=False
-            )
-            if layer.sparse:
-                for basis, off, c_in_ in (
-                    (self.get_buffer(f"weight_basis{i}"), layer.weight_offset, c_in),
-                    (self.get_buffer(f"bias_basis{i}"), layer.bias_offset, 1),
-                ):
-                    if len(basis):
-                        idx, sgn = _gather_plan(basis, c_out, c_in_, off)
-                        index.append(idx)
-                        signs.append(sgn)
-                        sizes.append(len(idx))
+            for part, basis, channels, start in zip(("weight", "bias"), bases, (c_in, 1), (offset, layer.bias_offset)):
+                if assembly == "shared":
+                    index, values = _gather_plan(basis, c_out, channels, start)
+                    shared_index.append(index)
+                    shared_values.append(values)
+                    self._shared_sizes.append(len(index))
+                elif assembly == "own":
+                    self.register_buffer(f"{part}_index{i}", _gather_index(basis, channels), persistent=False)
+                    value = None if (basis.value == 1).all() else th.tensor(basis.value, dtype=th.float32)[:, None, :]
+                    self.register_buffer(f"{part}_value{i}", value, persistent=False)
+                elif assembly == "dense":
+                    dense = basis.dense() if isinstance(basis, SparseBasis) else basis
+                    self.register_buffer(f"{part}_basis{i}", th.tensor(dense, dtype=th.float32), persistent=False)
+            offset = layer.bias_offset + c_out * n_bias
+            self._part_sizes += [c_out * c_in * n_basis, c_out * n_bias]
             layers.append(layer)
+            self._bases.append((weight_basis, bias_basis))
         self.layers = layers
         self.coefficients = nn.Parameter(th.empty(offset))
-        all_index = th.cat(index) if index else None
-        all_signs = th.cat(signs) if signs else th.ones(0)
-        # the trivial group: the coefficients are the weights, in order, and no gather is needed
-        self._identity_plan = all_index is not None and th.equal(all_index, th.arange(offset)) and bool((all_signs == 1).all())
-        if self._identity_plan:
-            all_index = None
-        self.register_buffer("gather_index", all_index, persistent=False)
-        self.register_buffer("gather_signs", None if bool((all_signs == 1).all()) else all_signs, persistent=False)
-        self._gather_sizes = sizes
+        values = th.cat(shared_values) if shared_values else th.ones(0)
+        self.register_buffer("shared_index", th.cat(shared_index) if shared_index else None, persistent=False)
+        self.register_buffer("shared_values", None if bool((values == 1).all()) else values, persistent=False)
         self.reset_parameters()
+
+    @property
+    def plain(self) -> bool:
+        """Whether every weight and bias is a view of ``coefficients`` (the trivial group): nothing to assemble."""
+        return all(layer.assembly == "view" for layer in self.layers)
 
     def reset_parameters(self) -> None:
         """
@@ -194,17 +275,14 @@ class EquivariantMaps(nn.Module):
                 variance = 1.0 / (3.0 * fan_in) if gain is None else gain**2 / max(fan_in, fan_out)
                 weight, bias = self._layer_coefficients(self.coefficients, i)
                 # E|W|^2 = std^2 * channels * sum_k |V_k|^2 must equal variance * (number of weight entries)
-                for coefficients, basis in (
-                    (weight, self.get_buffer(f"weight_basis{i}")),
-                    (bias, self.get_buffer(f"bias_basis{i}")),
-                ):
-                    norm = float(basis.square().sum())
+                for coefficients, basis in zip((weight, bias), self._bases[i]):
                     if coefficients is None or coefficients.numel() == 0:
                         continue
+                    norm, entries = _block_norm(basis)
                     if norm == 0 or (coefficients is bias and gain is not None):
                         coefficients.zero_()
                     else:
-                        coefficients.normal_(0.0, math.sqrt(variance * basis[0].numel() / norm))
+                        coefficients.normal_(0.0, math.sqrt(variance * entries / norm))
 
     def _layer_coefficients(self, flat: th.Tensor, i: int) -> tuple[th.Tensor, th.Tensor | None]:
         """Views of layer i's weight coefficients (out, in, basis) and bias coefficients (out, 1, basis) in ``flat``."""
@@ -227,40 +305,120 @@ class EquivariantMaps(nn.Module):
 
     def assemble(self) -> list[tuple[th.Tensor, th.Tensor | None]]:
         """Weight (out_features, in_features) and bias (out_features,) of every layer, from the current coefficients."""
-        parts = iter(())
-        if self._identity_plan:
-            parts = iter(self.coefficients.split(self._gather_sizes))
-        elif self.gather_index is not None:
-            values = th.take(self.coefficients, self.gather_index)
-            if self.gather_signs is not None:
-                values = values * self.gather_signs
-            parts = iter(values.split(self._gather_sizes))
-        out = []
-        for i, layer in enumerate(self.layers):
-            if layer.sparse:
-                out.append((next(parts).view(layer.shape), next(parts) if layer.n_bias_basis else None))
-            else:
-                out.append(self._dense(i))
-        return out
+        return self._assemble(skip_stacked=False)[0]  # type: ignore[return-value]
 
-    def _dense(self, i: int) -> tuple[th.Tensor, th.Tensor | None]:
-        weight, bias = self._layer_coefficients(self.coefficients, i)
-        shape = self.layers[i].shape
-        w = _combine(weight, self.get_buffer(f"weight_basis{i}")).reshape(shape)
-        if bias is None:
-            return w, None
-        return w, _combine(bias, self.get_buffer(f"bias_basis{i}")).reshape(shape[0])
+    def _assemble(self, skip_stacked: bool) -> tuple[list[tuple[th.Tensor, th.Tensor | None] | None], tuple[th.Tensor, ...]]:
+        """
+        Every layer's weight and bias (``None`` for stacked layers if ``skip_stacked``), and the coefficients split into
+        each layer's weight and bias parts (empty if no layer needed them).
+        """
+        shared = iter(())
+        if self.shared_index is not None:
+            values = th.take(self.coefficients, self.shared_index)
+            if self.shared_values is not None:
+                values = values * self.shared_values
+            shared = iter(values.split(self._shared_sizes))
+        parts: tuple[th.Tensor, ...] = ()
+        if any(layer.assembly != "shared" for layer in self.layers):
+            parts = self.coefficients.split(self._part_sizes)
+        out: list[tuple[th.Tensor, th.Tensor | None] | None] = []
+        for i, layer in enumerate(self.layers):
+            rows, cols = layer.shape
+            if layer.assembly == "shared":
+                out.append((next(shared).view(rows, cols), next(shared) if layer.n_bias_basis else None))
+                continue
+            if skip_stacked and layer.stacked:
+                out.append(None)
+                continue
+            weight, bias = parts[2 * i], parts[2 * i + 1]
+            o, c_in = layer.out_channels, layer.in_channels
+            if layer.assembly == "view":
+                out.append((weight.view(rows, cols), bias.view(rows) if layer.n_bias_basis else None))
+                continue
+            w = self._assembled(i, "weight", weight.view(o, c_in, layer.n_basis), rows, cols)
+            if layer.n_bias_basis:
+                out.append((w, self._assembled(i, "bias", bias.view(o, 1, layer.n_bias_basis), rows, 1).view(rows)))
+            else:
+                out.append((w, None))
+        return out, parts
+
+    def _assembled(self, i: int, part: str, coefficients: th.Tensor, rows: int, cols: int) -> th.Tensor:
+        """A weight or bias of layer i from its coefficients (out, in, basis): its own gather, or a product with the basis."""
+        index = self._buffers.get(f"{part}_index{i}")
+        if index is None:
+            return _combine(coefficients, self.get_buffer(f"{part}_basis{i}")).reshape(rows, cols)
+        o = coefficients.shape[0]
+        assembled = th.index_select(coefficients.reshape(o, -1), 1, index)
+        value = self._buffers[f"{part}_value{i}"]
+        if value is not None:
+            assembled = assembled.view(o, value.shape[0], -1, value.shape[2]) * value
+        return assembled.view(rows, cols)
 
     def assemble_dense(self) -> list[tuple[th.Tensor, th.Tensor | None]]:
-        """Every layer as the sum over its basis (``_combine``), whatever the fast path (a reference for tests)."""
-        return [self._dense(i) for i in range(len(self.layers))]
+        """Every layer as the sum over its dense basis (``_combine``), whatever the fast path (a reference for tests)."""
+        out = []
+        for i, layer in enumerate(self.layers):
+            weight, bias = self._layer_coefficients(self.coefficients, i)
+            parts = []
+            for coefficients, basis, cols in zip((weight, bias), self._bases[i], (layer.shape[1], 1)):
+                if coefficients is None:
+                    parts.append(None)
+                    continue
+                dense = basis.dense() if isinstance(basis, SparseBasis) else basis
+                dense = th.tensor(dense, dtype=coefficients.dtype, device=coefficients.device)
+                parts.append(_combine(coefficients, dense).reshape(layer.shape[0], cols))
+            out.append((parts[0], None if parts[1] is None else parts[1].view(-1)))
+        return out
+
+    def apply_maps(self, x: th.Tensor, activation: nn.Module | None = None, n_activations: int = 0) -> th.Tensor:
+        """
+        The maps one after the other, the first ``n_activations`` followed by ``activation``: with the cached weights
+        when no gradient is needed, otherwise with the weights assembled now and stacked layers as one product with
+        their gathered input (no weight assembled: their backward pass is two products, as a plain layer's).
+
+        :param x: Input features (..., in_features)
+        :param activation: Point-wise activation
+        :param n_activations: How many maps, from the first, are followed by the activation
+        """
+        if self._caching():
+            weights, parts = self.weights(), ()
+        else:
+            self._cache = None
+            weights, parts = self._assemble(skip_stacked=True)
+        for i, weight_and_bias in enumerate(weights):
+            if weight_and_bias is None:
+                x = self._stacked(i, x, parts[2 * i], parts[2 * i + 1])
+            else:
+                x = F.linear(x, *weight_and_bias)
+            if i < n_activations:
+                x = activation(x)
+        return x
+
+    def _stacked(self, i: int, x: th.Tensor, weight: th.Tensor, bias: th.Tensor) -> th.Tensor:
+        """Layer i as one product of its coefficients with its gathered input (see ``_stack_plan``)."""
+        layer = self.layers[i]
+        rows, cols = layer.shape
+        d_out, o = layer.rep_out.dim, layer.out_channels
+        lead = x.shape[:-1]
+        x = x.reshape(-1, cols)
+        n = x.shape[0]
+        gathered = th.index_select(x, 1, self._buffers[f"stack_index{i}"])
+        value = self._buffers[f"stack_value{i}"]
+        if value is not None:
+            gathered = gathered.view(n, d_out, layer.in_channels, -1) * value
+        y = F.linear(gathered.view(n * d_out, -1), weight.view(o, -1), bias if layer.n_bias_basis else None)
+        return y.view(n, d_out, o).transpose(1, 2).reshape(*lead, rows)
+
+    def _caching(self) -> bool:
+        """Whether this call may use the cached weights: the cache is on and no gradient of the coefficients is needed."""
+        return self.cache_weight and not (self.coefficients.requires_grad and th.is_grad_enabled())
 
     def weights(self) -> list[tuple[th.Tensor, th.Tensor | None]]:
         """The assembled weights and biases, from the cache when no gradient is needed and no coefficient changed."""
-        coefficients = self.coefficients
-        if not self.cache_weight or (coefficients.requires_grad and th.is_grad_enabled()):
+        if not self._caching():
             self._cache = None
             return self.assemble()
+        coefficients = self.coefficients
         cache = self._cache
         if cache is None or not cache[0].same(coefficients):
             with th.no_grad():

@@ -6,7 +6,6 @@ import numbers
 
 import torch as th
 from torch import nn
-from torch.nn import functional as F
 
 from sb3_equivariant.groups import Representation
 from sb3_equivariant.nn.affine import AffineSpec, EquivariantMaps
@@ -82,9 +81,4 @@ class EquivariantMLP(EquivariantMaps):
         self.activation = activation_fn()
 
     def forward(self, x: th.Tensor) -> th.Tensor:
-        activation, n_activations = self.activation, self.n_activations
-        for i, (weight, bias) in enumerate(self.weights()):
-            x = F.linear(x, weight, bias)
-            if i < n_activations:
-                x = activation(x)
-        return x
+        return self.apply_maps(x, self.activation, self.n_activations)

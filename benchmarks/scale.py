@@ -1,0 +1,317 @@
+"""
+Cost of equivariance at robot scale, equivariant against plain at equal hidden units, side by side and interleaved:
+
+- building a model and loading a saved one, each in a fresh process (time, and peak memory above the process's
+  memory before the call; the build's peak includes one round of training updates, where gradients and optimiser
+  states exist), for observation sizes 3 to 348 (Pendulum, CartPole, Walker2d, Ant, Humanoid) and widths 64 to 4096
+  (8192 for TD3 on Pendulum-v1, SB3's large-model test);
+- one training pass of the policy (forward and backward) at batch 64 and 256;
+- training per env step: PPO on Ant-v5 and Humanoid-v5 (``hyperparams/ppo.yml``'s Ant-v5 entry: 64 x 64 units,
+  symmetric normalisation) and SAC on Reacher-v5 with the group C8 (``hyperparams/sac.yml``'s entry).
+
+One thread for torch and for BLAS; torch's compiler stack is imported before anything is timed in both cases (it is
+imported lazily by the first optimiser step otherwise). Writes ``benchmarks/results/scale.md``.
+
+    python benchmarks/scale.py [--repeats 3] [--train-steps 4096] [--sections build,pass,train] [--quick]
+"""
+
+import os
+
+os.environ.update(OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
+
+import argparse
+import json
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "benchmarks" / "results" / "scale.md"
+POLICIES = ("MlpPolicy", "EquivMlpPolicy")
+WIDTHS = (64, 256, 1024, 4096)
+#: (algorithm, env, widths, hidden layers)
+BUILDS = [
+    ("ppo", "CartPole-v1", WIDTHS, 2),
+    ("ppo", "Walker2d-v5", WIDTHS, 2),
+    ("ppo", "Ant-v5", WIDTHS, 2),
+    ("ppo", "Humanoid-v5", WIDTHS, 2),
+    ("td3", "Humanoid-v5", WIDTHS, 2),
+    ("td3", "Pendulum-v1", (4096, 8192), 3),
+]
+QUICK_BUILDS = [("ppo", "Humanoid-v5", (64, 1024), 2), ("td3", "Pendulum-v1", (4096,), 3)]
+
+
+# ------------------------------------------------------------------------------------------------ in a child
+def _memory_kib(field: str) -> int:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(field + ":"):
+            return int(line.split()[1])
+    raise RuntimeError(f"no {field} in /proc/self/status")
+
+
+def _measured(call):
+    """Time of ``call()`` and the peak resident memory above what the process held before it, in MiB."""
+    Path("/proc/self/clear_refs").write_text("5")  # the peak (VmHWM) starts again from the current size
+    before = _memory_kib("VmRSS")
+    start = time.perf_counter()
+    result = call()
+    seconds = time.perf_counter() - start
+    return result, seconds, (_memory_kib("VmHWM") - before) / 1024
+
+
+def _imports():
+    import torch as th
+
+    th.set_num_threads(1)
+    import torch._dynamo
+
+    import sb3_equivariant  # noqa: F401
+
+    return th
+
+
+def _model_kwargs(algo: str, width: int, layers: int) -> dict:
+    arch = [width] * layers
+    if algo == "ppo":  # one small update: a rollout of 64 steps, one epoch of one minibatch
+        return dict(n_steps=64, batch_size=64, n_epochs=1, policy_kwargs=dict(net_arch=dict(pi=arch, vf=arch)))
+    return dict(learning_starts=64, batch_size=64, train_freq=1, gradient_steps=1, policy_kwargs=dict(net_arch=arch))
+
+
+def child_build(algo: str, env_id: str, policy: str, width: int, layers: int, path: str) -> dict:
+    """Build (and train one round), save: times and peaks."""
+    _imports()
+    import gymnasium as gym
+    from stable_baselines3 import PPO, TD3
+
+    cls = {"ppo": PPO, "td3": TD3}[algo]
+    env = gym.make(env_id)
+    kwargs = _model_kwargs(algo, width, layers)
+    model, build, build_peak = _measured(lambda: cls(policy, env, seed=0, device="cpu", **kwargs))
+
+    def train():
+        model.learn(66 if algo == "td3" else 64)
+
+    _, _, train_peak = _measured(train)
+    model.save(path)
+    return {"build": build, "build_peak": build_peak, "train_peak": max(build_peak, train_peak)}
+
+
+def child_load(algo: str, env_id: str, path: str) -> dict:
+    _imports()
+    import gymnasium as gym
+    from stable_baselines3 import PPO, TD3
+
+    cls = {"ppo": PPO, "td3": TD3}[algo]
+    env = gym.make(env_id)
+    _, load, load_peak = _measured(lambda: cls.load(path, env=env, device="cpu"))
+    return {"load": load, "load_peak": load_peak}
+
+
+def in_child(*args: str) -> dict:
+    done = subprocess.run([sys.executable, __file__, "--child", *args], capture_output=True, text=True, timeout=3600)
+    if done.returncode != 0:
+        raise RuntimeError(f"child {args} failed:\n{done.stderr[-3000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+# ------------------------------------------------------------------------------------------------ sections
+def build_section(builds, repeats: int) -> list[str]:
+    lines = [
+        "## Build, load and peak memory (fresh processes)",
+        "",
+        f"Median of {repeats} interleaved repeats. Build: the model's constructor; load: `ALGO.load(path, env=env)`; "
+        "peak: resident memory above the process's before the build, through the build and one round of training "
+        "updates (PPO: a 64-step rollout and one minibatch; TD3: 2 gradient steps at batch 64). Hidden units are equal; "
+        "the equivariant network has 1/|G| of the plain one's hidden-layer parameters.",
+        "",
+        "| algo | env | obs | hidden | build plain (s) | build equiv (s) | ratio | load plain (s) | load equiv (s) | ratio "
+        "| peak plain (MiB) | peak equiv (MiB) | ratio |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    import gymnasium as gym
+
+    for algo, env_id, widths, layers in builds:
+        obs_dim = gym.make(env_id).observation_space.shape[0]
+        for width in widths:
+            runs = {p: [] for p in POLICIES}
+            for repeat in range(repeats if width < 8192 else 1):
+                for policy in POLICIES:
+                    with tempfile.TemporaryDirectory() as folder:
+                        path = str(Path(folder) / "model.zip")
+                        record = in_child("build", algo, env_id, policy, str(width), str(layers), path)
+                        record |= in_child("load", algo, env_id, path)
+                    runs[policy].append(record)
+                    print(algo, env_id, width, policy, repeat, record, flush=True)
+            m = {p: {k: statistics.median(r[k] for r in runs[p]) for k in runs[p][0]} for p in POLICIES}
+            plain, equiv = m["MlpPolicy"], m["EquivMlpPolicy"]
+            lines.append(
+                f"| {algo.upper()} | {env_id} | {obs_dim} | {layers} x {width} "
+                f"| {plain['build']:.3f} | {equiv['build']:.3f} | {equiv['build'] / plain['build']:.2f}x "
+                f"| {plain['load']:.3f} | {equiv['load']:.3f} | {equiv['load'] / plain['load']:.2f}x "
+                f"| {plain['train_peak']:.0f} | {equiv['train_peak']:.0f} | {equiv['train_peak'] / plain['train_peak']:.2f}x |"
+            )
+    return lines
+
+
+def _pass_seconds(policy, algo: str, obs, actions, calls: int) -> float:
+    """Mean time of one forward and backward pass of the policy's training losses' networks."""
+    if algo == "ppo":
+
+        def once():
+            values, log_prob, _entropy = policy.evaluate_actions(obs, actions)
+            (values.sum() + log_prob.sum()).backward()
+
+    else:
+
+        def once():
+            policy.actor(obs).sum().backward()
+            sum(q.sum() for q in policy.critic(obs, actions)).backward()
+
+    for _ in range(3):
+        once()
+    start = time.perf_counter()
+    for _ in range(calls):
+        once()
+        policy.zero_grad(set_to_none=True)
+    return (time.perf_counter() - start) / calls
+
+
+def pass_section(builds, repeats: int) -> list[str]:
+    th = _imports()
+    import gymnasium as gym
+    from stable_baselines3 import PPO, TD3
+
+    lines = [
+        "## One training pass (forward and backward), in one process",
+        "",
+        f"Median of {repeats} interleaved repeats of the mean over calls. PPO: `evaluate_actions` (value and "
+        "log-probability); TD3: the actor and both critics.",
+        "",
+        "| algo | env | hidden | batch | plain (ms) | equiv (ms) | ratio |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for algo, env_id, widths, layers in builds:
+        env = gym.make(env_id)
+        for width in widths:
+            cls = {"ppo": PPO, "td3": TD3}[algo]
+            models = {p: cls(p, env, seed=0, device="cpu", **_model_kwargs(algo, width, layers)) for p in POLICIES}
+            for batch in (64, 256):
+                obs = th.as_tensor(
+                    [env.observation_space.sample() for _ in range(batch)], dtype=th.float32
+                ).reshape(batch, -1)  # fmt: skip
+                actions = th.as_tensor([env.action_space.sample() for _ in range(batch)])
+                if algo == "td3":
+                    actions = actions.float().reshape(batch, -1)
+                calls = max(3, min(200, int(2e9 / (batch * width * width * layers))))
+                times = {p: [] for p in POLICIES}
+                for _ in range(repeats):
+                    for p, model in models.items():
+                        times[p].append(_pass_seconds(model.policy, algo, obs, actions, calls))
+                plain, equiv = (statistics.median(times[p]) * 1e3 for p in POLICIES)
+                lines.append(f"| {algo.upper()} | {env_id} | {layers} x {width} | {batch} | {plain:.3f} | {equiv:.3f} "
+                             f"| {equiv / plain:.2f}x |")  # fmt: skip
+                print(lines[-1], flush=True)
+            del models
+    return lines
+
+
+def _train_model(arm: str, env_id: str, seed: int):
+    import yaml
+    from rl_zoo3.exp_manager import ExperimentManager
+    from stable_baselines3 import PPO, SAC
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from sb3_equivariant.vec_normalize import SymmetricVecNormalize
+
+    if env_id.startswith("Reacher"):
+        params = dict(yaml.safe_load((ROOT / "hyperparams" / "sac.yml").read_text())["Reacher-v5"])
+        params = {k: v for k, v in params.items() if k not in ("n_timesteps", "policy", "callback")}
+        params["policy_kwargs"] = eval(params["policy_kwargs"])
+        if arm == "EquivMlpPolicy":
+            params["policy_kwargs"]["group"] = "Reacher-v5/C8"
+        return SAC(arm, make_vec_env("Reacher-v5", n_envs=1, seed=seed), seed=seed, device="cpu", **params)
+    params = dict(yaml.safe_load((ROOT / "hyperparams" / "ppo.yml").read_text())["Ant-v5"])
+    params = {k: v for k, v in params.items() if k not in ("n_envs", "n_timesteps", "policy", "callback", "normalize")}
+    params["policy_kwargs"] = eval(params["policy_kwargs"])
+    params = ExperimentManager._preprocess_schedules(params)
+    env = SymmetricVecNormalize(make_vec_env(env_id, n_envs=1, seed=seed))
+    return PPO(arm, env, seed=seed, device="cpu", **params)
+
+
+def train_section(repeats: int, steps: int) -> list[str]:
+    _imports()
+    lines = [
+        "## Training per env step",
+        "",
+        f"Median of {repeats} interleaved repeats of training a fresh model for {steps} steps (SAC: {steps // 4} steps "
+        "after its 1000 learning starts); time includes collecting and the updates. PPO: `hyperparams/ppo.yml`'s "
+        "Ant-v5 entry (64 x 64, symmetric normalisation) on both envs; SAC: `hyperparams/sac.yml`'s Reacher-v5 entry, "
+        "equivariant with `Reacher-v5/C8`.",
+        "",
+        "| algo | env | plain (steps/s) | equiv (steps/s) | time per step / plain's | repeats plain, equiv (steps/s) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for algo, env_id, n in (("PPO", "Ant-v5", steps), ("PPO", "Humanoid-v5", steps), ("SAC", "Reacher-v5", steps // 4)):
+        rates = {p: [] for p in POLICIES}
+        for repeat in range(repeats):
+            for p in POLICIES:
+                model = _train_model(p, env_id, repeat)
+                total = n + (1000 if algo == "SAC" else 0)
+                if algo == "SAC":
+                    model.learn(1000)  # the learning starts: no updates, not timed
+                start = time.perf_counter()
+                model.learn(total, reset_num_timesteps=False)
+                rates[p].append(n / (time.perf_counter() - start))
+        plain, equiv = (statistics.median(rates[p]) for p in POLICIES)
+        lines.append(f"| {algo} | {env_id} | {plain:.0f} | {equiv:.0f} | {plain / equiv:.2f}x "
+                     f"| {', '.join(f'{v:.0f}' for v in rates['MlpPolicy'])}; "
+                     f"{', '.join(f'{v:.0f}' for v in rates['EquivMlpPolicy'])} |")  # fmt: skip
+        print(lines[-1], flush=True)
+    return lines
+
+
+def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "--child":
+        kind, *args = sys.argv[2:]
+        if kind == "build":
+            algo, env_id, policy, width, layers, path = args
+            print(json.dumps(child_build(algo, env_id, policy, int(width), int(layers), path)))
+        else:
+            print(json.dumps(child_load(*args)))
+        return
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--train-steps", type=int, default=4096)
+    parser.add_argument("--sections", default="build,pass,train")
+    parser.add_argument("--quick", action="store_true", help="a few sizes only (a check that the script runs)")
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    args = parser.parse_args()
+    sections = args.sections.split(",")
+    builds = QUICK_BUILDS if args.quick else BUILDS
+    import torch as th
+
+    command = "python benchmarks/scale.py " + " ".join(sys.argv[1:])
+    lines = [
+        "# Cost at robot scale",
+        "",
+        f"Command: `{command.strip()}` ({platform.processor() or platform.machine()}, Python {platform.python_version()}, "
+        f"torch {th.__version__}, 1 thread for torch and for BLAS, nothing else running). Ratios are equivariant / plain.",
+        "",
+    ]
+    if "build" in sections:
+        lines += [*build_section(builds, args.repeats), ""]
+    if "pass" in sections:
+        lines += [*pass_section(builds, args.repeats), ""]
+    if "train" in sections:
+        lines += [*train_section(args.repeats, args.train_steps), ""]
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text("\n".join(lines))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
