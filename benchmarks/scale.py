@@ -221,7 +221,7 @@ def pass_section(builds, repeats: int) -> list[str]:
 
 def _train_model(arm: str, env_id: str, seed: int):
     import yaml
-    from rl_zoo3.exp_manager import ExperimentManager
+    from arm_cost import ppo_params  # the same reading of an env's ppo.yml entry
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.env_util import make_vec_env
 
@@ -234,12 +234,8 @@ def _train_model(arm: str, env_id: str, seed: int):
         if arm == "EquivMlpPolicy":
             params["policy_kwargs"]["group"] = "Reacher-v5/C8"
         return SAC(arm, make_vec_env("Reacher-v5", n_envs=1, seed=seed), seed=seed, device="cpu", **params)
-    params = dict(yaml.safe_load((ROOT / "hyperparams" / "ppo.yml").read_text())["Ant-v5"])
-    params = {k: v for k, v in params.items() if k not in ("n_envs", "n_timesteps", "policy", "callback", "normalize")}
-    params["policy_kwargs"] = eval(params["policy_kwargs"])
-    params = ExperimentManager._preprocess_schedules(params)
     env = SymmetricVecNormalize(make_vec_env(env_id, n_envs=1, seed=seed))
-    return PPO(arm, env, seed=seed, device="cpu", **params)
+    return PPO(arm, env, seed=seed, device="cpu", **ppo_params("Ant-v5"))
 
 
 def train_section(repeats: int, steps: int) -> list[str]:

@@ -104,8 +104,8 @@ def test_dense_assembly_is_the_sum_over_the_basis():
 
 
 def test_gather_path_used_for_signed_permutations_only():
-    assert EquivariantMLP(GROUPS["D4-plane"].obs, [16], GROUPS["D4-plane"].action).layers[0].sparse
-    assert not EquivariantMLP(GROUPS["C8-rotation-obs"].obs, [16], GROUPS["C8-rotation-obs"].action).layers[0].sparse
+    assert EquivariantMLP(GROUPS["D4-plane"].obs, [16], GROUPS["D4-plane"].action).layers[0].assembly == "shared"
+    assert EquivariantMLP(GROUPS["C8-rotation-obs"].obs, [16], GROUPS["C8-rotation-obs"].action).layers[0].assembly == "dense"
 
 
 def test_trivial_group_weights_are_the_coefficients():
@@ -221,16 +221,14 @@ def test_hidden_units_must_divide():
 
 
 @pytest.mark.parametrize("name", ["C2-signflip", "C3-cycle", "D4-plane", "C8-rotation-obs"])
-def test_a_gradient_pass_computes_what_the_assembled_weights_do(name, assembly):
+def test_a_gradient_pass_computes_what_the_assembled_weights_do(name, monkeypatch):
     """Maps into the regular representation as one product with the gathered input: the same outputs and gradients."""
+    monkeypatch.setattr(affine, "LARGE_WEIGHT", 0)  # every sparse weight large: its own gather, stacked where it can
     spec = GROUPS[name]
     th.manual_seed(0)
     net = EquivariantMLP(spec.obs, [4 * spec.order, 4 * spec.order], spec.action, th.nn.Tanh)
-    stacked = [layer.stacked for layer in net.layers]
-    if assembly == "shared":
-        assert stacked == [False, False, False]
-    else:  # the hidden layers (C8's first is a product with its dense basis)
-        assert stacked[:2] == [name != "C8-rotation-obs", True]
+    # the hidden layers (C8's first is a product with its dense basis)
+    assert [layer.stacked for layer in net.layers][:2] == [name != "C8-rotation-obs", True]
     x = th.randn(5, 7, spec.obs_dim)  # leading dimensions are kept
     out = net(x)
     weights = net.assemble()

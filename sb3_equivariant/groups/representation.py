@@ -38,7 +38,10 @@ def signed_permutations(stack: np.ndarray) -> tuple[np.ndarray, np.ndarray] | No
 
     :param stack: Matrices, shape (n, dim, dim)
     """
-    parts = [_as_signed_permutation(m) for m in stack]
+    return _stacked([_as_signed_permutation(m) for m in stack])
+
+
+def _stacked(parts: list[tuple[np.ndarray, np.ndarray] | None]) -> tuple[np.ndarray, np.ndarray] | None:
     if any(part is None for part in parts):
         return None
     return np.stack([p[0] for p in parts]), np.stack([p[1] for p in parts]).astype(np.int64)
@@ -89,6 +92,10 @@ class Representation:
     def is_signed_permutation(self) -> bool:
         """Whether every matrix is a signed permutation."""
         return all(part is not None for part in self._signed_permutation_parts())
+
+    def signed_permutations(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The matrices as ``signed_permutations`` gives them (``(source, sign)``), or ``None`` if one is not."""
+        return _stacked(self._signed_permutation_parts())
 
     def apply(self, element: int, x: np.ndarray) -> np.ndarray:
         """

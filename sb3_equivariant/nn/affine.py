@@ -53,19 +53,6 @@ def _stack_plan(basis: SparseBasis, in_channels: int) -> tuple[th.Tensor, th.Ten
     return index.reshape(-1), None if (value == 1).all() else th.tensor(value, dtype=th.float32)[:, None, :]
 
 
-def _gather_plan(basis: SparseBasis, out_channels: int, in_channels: int, offset: int) -> tuple[th.Tensor, th.Tensor]:
-    """
-    Flat indices into the coefficient vector and values with ``W = take(coefficients, index) * values`` (row-major
-    W), for a layer whose coefficients start at ``offset``, laid out (out, in, basis).
-    """
-    element = th.tensor(basis.element, dtype=th.long)
-    d_out, d_in = element.shape
-    channel = th.arange(out_channels)[:, None, None, None] * in_channels + th.arange(in_channels)[None, None, :, None]
-    index = offset + channel * basis.size + element[None, :, None, :]
-    values = th.tensor(basis.value, dtype=th.float32)[None, :, None, :].expand(out_channels, d_out, in_channels, d_in)
-    return index.reshape(-1), values.reshape(-1)
-
-
 def _gather_index(basis: SparseBasis, in_channels: int) -> th.Tensor:
     """
     Indices into one output channel's coefficients (in_channels, basis) that lay out its rows of the weight,
@@ -74,6 +61,18 @@ def _gather_index(basis: SparseBasis, in_channels: int) -> th.Tensor:
     element = th.tensor(basis.element, dtype=th.long)
     index = th.arange(in_channels)[None, :, None] * basis.size + element[:, None, :]
     return index.reshape(-1)
+
+
+def _gather_plan(basis: SparseBasis, out_channels: int, in_channels: int, offset: int) -> tuple[th.Tensor, th.Tensor]:
+    """
+    Flat indices into the coefficient vector and values with ``W = take(coefficients, index) * values`` (row-major
+    W), for a layer whose coefficients start at ``offset``, laid out (out, in, basis): each output channel's
+    ``_gather_index``, moved to its coefficients.
+    """
+    rows = _gather_index(basis, in_channels)
+    index = offset + th.arange(out_channels)[:, None] * (in_channels * basis.size) + rows[None, :]
+    values = th.tensor(basis.value, dtype=th.float32)[:, None, :].expand(-1, in_channels, -1).reshape(1, -1)
+    return index.reshape(-1), values.expand(out_channels, -1).reshape(-1)
 
 
 class _Snapshot:
@@ -152,11 +151,6 @@ class _Affine(AffineSpec):
     n_bias_basis: int = 0  # 0: no bias
     assembly: str = "dense"
     stacked: bool = False  # with gradients: one product of the coefficients with the gathered input (see _stack_plan)
-
-    @property
-    def sparse(self) -> bool:
-        """Whether the weight is a gather of the coefficients (parameter sharing)."""
-        return self.assembly != "dense"
 
 
 def _block_norm(basis: SparseBasis | np.ndarray) -> tuple[float, int]:
@@ -254,6 +248,7 @@ class EquivariantMaps(nn.Module):
         values = th.cat(shared_values) if shared_values else th.ones(0)
         self.register_buffer("shared_index", th.cat(shared_index) if shared_index else None, persistent=False)
         self.register_buffer("shared_values", None if bool((values == 1).all()) else values, persistent=False)
+        self._split = any(layer.assembly != "shared" for layer in layers)  # some layer reads its own coefficient parts
         self.reset_parameters()
 
     @property
@@ -319,7 +314,7 @@ class EquivariantMaps(nn.Module):
                 values = values * self.shared_values
             shared = iter(values.split(self._shared_sizes))
         parts: tuple[th.Tensor, ...] = ()
-        if any(layer.assembly != "shared" for layer in self.layers):
+        if self._split:
             parts = self.coefficients.split(self._part_sizes)
         out: list[tuple[th.Tensor, th.Tensor | None] | None] = []
         for i, layer in enumerate(self.layers):
@@ -381,7 +376,7 @@ class EquivariantMaps(nn.Module):
         :param n_activations: How many maps, from the first, are followed by the activation
         """
         if self._caching():
-            weights, parts = self.weights(), ()
+            weights, parts = self._cached(), ()
         else:
             self._cache = None
             weights, parts = self._assemble(skip_stacked=True)
@@ -418,6 +413,10 @@ class EquivariantMaps(nn.Module):
         if not self._caching():
             self._cache = None
             return self.assemble()
+        return self._cached()
+
+    def _cached(self) -> list[tuple[th.Tensor, th.Tensor | None]]:
+        """The cached weights, assembled again if the coefficients differ from those they were assembled from."""
         coefficients = self.coefficients
         cache = self._cache
         if cache is None or not cache[0].same(coefficients):

@@ -54,9 +54,9 @@ def _check_same_group(rep_in: Representation, rep_out: Representation) -> None:
 
 def _signed_permutation_action(rep: Representation) -> tuple[np.ndarray, np.ndarray]:
     """``(target, sign)``, each (order, dim), with ``M_g e_j = sign[g, j] e_{target[g, j]}``."""
-    target = np.argmax(np.abs(rep.matrices), axis=1)  # the row of column j's non-zero entry
-    sign = np.sign(np.take_along_axis(rep.matrices, target[:, None, :], axis=1)[:, 0, :])
-    return target, sign
+    source, sign = rep.signed_permutations()  # (M_g x)_i = sign[g, i] x[source[g, i]]: column source[g, i] -> row i
+    target = np.argsort(source, axis=1)
+    return target, np.take_along_axis(sign, target, axis=1)
 
 
 def _orbit_basis(rep_in: Representation, rep_out: Representation) -> SparseBasis:
