@@ -7,7 +7,7 @@ Cost of equivariance at robot scale, equivariant against plain at equal hidden u
   (8192 for TD3 on Pendulum-v1, SB3's large-model test);
 - one training pass of the policy (forward and backward) at batch 64 and 256;
 - training per env step: PPO on Ant-v5 and Humanoid-v5 (``hyperparams/ppo.yml``'s Ant-v5 entry: 64 x 64 units,
-  symmetric normalisation) and SAC on Reacher-v5 with the group C8 (``hyperparams/sac.yml``'s entry).
+  symmetric normalisation) and SAC on Reacher-v5 with the groups C8, SO(2) and O(2) (``hyperparams/sac.yml``'s entry).
 
 One thread for torch and for BLAS; torch's compiler stack is imported before anything is timed in both cases (it is
 imported lazily by the first optimiser step otherwise). Writes ``benchmarks/results/scale.md``.
@@ -219,7 +219,17 @@ def pass_section(builds, repeats: int) -> list[str]:
     return lines
 
 
-def _train_model(arm: str, env_id: str, seed: int):
+#: (algorithm, env, the equivariant arm's group or ``None`` for the env's)
+TRAIN_ROWS = [
+    ("PPO", "Ant-v5", None),
+    ("PPO", "Humanoid-v5", None),
+    ("SAC", "Reacher-v5", "Reacher-v5/C8"),
+    ("SAC", "Reacher-v5", "Reacher-v5/SO2"),
+    ("SAC", "Reacher-v5", "Reacher-v5/O2"),
+]
+
+
+def _train_model(arm: str, env_id: str, seed: int, group: str | None = None):
     import yaml
     from arm_cost import ppo_params  # the same reading of an env's ppo.yml entry
     from stable_baselines3 import PPO, SAC
@@ -232,7 +242,7 @@ def _train_model(arm: str, env_id: str, seed: int):
         params = {k: v for k, v in params.items() if k not in ("n_timesteps", "policy", "callback")}
         params["policy_kwargs"] = eval(params["policy_kwargs"])
         if arm == "EquivMlpPolicy":
-            params["policy_kwargs"]["group"] = "Reacher-v5/C8"
+            params["policy_kwargs"]["group"] = group
         return SAC(arm, make_vec_env("Reacher-v5", n_envs=1, seed=seed), seed=seed, device="cpu", **params)
     env = SymmetricVecNormalize(make_vec_env(env_id, n_envs=1, seed=seed))
     return PPO(arm, env, seed=seed, device="cpu", **ppo_params("Ant-v5"))
@@ -245,25 +255,27 @@ def train_section(repeats: int, steps: int) -> list[str]:
         "",
         f"Median of {repeats} interleaved repeats of training a fresh model for {steps} steps (SAC: {steps // 4} steps "
         "after its 1000 learning starts); time includes collecting and the updates. PPO: `hyperparams/ppo.yml`'s "
-        "Ant-v5 entry (64 x 64, symmetric normalisation) on both envs; SAC: `hyperparams/sac.yml`'s Reacher-v5 entry, "
-        "equivariant with `Reacher-v5/C8`.",
+        "Ant-v5 entry (64 x 64, symmetric normalisation) on both envs; SAC: `hyperparams/sac.yml`'s Reacher-v5 entry "
+        "(64 x 64), equivariant with the group named. Each row measures its plain arm again, interleaved with its "
+        "equivariant one.",
         "",
-        "| algo | env | plain (steps/s) | equiv (steps/s) | time per step / plain's | repeats plain, equiv (steps/s) |",
-        "|---|---|---|---|---|---|",
+        "| algo | env | group | plain (steps/s) | equiv (steps/s) | time per step / plain's "
+        "| repeats plain, equiv (steps/s) |",
+        "|---|---|---|---|---|---|---|",
     ]
-    for algo, env_id, n in (("PPO", "Ant-v5", steps), ("PPO", "Humanoid-v5", steps), ("SAC", "Reacher-v5", steps // 4)):
+    for algo, env_id, group in TRAIN_ROWS:
+        n = steps // 4 if algo == "SAC" else steps
         rates = {p: [] for p in POLICIES}
         for repeat in range(repeats):
             for p in POLICIES:
-                model = _train_model(p, env_id, repeat)
-                total = n + (1000 if algo == "SAC" else 0)
+                model = _train_model(p, env_id, repeat, group)
                 if algo == "SAC":
                     model.learn(1000)  # the learning starts: no updates, not timed
                 start = time.perf_counter()
-                model.learn(total, reset_num_timesteps=False)
+                model.learn(n, reset_num_timesteps=False)  # n steps more
                 rates[p].append(n / (time.perf_counter() - start))
         plain, equiv = (statistics.median(rates[p]) for p in POLICIES)
-        lines.append(f"| {algo} | {env_id} | {plain:.0f} | {equiv:.0f} | {plain / equiv:.2f}x "
+        lines.append(f"| {algo} | {env_id} | {group or env_id} | {plain:.0f} | {equiv:.0f} | {plain / equiv:.2f}x "
                      f"| {', '.join(f'{v:.0f}' for v in rates['MlpPolicy'])}; "
                      f"{', '.join(f'{v:.0f}' for v in rates['EquivMlpPolicy'])} |")  # fmt: skip
         print(lines[-1], flush=True)
@@ -291,22 +303,40 @@ def main() -> None:
     import torch as th
 
     command = "python benchmarks/scale.py " + " ".join(sys.argv[1:])
-    lines = [
-        "# Cost at robot scale",
-        "",
-        f"Command: `{command.strip()}` ({platform.processor() or platform.machine()}, Python {platform.python_version()}, "
-        f"torch {th.__version__}, 1 thread for torch and for BLAS, nothing else running). Ratios are equivariant / plain.",
-        "",
-    ]
-    if "build" in sections:
-        lines += [*build_section(builds, args.repeats), ""]
-    if "pass" in sections:
-        lines += [*pass_section(builds, args.repeats), ""]
-    if "train" in sections:
-        lines += [*train_section(args.repeats, args.train_steps), ""]
+    machine = (
+        f"{platform.processor() or platform.machine()}, Python {platform.python_version()}, torch {th.__version__}, "
+        "1 thread for torch and for BLAS, nothing else running"
+    )
+    made = {"build": build_section, "pass": pass_section, "train": train_section}
+    kept = _sections(args.out.read_text()) if args.out.exists() else {}
+    for name in sections:
+        section = made[name](builds, args.repeats) if name != "train" else made[name](args.repeats, args.train_steps)
+        kept[name] = [section[0], "", f"Command: `{command.strip()}` ({machine}).", *section[1:]]
+    lines = ["# Cost at robot scale", "", "Ratios are equivariant / plain; each section says the command that made it.", ""]
+    for name in made:
+        if name in kept:
+            lines += [*kept[name], ""]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(lines))
     print("\n".join(lines))
+
+
+def _sections(text: str) -> dict[str, list[str]]:
+    """The sections of an earlier results file, by name (a run of some sections keeps the others as they were)."""
+    titles = {"## Build": "build", "## One training pass": "pass", "## Training per env step": "train"}
+    out: dict[str, list[str]] = {}
+    name = None
+    for line in text.rstrip("\n").split("\n"):
+        if line.startswith("## "):
+            name = next((n for title, n in titles.items() if line.startswith(title)), None)
+            if name is not None:
+                out[name] = []
+        if name is not None:
+            out[name].append(line)
+    for lines in out.values():
+        while lines and not lines[-1]:
+            lines.pop()
+    return out
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """Exactly equivariant policies for Stable-Baselines3: ``PPO("EquivMlpPolicy", "CartPole-v1")``."""
 
 from sb3_equivariant import registration
-from sb3_equivariant.groups import GroupSpec, get_group, list_groups, register_group
+from sb3_equivariant.groups import GroupSpec, RotationSpec, get_group, list_groups, register_group
 
 __version__ = "0.1.0"
 
@@ -16,4 +16,4 @@ def __getattr__(name: str):
 
 registration.install()
 
-__all__ = ["EquivActorCriticPolicy", "GroupSpec", "__version__", "get_group", "list_groups", "register_group"]
+__all__ = ["EquivActorCriticPolicy", "GroupSpec", "RotationSpec", "__version__", "get_group", "list_groups", "register_group"]

@@ -13,7 +13,8 @@ import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_equivariant.groups import GroupSpec, group_for, resolve_group
+from sb3_equivariant.groups import group_for
+from sb3_equivariant.groups.registry import AnyGroup
 
 
 def constructing_algorithm() -> BaseAlgorithm | None:
@@ -51,7 +52,7 @@ def record_tensor(record: dict) -> th.Tensor:
     return th.frombuffer(bytearray(json.dumps(record, sort_keys=True).encode()), dtype=th.uint8)
 
 
-def keep_group_record(policy: th.nn.Module, group: str | GroupSpec | dict, spec: GroupSpec) -> None:
+def keep_group_record(policy: th.nn.Module, group: str | AnyGroup | dict, spec: AnyGroup) -> None:
     """
     Give a policy the record of its group as a buffer, so that its algorithm's model file carries the group (see
     ``loading_record``) while the algorithm's ``policy_kwargs`` stay as the user gave them.
@@ -82,8 +83,8 @@ def loading_record() -> dict | None:
 
 
 def algorithm_group(
-    group: str | GroupSpec | None, kwargs_attribute: str, who: str
-) -> tuple[str | GroupSpec | dict, GroupSpec]:
+    group: str | AnyGroup | None, kwargs_attribute: str, who: str, rotations: bool = False
+) -> tuple[str | AnyGroup | dict, AnyGroup]:
     """
     The group of a component an SB3 algorithm builds from ``<kwargs_attribute>`` (``policy_kwargs``,
     ``replay_buffer_kwargs``).
@@ -96,18 +97,20 @@ def algorithm_group(
     :param group: Registry name, ``GroupSpec`` or ``None``
     :param kwargs_attribute: The algorithm's attribute holding the component's keyword arguments
     :param who: Name of the component, for messages
+    :param rotations: Whether the component works with continuous rotation groups (see ``group_for``)
     :return: The group as given (its registry name, or the file's record) and the resolved spec
     """
     recorded = loading_record() if kwargs_attribute == "policy_kwargs" else None
     if recorded is not None:
-        return recorded, resolve_group(recorded)
+        return recorded, group_for(recorded, None, who, rotations=rotations)
     algorithm = constructing_algorithm()
     env_id = vec_env_group_name(algorithm.env) if algorithm is not None and group is None else None
-    spec = group_for(group, env_id, who, f"Pass {kwargs_attribute}=dict(group=...) (a registry name or a GroupSpec)")
+    fix = f"Pass {kwargs_attribute}=dict(group=...) (a registry name or a GroupSpec)"
+    spec = group_for(group, env_id, who, fix, rotations=rotations)
     return (env_id if group is None else group), spec
 
 
-def record_of(group: str | GroupSpec | dict, spec: GroupSpec) -> dict:
+def record_of(group: str | AnyGroup | dict, spec: AnyGroup) -> dict:
     """What a file keeps of a component's group: the spec's record, under the name the group was found by."""
     name = group if isinstance(group, str) else group.get("name", spec.name) if isinstance(group, dict) else spec.name
     return {**spec.to_record(), "name": name}

@@ -19,7 +19,9 @@ from torch import nn
 
 from sb3_equivariant.extras import require_extras
 from sb3_equivariant.files import atomic_path
-from sb3_equivariant.groups import GroupSpec, resolve_group
+from sb3_equivariant.groups import resolve_group
+from sb3_equivariant.groups.registry import AnyGroup
+from sb3_equivariant.metrics import measured_elements
 from sb3_equivariant.nn import set_weight_cache
 
 FORMATS = ("torchscript", "onnx")
@@ -85,20 +87,23 @@ def _loaded(path: Path, kind: str) -> Callable[[np.ndarray], np.ndarray]:
     return lambda obs: session.run(None, {"observation": obs})[0]
 
 
-def _group_errors(group: GroupSpec, obs: np.ndarray, act, discrete: bool) -> float:
-    """Largest ``|a(F_g s) - G_g a(s)|`` over the group, relative to the largest action."""
+def _group_errors(group: AnyGroup, obs: np.ndarray, act, discrete: bool) -> float:
+    """
+    Largest ``|a(F_g s) - G_g a(s)|`` over the group (a continuous one's at random angles, see
+    ``measured_elements``), relative to the largest action.
+    """
     base = act(obs)
     scale = max(float(np.abs(base).max()), 1.0)
     worst = 0.0
-    for g in range(group.order):
-        moved = act(group.transform_obs(g, obs).astype(np.float32))
-        expected = group.action_permutations()[g][base] if discrete else group.transform_action(g, base)
+    for obs_matrix, action_matrix, _ in measured_elements(group):
+        moved = act((obs @ obs_matrix.T).astype(np.float32))
+        expected = np.argmax(action_matrix, axis=1)[base] if discrete else base @ action_matrix.T
         worst = max(worst, float(np.abs(moved - expected).max()) / scale)
     return worst
 
 
 def verify(model: BaseAlgorithm, path: str | Path, kind: str, n: int = 256, seed: int = 0,
-           group: GroupSpec | None = None, tolerance: float = 1e-5) -> dict[str, float]:  # fmt: skip
+           group: AnyGroup | None = None, tolerance: float = 1e-5) -> dict[str, float]:  # fmt: skip
     """
     Check an exported actor on ``n`` random observations (and a batch of 1): its actions against
     ``model.predict(obs, deterministic=True)``, and, for an equivariant model (or with ``group``), its equivariance.

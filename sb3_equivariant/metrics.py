@@ -15,10 +15,26 @@ from stable_baselines3.common.distributions import CategoricalDistribution, Diag
 from stable_baselines3.common.policies import ActorCriticPolicy
 
 from sb3_equivariant.construction import vec_env_group_name
-from sb3_equivariant.groups import GroupSpec, group_for
+from sb3_equivariant.groups import GroupSpec, RotationSpec, group_for
+from sb3_equivariant.groups.registry import AnyGroup
+
+#: Random angles a continuous rotation group is measured at (seeded: the same every call), in [0, 2 pi)
+ROTATION_ANGLES = 8
 
 
-def model_group(model: BaseAlgorithm, group: str | GroupSpec | None = None) -> GroupSpec:
+def measured_elements(spec: AnyGroup, reflections: bool = True) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """
+    The elements a model is measured against, as (observation, action, standard-deviation) matrices: every element
+    of a finite group; ``ROTATION_ANGLES`` random rotations of a continuous one (for O(2), with ``reflections``,
+    every other one reflected).
+    """
+    if isinstance(spec, GroupSpec):
+        return [(spec.obs.matrices[g], spec.action.matrices[g], spec.abs_action.matrices[g]) for g in range(spec.order)]
+    elements = spec.sample_elements(ROTATION_ANGLES) if reflections else spec.sample_rotations(ROTATION_ANGLES)
+    return [(e["observation"], e["action"], e["std"]) for e in elements]
+
+
+def model_group(model: BaseAlgorithm, group: str | AnyGroup | None = None) -> AnyGroup:
     """
     The group to measure a model against: ``group`` if given, else the policy's own, else the env id's registered one.
 
@@ -28,7 +44,7 @@ def model_group(model: BaseAlgorithm, group: str | GroupSpec | None = None) -> G
     spec = getattr(model.policy, "group_spec", None)
     if group is None and spec is not None:
         return spec
-    return group_for(group, vec_env_group_name(model.env), "measuring equivariance")
+    return group_for(group, vec_env_group_name(model.env), "measuring equivariance", rotations=True)
 
 
 def raw_space(model: BaseAlgorithm) -> tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray]]:
@@ -72,9 +88,10 @@ def _error(got: list[th.Tensor], expected: list[th.Tensor], reps: list[np.ndarra
     return errors
 
 
-def policy_equivariance_error(model: BaseAlgorithm, obs: np.ndarray, group: str | GroupSpec | None = None) -> float:
+def policy_equivariance_error(model: BaseAlgorithm, obs: np.ndarray, group: str | AnyGroup | None = None) -> float:
     """
-    Mean over group elements, states and entries of ``|pi(F_g s) - G_g pi(s)|``. Actor-critic
+    Mean over group elements (a continuous group's at ``ROTATION_ANGLES`` random angles), states and entries of
+    ``|pi(F_g s) - G_g pi(s)|``. Actor-critic
     models (PPO, A2C): the distribution's parameters (action probabilities; Gaussian mean, and standard deviation
     transformed by ``abs(G)``). Off-policy models (TD3, DDPG, SAC, TQC): the deterministic action, and for SAC/TQC the
     standard deviation too.
@@ -84,7 +101,7 @@ def policy_equivariance_error(model: BaseAlgorithm, obs: np.ndarray, group: str 
     :param group: Group to measure against (default: see ``model_group``)
     """
     spec = model_group(model, group)
-    transforms = [(spec.obs.matrices[g], [spec.action.matrices[g], spec.abs_action.matrices[g]]) for g in range(spec.order)]
+    transforms = [(obs_matrix, [action, std]) for obs_matrix, action, std in measured_elements(spec)]
     return _transformed_policy_error(model, np.asarray(obs, dtype=np.float32).reshape(-1, spec.obs_dim), transforms)
 
 
@@ -102,10 +119,11 @@ def _transformed_policy_error(model: BaseAlgorithm, obs: np.ndarray, transforms:
 
 
 def q_invariance_error(
-    model: BaseAlgorithm, obs: np.ndarray, actions: np.ndarray, group: str | GroupSpec | None = None
+    model: BaseAlgorithm, obs: np.ndarray, actions: np.ndarray, group: str | AnyGroup | None = None
 ) -> float:
     """
-    Mean over group elements, states, critics (and quantiles) of ``|Q(F_g s, G_g a) - Q(s, a)|``.
+    Mean over group elements (see ``policy_equivariance_error``), states, critics (and quantiles) of
+    ``|Q(F_g s, G_g a) - Q(s, a)|``.
 
     :param model: An SB3 off-policy model (TD3, DDPG, SAC, TQC), equivariant or plain
     :param obs: Observations as the critic receives them, shape (n, obs_dim)
@@ -127,15 +145,16 @@ def q_invariance_error(
     errors = []
     with th.no_grad():
         reference = q_values(to_policy(raw), actions)
-        for g in range(spec.order):
-            values = q_values(to_policy(spec.transform_obs(g, raw)), spec.transform_action(g, actions))
+        for obs_matrix, action_matrix, _ in measured_elements(spec):
+            moved = (raw @ obs_matrix.T).astype(np.float32)
+            values = q_values(to_policy(moved), (actions @ action_matrix.T).astype(np.float32))
             errors.append((values - reference).abs().mean().item())
     return float(np.mean(errors))
 
 
-def value_invariance_error(model: BaseAlgorithm, obs: np.ndarray, group: str | GroupSpec | None = None) -> float:
+def value_invariance_error(model: BaseAlgorithm, obs: np.ndarray, group: str | AnyGroup | None = None) -> float:
     """
-    Mean over group elements and states of ``|V(F_g s) - V(s)|``.
+    Mean over group elements (see ``policy_equivariance_error``) and states of ``|V(F_g s) - V(s)|``.
 
     :param model: An SB3 actor-critic model (PPO, A2C), equivariant or plain
     :param obs: Observations as the policy receives them, shape (n, obs_dim)
@@ -149,8 +168,9 @@ def value_invariance_error(model: BaseAlgorithm, obs: np.ndarray, group: str | G
     errors = []
     with th.no_grad():
         reference = policy.predict_values(policy.obs_to_tensor(to_policy(raw))[0])
-        for g in range(spec.order):
-            values = policy.predict_values(policy.obs_to_tensor(to_policy(spec.transform_obs(g, raw)))[0])
+        for obs_matrix, _, _ in measured_elements(spec):
+            moved = (raw @ obs_matrix.T).astype(np.float32)
+            values = policy.predict_values(policy.obs_to_tensor(to_policy(moved))[0])
             errors.append((values - reference).abs().mean().item())
     return float(np.mean(errors))
 
@@ -167,26 +187,33 @@ def off_grid_angles(order: int, n: int = 8) -> np.ndarray:
 
 
 def off_grid_equivariance_error(
-    model: BaseAlgorithm, obs: np.ndarray, angles: np.ndarray | None = None, group: str | GroupSpec | None = None
+    model: BaseAlgorithm, obs: np.ndarray, angles: np.ndarray | None = None, group: str | AnyGroup | None = None
 ) -> float:
     """
     How far a policy is from equivariance to the whole rotation group SO(2), not only its C_N grid: the mean over
-    angles, states and entries of ``|pi(F(theta) s) - pi(s)|`` (the rotations leave the actions unchanged), with
-    the same outputs as ``policy_equivariance_error``. Zero on grid angles for a C_N-equivariant policy, and in
-    general not between them.
+    angles, states and entries of ``|pi(F(theta) s) - G(theta) pi(s)|``, with the same outputs as
+    ``policy_equivariance_error``. For a C_N group (the rotations leave its actions unchanged) the default angles lie
+    between the grid angles, where a C_N-equivariant policy is in general not equivariant; for a continuous rotation
+    group (``RotationSpec``) they are ``ROTATION_ANGLES`` random angles: the error at any angle.
 
     :param model: An SB3 model, equivariant or plain
     :param obs: Observations as the policy receives them, shape (n, obs_dim)
-    :param angles: Rotation angles in radians (default: ``off_grid_angles(order)``)
-    :param group: A group with a ``rotation_generator`` (default: see ``model_group``)
+    :param angles: Rotation angles in radians (default: see above)
+    :param group: A rotation group, or a C_N group with a ``rotation_generator`` (default: see ``model_group``)
     """
     spec = model_group(model, group)
+    obs = np.asarray(obs, dtype=np.float32).reshape(-1, spec.obs_dim)
+    if isinstance(spec, RotationSpec):
+        chosen = spec.random_angles(ROTATION_ANGLES) if angles is None else np.asarray(angles, dtype=np.float64).ravel()
+        elements = [spec.element(float(theta)) for theta in chosen]
+        transforms = [(e["observation"], [e["action"], e["std"]]) for e in elements]
+        return _transformed_policy_error(model, obs, transforms)
     if spec.rotation_generator is None:
         raise ValueError(
             f"group '{spec.name}' is not a subgroup of a rotation group (no rotation_generator): the off-grid error "
-            "is only defined for C_N groups such as 'Reacher-v5/C4'"
+            "is only defined for rotation groups such as 'Reacher-v5/C4' or 'Reacher-v5/SO2'"
         )
     angles = off_grid_angles(spec.order) if angles is None else np.asarray(angles, dtype=np.float64).ravel()
     identity = [spec.action.matrices[0], spec.abs_action.matrices[0]]
     transforms = [(spec.rotation(theta), identity) for theta in angles]
-    return _transformed_policy_error(model, np.asarray(obs, dtype=np.float32).reshape(-1, spec.obs_dim), transforms)
+    return _transformed_policy_error(model, obs, transforms)

@@ -229,7 +229,7 @@ def test_off_grid_callback_and_errors(tmp_path):
     cartpole = PPO("EquivMlpPolicy", "CartPole-v1", n_steps=64)
     with pytest.raises(ValueError, match="no rotation_generator"):
         cartpole.learn(64, callback=EquivarianceCallback(eval_freq=64, off_grid=True))
-    with pytest.raises(ValueError, match="only defined for C_N groups"):
+    with pytest.raises(ValueError, match="only defined for rotation groups"):
         off_grid_equivariance_error(cartpole, np.zeros((1, 4)))
 
 

@@ -24,7 +24,8 @@ from sb3_equivariant.errors import UserError, require_non_negative, require_posi
 from sb3_equivariant.experiments.runner import Run, RunSpec
 from sb3_equivariant.extras import MissingExtra
 from sb3_equivariant.files import package_file
-from sb3_equivariant.groups import GroupSpec, get_group, list_groups
+from sb3_equivariant.groups import RotationSpec, get_group, list_groups
+from sb3_equivariant.groups.registry import AnyGroup
 from sb3_equivariant.groups.spec import CLOCK_SUFFIX
 from sb3_equivariant.wrappers import DEFAULT_PERIOD, GaitClock
 
@@ -180,7 +181,7 @@ def _group_name(arm: Arm, env_id: str) -> str:
     return (arm.group or env_id) + (CLOCK_SUFFIX if arm.clock is not None else "")
 
 
-def arm_group(arm: str, env_id: str) -> GroupSpec | None:
+def arm_group(arm: str, env_id: str) -> AnyGroup | None:
     """The group an arm's policy is equivariant to (``None`` for plain policies)."""
     parsed = parse_arm(arm)
     return get_group(_group_name(parsed, env_id)) if parsed.policy in EQUIVARIANT_ARMS else None
@@ -222,6 +223,11 @@ def check_arm_groups(arms: list[str], env_id: str) -> None:
                 f"arm {arm} needs a symmetry group, and none is registered as '{name}' (see "
                 "sb3_equivariant.list_groups()): use a plain arm (MlpPolicy) or register one"
             ) from None
+        if isinstance(group, RotationSpec) and parsed.policy != "EquivMlpPolicy":
+            raise UserError(
+                f"arm {arm}: '{name}' is the continuous rotation group {group.group_name}, which only EquivMlpPolicy "
+                "arms take; use a finite group (such as 'Reacher-v5/C4') for this arm"
+            )
         env = gym.make(env_id)
         try:
             env = GaitClock(env) if parsed.clock is not None else env
@@ -326,7 +332,7 @@ def zoo_settings(command_name: str, algo: str, env_id: str, entry: dict, arms: l
     matrices.
     """
 
-    def record(group: GroupSpec | None) -> dict | None:
+    def record(group: AnyGroup | None) -> dict | None:
         return None if group is None else group.to_record()
 
     return {
@@ -341,6 +347,11 @@ def zoo_settings(command_name: str, algo: str, env_id: str, entry: dict, arms: l
     }
 
 
+def _rotates(group: AnyGroup) -> bool:
+    """Whether a group is SO(2), O(2) or a C_N subgroup of SO(2): its policies' error at other angles is measured."""
+    return isinstance(group, RotationSpec) or group.rotation_generator is not None
+
+
 def command(run: Run, algo: str, env_id: str, conf: Path, entry: dict, timesteps: int, eval_freq: int,
             eval_episodes: int, threshold: float | None, extra: dict[str, str] | None = None,
             overrides: dict[str, str] | None = None) -> list[str]:  # fmt: skip
@@ -351,7 +362,7 @@ def command(run: Run, algo: str, env_id: str, conf: Path, entry: dict, timesteps
     equivariance callback also logs the off-grid error.
     """
     equivariance = {"eval_freq": eval_freq, "log_path": str(run.dir / "equivariance.csv")}
-    if env_id in list_groups() and get_group(env_id).rotation_generator is not None:
+    if env_id in list_groups() and _rotates(get_group(env_id)):
         equivariance["off_grid"] = True
     returns = {"threshold": threshold, "log_path": str(run.dir / "episodes.csv")}
     callbacks = [{"sb3_equivariant.callbacks.CumulativeReturnCallback": returns}]

@@ -22,13 +22,15 @@ Verdicts, with the tolerances below (gaps are maxima of absolute differences ove
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
 
 import gymnasium as gym
 import numpy as np
 
-from sb3_equivariant.groups.registry import env_group_name, group_for
+from sb3_equivariant.groups.registry import AnyGroup, env_group_name, group_for
+from sb3_equivariant.groups.rotation import RotationSpec
 from sb3_equivariant.groups.simulator import Simulator
 from sb3_equivariant.groups.spec import GroupSpec
 
@@ -49,6 +51,9 @@ APPROX_TERMINATION_RATE = 0.02
 #: Sampled states are reached by 0 to ``MAX_SAMPLE_STEPS`` random actions from the previous one (resetting the
 #: env when it terminates or reaches its time limit).
 MAX_SAMPLE_STEPS = 30
+#: Elements of a continuous rotation group compared per sampled state: random angles (for O(2) half of them
+#: reflected), drawn anew for every state
+ROTATION_SAMPLES = 8
 
 
 def _ratio(numerator: float, denominator: float) -> float:
@@ -144,7 +149,7 @@ def _sample(env: gym.Env, sim: Simulator, n_states: int, seed: int) -> tuple[lis
 
 def check_symmetry(
     env: str | gym.Env,
-    spec: GroupSpec | str | None = None,
+    spec: AnyGroup | str | None = None,
     n_states: int = 200,
     seed: int = 0,
 ) -> SymmetryReport:
@@ -154,7 +159,8 @@ def check_symmetry(
 
     :param env: Gymnasium id (made with ``gymnasium.make`` and closed afterwards) or an env instance (it is reset and
         left in an arbitrary state: reset it before further use)
-    :param spec: The group, a registry name, or ``None`` for ``get_group(env_id)``
+    :param spec: The group (a ``GroupSpec``, or a ``RotationSpec``: then ``ROTATION_SAMPLES`` random angles per
+        state), a registry name, or ``None`` for ``get_group(env_id)``
     :param n_states: Number of sampled states; every one is compared for every non-identity element
     :param seed: Seed of the env reset, the action sampling and the walk lengths
     :return: The report; ``report.verdict`` is ``"unchecked"`` if the spec has no simulator-state matrices
@@ -164,9 +170,9 @@ def check_symmetry(
     owned = isinstance(env, str)
     env_id = env if isinstance(env, str) else _env_id(env)
     group_name = env if isinstance(env, str) else env_group_name(env)
-    spec = group_for(spec, group_name, "check_symmetry", "Pass spec=... (a registry name or a GroupSpec)")
+    spec = group_for(spec, group_name, "check_symmetry", "Pass spec=... (a registry name or a GroupSpec)", rotations=True)
     env_id = env_id or type(env.unwrapped).__name__
-    if spec.state is None or spec.simulator is None:
+    if spec.simulator is None:
         return SymmetryReport(
             env_id,
             spec.name,
@@ -175,7 +181,8 @@ def check_symmetry(
             f"the symmetry of the dynamics was not checked: {spec.unchecked_reason}"
             if spec.unchecked_reason
             else f"group '{spec.name}' has no simulator-state matrices, so the symmetry of the dynamics could not be "
-            "checked; give GroupSpec state_matrices= and simulator= to check it",
+            "checked; give GroupSpec state_matrices= and simulator= (RotationSpec: simulator=, state_dim= and "
+            "state_pairs=) to check it",
         )
     env_instance: gym.Env = gym.make(env) if isinstance(env, str) else env
     try:
@@ -213,16 +220,51 @@ def _clock_failures(spec: GroupSpec) -> list[str]:
     return []
 
 
-def _check(env: gym.Env, env_id: str, spec: GroupSpec, n_states: int, seed: int) -> SymmetryReport:
-    assert spec.state is not None and spec.simulator is not None
+#: One element as the check applies it: observation matrix, simulator-state matrix, the action's transformation
+Element = tuple[np.ndarray, np.ndarray, Callable[[np.ndarray], np.ndarray]]
+
+
+def _elements(spec: AnyGroup, seed: int) -> Callable[[int], list[Element]]:
+    """The non-identity elements compared at the i-th sampled state: all of a finite group's, or random rotations."""
+    if isinstance(spec, GroupSpec):
+        assert spec.state is not None
+        fixed = [
+            (spec.obs.matrices[g], spec.state.matrices[g], lambda a, g=g: spec.transform_action(g, a))
+            for g in range(1, spec.order)
+        ]
+        return lambda i: fixed
+
+    def sampled(i: int) -> list[Element]:
+        out = []
+        for e in spec.sample_elements(ROTATION_SAMPLES, seed=seed * 100_003 + i):
+            act = e["action"]
+            move = (lambda a, m=act: np.argmax(m, axis=1)[a]) if spec.action_type == "discrete" else (lambda a, m=act: m @ a)
+            out.append((e["observation"], e["simulator-state"], move))
+        return out
+
+    return sampled
+
+
+def _block_of(spec: AnyGroup, index: int) -> str:
+    """For a rotation group: the declared block an observation index is in, as the check's message names it."""
+    if not isinstance(spec, RotationSpec):
+        return ""
+    pair = spec.pair_of(index)
+    return f", of the rotating pair {pair}" if pair is not None else ", an entry declared invariant"
+
+
+def _check(env: gym.Env, env_id: str, spec: AnyGroup, n_states: int, seed: int) -> SymmetryReport:
+    assert spec.simulator is not None
     sim = Simulator(env, spec.simulator, spec.state_angles)
     states, actions = _sample(env, sim, n_states, seed)
-    if spec.state.dim != len(states[0]):
+    state_dim = spec.state.dim if isinstance(spec, GroupSpec) else spec.state_dim
+    if state_dim != len(states[0]):
         raise ValueError(
-            f"group '{spec.name}': simulator-state matrices are {spec.state.dim}x{spec.state.dim}, "
+            f"group '{spec.name}': simulator-state matrices are {state_dim}x{state_dim}, "
             f"but the {spec.simulator} simulator state of {env_id} has {len(states[0])} entries"
         )
-    n_other = spec.order - 1
+    elements = _elements(spec, seed)
+    n_other = len(elements(0))
     obs_dim = spec.obs_dim
     next_gaps = np.zeros((n_states, n_other, obs_dim))
     obs_gaps = np.zeros((n_states, n_other))
@@ -231,8 +273,6 @@ def _check(env: gym.Env, env_id: str, spec: GroupSpec, n_states: int, seed: int)
     movement = np.zeros(n_states)
     rewards = np.zeros(n_states)
     next_scale = 0.0
-    F = spec.obs.matrices
-    S = spec.state.matrices
     for i, (state, action) in enumerate(zip(states, actions, strict=True)):
         sim.set_state(state)
         obs = sim.observe()
@@ -240,12 +280,12 @@ def _check(env: gym.Env, env_id: str, spec: GroupSpec, n_states: int, seed: int)
         movement[i] = np.max(np.abs(next_obs - obs))
         rewards[i] = reward
         next_scale = max(next_scale, float(np.max(np.abs(next_obs))))
-        for k, g in enumerate(range(1, spec.order)):
-            sim.set_state(S[g] @ state)
+        for k, (obs_matrix, state_matrix, move_action) in enumerate(elements(i)):
+            sim.set_state(state_matrix @ state)
             obs_g = sim.observe()
-            next_obs_g, reward_g, terminated_g, _ = sim.step(spec.transform_action(g, action))
-            obs_gaps[i, k] = np.max(np.abs(F[g] @ obs - obs_g))
-            next_gaps[i, k] = np.abs(F[g] @ next_obs - next_obs_g)
+            next_obs_g, reward_g, terminated_g, _ = sim.step(move_action(action))
+            obs_gaps[i, k] = np.max(np.abs(obs_matrix @ obs - obs_g))
+            next_gaps[i, k] = np.abs(obs_matrix @ next_obs - next_obs_g)
             reward_gaps[i, k] = abs(reward - reward_g)
             term_mismatch[i, k] = terminated != terminated_g
 
@@ -275,7 +315,7 @@ def _check(env: gym.Env, env_id: str, spec: GroupSpec, n_states: int, seed: int)
         gap_per_dim=next_gaps.max(axis=(0, 1)) if n_other else np.zeros(obs_dim),
     )
 
-    clock_failures = _clock_failures(spec) if sim.clock is not None else []
+    clock_failures = _clock_failures(spec) if sim.clock is not None and isinstance(spec, GroupSpec) else []
     if clock_failures:
         report.reason = "; ".join(clock_failures)
         return report
@@ -295,7 +335,7 @@ def _check(env: gym.Env, env_id: str, spec: GroupSpec, n_states: int, seed: int)
         worst = int(np.argmax(report.gap_per_dim))
         failures.append(
             f"the mirrored next observation is off by {report.relative_gap:.0%} of one step's movement "
-            f"(tolerance {APPROX_RTOL:.0%}; worst in observation dim {worst})"
+            f"(tolerance {APPROX_RTOL:.0%}; worst in observation dim {worst}{_block_of(spec, worst)})"
         )
     if _ratio(max_obs_gap, mean_movement) > APPROX_RTOL:
         failures.append(

@@ -8,16 +8,19 @@ from collections.abc import Callable
 import gymnasium as gym
 import numpy as np
 
+from sb3_equivariant.groups.rotation import RotationSpec
 from sb3_equivariant.groups.spec import CLOCK_SUFFIX, GroupSpec, rotation_matrix
 
-_REGISTRY: dict[str, GroupSpec] = {}
+#: A symmetry group of an env: finite (``GroupSpec``) or the continuous rotations (``RotationSpec``)
+AnyGroup = GroupSpec | RotationSpec
+_REGISTRY: dict[str, AnyGroup] = {}
 #: Groups derived on first use (from a MuJoCo model, which takes making the env)
 _DERIVED: dict[str, Callable[[], GroupSpec]] = {}
 #: Groups with a gait clock made so far, by the name of the group they extend (with that group)
 _CLOCKED: dict[str, tuple[GroupSpec, GroupSpec]] = {}
 
 
-def _registered(name: str) -> GroupSpec | None:
+def _registered(name: str) -> AnyGroup | None:
     """The group registered under a name, derived now if it is derived on first use."""
     if name in _DERIVED:
         _REGISTRY[name] = _DERIVED.pop(name)()
@@ -29,7 +32,7 @@ def _registered(name: str) -> GroupSpec | None:
 def _clocked(base_name: str) -> GroupSpec | None:
     """``NAME+clock``: the registered group ``NAME`` with a gait clock (kept while ``NAME`` stays the same group)."""
     base = _registered(base_name)
-    if base is None or base.rotation_generator is not None or base.order > 2:
+    if not isinstance(base, GroupSpec) or base.rotation_generator is not None or base.order > 2:
         return None
     cached = _CLOCKED.get(base_name)
     if cached is None or cached[0] is not base:
@@ -50,19 +53,19 @@ def env_group_name(env: gym.Env) -> str | None:
         return None if env.spec is None else env.spec.id
 
 
-def register_group(env_id: str, spec: GroupSpec, overwrite: bool = False) -> None:
+def register_group(env_id: str, spec: AnyGroup, overwrite: bool = False) -> None:
     """
     Register a group under an environment id (or any name), so that ``get_group`` and ``policy_kwargs`` find it.
 
     :param env_id: Registry name, usually the Gymnasium id (``"CartPole-v1"``); ``"Env-v0/C4"`` style names
         select one of several groups of an env
-    :param spec: The group
+    :param spec: The group: a ``GroupSpec`` or a ``RotationSpec``
     :param overwrite: Replace an existing entry instead of raising
     """
     if not isinstance(env_id, str) or not env_id:
         raise TypeError(f"register_group needs a non-empty string as the name, got {env_id!r}")
-    if not isinstance(spec, GroupSpec):
-        raise TypeError(f"register_group needs a GroupSpec, got {type(spec).__name__}")
+    if not isinstance(spec, (GroupSpec, RotationSpec)):
+        raise TypeError(f"register_group needs a GroupSpec or a RotationSpec, got {type(spec).__name__}")
     if (env_id in _REGISTRY or env_id in _DERIVED) and not overwrite:
         raise ValueError(f"a group is already registered as '{env_id}'; pass overwrite=True to replace it")
     _DERIVED.pop(env_id, None)
@@ -74,7 +77,7 @@ def list_groups() -> list[str]:
     return sorted({*_REGISTRY, *_DERIVED})
 
 
-def get_group(env_id: str) -> GroupSpec:
+def get_group(env_id: str) -> AnyGroup:
     """
     The group registered under a name.
 
@@ -91,9 +94,9 @@ def get_group(env_id: str) -> GroupSpec:
     return spec
 
 
-def resolve_group(group: str | GroupSpec | dict) -> GroupSpec:
+def resolve_group(group: str | AnyGroup | dict) -> AnyGroup:
     """
-    A ``GroupSpec`` from a registry name, a spec, or a record (``GroupSpec.to_record``, as model files keep it).
+    A group from a registry name, a spec, or a record (``to_record``, as model files keep it).
 
     A record gives the registered group of its name when that has the same matrices (with everything else it
     carries, such as its simulator matrices), and otherwise the recorded group: a model stays exact to the group it
@@ -101,14 +104,14 @@ def resolve_group(group: str | GroupSpec | dict) -> GroupSpec:
 
     :param group: Registry name, ``GroupSpec`` or record
     """
-    if isinstance(group, GroupSpec):
+    if isinstance(group, (GroupSpec, RotationSpec)):
         return group
     if isinstance(group, str):
         return get_group(group)
     if isinstance(group, dict):
-        recorded = GroupSpec.from_record(group)
+        recorded = (RotationSpec if group.get("kind") == "rotation" else GroupSpec).from_record(group)
         registered = _registered(recorded.name)
-        if registered is not None and registered.same_matrices(recorded):
+        if registered is not None and type(registered) is type(recorded) and registered.same_matrices(recorded):
             return registered
         if registered is not None:
             warnings.warn(
@@ -120,8 +123,8 @@ def resolve_group(group: str | GroupSpec | dict) -> GroupSpec:
     raise TypeError(f"group must be a registry name, a GroupSpec or a group record, got {type(group).__name__}")
 
 
-def group_for(group: str | GroupSpec | dict | None, env_id: str | None, who: str,
-              fix: str = "Pass group=... (a registry name or a GroupSpec)") -> GroupSpec:  # fmt: skip
+def group_for(group: str | AnyGroup | dict | None, env_id: str | None, who: str,
+              fix: str = "Pass group=... (a registry name or a GroupSpec)", rotations: bool = False) -> AnyGroup:  # fmt: skip
     """
     The one lookup of the group a component works with: ``group`` if given (a registry name, a spec or a record),
     else the group registered under the env id; a ``ValueError`` that says how to give one otherwise.
@@ -130,7 +133,19 @@ def group_for(group: str | GroupSpec | dict | None, env_id: str | None, who: str
     :param env_id: The env id to fall back on (``None`` if unknown)
     :param who: The component, for the message
     :param fix: How the component takes a group, for the message
+    :param rotations: Whether the component works with continuous rotation groups (``RotationSpec``); if not, one
+        is refused with a ``ValueError``
     """
+    spec = _group_for(group, env_id, who, fix)
+    if isinstance(spec, RotationSpec) and not rotations:
+        raise ValueError(
+            f"{who} works with finite groups, and '{spec.name}' is the continuous rotation group {spec.group_name}: "
+            "use a finite subgroup (for Reacher, 'Reacher-v5/C4' or '/C8'), or EquivMlpPolicy, which is exact to it"
+        )
+    return spec
+
+
+def _group_for(group: str | AnyGroup | dict | None, env_id: str | None, who: str, fix: str) -> AnyGroup:
     if group is not None:
         return resolve_group(group)
     if env_id is None:
@@ -203,6 +218,32 @@ def reacher_group(order: int, version: str = "v5") -> GroupSpec:
     )
 
 
+def reacher_rotations(version: str = "v5", reflection: bool = False) -> RotationSpec:
+    """
+    Reacher's continuous rotations about the arena's centre, SO(2) (with ``reflection``: O(2), adding the mirror
+    across the shoulder's direction, which negates both joints, their torques and the y entries). The frame is the
+    shoulder angle ``(cos q0, sin q0)``, defined in every state.
+
+    :param version: ``"v5"`` (10-dim observations) or ``"v4"`` (11: the fingertip-target vector has a z entry)
+    :param reflection: O(2) instead of SO(2)
+    """
+    # observation: cos q0, cos q1, sin q0, sin q1, target x, y, q0_dot, q1_dot, fingertip - target (x, y[, z])
+    obs_dim = {"v4": 11, "v5": 10}[version]
+    # simulator state: (cos q0, sin q0), q1, target x, y, then the velocities of q0, q1, target x, y
+    options = {}
+    if reflection:
+        options = dict(
+            reflection_obs=_mirror(obs_dim, [2, 3, 5, 6, 7, 9]),
+            reflection_action=-np.eye(2),
+            reflection_state=_mirror(9, [1, 2, 4, 5, 6, 8]),
+        )
+    return RotationSpec(
+        obs_dim, 2, frame=(0, 2), obs_angles=[(0, 2)], obs_vectors=[(4, 5), (8, 9)],
+        name=f"Reacher-{version}/{'O2' if reflection else 'SO2'}", simulator="mujoco", state_dim=9, state_angles=(0,),
+        state_pairs=[(0, 1), (3, 4), (7, 8)], **options,
+    )  # fmt: skip
+
+
 _LUNAR_LANDER_UNCHECKED = (
     "LunarLander has no simulator state to set and mirror: its lander and legs are Box2D bodies in contact with a "
     "terrain drawn at random per episode (a mirrored state would need the mirrored terrain), and its engines add "
@@ -222,6 +263,8 @@ def _register_builtins() -> None:
         for order in (2, 4, 8):
             register_group(f"Reacher-{version}/C{order}", reacher_group(order, version))
         register_group(f"Reacher-{version}", get_group(f"Reacher-{version}/C4"))
+        register_group(f"Reacher-{version}/SO2", reacher_rotations(version))
+        register_group(f"Reacher-{version}/O2", reacher_rotations(version, reflection=True))
     # Pendulum: obs (cos q, sin q, q_dot), state (q, q_dot), torque
     register_group("Pendulum-v1", _reflection("Pendulum-v1", _mirror(3, [1, 2]), -np.eye(1), "box", -np.eye(2), "classic"))
     # Acrobot: obs (cos q1, sin q1, cos q2, sin q2, q1_dot, q2_dot), state (q1, q2, q1_dot, q2_dot);

@@ -1,6 +1,7 @@
 """Equivariant torch layers (no SB3 here)."""
 
 from sb3_equivariant.nn.affine import AffineSpec, EquivariantMaps, set_weight_cache
+from sb3_equivariant.nn.frame import CanonicalFrame, FramedHead, FramedNetwork, PairTurn
 from sb3_equivariant.nn.linear import EquivariantLinear
 from sb3_equivariant.nn.mlp import EquivariantMLP, hidden_channels
 from sb3_equivariant.nn.relaxed import ResidualPathway
@@ -8,9 +9,13 @@ from sb3_equivariant.nn.symmetrizer import equivariant_basis, invariant_basis
 
 __all__ = [
     "AffineSpec",
+    "CanonicalFrame",
     "EquivariantLinear",
     "EquivariantMLP",
     "EquivariantMaps",
+    "FramedHead",
+    "FramedNetwork",
+    "PairTurn",
     "ResidualPathway",
     "equivariant_basis",
     "hidden_channels",

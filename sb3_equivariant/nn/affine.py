@@ -65,7 +65,7 @@ def _gather_index(basis: SparseBasis, in_channels: int) -> th.Tensor:
 
 def _gather_plan(basis: SparseBasis, out_channels: int, in_channels: int, offset: int) -> tuple[th.Tensor, th.Tensor]:
     """
-    Flat indices into the coefficient vector and values with ``W = take(coefficients, index) * values`` (row-major
+    Flat indices into the coefficient vector and values with ``W = coefficients[index] * values`` (row-major
     W), for a layer whose coefficients start at ``offset``, laid out (out, in, basis): each output channel's
     ``_gather_index``, moved to its coefficients.
     """
@@ -309,9 +309,9 @@ class EquivariantMaps(nn.Module):
         """
         shared = iter(())
         if self.shared_index is not None:
-            values = th.take(self.coefficients, self.shared_index)
+            values = th.index_select(self.coefficients, 0, self.shared_index)  # faster than take, both ways
             if self.shared_values is not None:
-                values = values * self.shared_values
+                values = values.mul_(self.shared_values)  # in place: the gather's backward does not read its output
             shared = iter(values.split(self._shared_sizes))
         parts: tuple[th.Tensor, ...] = ()
         if self._split:
@@ -346,7 +346,7 @@ class EquivariantMaps(nn.Module):
         assembled = th.index_select(coefficients.reshape(o, -1), 1, index)
         value = self._buffers[f"{part}_value{i}"]
         if value is not None:
-            assembled = assembled.view(o, value.shape[0], -1, value.shape[2]) * value
+            assembled = assembled.view(o, value.shape[0], -1, value.shape[2]).mul_(value)
         return assembled.view(rows, cols)
 
     def assemble_dense(self) -> list[tuple[th.Tensor, th.Tensor | None]]:
@@ -400,7 +400,7 @@ class EquivariantMaps(nn.Module):
         gathered = th.index_select(x, 1, self._buffers[f"stack_index{i}"])
         value = self._buffers[f"stack_value{i}"]
         if value is not None:
-            gathered = gathered.view(n, d_out, layer.in_channels, -1) * value
+            gathered = gathered.view(n, d_out, layer.in_channels, -1).mul_(value)
         y = F.linear(gathered.view(n * d_out, -1), weight.view(o, -1), bias if layer.n_bias_basis else None)
         return y.view(n, d_out, o).transpose(1, 2).reshape(*lead, rows)
 

@@ -15,19 +15,28 @@ from torch import nn
 
 from sb3_equivariant.construction import keep_group_record, record_of
 from sb3_equivariant.groups import GroupSpec
-from sb3_equivariant.nn import EquivariantLinear, EquivariantMLP
-from sb3_equivariant.policies.common import reject_unsupported, resolve_policy_group
+from sb3_equivariant.nn import CanonicalFrame, EquivariantLinear, EquivariantMLP, FramedHead
+from sb3_equivariant.policies.common import (
+    action_pairs,
+    canonical_frame,
+    network_group,
+    reject_unsupported,
+    resolve_policy_group,
+)
 
 
 class EquivMlpExtractor(nn.Module):
     """
     Equivariant counterpart of SB3's ``MlpExtractor``: separate policy and value networks whose latent features are
-    channels of the regular representation (or the observation itself when there are no hidden layers).
+    channels of the regular representation (or the observation itself when there are no hidden layers). With a
+    canonical ``frame`` (a rotation group) both networks run on canonical observations, and the actor's latent
+    features end with the frame's ``(cos phi, sin phi)`` for the head that turns the actions back.
 
-    :param group: The symmetry group
+    :param group: The symmetry group of the networks (on canonical observations, with a frame)
     :param net_arch: Hidden units, a list (same for both networks) or ``dict(pi=[...], vf=[...])``
     :param activation_fn: Point-wise activation class
     :param hidden_gain: Initialisation gain of the hidden layers (``None``: PyTorch's default init)
+    :param frame: The canonical frame of a rotation group, or ``None``
     """
 
     def __init__(
@@ -36,24 +45,32 @@ class EquivMlpExtractor(nn.Module):
         net_arch: list[int] | dict[str, list[int]],
         activation_fn: type[nn.Module],
         hidden_gain: float | None,
+        frame: CanonicalFrame | None = None,
     ) -> None:
         super().__init__()
+        self.frame = frame
         pi_units, vf_units = (
             (net_arch.get("pi", []), net_arch.get("vf", [])) if isinstance(net_arch, dict) else (net_arch, net_arch)
         )
         self.policy_net = EquivariantMLP(group.obs, list(pi_units), activation_fn=activation_fn, hidden_gain=hidden_gain)
         self.value_net = EquivariantMLP(group.obs, list(vf_units), activation_fn=activation_fn, hidden_gain=hidden_gain)
-        self.latent_dim_pi = self.policy_net.out_features
+        self.latent_dim_pi = self.policy_net.out_features + (2 if frame is not None else 0)
         self.latent_dim_vf = self.value_net.out_features
 
     def forward(self, features: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        return self.forward_actor(features), self.forward_critic(features)
+        if self.frame is None:
+            return self.policy_net(features), self.value_net(features)
+        canonical, cos, sin = self.frame(features)
+        return th.cat([self.policy_net(canonical), cos, sin], dim=-1), self.value_net(canonical)
 
     def forward_actor(self, features: th.Tensor) -> th.Tensor:
-        return self.policy_net(features)
+        if self.frame is None:
+            return self.policy_net(features)
+        canonical, cos, sin = self.frame(features)
+        return th.cat([self.policy_net(canonical), cos, sin], dim=-1)
 
     def forward_critic(self, features: th.Tensor) -> th.Tensor:
-        return self.value_net(features)
+        return self.value_net(features if self.frame is None else self.frame(features)[0])
 
 
 class EquivActorCriticPolicy(ActorCriticPolicy):
@@ -64,8 +81,18 @@ class EquivActorCriticPolicy(ActorCriticPolicy):
     state-independent ``log_std`` is shared by action dimensions that ``G`` permutes. The value is invariant.
     Takes ``MlpPolicy``'s arguments; ``net_arch`` counts hidden units (a multiple of the group order).
 
-    :param group: Registry name or ``GroupSpec``; default: the group registered for the algorithm's env id
+    With a rotation group (``RotationSpec``: SO(2), O(2)) the networks run on canonical observations (plain ones for
+    SO(2), mirror-equivariant ones for O(2)) and the mean's rotating pairs are turned back, which makes the policy
+    exact at every angle; the two entries of a rotating action pair share one ``log_std``.
+
+    :param group: Registry name, ``GroupSpec`` or ``RotationSpec``; default: the group registered for the
+        algorithm's env id
     """
+
+    #: Whether the policy takes continuous rotation groups
+    rotations = True
+    #: The policy's name in SB3's ``policy_aliases``, for messages
+    alias = "EquivMlpPolicy"
 
     def __init__(
         self,
@@ -89,7 +116,7 @@ class EquivActorCriticPolicy(ActorCriticPolicy):
         group: str | GroupSpec | None = None,
     ) -> None:
         reject_unsupported(use_sde, features_extractor_class)
-        self.group, self.group_spec = resolve_policy_group(group, observation_space, action_space)
+        self.group, self.group_spec = resolve_policy_group(group, observation_space, action_space, self.rotations, self.alias)
         super().__init__(
             observation_space,
             action_space,
@@ -116,10 +143,16 @@ class EquivActorCriticPolicy(ActorCriticPolicy):
         data.update(group=record_of(self.group, self.group_spec))
         return data
 
+    @property
+    def network_group(self) -> GroupSpec:
+        """The finite group the networks are equivariant to (a rotation group's on canonical observations)."""
+        return network_group(self.group_spec)
+
     def _build_mlp_extractor(self) -> None:
         self.mlp_extractor = EquivMlpExtractor(
-            self.group_spec, self.net_arch, self.activation_fn, hidden_gain=np.sqrt(2) if self.ortho_init else None
-        )
+            self.network_group, self.net_arch, self.activation_fn, hidden_gain=np.sqrt(2) if self.ortho_init else None,
+            frame=canonical_frame(self.group_spec),
+        )  # fmt: skip
 
     def _build(self, lr_schedule: Schedule) -> None:
         """
@@ -128,12 +161,12 @@ class EquivActorCriticPolicy(ActorCriticPolicy):
         :param lr_schedule: Learning rate schedule
         """
         self._build_mlp_extractor()
-        spec, extractor = self.group_spec, self.mlp_extractor
+        spec, extractor = self.network_group, self.mlp_extractor
         vf = extractor.value_net
         self.action_net = self._make_action_net()
         self.value_net = EquivariantLinear(vf.out_rep, spec.trivial, vf.out_channels, 1, gain=1.0 if self.ortho_init else None)
         if isinstance(self.action_dist, DiagGaussianDistribution):
-            orbits = spec.action.orbits()
+            orbits = _joined(spec.action.orbits(), action_pairs(self.group_spec))
             self.log_std = nn.Parameter(th.full((int(orbits.max()) + 1,), float(self.log_std_init)))
             self.register_buffer("log_std_index", th.as_tensor(orbits, dtype=th.long), persistent=False)
         elif not isinstance(self.action_dist, CategoricalDistribution):
@@ -141,14 +174,26 @@ class EquivActorCriticPolicy(ActorCriticPolicy):
         self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
 
     def _make_action_net(self) -> nn.Module:
-        """The head from the actor's latent features to the action mean or the logits."""
+        """The head from the actor's latent features to the action mean or the logits (turned back, with a frame)."""
         pi = self.mlp_extractor.policy_net
-        return EquivariantLinear(
-            pi.out_rep, self.group_spec.action, pi.out_channels, 1, gain=0.01 if self.ortho_init else None
+        head = EquivariantLinear(
+            pi.out_rep, self.network_group.action, pi.out_channels, 1, gain=0.01 if self.ortho_init else None
         )
+        if self.mlp_extractor.frame is None:
+            return head
+        return FramedHead(head, action_pairs(self.group_spec), self.network_group.action_dim)
 
     def _get_action_dist_from_latent(self, latent_pi: th.Tensor) -> Distribution:
         mean_actions = self.action_net(latent_pi)
         if isinstance(self.action_dist, DiagGaussianDistribution):
             return self.action_dist.proba_distribution(mean_actions, self.log_std[self.log_std_index])
         return self.action_dist.proba_distribution(action_logits=mean_actions)
+
+
+def _joined(orbits: np.ndarray, pairs: list[tuple[int, int]]) -> np.ndarray:
+    """Orbit labels with the two entries of each pair in one orbit, numbered 0, 1, ... in order of first appearance."""
+    label = orbits.copy()
+    for x, y in pairs:
+        a, b = label[x], label[y]
+        label[label == max(a, b)] = min(a, b)
+    return np.unique(label, return_inverse=True)[1]

@@ -11,8 +11,10 @@ from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper, VecNormalize
 
 from sb3_equivariant.construction import algorithm_group, constructing_algorithm
-from sb3_equivariant.groups import GroupSpec
+from sb3_equivariant.groups import GroupSpec, RotationSpec
+from sb3_equivariant.groups.registry import AnyGroup
 from sb3_equivariant.groups.spec import check_flat_box
+from sb3_equivariant.nn import CanonicalFrame
 
 
 def symmetry_breaking_wrappers(algorithm: BaseAlgorithm) -> list[str]:
@@ -54,21 +56,59 @@ def warn_symmetry_breaking_wrappers(algorithm: BaseAlgorithm | None) -> None:
 
 
 def resolve_policy_group(
-    group: str | GroupSpec | None, observation_space: spaces.Space, action_space: spaces.Space
-) -> tuple[str | GroupSpec, GroupSpec]:
+    group: str | AnyGroup | None,
+    observation_space: spaces.Space,
+    action_space: spaces.Space,
+    rotations: bool = True,
+    who: str = "EquivMlpPolicy",
+) -> tuple[str | AnyGroup, AnyGroup]:
     """
-    Find the group of a policy (see ``algorithm_group``) and check it against the policy's spaces.
+    Find the group of a policy (see ``algorithm_group``) and check it against the policy's spaces. A rotation group
+    whose frame is a vector (undefined at the origin) is accepted with a warning that says so.
 
-    :param group: Registry name, ``GroupSpec`` or ``None``
+    :param group: Registry name, ``GroupSpec``, ``RotationSpec`` or ``None``
     :param observation_space: The policy's observation space
     :param action_space: The policy's action space
+    :param rotations: Whether the policy takes continuous rotation groups
+    :param who: The policy's name, for messages
     :return: The group as given (or its registry name) and the resolved spec
     """
     check_flat_box(observation_space, "EquivMlpPolicy")  # the actual space named, before any group lookup
-    group, spec = algorithm_group(group, "policy_kwargs", "EquivMlpPolicy")
+    group, spec = algorithm_group(group, "policy_kwargs", who, rotations=rotations)
     spec.check_spaces(observation_space, action_space)
+    if isinstance(spec, RotationSpec) and spec.frame_can_vanish:
+        warnings.warn(
+            f"group '{spec.name}': the frame pair {spec.frame} is a vector, which is zero at the origin. There the "
+            "frame is undefined: the policy sees only the invariant entries (every rotating pair in the frame is "
+            "zeroed) and its rotating actions are zero, which keeps it exactly equivariant but blind to the other "
+            "rotating pairs at that point; near it, a small move of the frame pair turns the frame by a large angle",
+            stacklevel=2,
+        )
     warn_symmetry_breaking_wrappers(constructing_algorithm())
     return group, spec
+
+
+def network_group(spec: AnyGroup) -> GroupSpec:
+    """The finite group a policy's networks are equivariant to: a rotation group's on canonical observations."""
+    return spec.inner if isinstance(spec, RotationSpec) else spec
+
+
+def canonical_frame(spec: AnyGroup, with_actions: bool = False) -> CanonicalFrame | None:
+    """
+    The canonical frame of a rotation group's observations, or with ``with_actions`` of a critic's input (the
+    observation followed by the action); ``None`` for a finite group.
+    """
+    if not isinstance(spec, RotationSpec):
+        return None
+    if not with_actions:
+        return CanonicalFrame(spec.frame, spec.obs_pairs, spec.obs_dim)
+    turned = [*spec.obs_pairs, *((x + spec.obs_dim, y + spec.obs_dim) for x, y in spec.action_pairs)]
+    return CanonicalFrame(spec.frame, turned, spec.obs_dim + spec.action_dim)
+
+
+def action_pairs(spec: AnyGroup) -> list[tuple[int, int]]:
+    """The action pairs a rotation group turns (none for a finite group)."""
+    return list(spec.action_pairs) if isinstance(spec, RotationSpec) else []
 
 
 def reject_unsupported(use_sde: bool, features_extractor_class: type) -> None:

@@ -1,7 +1,9 @@
 """
 Equivariant policies for SB3's off-policy algorithms: TD3 and DDPG (``TD3Policy``) and SAC (``SACPolicy``); sb3-contrib's
 TQC builds on the same parts in ``tqc.py``. Actors are equivariant; every critic Q(s, a) is invariant with input
-representation ``F (+) G``. SB3's own actor and critic classes are kept (so every method they offer keeps working);
+representation ``F (+) G``. With a rotation group the networks run in the canonical frame of the observation
+(``FramedNetwork``): critics see the canonical observation and the action turned into that frame, and actors' actions
+are turned back. SB3's own actor and critic classes are kept (so every method they offer keeps working);
 only their networks are replaced by equivariant ones.
 """
 
@@ -18,15 +20,22 @@ from stable_baselines3.td3 import policies as td3_policies
 from torch import nn
 
 from sb3_equivariant.construction import keep_group_record, record_of
-from sb3_equivariant.groups import GroupSpec, resolve_group
-from sb3_equivariant.nn import EquivariantMLP, set_weight_cache
-from sb3_equivariant.policies.common import reject_unsupported, resolve_policy_group
+from sb3_equivariant.groups import resolve_group
+from sb3_equivariant.groups.registry import AnyGroup
+from sb3_equivariant.nn import EquivariantMLP, FramedNetwork, PairTurn, set_weight_cache
+from sb3_equivariant.policies.common import (
+    action_pairs,
+    canonical_frame,
+    network_group,
+    reject_unsupported,
+    resolve_policy_group,
+)
 
 
 class _GroupActor:
     """An actor built for a group (a ``GroupSpec`` or its record), which its own save file keeps as a record."""
 
-    group_spec: GroupSpec
+    group_spec: AnyGroup
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         return {**super()._get_constructor_parameters(), "group": self.group_spec.to_record()}  # type: ignore[misc]
@@ -34,15 +43,20 @@ class _GroupActor:
 
 class EquivTD3Actor(_GroupActor, td3_policies.Actor):
     """
-    TD3's deterministic actor with ``mu = tanh(equivariant MLP)``: tanh commutes with signed permutations.
+    TD3's deterministic actor with ``mu = tanh(equivariant MLP)``: tanh commutes with signed permutations. With a
+    rotation group, ``mu`` runs in the observation's canonical frame and its action is turned back.
 
     :param group: The symmetry group (or its record)
     """
 
-    def __init__(self, *args, group: GroupSpec | dict, **kwargs) -> None:
+    def __init__(self, *args, group: AnyGroup | dict, **kwargs) -> None:
         super().__init__(*args, **kwargs)
-        self.group_spec = group = resolve_group(group)
-        self.mu = nn.Sequential(EquivariantMLP(group.obs, self.net_arch, group.action, self.activation_fn), nn.Tanh())
+        self.group_spec = resolve_group(group)
+        inner = network_group(self.group_spec)
+        self.mu = nn.Sequential(EquivariantMLP(inner.obs, self.net_arch, inner.action, self.activation_fn), nn.Tanh())
+        frame = canonical_frame(self.group_spec)
+        if frame is not None:
+            self.mu = FramedNetwork(self.mu, frame, action_pairs(self.group_spec), inner.action_dim)
 
 
 class _EquivSquashedGaussianActor(_GroupActor):
@@ -51,19 +65,42 @@ class _EquivSquashedGaussianActor(_GroupActor):
     with ``G``, the log-std with ``abs(G)`` (a permutation, so SB3's clamping commutes with it), and the tanh squashing
     commutes with ``G``. One network instead of SB3's ``latent_pi``, ``mu`` and ``log_std`` (which are removed) means
     one weight assembly per training pass.
+
+    With a rotation group, ``net`` runs on the canonical observation: the mean and log-std are those of the action in
+    the observation's frame, and sampled (squashed) actions are turned back out of it, which moves the whole
+    distribution with the rotation and leaves the log-probability as it is (a rotation keeps volumes).
     """
 
-    def __init__(self, *args, group: GroupSpec | dict, **kwargs) -> None:
+    def __init__(self, *args, group: AnyGroup | dict, **kwargs) -> None:
         super().__init__(*args, **kwargs)  # type: ignore[call-arg]
-        self.group_spec = group = resolve_group(group)
+        self.group_spec = resolve_group(group)
+        inner = network_group(self.group_spec)
         del self.latent_pi, self.mu, self.log_std
-        heads = group.action.direct_sum(group.abs_action)
-        self.net = EquivariantMLP(group.obs, self.net_arch, heads, self.activation_fn)
+        heads = inner.action.direct_sum(inner.abs_action)
+        self.net = EquivariantMLP(inner.obs, self.net_arch, heads, self.activation_fn)
+        self.frame = canonical_frame(self.group_spec)
+        self.turn = PairTurn(action_pairs(self.group_spec), inner.action_dim)
 
     def get_action_dist_params(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor, dict[str, th.Tensor]]:
         features = self.extract_features(obs, self.features_extractor)  # type: ignore[attr-defined]
+        if self.frame is not None:
+            features = self.frame(features)[0]
         mean_actions, log_std = self.net(features).chunk(2, dim=-1)
         return mean_actions, th.clamp(log_std, sac_policies.LOG_STD_MIN, sac_policies.LOG_STD_MAX), {}
+
+    def _turned_back(self, actions: th.Tensor, obs: PyTorchObs) -> th.Tensor:
+        """Actions drawn in the observation's canonical frame, in the env's frame."""
+        if self.frame is None or not self.turn.pairs:
+            return actions
+        _, cos, sin = self.frame(self.extract_features(obs, self.features_extractor))  # type: ignore[attr-defined]
+        return self.turn(actions, cos, sin)
+
+    def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        return self._turned_back(super().forward(obs, deterministic), obs)  # type: ignore[misc]
+
+    def action_log_prob(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
+        actions, log_prob = super().action_log_prob(obs)  # type: ignore[misc]
+        return self._turned_back(actions, obs), log_prob
 
 
 class EquivSACActor(_EquivSquashedGaussianActor, sac_policies.Actor):
@@ -71,24 +108,43 @@ class EquivSACActor(_EquivSquashedGaussianActor, sac_policies.Actor):
 
 
 class _EquivCritic:
-    """Critics whose every output (one Q-value, or ``n_quantiles``) is invariant: Q(F s, G a) = Q(s, a)."""
+    """
+    Critics whose every output (one Q-value, or ``n_quantiles``) is invariant: Q(F s, G a) = Q(s, a). With a
+    rotation group, the input ``cat([features, actions])`` is put in the observation's frame once for all critics.
+    """
 
     def __init__(
-        self, *args, net_arch: list[int], activation_fn: type[nn.Module] = nn.ReLU, group: GroupSpec, **kwargs
+        self, *args, net_arch: list[int], activation_fn: type[nn.Module] = nn.ReLU, group: AnyGroup, **kwargs
     ) -> None:
         super().__init__(*args, net_arch=net_arch, activation_fn=activation_fn, **kwargs)  # type: ignore[call-arg]
         self.group_spec = group
+        inner = network_group(group)
         n_outputs = getattr(self, "n_quantiles", 1)
-        rep_in = group.obs.direct_sum(group.action)  # SB3 feeds cat([features, actions])
+        rep_in = inner.obs.direct_sum(inner.action)  # SB3 feeds cat([features, actions])
+        self.frame = canonical_frame(group, with_actions=True)
         self.q_networks = []
         for i in range(self.n_critics):
-            q_net = EquivariantMLP(rep_in, net_arch, group.trivial, activation_fn, out_channels=n_outputs)
+            q_net = EquivariantMLP(rep_in, net_arch, inner.trivial, activation_fn, out_channels=n_outputs)
             self.add_module(f"qf{i}", q_net)
             self.q_networks.append(q_net)
+
+    def _q_input(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """What every critic network reads: SB3's ``cat([features, actions])``, in the observation's frame if any."""
+        with th.set_grad_enabled(not self.share_features_extractor):  # type: ignore[attr-defined]
+            features = self.extract_features(obs, self.features_extractor)  # type: ignore[attr-defined]
+        q_input = th.cat([features, actions], dim=1)
+        return q_input if self.frame is None else self.frame(q_input)[0]
 
 
 class EquivContinuousCritic(_EquivCritic, ContinuousCritic):
     """TD3/DDPG/SAC twin critics, invariant. :param group: The symmetry group"""
+
+    def forward(self, obs: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, ...]:
+        q_input = self._q_input(obs, actions)
+        return tuple(q_net(q_input) for q_net in self.q_networks)
+
+    def q1_forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        return self.q_networks[0](self._q_input(obs, actions))
 
 
 class _EquivOffPolicy:
@@ -99,10 +155,14 @@ class _EquivOffPolicy:
 
     actor_class: type
     critic_class: type
+    #: Whether the policy takes continuous rotation groups
+    rotations = True
+    #: The policy's name in SB3's ``policy_aliases``, for messages
+    alias = "EquivMlpPolicy"
 
     def __init__(self, observation_space, action_space, lr_schedule: Schedule, *args, group=None, **kwargs) -> None:
         reject_unsupported(kwargs.get("use_sde", False), kwargs.get("features_extractor_class", FlattenExtractor))
-        self.group, self.group_spec = resolve_policy_group(group, observation_space, action_space)
+        self.group, self.group_spec = resolve_policy_group(group, observation_space, action_space, self.rotations, self.alias)
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)  # type: ignore[call-arg]
         keep_group_record(self, self.group, self.group_spec)  # type: ignore[arg-type]
 

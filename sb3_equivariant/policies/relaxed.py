@@ -27,6 +27,9 @@ class _Relaxed:
 
     relaxed_weight: float
     relaxed_net_arch: list[int] | None
+    #: A rotation group's policy has no symmetric-state trap to leave: its frame breaks every tie
+    rotations = False
+    alias = "RelaxedEquivMlpPolicy"
 
     def _set_relaxed(self, relaxed_weight: float, relaxed_net_arch: list[int] | None) -> None:
         self.relaxed_weight = check_relaxed_weight(relaxed_weight)

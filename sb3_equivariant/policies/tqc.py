@@ -5,6 +5,7 @@ actor and critics whose every quantile is invariant. Importing it registers ``"E
 
 from __future__ import annotations
 
+import torch as th
 from sb3_contrib import TQC
 from sb3_contrib.tqc import policies as tqc_policies
 
@@ -17,6 +18,10 @@ class EquivTQCActor(_EquivSquashedGaussianActor, tqc_policies.Actor):
 
 class EquivTQCCritic(_EquivCritic, tqc_policies.Critic):
     """TQC's quantile critics, every quantile invariant. :param group: The symmetry group"""
+
+    def forward(self, obs: th.Tensor, action: th.Tensor) -> th.Tensor:
+        q_input = self._q_input(obs, action)
+        return th.stack(tuple(q_net(q_input) for q_net in self.q_networks), dim=1)
 
 
 class EquivTQCPolicy(_EquivOffPolicy, tqc_policies.TQCPolicy):
