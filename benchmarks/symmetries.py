@@ -12,7 +12,7 @@ from pathlib import Path
 
 import gymnasium as gym
 
-from sb3_equivariant.groups import check_symmetry, get_group, list_groups
+from sb3_equivariant.groups import RotationSpec, check_symmetry, get_group, list_groups
 from sb3_equivariant.groups.mujoco_mirror import MirrorError, make_symmetric, mirror_asymmetries, mirror_group
 from sb3_equivariant.groups.registry import WALKER_MIRRORS
 
@@ -21,6 +21,11 @@ NO_MIRROR = {"Hopper-v5": (1, -1, 1), "HalfCheetah-v5": (1, -1, 1)}
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results" / "symmetries.md"
+
+
+def _order(spec) -> str | int:
+    """The group's order, or its name for a continuous group (SO(2), O(2): checked at random angles)."""
+    return spec.group_name if isinstance(spec, RotationSpec) else spec.order
 
 
 def main() -> None:
@@ -34,7 +39,8 @@ def main() -> None:
         f"Command: `python benchmarks/symmetries.py --states {args.states}`. For every sampled state and non-identity "
         "element, one simulator copy steps from the state and one from its image; gaps are maxima of absolute "
         "differences (next observation against the transformed next observation, the observations before stepping, "
-        "rewards), the relative gap is over one step's mean movement of the observation.",
+        "rewards), the relative gap is over one step's mean movement of the observation. Continuous groups (SO(2), "
+        "O(2)) are compared at 8 random angles per state (O(2): half of them reflected).",
         "",
         "| registry name | order | verdict | next-state gap | relative gap | gap before stepping | reward gap | "
         "termination mismatches |",
@@ -45,11 +51,11 @@ def main() -> None:
         spec = get_group(name)
         report = check_symmetry(name.split("/")[0], name, n_states=args.states, seed=0)
         if report.verdict == "unchecked":
-            lines.append(f"| {name} | {spec.order} | unchecked | | | | | |")
+            lines.append(f"| {name} | {_order(spec)} | unchecked | | | | | |")
             notes.append(f"- {name}: {report.reason}")
         else:
             lines.append(
-                f"| {name} | {spec.order} | {report.verdict} | {report.max_abs_gap:.1e} | {report.relative_gap:.2%} | "
+                f"| {name} | {_order(spec)} | {report.verdict} | {report.max_abs_gap:.1e} | {report.relative_gap:.2%} | "
                 f"{report.max_obs_gap:.1e} | {report.max_reward_gap:.1e} | "
                 f"{report.termination_mismatches}/{report.n_comparisons} |"
             )

@@ -218,15 +218,21 @@ def test_rotating_actions_turn_with_the_observation():
     assert policy_equivariance_error(plain, obs, group=group) > 1e-3
 
 
-def test_a_vanishing_frame_is_said_at_construction_and_stays_finite():
+def test_a_vanishing_frame_is_said_at_construction_and_defined_there():
     with pytest.warns(UserWarning, match=r"the frame pair \(4, 5\) is a vector, which is zero at the origin"):
         model = PPO("EquivMlpPolicy", "PointMass-v0", policy_kwargs=dict(group=point_mass_group()), n_steps=64)
     obs = point_mass_states(8)
     obs[:, 4:] = 0.0  # the goal at the origin: no frame
     action = model.predict(obs, deterministic=True)[0]
-    assert np.isfinite(action).all()
+    np.testing.assert_array_equal(action, 0.0)  # no direction to push in: the rotating action is zero, not NaN
     values = model.policy.predict_values(model.policy.obs_to_tensor(obs)[0])
     assert th.isfinite(values).all()
+    assert policy_equivariance_error(model, obs) < 1e-6 and value_invariance_error(model, obs) < 1e-6
+    # next to the origin (pairs whose squares underflow, and not) the policy stays exact and finite
+    for tiny in (1e-25, 1e-19, 1e-6):
+        obs[:, 4] = tiny
+        assert policy_equivariance_error(model, obs) < 1e-6 and value_invariance_error(model, obs) < 1e-6
+        assert np.isfinite(model.predict(obs, deterministic=True)[0]).all()
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # an angle pair is defined everywhere: nothing to say
         SAC("EquivMlpPolicy", "Reacher-v5", policy_kwargs=dict(group="Reacher-v5/SO2", net_arch=[16, 16]))

@@ -62,8 +62,8 @@ class RotationSpec:
     Policies are made exact at every angle by a canonical frame: the observation pair ``frame`` has an angle
     ``phi``; every rotating pair is turned by ``-phi`` (the frame pair becomes ``(r, 0)``), a network runs on that
     canonical observation, and rotating action pairs are turned back by ``phi``. An angle pair is a frame defined
-    everywhere; a position is not defined at the origin (the policy then uses ``phi = 0``, and is not equivariant
-    there).
+    everywhere; a position is not, at the origin: there the policy sees only the invariant entries and its rotating
+    actions are zero (exact, but blind to the other rotating pairs at that point).
 
     O(2) adds the reflection ``sigma`` across the frame's x axis: it keeps x and negates y of every rotating pair, and
     acts on the invariant entries as the given signed permutations. It maps canonical observations to canonical

@@ -69,15 +69,17 @@ class CanonicalFrame(nn.Module):
     (the frame pair becomes ``(r, 0)``), so that every rotated copy of an input has the same canonical input, and gives
     ``(cos phi, sin phi)`` with it, to turn outputs back. Where the frame pair is zero there is no frame: ``(cos phi,
     sin phi)`` is ``(0, 0)``, which zeroes every rotating pair of the canonical input and every output turned back (so
-    the result is still exactly equivariant there, and sees only the invariant entries).
+    the result is still exactly equivariant there, and sees only the invariant entries); frame pairs shorter than
+    ``EPSILON`` give a proportionally shorter ``(cos phi, sin phi)``, on the way to zero.
 
     :param frame: The pair that defines the frame
     :param pairs: Every rotating pair of the input (the frame's included)
     :param size: Size of the input
     """
 
-    #: Smallest frame length divided by: a zero frame gives (0, 0), not 0 / 0
-    EPSILON = 1e-30
+    #: Smallest frame length divided by: a shorter frame pair gives ``(cos, sin)`` of length ``|frame| / EPSILON``
+    #: (a scaled rotation: still exact, and (0, 0) at zero, not 0 / 0). The squares of shorter float32 pairs underflow.
+    EPSILON = 1e-18
 
     def __init__(self, frame: Pair, pairs: Sequence[Pair], size: int) -> None:
         super().__init__()

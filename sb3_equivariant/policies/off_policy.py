@@ -2,8 +2,8 @@
 Equivariant policies for SB3's off-policy algorithms: TD3 and DDPG (``TD3Policy``) and SAC (``SACPolicy``); sb3-contrib's
 TQC builds on the same parts in ``tqc.py``. Actors are equivariant; every critic Q(s, a) is invariant with input
 representation ``F (+) G``. With a rotation group the networks run in the canonical frame of the observation
-(``FramedNetwork``): critics see the canonical observation and the action turned into that frame, and actors' actions
-are turned back. SB3's own actor and critic classes are kept (so every method they offer keeps working);
+(``nn.CanonicalFrame``): critics see the canonical observation and the action turned into that frame, and actors'
+actions are turned back. SB3's own actor and critic classes are kept (so every method they offer keeps working);
 only their networks are replaced by equivariant ones.
 """
 
