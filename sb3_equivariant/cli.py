@@ -266,6 +266,7 @@ def build_parser() -> Parser:
         "rollout_buffer_class; takes rl_zoo3's options)",
     )
     p = command("compare", "train arms (equivariant, plain, augmented, mirror loss) over seeds with rl_zoo3 and compare them")
+    p.set_defaults(func=run_compare)
     add_zoo_options(p, "timesteps / 20", 10, "episodes per evaluation")
     add_run_options(p, 3, "results/compare-ALGO-ENV")
     p.add_argument(
@@ -287,6 +288,7 @@ def build_parser() -> Parser:
         help="evaluation return for the timesteps-to-threshold table (default: the YAML entry's)",
     )
     p = command("generalize", "train on initial states of one side of the mirror, evaluate on both sides")
+    p.set_defaults(func=run_generalize)
     add_zoo_options(p, "timesteps / 10", 20, "episodes of the final evaluation on each side")
     add_run_options(p, 3, "results/generalize-ALGO-ENV")
     p.add_argument(
@@ -302,9 +304,6 @@ def build_parser() -> Parser:
     return parser
 
 
-OFFLINE = ("collect", "dt-train", "dt-eval", "dt-compare")
-
-
 def _dt_options() -> dict[str, type]:
     """dt-train settings settable on the command line (default: hyperparams/dt.yml, then the original DT's): every
     non-flag entry of ``DEFAULTS``, typed like its default (``None`` defaults are floats)."""
@@ -317,6 +316,7 @@ def add_offline_parsers(command) -> None:
     from sb3_equivariant.offline.config import DEFAULTS, HELP, MODELS, QUALITIES
 
     p = command("collect", "record SB3 agents' episodes into a local Minari dataset")
+    p.set_defaults(func=run_collect)
     p.add_argument("--env", required=True, help="Gymnasium env id with a collect entry in dt.yml")
     p.add_argument("--algo", required=True, help="rl_zoo3 algorithm of the agents (e.g. td3, ppo)")
     p.add_argument("--quality", required=True, choices=QUALITIES, help="whose episodes: expert, medium, random, or half each")
@@ -358,14 +358,17 @@ def add_offline_parsers(command) -> None:
                 help=f"{HELP[key]} (default: {default})",
             )
     p = parsers["dt-train"]
+    p.set_defaults(func=run_dt_train)
     add_out(p, "output folder (default: results/dt-DATASET-MODEL-seedSEED)")
     p.add_argument("--model", default="equiv-dt", choices=MODELS, help="dt (standard) or equiv-dt (the env's group)")
     p.add_argument("--seed", type=non_negative_int, default=0, help="seed of initialisation, batches and evaluation resets")
     p.add_argument("--threads", type=positive_int, default=None, help="torch threads (default: torch's)")
     p = parsers["dt-compare"]
+    p.set_defaults(func=run_dt_compare)
     add_run_options(p, 5, "results/dt-compare-DATASET")
     p.add_argument("--models", default=",".join(MODELS), help="comma-separated models among dt, equiv-dt")
     p = command("dt-eval", "evaluate a Decision Transformer checkpoint by returns-to-go-conditioned rollouts")
+    p.set_defaults(func=run_dt_eval)
     p.add_argument("--checkpoint", type=existing_file, required=True, help="model.pt written by dt-train")
     p.add_argument("--eval-episodes", type=positive_int, default=10, help="episodes")
     p.add_argument(
@@ -383,12 +386,9 @@ def backend(args: argparse.Namespace):
     return RayBackend(args.ray, args.ray_keep_models)
 
 
-def run_command(args: argparse.Namespace) -> None:
-    if args.command in OFFLINE:
-        run_offline(args)
-        return
-    out = args.out or Path("results") / f"{args.command}-{args.algo}-{args.env}"
-    common = dict(
+def _common(args: argparse.Namespace) -> dict:
+    """The options ``compare`` and ``generalize`` share, as their keyword arguments."""
+    return dict(
         seed=args.seed,
         hyperparams=args.hyperparams,
         overwrite=args.overwrite,
@@ -397,69 +397,104 @@ def run_command(args: argparse.Namespace) -> None:
         eval_episodes=args.eval_episodes,
         backend=backend(args),
     )
-    if args.command == "compare":
-        from sb3_equivariant.experiments.compare import compare
 
-        compare(
-            args.algo, args.env, args.seeds, args.timesteps, args.jobs, args.policies, out, threshold=args.threshold, **common
-        )
-    else:
-        from sb3_equivariant.experiments.generalize import generalize
 
-        generalize(args.algo, args.env, args.seeds, args.timesteps, args.jobs, out, args.coordinate, **common)
+def _out(args: argparse.Namespace, default: str) -> Path:
+    return args.out or Path("results") / default
+
+
+def run_compare(args: argparse.Namespace) -> None:
+    from sb3_equivariant.experiments.compare import compare
+
+    out = _out(args, f"compare-{args.algo}-{args.env}")
+    compare(
+        args.algo,
+        args.env,
+        args.seeds,
+        args.timesteps,
+        args.jobs,
+        args.policies,
+        out,
+        threshold=args.threshold,
+        **_common(args),
+    )
     print(f"results in {out}")
 
 
-def run_offline(args: argparse.Namespace) -> None:
-    if args.command == "collect":
-        import torch as th
+def run_generalize(args: argparse.Namespace) -> None:
+    from sb3_equivariant.experiments.generalize import generalize
 
-        from sb3_equivariant.offline.collect import collect
+    out = _out(args, f"generalize-{args.algo}-{args.env}")
+    generalize(args.algo, args.env, args.seeds, args.timesteps, args.jobs, out, coordinate=args.coordinate, **_common(args))
+    print(f"results in {out}")
 
+
+def run_collect(args: argparse.Namespace) -> None:
+    import torch as th
+
+    from sb3_equivariant.offline.collect import collect
+
+    th.set_num_threads(args.threads)
+    collect(
+        args.env,
+        args.algo,
+        args.quality,
+        args.episodes,
+        args.name,
+        model=args.model,
+        expert_model=args.expert_model,
+        seed=args.seed,
+        policy=args.policy,
+        ref_episodes=args.ref_episodes,
+        save_agents=args.save_agents,
+        conf=args.conf,
+        medium_timesteps=args.medium_timesteps,
+        allow_below_threshold=args.allow_below_threshold,
+    )
+
+
+def run_dt_eval(args: argparse.Namespace) -> None:
+    from sb3_equivariant.offline.train import dt_eval
+
+    dt_eval(args.checkpoint, episodes=args.eval_episodes, target_return=args.target_return, seed=args.seed)
+
+
+def _dt_overrides(args: argparse.Namespace) -> dict:
+    """The Decision Transformer settings given on the command line (``None``: the dt.yml entry's)."""
+    return {key: getattr(args, key) for key in [*_dt_options(), "timestep_embedding"]}
+
+
+def run_dt_train(args: argparse.Namespace) -> None:
+    import torch as th
+
+    from sb3_equivariant.offline.train import dt_train
+
+    if args.threads is not None:
         th.set_num_threads(args.threads)
+    out = _out(args, f"dt-{args.dataset.replace('/', '-')}-{args.model}-seed{args.seed}")
+    dt_train(args.dataset, args.model, args.steps, args.seed, out, conf=args.conf, **_dt_overrides(args))
+    print(f"results in {out}")
 
-        collect(
-            args.env,
-            args.algo,
-            args.quality,
-            args.episodes,
-            args.name,
-            args.model,
-            args.expert_model,
-            args.seed,
-            args.policy,
-            args.ref_episodes,
-            args.save_agents,
-            args.conf,
-            args.medium_timesteps,
-            args.allow_below_threshold,
-        )
-        return
-    if args.command == "dt-eval":
-        from sb3_equivariant.offline.train import dt_eval
 
-        dt_eval(args.checkpoint, args.eval_episodes, args.target_return, args.seed)
-        return
-    overrides = {key: getattr(args, key) for key in [*_dt_options(), "timestep_embedding"]}
-    slug = args.dataset.replace("/", "-")
-    if args.command == "dt-train":
-        import torch as th
+def run_dt_compare(args: argparse.Namespace) -> None:
+    from sb3_equivariant.offline.compare import dt_compare
 
-        from sb3_equivariant.offline.train import dt_train
-
-        if args.threads is not None:
-            th.set_num_threads(args.threads)
-        out = args.out or Path("results") / f"dt-{slug}-{args.model}-seed{args.seed}"
-        dt_train(args.dataset, args.model, args.steps, args.seed, out, args.conf, **overrides)
-        print(f"results in {out}")
-    else:
-        from sb3_equivariant.offline.compare import dt_compare
-
-        out = args.out or Path("results") / f"dt-compare-{slug}"
-        models = [m.strip() for m in args.models.split(",") if m.strip()]
-        dt_compare(args.dataset, args.seeds, args.steps, args.jobs, out, models, args.conf, args.overwrite, args.seed,
-                   backend(args), **overrides)  # fmt: skip
-        print(f"results in {out}")
+    out = _out(args, f"dt-compare-{args.dataset.replace('/', '-')}")
+    models = [m.strip() for m in args.models.split(",") if m.strip()]
+    dt_compare(
+        args.dataset,
+        args.seeds,
+        args.steps,
+        args.jobs,
+        out,
+        models=models,
+        conf=args.conf,
+        overwrite=args.overwrite,
+        seed=args.seed,
+        backend=backend(args),
+        **_dt_overrides(args),
+    )
+    print(f"results in {out}")
 
 
 def _one_line(error: BaseException) -> str:
@@ -495,7 +530,7 @@ def main(argv: list[str] | None = None) -> None:
         if getattr(args, "ray", None) is not None:
             require_extras(f"{name} --ray", "ray")
         with interrupts_raise():
-            run_command(args)
+            args.func(args)
     except Interrupted as interrupt:
         print(f"{name}: stopped by {signal.Signals(interrupt.signum).name}", file=sys.stderr)
         raise SystemExit(interrupt.exit_code) from None

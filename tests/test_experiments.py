@@ -1,3 +1,8 @@
+"""
+Experiments through rl_zoo3: the callbacks' TensorBoard keys, the bootstrap statistics, ``compare`` and
+``generalize`` end to end with tiny budgets, arm forms, rl_zoo3's train / enjoy / optimize, and every YAML entry.
+"""
+
 import json
 import subprocess
 import sys

@@ -17,6 +17,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from processes import cli
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.env_util import make_vec_env
 
@@ -27,13 +28,8 @@ from sb3_equivariant.export import export_actor
 from sb3_equivariant.files import atomic_write
 from sb3_equivariant.vec_normalize import NonFiniteObservation, SymmetricVecNormalize
 
-CLI = [sys.executable, "-m", "sb3_equivariant.cli"]
 TINY = ["compare", "--policies", "MlpPolicy", "--seeds", "1", "--timesteps", "256", "--eval-freq", "128",
         "--eval-episodes", "1", "--jobs", "1", "-params", "n_steps:128", "batch_size:64", "n_epochs:1"]  # fmt: skip
-
-
-def cli(*args: str, cwd: Path, timeout: float = 300, **kwargs) -> subprocess.CompletedProcess:
-    return subprocess.run([*CLI, *args], cwd=cwd, capture_output=True, text=True, timeout=timeout, **kwargs)
 
 
 def one_line_exit_2(done: subprocess.CompletedProcess) -> bool:

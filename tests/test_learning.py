@@ -1,3 +1,7 @@
+"""
+Learning runs that must reach a return: PPO on CartPole-v1 and SAC on InvertedPendulum-v5 with ``EquivMlpPolicy``.
+"""
+
 import gymnasium as gym
 import numpy as np
 import torch as th

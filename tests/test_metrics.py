@@ -1,3 +1,8 @@
+"""
+The equivariance metrics: zero for equivariant models and not for plain ones, on- and off-policy, and the group
+they measure against.
+"""
+
 import numpy as np
 import pytest
 from sb3_contrib import TQC

@@ -1,3 +1,8 @@
+"""
+The equivariant layers: exact at random weights for every assembly path, the trivial group as a plain MLP, the
+initial variance, the assembled-weight cache and its invalidation, and gradients through the assembly.
+"""
+
 import numpy as np
 import pytest
 import torch as th

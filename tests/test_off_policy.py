@@ -1,3 +1,8 @@
+"""
+``EquivMlpPolicy`` for TD3, DDPG, SAC and TQC: exact at initialisation, after learning and after reload; the options
+it takes as ``MlpPolicy`` does and those it refuses.
+"""
+
 import subprocess
 import sys
 import textwrap

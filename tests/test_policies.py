@@ -1,3 +1,8 @@
+"""
+``EquivMlpPolicy`` for PPO and A2C: exact at initialisation, after learning and after reload; ``net_arch`` and the
+options of ``MlpPolicy``; tied standard deviations; the inputs it refuses, with the message that names them.
+"""
+
 import subprocess
 import sys
 import textwrap

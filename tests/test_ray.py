@@ -6,7 +6,6 @@ that dies has its run retried; a missing extra or a bad address is one line.
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import subprocess
@@ -15,23 +14,20 @@ import time
 from pathlib import Path
 
 import pytest
+from processes import CLI, records
+from processes import cli as run_cli
 
 from sb3_equivariant.experiments.ray_backend import SCRATCH
 
 pytestmark = pytest.mark.ray
 
-CLI = [sys.executable, "-m", "sb3_equivariant.cli"]
 ENV = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
 TINY = ["compare", "--policies", "EquivMlpPolicy,MlpPolicy", "--seeds", "2", "--timesteps", "2048", "--eval-freq", "512",
         "--eval-episodes", "1", "--jobs", "2"]  # fmt: skip
 
 
 def cli(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([*CLI, *args], cwd=cwd, env=ENV, capture_output=True, text=True, timeout=timeout)
-
-
-def records(out: Path) -> dict[str, dict]:
-    return {str(p.parent.relative_to(out / "runs")): json.loads(p.read_text()) for p in (out / "runs").glob("*/*/result.json")}
+    return run_cli(*args, cwd=cwd, timeout=timeout, env=ENV)
 
 
 @pytest.fixture(scope="module")

@@ -4,8 +4,6 @@ angles, policies exact at every angle (random weights, after training, after sav
 the components that work with finite groups only.
 """
 
-import subprocess
-import sys
 import warnings
 
 import numpy as np
@@ -13,6 +11,7 @@ import pytest
 import torch as th
 import yaml
 from point_mass import MIRROR, point_mass_group
+from processes import cli, zoo_train
 from sb3_contrib import TQC
 from stable_baselines3 import A2C, PPO, SAC, TD3
 from stable_baselines3.common.env_util import make_vec_env
@@ -284,17 +283,13 @@ def test_exported_actors_carry_the_canonical_frame(algo, env_id, group, kind, tm
     assert verify(model, path, kind, n=64, seed=5)["equivariance_error"] < 1e-5
 
 
-CLI = [sys.executable, "-m", "sb3_equivariant.cli"]
-
-
 def test_yaml_training_with_a_rotation_group(tmp_path):
     entry = {"n_timesteps": 300, "policy": "EquivMlpPolicy", "learning_starts": 100, "batch_size": 32,
              "policy_kwargs": "dict(net_arch=[16, 16], group='Reacher-v5/O2')"}  # fmt: skip
     (tmp_path / "conf.yml").write_text(yaml.safe_dump({"Reacher-v5": entry}))
-    command = [sys.executable, "-m", "sb3_equivariant.experiments.zoo_train", "--gym-packages", "sb3_equivariant",
-               "--num-threads", "1", "--seed", "0", "--algo", "sac", "--env", "Reacher-v5", "-conf", "conf.yml",
-               "--eval-freq", "-1", "-f", "logs"]  # fmt: skip
-    done = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    done = zoo_train(
+        "--algo", "sac", "--env", "Reacher-v5", "-conf", "conf.yml", "--eval-freq", "-1", "-f", "logs", cwd=tmp_path
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     model = SAC.load(tmp_path / "logs" / "sac" / "Reacher-v5_1" / "Reacher-v5.zip", device="cpu")
     assert model.policy.group_spec.name == "Reacher-v5/O2"
@@ -303,9 +298,8 @@ def test_yaml_training_with_a_rotation_group(tmp_path):
 
 def test_compare_arm_with_a_rotation_group(tmp_path):
     arm = "EquivMlpPolicy:Reacher-v5/SO2"
-    done = subprocess.run([*CLI, "compare", "--algo", "sac", "--env", "Reacher-v5", "--policies", arm, "--seeds", "1",
-                           "--timesteps", "1200", "--eval-freq", "600", "--eval-episodes", "1", "--out", "out"],
-                          cwd=tmp_path, capture_output=True, text=True, timeout=600)  # fmt: skip
+    done = cli("compare", "--algo", "sac", "--env", "Reacher-v5", "--policies", arm, "--seeds", "1", "--timesteps", "1200",
+               "--eval-freq", "600", "--eval-episodes", "1", "--out", "out", cwd=tmp_path, timeout=600)  # fmt: skip
     assert done.returncode == 0, done.stderr[-3000:]
     summary = (tmp_path / "out" / "summary.md").read_text()
     lines = summary.splitlines()

@@ -17,46 +17,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from processes import CLI, ROOT, alive, children, cli, records
 
 from sb3_equivariant.experiments.report import aggregate
 
-CLI = [sys.executable, "-m", "sb3_equivariant.cli"]
-ROOT = Path(__file__).resolve().parent.parent
 TINY = ["compare", "--policies", "EquivMlpPolicy", "--seeds", "2", "--timesteps", "2048", "--eval-freq", "512",
         "--eval-episodes", "1", "--jobs", "2", "--out", "out"]  # fmt: skip
-
-
-def cli(*args: str, cwd: Path, timeout: float = 300, **kwargs) -> subprocess.CompletedProcess:
-    return subprocess.run([*CLI, *args], cwd=cwd, capture_output=True, text=True, timeout=timeout, **kwargs)
-
-
-def children(pid: int) -> list[int]:
-    """The PIDs whose parent is ``pid`` (from /proc)."""
-    found = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid:
-            found.append(int(stat.parent.name))
-    return found
-
-
-def alive(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except (FileNotFoundError, ProcessLookupError):
-        return False
 
 
 def logged_episodes(run: Path) -> int:
     path = run / "episodes.csv"
     return len(path.read_text().splitlines()) - 1 if path.exists() else 0
-
-
-def records(out: Path) -> dict[str, dict]:
-    return {str(p.parent.relative_to(out / "runs")): json.loads(p.read_text()) for p in (out / "runs").glob("*/*/result.json")}
 
 
 @pytest.fixture(scope="module")

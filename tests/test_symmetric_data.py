@@ -1,3 +1,8 @@
+"""
+Symmetric data: ``SymmetricVecNormalize``'s statistics (those of the augmented data, exactly symmetric) against a
+plain ``VecNormalize``, and the replay buffer that stores every group image of a transition.
+"""
+
 import numpy as np
 import pytest
 import torch as th

@@ -1,3 +1,8 @@
+"""
+The equivariant bases: dimension, constraint and orthonormality, determinism and caching, the orbit sums of
+signed permutations against the dense projectors they replace, and refusals.
+"""
+
 import time
 
 import numpy as np

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import torch as th
 import yaml
+from processes import zoo_train
 from rl_zoo3.utils import get_saved_hyperparams
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import EvalCallback
@@ -47,12 +48,6 @@ PENDULUM = {
 def write_conf(path: Path, env_id: str, entry: dict) -> Path:
     path.write_text(yaml.safe_dump({env_id: entry}))
     return path
-
-
-def zoo_train(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    command = [sys.executable, "-m", "sb3_equivariant.experiments.zoo_train", "--gym-packages", "sb3_equivariant",
-               "--num-threads", "1", "--seed", "0", *args]  # fmt: skip
-    return subprocess.run(command, cwd=cwd, capture_output=True, text=True, timeout=600)
 
 
 def statistics(folder: Path) -> SymmetricVecNormalize:

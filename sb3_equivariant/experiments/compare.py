@@ -31,7 +31,7 @@ from sb3_equivariant.experiments.zoo import (
 )
 
 
-def compare(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, arms: list[str], out: Path,
+def compare(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, arms: list[str], out: Path, *,
             conf: Path | None = None, eval_freq: int | None = None, eval_episodes: int = 10,
             threshold: float | None = None, overwrite: bool = False, seed: int = 0,
             hyperparams: list[str] | None = None, backend: Backend | None = None) -> str:  # fmt: skip

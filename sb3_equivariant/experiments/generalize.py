@@ -57,7 +57,7 @@ def generalize_result(run: Run, algo: str, env_id: str, coordinate: int | None, 
     return result
 
 
-def generalize(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, out: Path, coordinate: int | None = None,
+def generalize(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, out: Path, *, coordinate: int | None = None,
                eval_episodes: int = 20, conf: Path | None = None, overwrite: bool = False, seed: int = 0,
                hyperparams: list[str] | None = None, eval_freq: int | None = None,
                backend: Backend | None = None) -> str:  # fmt: skip

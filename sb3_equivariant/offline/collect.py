@@ -276,6 +276,7 @@ def collect(
     quality: str,
     episodes: int,
     name: str,
+    *,
     model: Path | None = None,
     expert_model: Path | None = None,
     seed: int = 0,

@@ -55,7 +55,7 @@ def dt_progress(run: Run) -> int | None:
     return int(steps[-1]) if steps else None
 
 
-def dt_compare(dataset: str, seeds: int, steps: int, jobs: int, out: Path, models: list[str] | None = None,
+def dt_compare(dataset: str, seeds: int, steps: int, jobs: int, out: Path, *, models: list[str] | None = None,
                conf: Path | None = None, overwrite: bool = False, seed: int = 0, backend: Backend | None = None,
                **overrides) -> str:  # fmt: skip
     """

@@ -211,7 +211,7 @@ def _loss(prediction: th.Tensor, actions: th.Tensor, mask: th.Tensor, discrete: 
     return F.mse_loss(prediction[real], actions[real])
 
 
-def dt_train(dataset: str, kind: str, steps: int, seed: int, out: Path, conf: Path | None = None, **overrides) -> dict:
+def dt_train(dataset: str, kind: str, steps: int, seed: int, out: Path, *, conf: Path | None = None, **overrides) -> dict:
     """
     Train a Decision Transformer on a local Minari dataset, evaluating every ``eval_freq`` gradient steps; writes
     TensorBoard logs, ``model.pt`` (the latest checkpoint) and ``result.json`` (evaluation returns per gradient step,
@@ -297,7 +297,7 @@ def dt_train(dataset: str, kind: str, steps: int, seed: int, out: Path, conf: Pa
     return result
 
 
-def dt_eval(checkpoint: Path, episodes: int = 10, target_return: float | None = None, seed: int = 0) -> np.ndarray:
+def dt_eval(checkpoint: Path, *, episodes: int = 10, target_return: float | None = None, seed: int = 0) -> np.ndarray:
     """
     Evaluate a checkpoint by returns-to-go-conditioned rollouts; prints the mean return and Minari's normalised score.
 
