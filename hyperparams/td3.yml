@@ -46,7 +46,8 @@ Pendulum-v1:
     - sb3_equivariant.callbacks.CumulativeReturnCallback:
         threshold: -200
 
-# Reacher: the group is C4 by default; `policy_kwargs` group='Reacher-v5/C8' (or /C2) picks another order
+# Reacher: the group is C4 by default; `policy_kwargs` group='Reacher-v5/SO2' (exact at every angle, the best
+# arm in the README's SAC results), '/O2', '/C8' or '/C2' picks another
 Reacher-v4:
   n_timesteps: !!float 3e4
   policy: 'EquivMlpPolicy'

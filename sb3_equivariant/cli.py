@@ -313,7 +313,13 @@ def _dt_options() -> dict[str, type]:
 
 
 def add_offline_parsers(command) -> None:
-    from sb3_equivariant.offline.config import DEFAULTS, HELP, MODELS, QUALITIES
+    """The parsers of the offline commands: ``collect``, ``dt-train``, ``dt-compare`` and ``dt-eval``."""
+    _add_collect_parser(command)
+    _add_dt_parsers(command)
+
+
+def _add_collect_parser(command) -> None:
+    from sb3_equivariant.offline.config import QUALITIES
 
     p = command("collect", "record SB3 agents' episodes into a local Minari dataset")
     p.set_defaults(func=run_collect)
@@ -339,6 +345,11 @@ def add_offline_parsers(command) -> None:
     p.add_argument(
         "--allow-below-threshold", action="store_true", help="write the dataset even if the expert misses dt.yml's threshold"
     )
+
+
+def _add_dt_parsers(command) -> None:
+    from sb3_equivariant.offline.config import DEFAULTS, HELP, MODELS
+
     parsers = {}
     for name, help_text in (
         ("dt-train", "train a (equivariant) Decision Transformer on a local Minari dataset"),

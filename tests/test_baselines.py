@@ -20,6 +20,8 @@ from sb3_equivariant.nn.mirror import mirror_loss, with_loss_gradient
 from sb3_equivariant.policies import MirrorLossActorCriticPolicy, MirrorLossSACPolicy
 from sb3_equivariant.policies.mirror_loss import MirrorLossSACActor, policy_mirror_loss
 
+pytestmark = pytest.mark.slow
+
 ENVS = ["CartPole-v1", "InvertedPendulum-v5"]
 
 

@@ -26,6 +26,8 @@ from sb3_equivariant.experiments.zoo import arm_changes, yaml_threshold
 from sb3_equivariant.groups import get_group
 from sb3_equivariant.policies.mirror_loss import MirrorLossActorCriticPolicy
 
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parent.parent
 
 

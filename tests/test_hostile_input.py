@@ -119,6 +119,7 @@ class _Payload:
         return os.system, (f"touch {self.marker}",)
 
 
+@pytest.mark.slow
 def test_a_crafted_checkpoint_runs_no_code(tmp_path):
     marker = tmp_path / "owned"
     with open(tmp_path / "model.pt", "wb") as f:
@@ -168,6 +169,7 @@ def test_an_arm_that_cannot_train_is_refused_before_anything_is_created(tmp_path
     assert list(work.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_a_plain_comparison_works_on_an_env_without_a_group(tmp_path):
     conf = tmp_path / "mountain.yml"
     conf.write_text("MountainCar-v0:\n  policy: 'MlpPolicy'\n  n_timesteps: 256\n")
@@ -177,6 +179,7 @@ def test_a_plain_comparison_works_on_an_env_without_a_group(tmp_path):
 
 
 # ------------------------------------------------------------------------------------------- clear messages
+@pytest.mark.slow
 def test_collect_with_a_model_of_another_algorithm_or_env_says_so(tmp_path):
     PPO("MlpPolicy", "CartPole-v1", n_steps=64, batch_size=64).save(tmp_path / "ppo_cartpole.zip")
     SAC("MlpPolicy", "Pendulum-v1").save(tmp_path / "sac_pendulum.zip")
@@ -205,6 +208,7 @@ def test_an_internal_error_is_exit_1_not_a_user_error(tmp_path):
     assert done.returncode == 1 and "ValueError: an internal fault" in done.stderr and "--debug" in done.stderr
 
 
+@pytest.mark.slow
 def test_train_help_gives_the_defaults_and_the_algorithms_with_a_yaml_file(tmp_path):
     done = cli("train", "--help", cwd=tmp_path)
     assert done.returncode == 0

@@ -4,6 +4,7 @@ Learning runs that must reach a return: PPO on CartPole-v1 and SAC on InvertedPe
 
 import gymnasium as gym
 import numpy as np
+import pytest
 import torch as th
 from cartpole_runs import assert_plays_cartpole, learn_cartpole
 from policy_checks import assert_actor_critic_exact
@@ -13,6 +14,8 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
 import sb3_equivariant  # noqa: F401
+
+pytestmark = pytest.mark.slow
 
 
 def test_ppo_equivariant_learns_cartpole_within_30k_steps():

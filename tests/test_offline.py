@@ -288,6 +288,7 @@ def test_dt_rejects_bad_sizes():
 
 
 # ------------------------------------------------------------------------------------------------ training
+@pytest.mark.slow
 def test_dt_train_learns_logs_and_evaluates(cartpole_dataset, tmp_path, capsys):
     """A tiny DT imitates the CartPole expert; the loss falls; TensorBoard keys; dt-eval on the checkpoint."""
     out = tmp_path / "dt"
@@ -315,6 +316,7 @@ def test_equiv_dt_train_stays_equivariant(cartpole_dataset, tmp_path):
     assert equivariance_error(agent, get_group("CartPole-v1"), windows.sample(8, np.random.default_rng(0))) < 1e-5
 
 
+@pytest.mark.slow
 def test_dt_compare_tiny(cartpole_dataset, tmp_path, capsys):
     out = tmp_path / "cmp"
     fast = ["--eval-freq", "20", "--eval-episodes", "1", "--hidden", "16", "--n-layers", "1", "--batch-size", "8"]

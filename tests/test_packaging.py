@@ -19,6 +19,8 @@ import pytest
 from sb3_equivariant.cli import build_parser
 from sb3_equivariant.extras import EXTRAS
 
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parent.parent
 
 

@@ -19,7 +19,7 @@ from processes import cli as run_cli
 
 from sb3_equivariant.experiments.ray_backend import SCRATCH
 
-pytestmark = pytest.mark.ray
+pytestmark = [pytest.mark.ray, pytest.mark.slow]
 
 ENV = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
 TINY = ["compare", "--policies", "EquivMlpPolicy,MlpPolicy", "--seeds", "2", "--timesteps", "2048", "--eval-freq", "512",

@@ -72,6 +72,7 @@ def test_registry_has_reacher_rotations():
         (dict(obs_vectors=[(0, 1, 2), (4, 5)]), r"observation pair \(0, 1, 2\) is not two integer indices"),
         (dict(state_pairs=[(0, 1), (2, 3), (4, 7)]), r"simulator-state pair \(4, 7\)"),
         (dict(simulator=None), "simulator and state_dim must be given together"),
+        (dict(frame=(4, 5, 6)), r"frame pair \(4, 5, 6\) is not two integer indices"),
     ],
 )
 def test_wrong_declarations_are_refused_with_the_block_named(changes, message):
@@ -283,6 +284,7 @@ def test_exported_actors_carry_the_canonical_frame(algo, env_id, group, kind, tm
     assert verify(model, path, kind, n=64, seed=5)["equivariance_error"] < 1e-5
 
 
+@pytest.mark.slow
 def test_yaml_training_with_a_rotation_group(tmp_path):
     entry = {"n_timesteps": 300, "policy": "EquivMlpPolicy", "learning_starts": 100, "batch_size": 32,
              "policy_kwargs": "dict(net_arch=[16, 16], group='Reacher-v5/O2')"}  # fmt: skip
@@ -296,6 +298,7 @@ def test_yaml_training_with_a_rotation_group(tmp_path):
     assert off_grid_equivariance_error(model, reacher_states()) < 1e-6
 
 
+@pytest.mark.slow
 def test_compare_arm_with_a_rotation_group(tmp_path):
     arm = "EquivMlpPolicy:Reacher-v5/SO2"
     done = cli("compare", "--algo", "sac", "--env", "Reacher-v5", "--policies", arm, "--seeds", "1", "--timesteps", "1200",

@@ -21,6 +21,8 @@ from processes import CLI, ROOT, alive, children, cli, records
 
 from sb3_equivariant.experiments.report import aggregate
 
+pytestmark = pytest.mark.slow
+
 TINY = ["compare", "--policies", "EquivMlpPolicy", "--seeds", "2", "--timesteps", "2048", "--eval-freq", "512",
         "--eval-episodes", "1", "--jobs", "2", "--out", "out"]  # fmt: skip
 

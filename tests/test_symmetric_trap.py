@@ -249,6 +249,7 @@ def test_arm_options_for_the_clock_and_the_relaxed_weight():
             parse_arm(arm)
 
 
+@pytest.mark.slow
 def test_compare_runs_clocked_and_relaxed_arms(tmp_path):
     arms = ["EquivMlpPolicy+clock", "MlpPolicy+clock=0.4", "relaxed=0.5"]
     compare("ppo", "Swimmer-v5", 1, 256, 2, arms, tmp_path, eval_freq=128, eval_episodes=1,
@@ -266,6 +267,7 @@ def test_compare_runs_clocked_and_relaxed_arms(tmp_path):
     assert "EquivMlpPolicy+clock / relaxed=0.5" in (tmp_path / "summary.md").read_text()
 
 
+@pytest.mark.slow
 def test_the_clock_through_a_yaml_env_wrapper_and_the_train_command(tmp_path):
     conf = tmp_path / "clock.yml"
     conf.write_text(

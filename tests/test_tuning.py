@@ -11,6 +11,8 @@ import sys
 
 import pytest
 
+pytestmark = pytest.mark.slow
+
 optuna = pytest.importorskip("optuna")
 
 

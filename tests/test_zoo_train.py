@@ -31,6 +31,9 @@ from sb3_equivariant.experiments.zoo_train import EquivariantExperimentManager
 from sb3_equivariant.groups import get_group
 from sb3_equivariant.vec_normalize import SymmetricVecNormalize
 
+pytestmark = pytest.mark.slow
+
+
 ENV = "InvertedPendulum-v5"
 EPSILON = 1e-4  # the initial count of running statistics
 PENDULUM = {

@@ -253,6 +253,115 @@ def _block_of(spec: AnyGroup, index: int) -> str:
     return f", of the rotating pair {pair}" if pair is not None else ", an entry declared invariant"
 
 
+@dataclass
+class _Gaps:
+    """What the comparisons measured: per state (and per element compared there) gaps, movement and rewards."""
+
+    next_gaps: np.ndarray  # (states, elements, obs_dim): |F obs' - obs'_g|
+    obs_gaps: np.ndarray  # (states, elements): max |F obs - obs_g| before stepping
+    reward_gaps: np.ndarray  # (states, elements)
+    term_mismatch: np.ndarray  # (states, elements), bool
+    movement: np.ndarray  # (states,): max |obs' - obs|
+    rewards: np.ndarray  # (states,)
+    next_scale: float  # largest |obs'|
+
+
+def _measure(
+    sim: Simulator, states: list[np.ndarray], actions: list[np.ndarray], elements: Callable[[int], list[Element]], obs_dim: int
+) -> _Gaps:
+    """Step the simulator from every sampled state and from each of its images, and keep the gaps."""
+    n_states, n_other = len(states), len(elements(0))
+    gaps = _Gaps(
+        np.zeros((n_states, n_other, obs_dim)),
+        np.zeros((n_states, n_other)),
+        np.zeros((n_states, n_other)),
+        np.zeros((n_states, n_other), dtype=bool),
+        np.zeros(n_states),
+        np.zeros(n_states),
+        0.0,
+    )
+    for i, (state, action) in enumerate(zip(states, actions, strict=True)):
+        sim.set_state(state)
+        obs = sim.observe()
+        next_obs, reward, terminated, _ = sim.step(action)
+        gaps.movement[i] = np.max(np.abs(next_obs - obs))
+        gaps.rewards[i] = reward
+        gaps.next_scale = max(gaps.next_scale, float(np.max(np.abs(next_obs))))
+        for k, (obs_matrix, state_matrix, move_action) in enumerate(elements(i)):
+            sim.set_state(state_matrix @ state)
+            obs_g = sim.observe()
+            next_obs_g, reward_g, terminated_g, _ = sim.step(move_action(action))
+            gaps.obs_gaps[i, k] = np.max(np.abs(obs_matrix @ obs - obs_g))
+            gaps.next_gaps[i, k] = np.abs(obs_matrix @ next_obs - next_obs_g)
+            gaps.reward_gaps[i, k] = abs(reward - reward_g)
+            gaps.term_mismatch[i, k] = terminated != terminated_g
+    return gaps
+
+
+def _summarised(env_id: str, spec: AnyGroup, gaps: _Gaps) -> SymmetryReport:
+    """The report's numbers, with the verdict still ``"broken"`` (``_judge`` decides it)."""
+    n_states, n_other, obs_dim = gaps.next_gaps.shape
+    max_abs_gap = float(gaps.next_gaps.max()) if n_other else 0.0
+    mean_movement = float(gaps.movement.mean())
+    agreeing = gaps.reward_gaps[~gaps.term_mismatch]
+    return SymmetryReport(
+        env_id,
+        spec.name,
+        n_states,
+        "broken",
+        "",
+        max_abs_gap=max_abs_gap,
+        max_obs_gap=float(gaps.obs_gaps.max()) if n_other else 0.0,
+        movement=mean_movement,
+        relative_gap=_ratio(max_abs_gap, mean_movement),
+        max_reward_gap=float(gaps.reward_gaps.max()) if n_other else 0.0,
+        relative_reward_gap=_ratio(float(agreeing.max()) if agreeing.size else 0.0, float(np.abs(gaps.rewards).mean())),
+        termination_mismatches=int(gaps.term_mismatch.sum()),
+        n_comparisons=n_states * n_other,
+        gap_per_dim=gaps.next_gaps.max(axis=(0, 1)) if n_other else np.zeros(obs_dim),
+    )
+
+
+def _judge(report: SymmetryReport, env_id: str, spec: AnyGroup, gaps: _Gaps) -> None:
+    """Set the report's verdict and reason from its numbers and the tolerances above."""
+    reward_scale = float(np.abs(gaps.rewards).mean())
+    exact_tol = EXACT_ATOL * max(1.0, gaps.next_scale)
+    if (
+        report.max_abs_gap <= exact_tol
+        and report.max_obs_gap <= exact_tol
+        and report.max_reward_gap <= EXACT_ATOL * max(1.0, reward_scale)
+        and report.termination_mismatches == 0
+    ):
+        report.verdict = "exact"
+        report.reason = "the mirrored copy follows the mirrored trajectory up to float round-off"
+        return
+    failures = []
+    if report.relative_gap > APPROX_RTOL:
+        worst = int(np.argmax(report.gap_per_dim))
+        failures.append(
+            f"the mirrored next observation is off by {report.relative_gap:.0%} of one step's movement "
+            f"(tolerance {APPROX_RTOL:.0%}; worst in observation dim {worst}{_block_of(spec, worst)})"
+        )
+    if _ratio(report.max_obs_gap, report.movement) > APPROX_RTOL:
+        failures.append(
+            f"before stepping, the observation of the mirrored state differs from the mirrored observation by up to "
+            f"{report.max_obs_gap:.1e}: the observation and simulator-state matrices disagree"
+        )
+    mismatches, n_comparisons = report.termination_mismatches, report.n_comparisons
+    if mismatches > APPROX_TERMINATION_RATE * n_comparisons:
+        failures.append(f"{mismatches}/{n_comparisons} termination flags differ (tolerance {APPROX_TERMINATION_RATE:.0%})")
+    if report.relative_reward_gap > APPROX_RTOL:
+        failures.append(f"rewards differ by up to {report.max_reward_gap:.1e} (mean |reward| {reward_scale:.1e})")
+    if failures:
+        report.reason = "; ".join(failures) + f". '{spec.name}' is not a symmetry of {env_id}: check the matrices' signs"
+        return
+    report.verdict = "approximate"
+    report.reason = (
+        f"the environment is not exactly symmetric: the mirrored copy drifts by up to {report.max_abs_gap:.1e} per step "
+        f"(worst in observation dim {int(np.argmax(report.gap_per_dim))})"
+    )
+
+
 def _check(env: gym.Env, env_id: str, spec: AnyGroup, n_states: int, seed: int) -> SymmetryReport:
     assert spec.simulator is not None
     sim = Simulator(env, spec.simulator, spec.state_angles)
@@ -263,95 +372,11 @@ def _check(env: gym.Env, env_id: str, spec: AnyGroup, n_states: int, seed: int) 
             f"group '{spec.name}': simulator-state matrices are {state_dim}x{state_dim}, "
             f"but the {spec.simulator} simulator state of {env_id} has {len(states[0])} entries"
         )
-    elements = _elements(spec, seed)
-    n_other = len(elements(0))
-    obs_dim = spec.obs_dim
-    next_gaps = np.zeros((n_states, n_other, obs_dim))
-    obs_gaps = np.zeros((n_states, n_other))
-    reward_gaps = np.zeros((n_states, n_other))
-    term_mismatch = np.zeros((n_states, n_other), dtype=bool)
-    movement = np.zeros(n_states)
-    rewards = np.zeros(n_states)
-    next_scale = 0.0
-    for i, (state, action) in enumerate(zip(states, actions, strict=True)):
-        sim.set_state(state)
-        obs = sim.observe()
-        next_obs, reward, terminated, _ = sim.step(action)
-        movement[i] = np.max(np.abs(next_obs - obs))
-        rewards[i] = reward
-        next_scale = max(next_scale, float(np.max(np.abs(next_obs))))
-        for k, (obs_matrix, state_matrix, move_action) in enumerate(elements(i)):
-            sim.set_state(state_matrix @ state)
-            obs_g = sim.observe()
-            next_obs_g, reward_g, terminated_g, _ = sim.step(move_action(action))
-            obs_gaps[i, k] = np.max(np.abs(obs_matrix @ obs - obs_g))
-            next_gaps[i, k] = np.abs(obs_matrix @ next_obs - next_obs_g)
-            reward_gaps[i, k] = abs(reward - reward_g)
-            term_mismatch[i, k] = terminated != terminated_g
-
-    n_comparisons = n_states * n_other
-    max_abs_gap = float(next_gaps.max()) if n_other else 0.0
-    max_obs_gap = float(obs_gaps.max()) if n_other else 0.0
-    max_reward_gap = float(reward_gaps.max()) if n_other else 0.0
-    mean_movement = float(movement.mean())
-    reward_scale = float(np.abs(rewards).mean())
-    agreeing = reward_gaps[~term_mismatch]
-    relative_reward_gap = _ratio(float(agreeing.max()) if agreeing.size else 0.0, reward_scale)
-    mismatches = int(term_mismatch.sum())
-    report = SymmetryReport(
-        env_id,
-        spec.name,
-        n_states,
-        "broken",
-        "",
-        max_abs_gap=max_abs_gap,
-        max_obs_gap=max_obs_gap,
-        movement=mean_movement,
-        relative_gap=_ratio(max_abs_gap, mean_movement),
-        max_reward_gap=max_reward_gap,
-        relative_reward_gap=relative_reward_gap,
-        termination_mismatches=mismatches,
-        n_comparisons=n_comparisons,
-        gap_per_dim=next_gaps.max(axis=(0, 1)) if n_other else np.zeros(obs_dim),
-    )
-
+    gaps = _measure(sim, states, actions, _elements(spec, seed), spec.obs_dim)
+    report = _summarised(env_id, spec, gaps)
     clock_failures = _clock_failures(spec) if sim.clock is not None and isinstance(spec, GroupSpec) else []
     if clock_failures:
         report.reason = "; ".join(clock_failures)
         return report
-    exact_tol = EXACT_ATOL * max(1.0, next_scale)
-    if (
-        max_abs_gap <= exact_tol
-        and max_obs_gap <= exact_tol
-        and max_reward_gap <= EXACT_ATOL * max(1.0, reward_scale)
-        and mismatches == 0
-    ):
-        report.verdict = "exact"
-        report.reason = "the mirrored copy follows the mirrored trajectory up to float round-off"
-        return report
-
-    failures = []
-    if report.relative_gap > APPROX_RTOL:
-        worst = int(np.argmax(report.gap_per_dim))
-        failures.append(
-            f"the mirrored next observation is off by {report.relative_gap:.0%} of one step's movement "
-            f"(tolerance {APPROX_RTOL:.0%}; worst in observation dim {worst}{_block_of(spec, worst)})"
-        )
-    if _ratio(max_obs_gap, mean_movement) > APPROX_RTOL:
-        failures.append(
-            f"before stepping, the observation of the mirrored state differs from the mirrored observation by up to "
-            f"{max_obs_gap:.1e}: the observation and simulator-state matrices disagree"
-        )
-    if mismatches > APPROX_TERMINATION_RATE * n_comparisons:
-        failures.append(f"{mismatches}/{n_comparisons} termination flags differ (tolerance {APPROX_TERMINATION_RATE:.0%})")
-    if relative_reward_gap > APPROX_RTOL:
-        failures.append(f"rewards differ by up to {max_reward_gap:.1e} (mean |reward| {reward_scale:.1e})")
-    if failures:
-        report.reason = "; ".join(failures) + f". '{spec.name}' is not a symmetry of {env_id}: check the matrices' signs"
-        return report
-    report.verdict = "approximate"
-    report.reason = (
-        f"the environment is not exactly symmetric: the mirrored copy drifts by up to {max_abs_gap:.1e} per step "
-        f"(worst in observation dim {int(np.argmax(report.gap_per_dim))})"
-    )
+    _judge(report, env_id, spec, gaps)
     return report

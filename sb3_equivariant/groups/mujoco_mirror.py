@@ -285,6 +285,8 @@ class MujocoMirror:
         the part's index, the image's index, and the map from the part's value to the value the image must have (an
         involution: ranges mirror with the joint's or actuator's sign).
         """
+        import mujoco
+
         m, same = self.model.m, np.asarray
 
         def mirrored(sign: float) -> Callable[[np.ndarray], np.ndarray]:
@@ -304,11 +306,12 @@ class MujocoMirror:
                 continue
             names, sign = f"joint {self.model.joint_names[j]} / {self.model.joint_names[k]}", self.joint_sign[j]
             yield f"{names} stiffness", m.jnt_stiffness, j, k, same
-            n = {0: 6, 1: 3}.get(int(m.jnt_type[j]), 1)
+            kind = mujoco.mjtJoint(int(m.jnt_type[j]))
+            n = {mujoco.mjtJoint.mjJNT_FREE: 6, mujoco.mjtJoint.mjJNT_BALL: 3}.get(kind, 1)  # degrees of freedom
             dofs, images = slice(m.jnt_dofadr[j], m.jnt_dofadr[j] + n), slice(m.jnt_dofadr[k], m.jnt_dofadr[k] + n)
             for field in ("damping", "armature", "frictionloss"):
                 yield f"{names} {field}", getattr(m, f"dof_{field}"), dofs, images, same
-            if int(m.jnt_type[j]) in (2, 3):  # slide, hinge: ranges and spring positions mirror with the sign
+            if kind in (mujoco.mjtJoint.mjJNT_SLIDE, mujoco.mjtJoint.mjJNT_HINGE):  # ranges and spring positions mirror
                 if m.jnt_limited[j] or m.jnt_limited[k]:
                     yield f"{names} range (mirrored)", m.jnt_range, j, k, mirrored(sign)
                 yield (f"{names} spring position (mirrored)", m.qpos_spring, m.jnt_qposadr[j], m.jnt_qposadr[k],

@@ -122,13 +122,12 @@ class RotationSpec:
         self.action_pairs = _pairs(action_vectors, self.action_dim, "action", name)
         if action_type == "discrete" and self.action_pairs:
             raise ValueError(f"group '{name}': Discrete actions cannot rotate; rotating action pairs need Box actions")
-        frame = tuple(int(i) for i in frame)  # type: ignore[assignment]
-        if frame not in self.obs_pairs:
+        self.frame: Pair = _pairs([frame], self.obs_dim, "frame", name)[0]
+        if self.frame not in self.obs_pairs:
             raise ValueError(
-                f"group '{name}': the frame {frame} is not one of the declared observation pairs "
+                f"group '{name}': the frame {self.frame} is not one of the declared observation pairs "
                 f"{self.obs_pairs}; declare it in obs_angles or obs_vectors"
             )
-        self.frame: Pair = frame  # type: ignore[assignment]
         self.simulator = simulator
         self.state_angles = tuple(int(i) for i in state_angles)
         self.state_dim = None if state_dim is None else int(state_dim)

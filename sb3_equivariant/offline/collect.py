@@ -270,6 +270,35 @@ def collect_settings(env_id: str, conf: Path | None = None) -> dict:
     return settings
 
 
+def _check_request(quality: str, episodes: int, ref_episodes: int, medium_timesteps: int | None, name: str) -> None:
+    """``UserError`` for a request ``collect`` cannot serve, before anything is trained."""
+    if quality not in QUALITIES:
+        raise UserError(f"unknown quality {quality!r}; expected one of {', '.join(QUALITIES)}")
+    require_positive(episodes=episodes, ref_episodes=ref_episodes)
+    if medium_timesteps is not None:
+        require_positive(medium_timesteps=medium_timesteps)
+    if quality == "medium-expert" and episodes < 2:
+        raise UserError(f"episodes {episodes}: a medium-expert dataset needs at least 2 (half medium, half expert)")
+    check_new_dataset(name)
+
+
+def _parts(
+    quality: str, episodes: int, seed: int, expert: BaseAlgorithm, medium: BaseAlgorithm | None
+) -> tuple[list[tuple[str, Policy, int]], list[str]]:
+    """Who records how many episodes of a dataset of a quality, and who they are (for its metadata)."""
+    parts: list[tuple[str, Policy, int]] = []
+    agents: list[str] = []
+    if medium is not None:
+        parts.append(("medium", agent_policy(medium), episodes if quality == "medium" else episodes // 2))
+        agents.append(f"medium: {type(medium.policy).__name__}")
+    if quality in ("expert", "medium-expert"):
+        parts.append(("expert", agent_policy(expert), episodes - sum(n for *_, n in parts)))
+        agents.append(f"expert: {type(expert.policy).__name__}")
+    if quality == "random":
+        parts.append(("random", random_policy(expert.action_space, seed + 70_000), episodes))
+    return parts, agents
+
+
 def collect(
     env_id: str,
     algo: str,
@@ -309,14 +338,7 @@ def collect(
     :param allow_below_threshold: Write the dataset even if the expert misses the threshold of the ``collect``
         settings (its reference score is then no expert's)
     """
-    if quality not in QUALITIES:
-        raise UserError(f"unknown quality {quality!r}; expected one of {', '.join(QUALITIES)}")
-    require_positive(episodes=episodes, ref_episodes=ref_episodes)
-    if medium_timesteps is not None:
-        require_positive(medium_timesteps=medium_timesteps)
-    if quality == "medium-expert" and episodes < 2:
-        raise UserError(f"episodes {episodes}: a medium-expert dataset needs at least 2 (half medium, half expert)")
-    check_new_dataset(name)
+    _check_request(quality, episodes, ref_episodes, medium_timesteps, name)
     settings = collect_settings(env_id, conf)
     if medium_timesteps is not None:
         settings["medium_timesteps"] = medium_timesteps
@@ -346,17 +368,8 @@ def collect(
                 "or pass --allow-below-threshold to write the dataset anyway"
             )
         ref_min = mean_return(record(env_id, random_policy(expert.action_space, seed + 60_000), ref_episodes, seed + 60_000))
-        parts: list[tuple[str, Policy, int]] = []
-        agents: list[str] = []  # who recorded what, for the metadata
-        if quality in ("medium", "medium-expert"):
-            medium = trained("medium", model, Path(scratch))
-            parts.append(("medium", agent_policy(medium), episodes if quality == "medium" else episodes // 2))
-            agents.append(f"medium: {type(medium.policy).__name__}")
-        if quality in ("expert", "medium-expert"):
-            parts.append(("expert", agent_policy(expert), episodes - sum(n for *_, n in parts)))
-            agents.append(f"expert: {type(expert.policy).__name__}")
-        if quality == "random":
-            parts.append(("random", random_policy(expert.action_space, seed + 70_000), episodes))
+        medium = trained("medium", model, Path(scratch)) if quality in ("medium", "medium-expert") else None
+        parts, agents = _parts(quality, episodes, seed, expert, medium)
         buffers: list[EpisodeBuffer] = []
         summary = []
         for i, (kind, act, n) in enumerate(parts):

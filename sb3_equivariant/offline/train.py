@@ -7,6 +7,7 @@ import math
 import time
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import gymnasium as gym
 import minari
@@ -21,6 +22,9 @@ from sb3_equivariant.offline.collect import load_episodes
 from sb3_equivariant.offline.config import MODELS, dt_settings
 from sb3_equivariant.offline.model import DecisionTransformer
 from sb3_equivariant.offline.windows import ActionScaler, StateNormalizer, TrajectoryWindows, left_pad
+
+if TYPE_CHECKING:
+    from torch.utils.tensorboard import SummaryWriter
 
 MODEL_KEYS = ("hidden", "n_layers", "n_heads", "dropout")
 
@@ -211,6 +215,46 @@ def _loss(prediction: th.Tensor, actions: th.Tensor, mask: th.Tensor, discrete: 
     return F.mse_loss(prediction[real], actions[real])
 
 
+def _train_step(
+    model: DecisionTransformer,
+    windows: TrajectoryWindows,
+    settings: dict,
+    optimizer: th.optim.Optimizer,
+    scheduler: th.optim.lr_scheduler.LRScheduler,
+    rng: np.random.Generator,
+) -> float:
+    """One gradient step on a batch of windows (clipped gradients); the loss."""
+    model.train()
+    batch = windows.sample(int(settings["batch_size"]), rng)
+    prediction = model(batch["states"], batch["actions"], batch["returns_to_go"], batch["timesteps"], batch["mask"])
+    loss = _loss(prediction, batch["actions"], batch["mask"], windows.scaler.discrete)
+    optimizer.zero_grad()
+    loss.backward()
+    th.nn.utils.clip_grad_norm_(model.parameters(), settings["grad_clip"])
+    optimizer.step()
+    scheduler.step()
+    return loss.item()
+
+
+def _log_evaluation(
+    writer: SummaryWriter, result: dict, step: int, mean_loss: float, returns: np.ndarray, score: float, error: float | None
+) -> None:
+    """An evaluation into TensorBoard, the result and stdout (``error``: the policy's equivariance error, if measured)."""
+    writer.add_scalar("train/loss", mean_loss, step)
+    writer.add_scalar("eval/mean_return", float(returns.mean()), step)
+    writer.add_scalar("eval/normalized_score", score, step)
+    result["eval_timesteps"].append(step)
+    result["eval_returns"].append(float(returns.mean()))
+    result["eval_normalized_scores"].append(score)
+    result["losses"].append(mean_loss)
+    if error is not None:
+        writer.add_scalar("equivariance/policy", error, step)
+        result["equivariance"]["timestep"].append(step)
+        result["equivariance"]["policy"].append(error)
+    writer.flush()
+    print(f"step {step}: loss {mean_loss:.4f}, evaluation return {returns.mean():.1f} (score {score:.2f})", flush=True)
+
+
 def dt_train(dataset: str, kind: str, steps: int, seed: int, out: Path, *, conf: Path | None = None, **overrides) -> dict:
     """
     Train a Decision Transformer on a local Minari dataset, evaluating every ``eval_freq`` gradient steps; writes
@@ -260,37 +304,15 @@ def dt_train(dataset: str, kind: str, steps: int, seed: int, out: Path, *, conf:
     losses = []
     eval_freq = int(settings["eval_freq"])
     for step in range(1, steps + 1):
-        model.train()
-        batch = windows.sample(int(settings["batch_size"]), rng)
-        prediction = model(batch["states"], batch["actions"], batch["returns_to_go"], batch["timesteps"], batch["mask"])
-        loss = _loss(prediction, batch["actions"], batch["mask"], windows.scaler.discrete)
-        optimizer.zero_grad()
-        loss.backward()
-        th.nn.utils.clip_grad_norm_(model.parameters(), settings["grad_clip"])
-        optimizer.step()
-        scheduler.step()
-        losses.append(loss.item())
+        losses.append(_train_step(model, windows, settings, optimizer, scheduler, rng))
         if not math.isfinite(losses[-1]):
             raise FloatingPointError(f"the training loss became {losses[-1]} at step {step}; lower learning_rate")
         if step % eval_freq == 0 or step == steps:
             returns = agent.evaluate(int(settings["eval_episodes"]), target_return, seed=seed * 1000 + step)
             score = float(np.mean(minari.get_normalized_score(data, returns)))
-            mean_loss = float(np.mean(losses[-eval_freq:]))
-            writer.add_scalar("train/loss", mean_loss, step)
-            writer.add_scalar("eval/mean_return", float(returns.mean()), step)
-            writer.add_scalar("eval/normalized_score", score, step)
-            result["eval_timesteps"].append(step)
-            result["eval_returns"].append(float(returns.mean()))
-            result["eval_normalized_scores"].append(score)
-            result["losses"].append(mean_loss)
-            if test_group is not None:
-                error = equivariance_error(agent, test_group, probe)
-                writer.add_scalar("equivariance/policy", error, step)
-                result["equivariance"]["timestep"].append(step)
-                result["equivariance"]["policy"].append(error)
-            writer.flush()
+            error = None if test_group is None else equivariance_error(agent, test_group, probe)
+            _log_evaluation(writer, result, step, float(np.mean(losses[-eval_freq:])), returns, score, error)
             agent.save(out / "model.pt")
-            print(f"step {step}: loss {mean_loss:.4f}, evaluation return {returns.mean():.1f} (score {score:.2f})", flush=True)
     writer.close()
     result["wall_time"] = time.perf_counter() - start
     atomic_write(out / "result.json", json.dumps(result))
