@@ -16,7 +16,7 @@ import numpy as np
 
 from sb3_equivariant.experiments import stats
 from sb3_equivariant.experiments.report import aggregate
-from sb3_equivariant.experiments.runner import Run
+from sb3_equivariant.experiments.runs import Run
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -20,8 +20,10 @@ from pathlib import Path
 
 import ray
 
+from sb3_equivariant.experiments.backends import ProcessBackend
 from sb3_equivariant.experiments.ray_backend import RayBackend
-from sb3_equivariant.experiments.runner import ProcessBackend, Run, Runner
+from sb3_equivariant.experiments.runner import Runner
+from sb3_equivariant.experiments.runs import Run
 from sb3_equivariant.experiments.zoo import command, prepare, zoo_spec
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -65,10 +67,32 @@ def main() -> None:
     args = parser.parse_args()
     os.environ.pop("RAY_ADDRESS", None)
     algo, env_id, eval_freq = "ppo", "CartPole-v1", args.timesteps // 2
-    conf, overrides, entry = prepare(algo, env_id, None, None, 1, 0, args.timesteps, args.cpus, eval_freq, 1)
+    conf, overrides, entry = prepare(
+        algo,
+        env_id,
+        conf=None,
+        hyperparams=None,
+        seeds=1,
+        seed=0,
+        timesteps=args.timesteps,
+        jobs=args.cpus,
+        eval_freq=eval_freq,
+        eval_episodes=1,
+    )
 
     def command_for(run: Run) -> list[str]:
-        return command(run, algo, env_id, conf, entry, args.timesteps, eval_freq, 1, None, None, overrides)
+        return command(
+            run,
+            algo=algo,
+            env_id=env_id,
+            conf=conf,
+            entry=entry,
+            timesteps=args.timesteps,
+            eval_freq=eval_freq,
+            eval_episodes=1,
+            threshold=None,
+            overrides=overrides,
+        )
 
     spec = zoo_spec(algo, env_id, args.timesteps, eval_freq, int(entry.get("n_envs", 1)), command_for)
     local, on_ray, shipped = [], [], []
@@ -77,9 +101,9 @@ def main() -> None:
         startup = time.monotonic() - start
         for _ in range(args.repeats):  # interleaved, so that the load of the machine weighs on both alike
             local.append(batch(ProcessBackend(), spec, args.runs, args.cpus))
-            backend.shipped.clear()
+            started = len(backend.tasks)
             on_ray.append(batch(backend, spec, args.runs, args.cpus))
-            shipped += backend.shipped
+            shipped += [task.shipment for task in backend.tasks[started:] if task.shipment is not None]
         poll = poll_seconds()
     local_run = statistics.median(t for b in local for t in b["per_run"])
     ray_run = statistics.median(s["seconds"] for s in shipped)

@@ -23,7 +23,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 import sb3_equivariant  # noqa: F401
 from sb3_equivariant.experiments.report import aggregate
-from sb3_equivariant.experiments.runner import Run, RunSpec, finished_result
+from sb3_equivariant.experiments.runs import Run, RunSpec, finished_result
 from sb3_equivariant.export import export_actor
 from sb3_equivariant.files import atomic_write
 from sb3_equivariant.vec_normalize import NonFiniteObservation, SymmetricVecNormalize

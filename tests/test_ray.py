@@ -213,7 +213,7 @@ import os, random, signal, sys, threading
 from pathlib import Path
 from sb3_equivariant.errors import Interrupted, interrupts_raise
 from sb3_equivariant.experiments.ray_backend import RayBackend
-from sb3_equivariant.experiments.runner import Run, RunSpec
+from sb3_equivariant.experiments.runs import Run, RunSpec
 
 spec = RunSpec(command=lambda run: ["sleep", "600"], read=dict, incomplete=lambda r: None, progress=lambda r: None, budget=1)
 outcomes = []

@@ -316,7 +316,7 @@ with open(folder + "/result.json", "w") as f:
 
 
 def test_a_run_process_gets_one_thread_per_numerical_library(tmp_path, monkeypatch):
-    from sb3_equivariant.experiments.runner import ONE_THREAD, start_process
+    from sb3_equivariant.experiments.backends import ONE_THREAD, start_process
 
     monkeypatch.setenv("OPENBLAS_NUM_THREADS", "8")  # overridden: a run is one core's work
     monkeypatch.setenv("SB3_EQUIVARIANT_KEPT", "yes")  # the rest of the environment is passed on
@@ -328,7 +328,8 @@ def test_a_run_process_gets_one_thread_per_numerical_library(tmp_path, monkeypat
 
 
 def test_runner_reports_progress_with_an_eta_for_its_jobs_and_refuses_incomplete_output(tmp_path, capsys):
-    from sb3_equivariant.experiments.runner import Run, Runner, RunSpec
+    from sb3_equivariant.experiments.runner import Runner
+    from sb3_equivariant.experiments.runs import Run, RunSpec
 
     def steps(run: Run) -> int:
         return 10 if run.arm == "short" else 40  # the "short" arm stops before its budget
@@ -353,3 +354,22 @@ def test_runner_reports_progress_with_an_eta_for_its_jobs_and_refuses_incomplete
     # the resumed runner keeps the finished runs and runs the others again from scratch
     results, failures = Runner(spec, jobs=2).run_all(runs)
     assert "4 runs: 2 already finished, 2 to go" in capsys.readouterr().out and len(failures) == 2
+
+
+def test_a_backend_stops_only_its_own_jobs_and_ray_starts_only_when_connected(tmp_path):
+    from sb3_equivariant.experiments.backends import Job, ProcessBackend
+    from sb3_equivariant.experiments.ray_backend import RayBackend
+    from sb3_equivariant.experiments.runs import Run, RunSpec
+
+    class Foreign(Job):
+        def poll(self) -> int | None:
+            return 0
+
+    with pytest.raises(TypeError, match="not those of MlpPolicy seed 0"):
+        ProcessBackend().stop([Foreign(Run("MlpPolicy", 0, tmp_path))])
+    pytest.importorskip("ray")
+    spec = RunSpec(
+        command=lambda run: ["true"], read=lambda run: {}, incomplete=lambda result: None, progress=lambda run: None, budget=1
+    )
+    with pytest.raises(RuntimeError, match="only inside its with block"):
+        RayBackend("local").start(Run("MlpPolicy", 0, tmp_path), spec)

@@ -25,7 +25,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_equivariant.buffers import SymmetricRolloutBuffer
 from sb3_equivariant.errors import UserError
-from sb3_equivariant.experiments.runner import Run
+from sb3_equivariant.experiments.runs import Run
 from sb3_equivariant.experiments.zoo import ARMS, arm_changes, command
 from sb3_equivariant.experiments.zoo_train import EquivariantExperimentManager
 from sb3_equivariant.groups import get_group
@@ -205,7 +205,17 @@ def test_arms_per_algorithm(tmp_path):
         assert all("policy_kwargs" not in arm_changes(arm, entry, algo) for arm in forms)
     kwargs = arm_changes("EquivMlpPolicy:Reacher-v5/C8", entry, "sac")["policy_kwargs"]
     assert eval(kwargs) == {"net_arch": [64, 64], "group": "Reacher-v5/C8"}
-    line = command(Run("augmented", 0, tmp_path), "ppo", "CartPole-v1", tmp_path / "c.yml", {}, 1000, 500, 2, None)
+    line = command(
+        Run("augmented", 0, tmp_path),
+        algo="ppo",
+        env_id="CartPole-v1",
+        conf=tmp_path / "c.yml",
+        entry={},
+        timesteps=1000,
+        eval_freq=500,
+        eval_episodes=2,
+        threshold=None,
+    )
     assert line[1:3] == ["-m", "sb3_equivariant.experiments.zoo_train"]
     assert f"rollout_buffer_class:{rollout}" in line
 

@@ -9,17 +9,11 @@ from __future__ import annotations
 from pathlib import Path
 
 from sb3_equivariant.errors import UserError, require_finite
+from sb3_equivariant.experiments.backends import Backend, ProcessBackend
+from sb3_equivariant.experiments.folder import check_folder_free, output_folder
 from sb3_equivariant.experiments.report import aggregate
-from sb3_equivariant.experiments.runner import (
-    Backend,
-    ProcessBackend,
-    Run,
-    Runner,
-    check_folder_free,
-    check_outcome,
-    output_folder,
-    plural,
-)
+from sb3_equivariant.experiments.runner import Runner
+from sb3_equivariant.experiments.runs import Run, check_outcome, plural
 from sb3_equivariant.experiments.zoo import (
     arm_changes,
     check_arm_groups,
@@ -67,7 +61,18 @@ def compare(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, arms:
         raise UserError(f"arms must be distinct and at least one, not {arms}")
     for arm in arms:  # an unknown arm, or one the algorithm has no form of, is refused before anything else
         arm_changes(arm, {}, algo)
-    conf, overrides, entry = prepare(algo, env_id, conf, hyperparams, seeds, seed, timesteps, jobs, eval_freq, eval_episodes)
+    conf, overrides, entry = prepare(
+        algo,
+        env_id,
+        conf=conf,
+        hyperparams=hyperparams,
+        seeds=seeds,
+        seed=seed,
+        timesteps=timesteps,
+        jobs=jobs,
+        eval_freq=eval_freq,
+        eval_episodes=eval_episodes,
+    )
     check_arm_groups(arms, env_id)
     threshold = threshold if threshold is not None else yaml_threshold(entry)
     # the settings hold each arm's changes: an unknown arm or group is refused here, before any run starts
@@ -75,7 +80,8 @@ def compare(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, arms:
                             eval_episodes=eval_episodes, threshold=threshold, hyperparams=overrides)  # fmt: skip
     spec = zoo_spec(
         algo, env_id, timesteps, eval_freq, int(entry.get("n_envs", 1)),
-        lambda run: command(run, algo, env_id, conf, entry, timesteps, eval_freq, eval_episodes, threshold, None, overrides),
+        lambda run: command(run, algo=algo, env_id=env_id, conf=conf, entry=entry, timesteps=timesteps, eval_freq=eval_freq,
+                            eval_episodes=eval_episodes, threshold=threshold, overrides=overrides),
     )  # fmt: skip
     check_folder_free(out)  # before a Ray backend takes its time to start
     with backend or ProcessBackend() as backend, output_folder(out, settings, overwrite) as out:

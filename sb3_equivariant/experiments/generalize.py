@@ -12,17 +12,11 @@ import gymnasium as gym
 import numpy as np
 
 from sb3_equivariant.errors import UserError
+from sb3_equivariant.experiments.backends import Backend, ProcessBackend
+from sb3_equivariant.experiments.folder import check_folder_free, output_folder
 from sb3_equivariant.experiments.report import MIN_SEEDS_FOR_INTERVALS, cell
-from sb3_equivariant.experiments.runner import (
-    Backend,
-    ProcessBackend,
-    Run,
-    Runner,
-    check_folder_free,
-    check_outcome,
-    output_folder,
-    plural,
-)
+from sb3_equivariant.experiments.runner import Runner
+from sb3_equivariant.experiments.runs import Run, check_outcome, plural
 from sb3_equivariant.experiments.zoo import command, prepare, yaml_threshold, zoo_folder, zoo_result, zoo_settings, zoo_spec
 from sb3_equivariant.files import atomic_write
 from sb3_equivariant.wrappers import OneSideReset
@@ -83,7 +77,18 @@ def generalize(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, ou
     :raises IncompleteResults: if a run failed (after writing the summary)
     """
     eval_freq = eval_freq if eval_freq is not None else max(timesteps // 10, 1)
-    conf, overrides, entry = prepare(algo, env_id, conf, hyperparams, seeds, seed, timesteps, jobs, eval_freq, eval_episodes)
+    conf, overrides, entry = prepare(
+        algo,
+        env_id,
+        conf=conf,
+        hyperparams=hyperparams,
+        seeds=seeds,
+        seed=seed,
+        timesteps=timesteps,
+        jobs=jobs,
+        eval_freq=eval_freq,
+        eval_episodes=eval_episodes,
+    )
     try:  # the side's coordinate and the group's simulator matrices, checked before any run
         OneSideReset(gym.make(env_id), side=1, coordinate=coordinate).close()
     except ValueError as error:
@@ -94,8 +99,8 @@ def generalize(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, ou
     wrapper = repr([{"sb3_equivariant.wrappers.OneSideReset": {"side": 1, "coordinate": coordinate}}])
     spec = zoo_spec(
         algo, env_id, timesteps, eval_freq, int(entry.get("n_envs", 1)),
-        lambda run: command(run, algo, env_id, conf, entry, timesteps, eval_freq, 5, threshold, {"env_wrapper": wrapper},
-                            overrides),
+        lambda run: command(run, algo=algo, env_id=env_id, conf=conf, entry=entry, timesteps=timesteps, eval_freq=eval_freq,
+                            eval_episodes=5, threshold=threshold, extra={"env_wrapper": wrapper}, overrides=overrides),
         read=lambda run: generalize_result(run, algo, env_id, coordinate, eval_episodes),
         numbers=("trained_side", "mirrored_side"),
     )  # fmt: skip

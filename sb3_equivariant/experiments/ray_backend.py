@@ -23,7 +23,8 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from sb3_equivariant.errors import UserError, interrupt_in
-from sb3_equivariant.experiments.runner import GRACE, Backend, Job, Run, RunSpec, fresh_folder, start_process
+from sb3_equivariant.experiments.backends import GRACE, Backend, Job, fresh_folder, own_jobs, start_process
+from sb3_equivariant.experiments.runs import Run, RunSpec
 from sb3_equivariant.extras import require_extras
 
 #: Times Ray runs a task again when its worker dies (a run that fails on its own is not run again)
@@ -147,11 +148,13 @@ class _Task(Job):
     def __init__(self, run: Run, backend: RayBackend, spec: RunSpec) -> None:
         super().__init__(run)
         fresh_folder(run)
-        self.backend = backend
-        self.ref = backend.remote.remote(spec.command, run.arm, run.seed, spec.models, backend.keep_models)
+        self.ray = backend.ray
+        self.ref = backend.task().remote(spec.command, run.arm, run.seed, spec.models, backend.keep_models)
+        #: What the task shipped back once it ended: ``run``, ``node``, ``bytes``, ``command_seconds``, ``seconds``
+        self.shipment: dict | None = None
 
     def poll(self) -> int | None:
-        ray = self.backend.ray
+        ray = self.ray
         with interrupts_surface():
             ready, _ = ray.wait([self.ref], timeout=0)
             if not ready:
@@ -168,10 +171,8 @@ class _Task(Job):
             path.write_bytes(content)
             shipped += len(content)
         seconds = time.monotonic() - self.start
-        self.backend.shipped.append(
-            {"run": self.run.name, "node": outcome["node"], "bytes": shipped, "command_seconds": outcome["seconds"],
-             "seconds": seconds}
-        )  # fmt: skip
+        self.shipment = {"run": self.run.name, "node": outcome["node"], "bytes": shipped,
+                         "command_seconds": outcome["seconds"], "seconds": seconds}  # fmt: skip
         return outcome["returncode"]
 
     def progress(self, spec: RunSpec) -> int | None:
@@ -191,8 +192,8 @@ class RayBackend(Backend):
     def __init__(self, address: str, keep_models: bool = False, cpus: int | None = None) -> None:
         self.address, self.keep_models, self.cpus = check_address(address), keep_models, cpus
         self.ray = import_ray()
-        #: What each finished task shipped back: ``run``, ``node``, ``bytes``, ``command_seconds``, ``seconds``
-        self.shipped: list[dict] = []
+        self.remote = None  # the Ray task function, once connected (in the with block)
+        self.tasks: list[_Task] = []  # every task started, in order
 
     def __enter__(self) -> RayBackend:
         ray = self.ray
@@ -222,17 +223,25 @@ class RayBackend(Backend):
             if main:
                 signal.signal(signal.SIGTERM, handler)  # ray.init sets its own, which exits at once
         self.remote = ray.remote(num_cpus=1, max_retries=RETRIES, retry_exceptions=False)(execute)
+        self.tasks = []
         return self
 
     def __exit__(self, *exc) -> None:
         self.ray.shutdown()
 
+    def task(self):
+        """The Ray task function that executes a run; ``RuntimeError`` outside the ``with`` block."""
+        if self.remote is None:
+            raise RuntimeError("RayBackend starts runs only inside its with block (connected to Ray)")
+        return self.remote
+
     def start(self, run: Run, spec: RunSpec) -> Job:
-        return _Task(run, self, spec)
+        self.tasks.append(_Task(run, self, spec))
+        return self.tasks[-1]
 
     def stop(self, jobs: list[Job]) -> None:
         """Cancel every task, killing its worker (and with it the run's process), and wait until Ray reports them ended."""
-        refs = [job.ref for job in jobs]
+        refs = [job.ref for job in own_jobs(jobs, _Task)]
         for ref in refs:
             with contextlib.suppress(Exception):
                 self.ray.cancel(ref, force=True)

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from sb3_equivariant.experiments import stats
-from sb3_equivariant.experiments.runner import plural
+from sb3_equivariant.experiments.runs import plural
 from sb3_equivariant.files import atomic_write
 
 MIN_SEEDS_FOR_INTERVALS = stats.MIN_RUNS_FOR_INTERVALS

@@ -21,7 +21,7 @@ import yaml
 
 import sb3_equivariant
 from sb3_equivariant.errors import UserError, require_non_negative, require_positive
-from sb3_equivariant.experiments.runner import Run, RunSpec
+from sb3_equivariant.experiments.runs import Run, RunSpec
 from sb3_equivariant.extras import MissingExtra
 from sb3_equivariant.files import package_file
 from sb3_equivariant.groups import RotationSpec, get_group, list_groups
@@ -305,8 +305,19 @@ def changed_entry(entry: dict, overrides: dict[str, str]) -> dict:
     return changed
 
 
-def prepare(algo: str, env_id: str, conf: Path | None, hyperparams: list[str] | None, seeds: int, seed: int,
-            timesteps: int, jobs: int, eval_freq: int, eval_episodes: int) -> tuple[Path, dict[str, str], dict]:  # fmt: skip
+def prepare(
+    algo: str,
+    env_id: str,
+    *,
+    conf: Path | None,
+    hyperparams: list[str] | None,
+    seeds: int,
+    seed: int,
+    timesteps: int,
+    jobs: int,
+    eval_freq: int,
+    eval_episodes: int,
+) -> tuple[Path, dict[str, str], dict]:
     """
     What every rl_zoo3 comparison checks before it creates anything: its numbers, the YAML file, the user's
     ``-params`` overrides and the env; ``UserError`` naming what is wrong.
@@ -352,9 +363,20 @@ def _rotates(group: AnyGroup) -> bool:
     return isinstance(group, RotationSpec) or group.rotation_generator is not None
 
 
-def command(run: Run, algo: str, env_id: str, conf: Path, entry: dict, timesteps: int, eval_freq: int,
-            eval_episodes: int, threshold: float | None, extra: dict[str, str] | None = None,
-            overrides: dict[str, str] | None = None) -> list[str]:  # fmt: skip
+def command(
+    run: Run,
+    *,
+    algo: str,
+    env_id: str,
+    conf: Path,
+    entry: dict,
+    timesteps: int,
+    eval_freq: int,
+    eval_episodes: int,
+    threshold: float | None,
+    extra: dict[str, str] | None = None,
+    overrides: dict[str, str] | None = None,
+) -> list[str]:
     """
     The training command line of one run, rl_zoo3.train's arguments to ``sb3_equivariant.experiments.zoo_train``:
     ``conf``'s entry with the user's ``overrides`` (``entry`` is the two combined, see ``prepare``), the arm's changes

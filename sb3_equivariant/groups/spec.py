@@ -8,7 +8,8 @@ from typing import Literal
 import numpy as np
 from gymnasium import spaces
 
-from sb3_equivariant.groups.representation import MATRIX_ATOL, Representation, is_signed_permutation, signed_permutations
+from sb3_equivariant.groups.elements import as_matrices, closure, multiplication_table, validate_matrices
+from sb3_equivariant.groups.representation import MATRIX_ATOL, Representation
 
 ActionType = Literal["box", "discrete"]
 #: How a spec's simulator-state matrices reach the simulator: ``"classic"`` sets ``env.unwrapped.state``
@@ -16,20 +17,6 @@ ActionType = Literal["box", "discrete"]
 SIMULATORS = ("classic", "mujoco")
 #: What ``GroupSpec.with_clock`` appends to a group's name; the registry gives ``NAME+clock`` for every group ``NAME``
 CLOCK_SUFFIX = "+clock"
-
-
-def _as_matrices(matrices: Sequence[np.ndarray] | np.ndarray, what: str) -> list[np.ndarray]:
-    out = []
-    for i, m in enumerate(matrices):
-        m = np.asarray(m, dtype=np.float64)
-        if m.ndim != 2 or m.shape[0] != m.shape[1]:
-            raise ValueError(f"{what} matrix of element {i} has shape {m.shape}; expected a square matrix")
-        if out and m.shape != out[0].shape:
-            raise ValueError(f"{what} matrix of element {i} has shape {m.shape}, but element 0 has shape {out[0].shape}")
-        out.append(m)
-    if not out:
-        raise ValueError(f"no {what} matrices given: a group has at least the identity element")
-    return out
 
 
 def rotation_matrix(generator: np.ndarray, theta: float) -> np.ndarray:
@@ -113,15 +100,15 @@ class GroupSpec:
             raise ValueError(f"group '{name}': state_angles need state_matrices and simulator")
         self.unchecked_reason = unchecked_reason
 
-        parts = {"observation": _as_matrices(obs_matrices, "observation"), "action": _as_matrices(action_matrices, "action")}
+        parts = {"observation": as_matrices(obs_matrices, "observation"), "action": as_matrices(action_matrices, "action")}
         if state_matrices is not None:
-            parts["simulator-state"] = _as_matrices(state_matrices, "simulator-state")
+            parts["simulator-state"] = as_matrices(state_matrices, "simulator-state")
         counts = {what: len(ms) for what, ms in parts.items()}
         if len(set(counts.values())) != 1:
             raise ValueError(f"group '{name}': differing element counts {counts}; give one matrix of each kind per element")
         stacks = {what: np.stack(ms) for what, ms in parts.items()}
-        self._validate_matrices(stacks)
-        table = self._multiplication_table(stacks)
+        validate_matrices(stacks, name, action_type)
+        table = multiplication_table(stacks, name)
 
         self.table = table
         self.obs = Representation(stacks["observation"], table, "obs")
@@ -194,31 +181,12 @@ class GroupSpec:
         :param max_order: Largest group accepted; the closure stops with a ``ValueError`` past it
         :param options: Further ``GroupSpec`` arguments (``state_angles``, ``rotation_generator``, ``unchecked_reason``)
         """
-        gens = [_as_matrices(obs_generators, "observation generator"), _as_matrices(action_generators, "action generator")]
+        gens = [as_matrices(obs_generators, "observation generator"), as_matrices(action_generators, "action generator")]
         if state_generators is not None:
-            gens.append(_as_matrices(state_generators, "simulator-state generator"))
+            gens.append(as_matrices(state_generators, "simulator-state generator"))
         if len({len(g) for g in gens}) != 1:
             raise ValueError(f"group '{name}': differing generator counts {[len(g) for g in gens]}")
-        for kind in gens:
-            for i, m in enumerate(kind):
-                if not np.allclose(m @ m.T, np.eye(len(m)), atol=MATRIX_ATOL):
-                    raise ValueError(f"group '{name}': generator {i} is not orthogonal (M M^T != I)")
-        elements = [tuple(np.eye(len(kind[0])) for kind in gens)]
-        frontier = list(elements)
-        while frontier:
-            new = []
-            for element in frontier:
-                for g in range(len(gens[0])):
-                    product = tuple(gens[k][g] @ element[k] for k in range(len(gens)))
-                    if not any(all(np.allclose(a, b, atol=MATRIX_ATOL) for a, b in zip(product, e)) for e in elements):
-                        elements.append(product)
-                        new.append(product)
-                        if len(elements) > max_order:
-                            raise ValueError(
-                                f"group '{name}': the generators give more than max_order={max_order} elements; "
-                                "check them (an irrational rotation generates an infinite group) or raise max_order"
-                            )
-            frontier = new
+        elements = closure(gens, name, max_order)
         return cls(
             [e[0] for e in elements],
             [e[1] for e in elements],
@@ -241,71 +209,6 @@ class GroupSpec:
         return cls([np.eye(obs_dim)], [np.eye(action_dim)], action_type=action_type, name="trivial")
 
     # ----------------------------------------------------------------- validation
-    def _validate_matrices(self, stacks: dict[str, np.ndarray]) -> None:
-        n = len(stacks["observation"])
-        for what, stack in stacks.items():
-            eye = np.eye(stack.shape[1])
-            for i, m in enumerate(stack):
-                if not is_signed_permutation(m) and not np.allclose(m @ m.T, eye, atol=MATRIX_ATOL):
-                    raise ValueError(f"group '{self.name}': {what} matrix of element {i} is not orthogonal (M M^T != I)")
-        for i, m in enumerate(stacks["action"]):
-            if self.action_type == "box" and not is_signed_permutation(m):
-                raise ValueError(
-                    f"group '{self.name}': action matrix of element {i} is not a signed permutation; Box actions need "
-                    "signed permutations (one +1 or -1 per row and column) so that clipping and tanh commute with them"
-                )
-            if self.action_type == "discrete" and not is_signed_permutation(m, allow_signs=False):
-                raise ValueError(
-                    f"group '{self.name}': action matrix of element {i} is not a permutation matrix; Discrete actions "
-                    "are permuted, so each row and column needs exactly one 1"
-                )
-        identity = [
-            i for i in range(n) if all(np.allclose(s[i], np.eye(s.shape[1]), atol=MATRIX_ATOL) for s in stacks.values())
-        ]
-        if not identity:
-            raise ValueError(f"group '{self.name}': missing identity (no element has all matrices equal to I)")
-        if identity[0] != 0:
-            raise ValueError(f"group '{self.name}': element 0 is not the identity (element {identity[0]} is); put it first")
-        flat = np.concatenate([s.reshape(n, -1) for s in stacks.values()], axis=1)
-        for i in range(n):
-            same = np.flatnonzero(np.all(np.isclose(flat[i + 1 :], flat[i], atol=MATRIX_ATOL), axis=1))
-            if len(same):
-                raise ValueError(f"group '{self.name}': elements {i} and {i + 1 + same[0]} are equal; list each once")
-
-    def _multiplication_table(self, stacks: dict[str, np.ndarray]) -> np.ndarray:
-        n = len(stacks["observation"])
-        # signed permutations compose as index maps (O(dim) a product, exact); others as matrices
-        composed = {what: signed_permutations(stack) for what, stack in stacks.items()}
-
-        def find(what: str, i: int, j: int) -> set[int]:
-            if composed[what] is not None:
-                source, sign = composed[what]
-                product = source[j][source[i]], sign[i] * sign[j][source[i]]
-                same = (source == product[0]).all(axis=1) & (sign == product[1]).all(axis=1)
-                return set(np.flatnonzero(same).tolist())
-            stack = stacks[what]
-            return set(np.flatnonzero(np.all(np.isclose(stack, stack[i] @ stack[j], atol=MATRIX_ATOL), axis=(1, 2))).tolist())
-
-        table = np.zeros((n, n), dtype=np.int64)
-        for i in range(n):
-            for j in range(n):
-                matches = None
-                for what in stacks:
-                    found = find(what, i, j)
-                    if not found:
-                        raise ValueError(
-                            f"group '{self.name}': not closed: the product of the {what} matrices of elements {i} and {j} "
-                            "is not among the elements; add it or build the spec with GroupSpec.from_generators"
-                        )
-                    matches = found if matches is None else matches & found
-                if not matches:
-                    raise ValueError(
-                        f"group '{self.name}': observation and action matrices have inconsistent multiplication tables: "
-                        f"the product of elements {i} and {j} is a different element for each kind of matrix"
-                    )
-                table[i, j] = min(matches)
-        return table
-
     def stacked(self, n_stack: int) -> GroupSpec:
         """
         The group acting on ``n_stack`` frames of observations side by side (``VecFrameStack(n_stack)`` on flat

@@ -9,18 +9,11 @@ from pathlib import Path
 
 import sb3_equivariant
 from sb3_equivariant.errors import UserError, require_non_negative, require_positive
+from sb3_equivariant.experiments.backends import Backend, ProcessBackend
+from sb3_equivariant.experiments.folder import check_folder_free, output_folder
 from sb3_equivariant.experiments.report import aggregate
-from sb3_equivariant.experiments.runner import (
-    Backend,
-    ProcessBackend,
-    Run,
-    Runner,
-    RunSpec,
-    check_folder_free,
-    check_outcome,
-    output_folder,
-    plural,
-)
+from sb3_equivariant.experiments.runner import Runner
+from sb3_equivariant.experiments.runs import Run, RunSpec, check_outcome, plural
 from sb3_equivariant.offline.config import MODELS
 
 
