@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import inspect
 import json
+from typing import Literal, overload
 
 import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_equivariant.groups import group_for
+from sb3_equivariant.groups import GroupSpec, group_for
 from sb3_equivariant.groups.registry import AnyGroup
 
 
@@ -80,6 +81,18 @@ def loading_record() -> dict | None:
             return json.loads(state[GROUP_RECORD].cpu().numpy().tobytes().decode())
         frame = frame.f_back
     return None
+
+
+@overload
+def algorithm_group(
+    group: str | AnyGroup | None, kwargs_attribute: str, who: str, rotations: Literal[False] = False
+) -> tuple[str | AnyGroup | dict, GroupSpec]: ...
+
+
+@overload
+def algorithm_group(
+    group: str | AnyGroup | None, kwargs_attribute: str, who: str, rotations: bool
+) -> tuple[str | AnyGroup | dict, AnyGroup]: ...
 
 
 def algorithm_group(

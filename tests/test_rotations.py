@@ -123,6 +123,14 @@ def test_rotations_are_exact_symmetries_at_random_angles(env_id, group):
     assert report.verdict == "exact" and report.n_comparisons == 25 * 8, str(report)
 
 
+def test_a_rotation_group_without_a_simulator_is_unchecked_with_its_reason():
+    group = point_mass_group(simulator=None, state_dim=None, unchecked_reason="the goal is drawn outside the state")
+    report = check_symmetry("PointMass-v0", group, n_states=5)
+    assert report.verdict == "unchecked" and "the goal is drawn outside the state" in report.reason
+    report = check_symmetry("PointMass-v0", point_mass_group(simulator=None, state_dim=None), n_states=5)
+    assert report.verdict == "unchecked" and "state_pairs=" in report.reason
+
+
 def reacher_so2(**changes) -> RotationSpec:
     options = dict(
         obs_dim=10, action_dim=2, frame=(0, 2), obs_angles=[(0, 2)], obs_vectors=[(4, 5), (8, 9)], name="wrong",

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable
+from typing import Literal, overload
 
 import gymnasium as gym
 import numpy as np
@@ -111,7 +112,7 @@ def resolve_group(group: str | AnyGroup | dict) -> AnyGroup:
     if isinstance(group, dict):
         recorded = (RotationSpec if group.get("kind") == "rotation" else GroupSpec).from_record(group)
         registered = _registered(recorded.name)
-        if registered is not None and type(registered) is type(recorded) and registered.same_matrices(recorded):
+        if registered is not None and registered.same_matrices(recorded):
             return registered
         if registered is not None:
             warnings.warn(
@@ -123,8 +124,21 @@ def resolve_group(group: str | AnyGroup | dict) -> AnyGroup:
     raise TypeError(f"group must be a registry name, a GroupSpec or a group record, got {type(group).__name__}")
 
 
-def group_for(group: str | AnyGroup | dict | None, env_id: str | None, who: str,
-              fix: str = "Pass group=... (a registry name or a GroupSpec)", rotations: bool = False) -> AnyGroup:  # fmt: skip
+FIX = "Pass group=... (a registry name or a GroupSpec)"
+
+
+@overload
+def group_for(group: str | AnyGroup | dict | None, env_id: str | None, who: str, fix: str = FIX,
+              rotations: Literal[False] = False) -> GroupSpec: ...  # fmt: skip
+
+
+@overload
+def group_for(group: str | AnyGroup | dict | None, env_id: str | None, who: str, fix: str = FIX, *,
+              rotations: bool) -> AnyGroup: ...  # fmt: skip
+
+
+def group_for(group: str | AnyGroup | dict | None, env_id: str | None, who: str, fix: str = FIX,
+              rotations: bool = False) -> AnyGroup:  # fmt: skip
     """
     The one lookup of the group a component works with: ``group`` if given (a registry name, a spec or a record),
     else the group registered under the env id; a ``ValueError`` that says how to give one otherwise.

@@ -85,6 +85,8 @@ class RotationSpec:
     :param state_angles: Raw simulator-state coordinates held as ``(cos q, sin q)`` pairs (see ``GroupSpec``)
     :param state_pairs: The rotating pairs of the simulator state vector
     :param reflection_state: O(2): the reflection's simulator-state matrix
+    :param unchecked_reason: For a group without a simulator: why the dynamics cannot be checked, reported by
+        ``check_symmetry``
     """
 
     def __init__(
@@ -104,6 +106,7 @@ class RotationSpec:
         state_angles: Sequence[int] = (),
         state_pairs: Sequence[Pair] = (),
         reflection_state: np.ndarray | None = None,
+        unchecked_reason: str | None = None,
     ) -> None:
         if action_type not in ("box", "discrete"):
             raise ValueError(f"action_type must be 'box' or 'discrete', not {action_type!r}")
@@ -129,6 +132,7 @@ class RotationSpec:
                 f"{self.obs_pairs}; declare it in obs_angles or obs_vectors"
             )
         self.simulator = simulator
+        self.unchecked_reason = unchecked_reason
         self.state_angles = tuple(int(i) for i in state_angles)
         self.state_dim = None if state_dim is None else int(state_dim)
         self.state_pairs = [] if state_dim is None else _pairs(state_pairs, self.state_dim, "simulator-state", name)
@@ -138,7 +142,7 @@ class RotationSpec:
                 "observation": self._reflection(reflection_obs, self.obs_dim, self.obs_pairs, "observation"),
                 "action": self._reflection(reflection_action, self.action_dim, self.action_pairs, "action"),
             }
-            if simulator is not None:
+            if self.state_dim is not None:
                 if reflection_state is None:
                     raise ValueError(f"group '{name}': an O(2) group with a simulator needs reflection_state")
                 self.reflection["simulator-state"] = self._reflection(

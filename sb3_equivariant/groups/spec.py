@@ -293,10 +293,11 @@ class GroupSpec:
         return cls(np.asarray(record["obs"]), np.asarray(record["action"]), record["action_type"], record["name"],
                    rotation_generator=record.get("rotation_generator"))  # fmt: skip
 
-    def same_matrices(self, other: GroupSpec) -> bool:
-        """Whether ``other`` has exactly these observation and action matrices, in the same order."""
+    def same_matrices(self, other: object) -> bool:
+        """Whether ``other`` is a finite group with exactly these observation and action matrices, in the same order."""
         return (
-            self.action_type == other.action_type
+            isinstance(other, GroupSpec)
+            and self.action_type == other.action_type
             and np.array_equal(self.obs.matrices, other.obs.matrices)
             and np.array_equal(self.action.matrices, other.action.matrices)
         )

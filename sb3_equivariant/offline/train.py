@@ -288,7 +288,8 @@ def dt_train(dataset: str, kind: str, steps: int, seed: int, out: Path, *, conf:
     agent = DTAgent(model, env_id, kind, windows.normalizer, windows.scaler, settings["context"],
                     float(settings["return_scale"]), target_return, dataset)  # fmt: skip
     # the env's group, if registered, also measures how far the standard DT is from equivariance
-    test_group = get_group(env_id) if env_id in list_groups() else None
+    registered = get_group(env_id) if env_id in list_groups() else None
+    test_group = registered if isinstance(registered, GroupSpec) else None
     probe = windows.sample(64, np.random.default_rng(seed + 1))
 
     optimizer = th.optim.AdamW(model.parameters(), lr=settings["learning_rate"], weight_decay=settings["weight_decay"])

@@ -19,7 +19,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.sac import policies as sac_policies
 
 from sb3_equivariant.construction import algorithm_group, keep_group_record, record_of
-from sb3_equivariant.groups import GroupSpec, resolve_group
+from sb3_equivariant.groups import GroupSpec, group_for
 from sb3_equivariant.groups.spec import check_flat_box
 from sb3_equivariant.nn.mirror import mirror_loss, with_loss_gradient
 
@@ -169,7 +169,7 @@ class MirrorLossSACActor(_MirrorLoss, sac_policies.Actor):
     ) -> None:
         super().__init__(*args, **kwargs)
         self.mirror_loss_weight = check_mirror_loss_weight(mirror_loss_weight)
-        self.group_spec = resolve_group(group)
+        self.group_spec = group_for(group, None, "MirrorLossMlpPolicy")
         self.last_mirror_loss = float("nan")
 
     def _get_constructor_parameters(self) -> dict[str, Any]:

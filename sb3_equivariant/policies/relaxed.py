@@ -70,10 +70,10 @@ class RelaxedEquivActorCriticPolicy(_Relaxed, EquivActorCriticPolicy):
         # the actor's hidden layers live in the action net, beside the free pathway, which also reads the observation
         _, vf_units = self._actor_units()
         hidden_gain = np.sqrt(2) if self.ortho_init else None
-        self.mlp_extractor = EquivMlpExtractor(self.group_spec, dict(pi=[], vf=vf_units), self.activation_fn, hidden_gain)
+        self.mlp_extractor = EquivMlpExtractor(self.network_group, dict(pi=[], vf=vf_units), self.activation_fn, hidden_gain)
 
     def _make_action_net(self) -> nn.Module:
-        spec = self.group_spec
+        spec = self.network_group  # the policy's own group: relaxed policies take finite groups only
         pi_units, _ = self._actor_units()
         hidden_gain = np.sqrt(2) if self.ortho_init else None
         exact = EquivariantMLP(spec.obs, pi_units, spec.action, self.activation_fn, hidden_gain=hidden_gain,
