@@ -22,16 +22,15 @@ from sb3_equivariant.groups.registry import AnyGroup
 ROTATION_ANGLES = 8
 
 
-def measured_elements(spec: AnyGroup, reflections: bool = True) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+def measured_elements(spec: AnyGroup) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """
     The elements a model is measured against, as (observation, action, standard-deviation) matrices: every element
-    of a finite group; ``ROTATION_ANGLES`` random rotations of a continuous one (for O(2), with ``reflections``,
-    every other one reflected).
+    of a finite group; ``ROTATION_ANGLES`` random rotations of a continuous one (for O(2), every other one
+    reflected).
     """
     if isinstance(spec, GroupSpec):
         return [(spec.obs.matrices[g], spec.action.matrices[g], spec.abs_action.matrices[g]) for g in range(spec.order)]
-    elements = spec.sample_elements(ROTATION_ANGLES) if reflections else spec.sample_rotations(ROTATION_ANGLES)
-    return [(e["observation"], e["action"], e["std"]) for e in elements]
+    return [(e["observation"], e["action"], e["std"]) for e in spec.sample_elements(ROTATION_ANGLES)]
 
 
 def model_group(model: BaseAlgorithm, group: str | AnyGroup | None = None) -> AnyGroup:

@@ -180,11 +180,6 @@ class RotationSpec:
 
     # ----------------------------------------------------------------- the group's elements
     @property
-    def continuous(self) -> bool:
-        """Always true: the group has an element for every angle (``GroupSpec`` is the finite kind)."""
-        return True
-
-    @property
     def group_name(self) -> str:
         """``"O(2)"`` with a reflection, else ``"SO(2)"``."""
         return "SO(2)" if self.reflection is None else "O(2)"
@@ -256,15 +251,6 @@ class RotationSpec:
         """
         angles = self.random_angles(n, seed)
         return [self.element(float(theta), self.reflection is not None and k % 2 == 1) for k, theta in enumerate(angles)]
-
-    def sample_rotations(self, n: int, seed: int = 0) -> list[dict[str, np.ndarray]]:
-        """
-        ``n`` rotations at ``random_angles`` (no reflection).
-
-        :param n: How many
-        :param seed: Seed of the angles
-        """
-        return [self.element(float(theta)) for theta in self.random_angles(n, seed)]
 
     @property
     def frame_can_vanish(self) -> bool:
