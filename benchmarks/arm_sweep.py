@@ -39,7 +39,10 @@ def main() -> None:
                 results.append(record)
     with tempfile.TemporaryDirectory() as scratch:
         title = f"{args.title or 'Sweep'}: {settings['algo'].upper()} on {settings['env']}, {settings['timesteps']} steps"
-        summary = aggregate(results, args.arms + args.references, Path(scratch), title, None, settings["timesteps"], [])
+        arms = args.arms + args.references
+        summary = aggregate(
+            results, arms, Path(scratch), title=title, threshold=None, budget=settings["timesteps"], failures=[]
+        )
     final = {}
     for arm in args.arms:
         runs = [r for r in results if r["arm"] == arm]

@@ -38,9 +38,10 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 import sb3_equivariant  # noqa: F401
 from sb3_equivariant.construction import GROUP_RECORD, record_of, record_tensor
+from sb3_equivariant.experiments.arms import measured_group, parse_arm
 from sb3_equivariant.experiments.runs import Run
 from sb3_equivariant.experiments.stats import iqm
-from sb3_equivariant.experiments.zoo import measured_group, parse_arm, zoo_folder
+from sb3_equivariant.experiments.zoo import zoo_folder
 from sb3_equivariant.groups import get_group
 from sb3_equivariant.groups.mujoco_mirror import MujocoMirror, Reflection
 from sb3_equivariant.groups.registry import WALKER_MIRRORS

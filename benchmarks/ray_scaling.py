@@ -24,7 +24,7 @@ from sb3_equivariant.experiments.backends import ProcessBackend
 from sb3_equivariant.experiments.ray_backend import RayBackend
 from sb3_equivariant.experiments.runner import Runner
 from sb3_equivariant.experiments.runs import Run
-from sb3_equivariant.experiments.zoo import command, prepare, zoo_spec
+from sb3_equivariant.experiments.zoo import prepare
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results" / "ray_scaling.md"
@@ -67,9 +67,10 @@ def main() -> None:
     args = parser.parse_args()
     os.environ.pop("RAY_ADDRESS", None)
     algo, env_id, eval_freq = "ppo", "CartPole-v1", args.timesteps // 2
-    conf, overrides, entry = prepare(
+    zoo = prepare(
         algo,
         env_id,
+        ["EquivMlpPolicy"],
         conf=None,
         hyperparams=None,
         seeds=1,
@@ -79,22 +80,7 @@ def main() -> None:
         eval_freq=eval_freq,
         eval_episodes=1,
     )
-
-    def command_for(run: Run) -> list[str]:
-        return command(
-            run,
-            algo=algo,
-            env_id=env_id,
-            conf=conf,
-            entry=entry,
-            timesteps=args.timesteps,
-            eval_freq=eval_freq,
-            eval_episodes=1,
-            threshold=None,
-            overrides=overrides,
-        )
-
-    spec = zoo_spec(algo, env_id, args.timesteps, eval_freq, int(entry.get("n_envs", 1)), command_for)
+    spec = zoo.kind()
     local, on_ray, shipped = [], [], []
     start = time.monotonic()
     with RayBackend("local", cpus=args.cpus) as backend:

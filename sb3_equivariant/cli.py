@@ -12,7 +12,8 @@ import sys
 from pathlib import Path
 
 from sb3_equivariant.errors import IncompleteResults, Interrupted, UserError, interrupts_raise
-from sb3_equivariant.experiments.zoo import ARMS, default_conf, parse_arm, parse_hyperparams
+from sb3_equivariant.experiments.arms import ARMS, parse_arm
+from sb3_equivariant.experiments.entries import default_conf, parse_hyperparams
 from sb3_equivariant.extras import COMMANDS, require_extras
 
 

@@ -20,9 +20,10 @@ from sb3_equivariant.buffers import SymmetricRolloutBuffer
 from sb3_equivariant.callbacks import CumulativeReturnCallback, EquivarianceCallback
 from sb3_equivariant.errors import UserError
 from sb3_equivariant.experiments import stats
+from sb3_equivariant.experiments.arms import arm_changes
 from sb3_equivariant.experiments.compare import compare
+from sb3_equivariant.experiments.entries import yaml_threshold
 from sb3_equivariant.experiments.generalize import generalize
-from sb3_equivariant.experiments.zoo import arm_changes, yaml_threshold
 from sb3_equivariant.groups import get_group
 from sb3_equivariant.policies.mirror_loss import MirrorLossActorCriticPolicy
 

@@ -23,7 +23,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 import sb3_equivariant  # noqa: F401
 from sb3_equivariant.experiments.report import aggregate
-from sb3_equivariant.experiments.runs import Run, RunSpec, finished_result
+from sb3_equivariant.experiments.runs import Run, RunKind, finished_result
 from sb3_equivariant.export import export_actor
 from sb3_equivariant.files import atomic_write
 from sb3_equivariant.vec_normalize import NonFiniteObservation, SymmetricVecNormalize
@@ -41,7 +41,7 @@ def record(arm: str, seed: int) -> dict:
             "episodes": {}, "equivariance": {}, "timesteps": 200, "wall_time": 1.0}  # fmt: skip
 
 
-SPEC = RunSpec(command=lambda run: [], read=lambda run: {}, incomplete=lambda result: None, progress=lambda run: None,
+SPEC = RunKind(command=lambda run: [], read=lambda run: {}, incomplete=lambda result: None, progress=lambda run: None,
                budget=200)  # fmt: skip
 
 
@@ -263,5 +263,5 @@ def test_a_tiny_budget_still_reports_the_equivariance_it_measured(tmp_path):
     """PPO's one rollout of 2048 steps ends after the last evaluation at 2000: its measurement is shown, not '-'."""
     result = {**record("EquivMlpPolicy", 0), "eval_timesteps": [1000, 2000], "eval_returns": [10.0, 20.0],
               "equivariance": {"timestep": [2048.0], "policy": [2e-10], "value": [1e-10]}}  # fmt: skip
-    summary = aggregate([result], ["EquivMlpPolicy"], tmp_path, "tiny", None, 2048, [])
+    summary = aggregate([result], ["EquivMlpPolicy"], tmp_path, title="tiny", threshold=None, budget=2048, failures=[])
     assert "| EquivMlpPolicy | 1 | 20.0 | 2.0e-10 |" in summary

@@ -244,7 +244,9 @@ def test_equivariant_dt_is_exactly_equivariant(env_id, tmp_path):
     # after save / load, with the same predictions
     space = gym.make(env_id).action_space
     normalizer = StateNormalizer.fit(group, rng.normal(size=(100, group.obs_dim)))
-    DTAgent(model, env_id, "equiv-dt", normalizer, ActionScaler(space), 20, 1000.0, 1000.0, "none").save(tmp_path / "m.pt")
+    agent = DTAgent(model, env_id, "equiv-dt", normalizer=normalizer, scaler=ActionScaler(space), context=20,
+                    return_scale=1000.0, target_return=1000.0, dataset="none")  # fmt: skip
+    agent.save(tmp_path / "m.pt")
     loaded = DTAgent.load(tmp_path / "m.pt")
     assert _max_equivariance_error(loaded.model, group, batch) < 1e-5
     with th.no_grad():

@@ -213,9 +213,9 @@ import os, random, signal, sys, threading
 from pathlib import Path
 from sb3_equivariant.errors import Interrupted, interrupts_raise
 from sb3_equivariant.experiments.ray_backend import RayBackend
-from sb3_equivariant.experiments.runs import Run, RunSpec
+from sb3_equivariant.experiments.runs import Run, RunKind
 
-spec = RunSpec(command=lambda run: ["sleep", "600"], read=dict, incomplete=lambda r: None, progress=lambda r: None, budget=1)
+spec = RunKind(command=lambda run: ["sleep", "600"], read=dict, incomplete=lambda r: None, progress=lambda r: None, budget=1)
 outcomes = []
 with RayBackend(sys.argv[1]) as backend:
     job = backend.start(Run("sleeper", 0, Path(sys.argv[2])), spec)

@@ -241,17 +241,17 @@ def test_a_bad_option_is_one_line_exit_2_and_creates_nothing(bad_option_runs, na
 # ------------------------------------------------------------------------------------------------ statistics
 def fake_result(arm: str, seed: int, returns: list[float]) -> dict:
     return {"arm": arm, "seed": seed, "eval_timesteps": [100 * (i + 1) for i in range(len(returns))], "eval_returns": returns,
-            "episodes": {}, "equivariance": {}}  # fmt: skip
+            "episodes": {}, "equivariance": {}, "wall_time": 1.0}  # fmt: skip
 
 
 def test_summary_gives_no_interval_below_three_seeds_and_no_ratio_when_nobody_reached(tmp_path):
     results = [fake_result("a", 0, [1.0, 2.0]), fake_result("b", 0, [1.0, 3.0])]
-    summary = aggregate(results, ["a", "b"], tmp_path, "t", threshold=50.0, budget=200, failures=[])
+    summary = aggregate(results, ["a", "b"], tmp_path, title="t", threshold=50.0, budget=200, failures=[])
     assert "no intervals: an arm has 1 seed," in summary and "2 finished runs" in summary
     assert "| a | 1 | 2.0 |" in summary and "[" not in summary.split("## ")[0].split("|---")[1]
     assert "a / b: **not reached** (no run of either arm reached 50)" in summary
     three = [fake_result(arm, seed, [1.0, 10.0 * seed + (arm == "b")]) for arm in "ab" for seed in range(3)]
-    summary = aggregate(three, ["a", "b"], tmp_path, "t", threshold=15.0, budget=200, failures=[])
+    summary = aggregate(three, ["a", "b"], tmp_path, title="t", threshold=15.0, budget=200, failures=[])
     assert "IQM over seeds with 95% bootstrap intervals." in summary and "| a | 3 | 10.0 [" in summary
     assert "a / b: **1.00 [" in summary  # both arms reach 15 with seed 2 at step 200
     for name in ("learning_curves", "equivariance"):
@@ -329,12 +329,12 @@ def test_a_run_process_gets_one_thread_per_numerical_library(tmp_path, monkeypat
 
 def test_runner_reports_progress_with_an_eta_for_its_jobs_and_refuses_incomplete_output(tmp_path, capsys):
     from sb3_equivariant.experiments.runner import Runner
-    from sb3_equivariant.experiments.runs import Run, RunSpec
+    from sb3_equivariant.experiments.runs import Run, RunKind
 
     def steps(run: Run) -> int:
         return 10 if run.arm == "short" else 40  # the "short" arm stops before its budget
 
-    spec = RunSpec(
+    spec = RunKind(
         command=lambda run: [sys.executable, "-c", CHILD, str(run.dir), str(steps(run)), run.arm, str(run.seed)],
         read=lambda run: json.loads(run.record.read_text()),
         incomplete=lambda result: None if len(result["eval_timesteps"]) == 40 else f"{len(result['eval_timesteps'])} of 40",
@@ -359,7 +359,7 @@ def test_runner_reports_progress_with_an_eta_for_its_jobs_and_refuses_incomplete
 def test_a_backend_stops_only_its_own_jobs_and_ray_starts_only_when_connected(tmp_path):
     from sb3_equivariant.experiments.backends import Job, ProcessBackend
     from sb3_equivariant.experiments.ray_backend import RayBackend
-    from sb3_equivariant.experiments.runs import Run, RunSpec
+    from sb3_equivariant.experiments.runs import Run, RunKind
 
     class Foreign(Job):
         def poll(self) -> int | None:
@@ -368,7 +368,7 @@ def test_a_backend_stops_only_its_own_jobs_and_ray_starts_only_when_connected(tm
     with pytest.raises(TypeError, match="not those of MlpPolicy seed 0"):
         ProcessBackend().stop([Foreign(Run("MlpPolicy", 0, tmp_path))])
     pytest.importorskip("ray")
-    spec = RunSpec(
+    spec = RunKind(
         command=lambda run: ["true"], read=lambda run: {}, incomplete=lambda result: None, progress=lambda run: None, budget=1
     )
     with pytest.raises(RuntimeError, match="only inside its with block"):

@@ -16,8 +16,8 @@ from policy_checks import assert_actor_critic_exact, predictions
 from stable_baselines3 import A2C, PPO, SAC, TD3
 
 import sb3_equivariant  # noqa: F401
+from sb3_equivariant.experiments.arms import arm_changes, parse_arm
 from sb3_equivariant.experiments.compare import compare
-from sb3_equivariant.experiments.zoo import arm_changes, parse_arm
 from sb3_equivariant.groups import GroupSpec, check_symmetry, get_group
 from sb3_equivariant.metrics import policy_equivariance_error
 from sb3_equivariant.nn import EquivariantMLP, ResidualPathway

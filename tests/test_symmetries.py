@@ -12,7 +12,7 @@ from stable_baselines3 import PPO, SAC, TD3
 
 from sb3_equivariant.callbacks import EquivarianceCallback
 from sb3_equivariant.errors import UserError
-from sb3_equivariant.experiments.zoo import arm_changes
+from sb3_equivariant.experiments.arms import arm_changes
 from sb3_equivariant.groups import GroupSpec, check_symmetry, get_group
 from sb3_equivariant.groups.registry import reacher_group
 from sb3_equivariant.groups.simulator import Simulator

@@ -25,8 +25,9 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_equivariant.buffers import SymmetricRolloutBuffer
 from sb3_equivariant.errors import UserError
+from sb3_equivariant.experiments.arms import ARMS, arm_changes
 from sb3_equivariant.experiments.runs import Run
-from sb3_equivariant.experiments.zoo import ARMS, arm_changes, command
+from sb3_equivariant.experiments.zoo import ZooRuns
 from sb3_equivariant.experiments.zoo_train import EquivariantExperimentManager
 from sb3_equivariant.groups import get_group
 from sb3_equivariant.vec_normalize import SymmetricVecNormalize
@@ -205,17 +206,19 @@ def test_arms_per_algorithm(tmp_path):
         assert all("policy_kwargs" not in arm_changes(arm, entry, algo) for arm in forms)
     kwargs = arm_changes("EquivMlpPolicy:Reacher-v5/C8", entry, "sac")["policy_kwargs"]
     assert eval(kwargs) == {"net_arch": [64, 64], "group": "Reacher-v5/C8"}
-    line = command(
-        Run("augmented", 0, tmp_path),
+    runs = ZooRuns(
         algo="ppo",
         env_id="CartPole-v1",
         conf=tmp_path / "c.yml",
         entry={},
+        overrides={},
+        changes={"augmented": arm_changes("augmented", {}, "ppo")},
         timesteps=1000,
         eval_freq=500,
         eval_episodes=2,
         threshold=None,
     )
+    line = runs.command(Run("augmented", 0, tmp_path))
     assert line[1:3] == ["-m", "sb3_equivariant.experiments.zoo_train"]
     assert f"rollout_buffer_class:{rollout}" in line
 

@@ -16,7 +16,7 @@ import sys
 import time
 from typing import IO, TypeVar
 
-from sb3_equivariant.experiments.runs import Run, RunSpec
+from sb3_equivariant.experiments.runs import Run, RunKind
 
 #: Seconds between a child's SIGTERM and its SIGKILL when the runner stops
 GRACE = 10.0
@@ -75,9 +75,9 @@ class Job(abc.ABC):
     def poll(self) -> int | None:
         """The run's exit code once it ended and its files are in ``run.dir``, else ``None``."""
 
-    def progress(self, spec: RunSpec) -> int | None:
-        """How far the run is, in ``spec.unit``."""
-        return spec.progress(self.run)
+    def progress(self, kind: RunKind) -> int | None:
+        """How far the run is, in ``kind.unit``."""
+        return kind.progress(self.run)
 
 
 class Backend(abc.ABC):
@@ -93,7 +93,7 @@ class Backend(abc.ABC):
         return None
 
     @abc.abstractmethod
-    def start(self, run: Run, spec: RunSpec) -> Job:
+    def start(self, run: Run, kind: RunKind) -> Job:
         """Start a run."""
 
     @abc.abstractmethod
@@ -136,8 +136,8 @@ class _Process(Job):
 class ProcessBackend(Backend):
     """Runs as child processes of this one, each in its own process group (the default)."""
 
-    def start(self, run: Run, spec: RunSpec) -> Job:
-        return _Process(run, spec.command(run))
+    def start(self, run: Run, kind: RunKind) -> Job:
+        return _Process(run, kind.command(run))
 
     def stop(self, jobs: list[Job]) -> None:
         """SIGTERM every child's process group, SIGKILL those still alive after ``GRACE`` s."""

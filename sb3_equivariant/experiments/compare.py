@@ -8,21 +8,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from sb3_equivariant.errors import UserError, require_finite
-from sb3_equivariant.experiments.backends import Backend, ProcessBackend
-from sb3_equivariant.experiments.folder import check_folder_free, output_folder
+from sb3_equivariant.experiments.backends import Backend
+from sb3_equivariant.experiments.pipeline import run_comparison
+from sb3_equivariant.experiments.records import FinishedRun
 from sb3_equivariant.experiments.report import aggregate
-from sb3_equivariant.experiments.runner import Runner
-from sb3_equivariant.experiments.runs import Run, check_outcome, plural
-from sb3_equivariant.experiments.zoo import (
-    arm_changes,
-    check_arm_groups,
-    command,
-    prepare,
-    yaml_threshold,
-    zoo_settings,
-    zoo_spec,
-)
+from sb3_equivariant.experiments.runs import plural
+from sb3_equivariant.experiments.zoo import prepare
 
 
 def compare(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, arms: list[str], out: Path, *,
@@ -40,7 +31,7 @@ def compare(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, arms:
     :param jobs: Runs at a time (one process each, one torch thread each)
     :param arms: Among ``EquivMlpPolicy``, ``EquivMlpPolicy:GROUP``, ``MlpPolicy``, ``augmented`` (``MlpPolicy``
         with ``SymmetricRolloutBuffer`` for PPO and A2C, ``SymmetricReplayBuffer`` off-policy), ``mirror-loss``
-        (``MirrorLossMlpPolicy``: PPO, A2C, SAC); see ``zoo.arm_changes``. The first one's timesteps to threshold are
+        (``MirrorLossMlpPolicy``: PPO, A2C, SAC); see ``arms.arm_changes``. The first one's timesteps to threshold are
         divided by each other's
     :param out: Results folder
     :param conf: rl-zoo YAML file (default: the package's)
@@ -56,14 +47,10 @@ def compare(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, arms:
     :raises IncompleteResults: if a run failed or an arm has no finished run (after writing the summary)
     """
     eval_freq = eval_freq if eval_freq is not None else max(timesteps // 20, 1)
-    require_finite(threshold=threshold)
-    if not arms or len(set(arms)) != len(arms):
-        raise UserError(f"arms must be distinct and at least one, not {arms}")
-    for arm in arms:  # an unknown arm, or one the algorithm has no form of, is refused before anything else
-        arm_changes(arm, {}, algo)
-    conf, overrides, entry = prepare(
+    zoo = prepare(
         algo,
         env_id,
+        arms,
         conf=conf,
         hyperparams=hyperparams,
         seeds=seeds,
@@ -72,23 +59,15 @@ def compare(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, arms:
         jobs=jobs,
         eval_freq=eval_freq,
         eval_episodes=eval_episodes,
+        threshold=threshold,
     )
-    check_arm_groups(arms, env_id)
-    threshold = threshold if threshold is not None else yaml_threshold(entry)
-    # the settings hold each arm's changes: an unknown arm or group is refused here, before any run starts
-    settings = zoo_settings("compare", algo, env_id, entry, arms, timesteps=timesteps, eval_freq=eval_freq,
-                            eval_episodes=eval_episodes, threshold=threshold, hyperparams=overrides)  # fmt: skip
-    spec = zoo_spec(
-        algo, env_id, timesteps, eval_freq, int(entry.get("n_envs", 1)),
-        lambda run: command(run, algo=algo, env_id=env_id, conf=conf, entry=entry, timesteps=timesteps, eval_freq=eval_freq,
-                            eval_episodes=eval_episodes, threshold=threshold, overrides=overrides),
-    )  # fmt: skip
-    check_folder_free(out)  # before a Ray backend takes its time to start
-    with backend or ProcessBackend() as backend, output_folder(out, settings, overwrite) as out:
-        runs = [Run(arm, s, out) for arm in arms for s in range(seed, seed + seeds)]
-        results, failures = Runner(spec, jobs, backend=backend).run_all(runs)
-        title = f"{algo.upper()} on {env_id}: {', '.join(arms)} ({plural(seeds, 'seed')}, {timesteps} steps)"
-        summary = aggregate(results, arms, out, title, threshold, timesteps, failures)
-    print(summary, flush=True)
-    check_outcome(results, failures, arms, out)
-    return summary
+    settings = zoo.settings("compare", eval_episodes=eval_episodes, threshold=zoo.threshold)
+    title = f"{algo.upper()} on {env_id}: {', '.join(arms)} ({plural(seeds, 'seed')}, {timesteps} steps)"
+
+    def summarize(results: list[FinishedRun], failures: list[str], folder: Path) -> str:
+        return aggregate(results, arms, folder, title=title, threshold=zoo.threshold, budget=timesteps, failures=failures)
+
+    seeds_range = range(seed, seed + seeds)
+    return run_comparison(
+        out, settings, zoo.kind(), arms, seeds_range, jobs=jobs, summarize=summarize, overwrite=overwrite, backend=backend
+    )

@@ -8,10 +8,12 @@ from __future__ import annotations
 import contextlib
 import json
 import shutil
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
+from typing import Any
 
 from sb3_equivariant.errors import UserError
+from sb3_equivariant.experiments.records import Settings
 from sb3_equivariant.files import FolderBusyError, FolderLock, atomic_write
 
 SETTINGS = "settings.json"
@@ -21,7 +23,7 @@ def _json(value):
     return json.loads(json.dumps(value))
 
 
-def setting_differences(stored: dict, current: dict) -> list[str]:
+def setting_differences(stored: Mapping[str, Any], current: Mapping[str, Any]) -> list[str]:
     """
     The settings that differ, as ``name was old, now new``. Arms are compared where both have them: adding an arm or a
     seed extends a comparison.
@@ -45,7 +47,7 @@ COMMANDS = ("compare", "generalize", "dt-compare")
 OUTPUTS = ("*.md", "*.csv", "*.png", "*.pdf")
 
 
-def read_settings(out: Path) -> dict | None:
+def read_settings(out: Path) -> Settings | None:
     """
     The settings stored in a results folder (``None`` if it has none); ``UserError`` naming the file for one that is
     not a comparison's settings.
@@ -102,7 +104,7 @@ def check_folder_free(out: Path) -> None:
 
 
 @contextlib.contextmanager
-def output_folder(out: Path, settings: dict, overwrite: bool = False) -> Iterator[Path]:
+def output_folder(out: Path, settings: Settings, overwrite: bool = False) -> Iterator[Path]:
     """
     Hold the lock of the output folder for the block, and make sure its runs were made with ``settings``.
 

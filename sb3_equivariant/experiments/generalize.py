@@ -11,17 +11,19 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from sb3_equivariant.errors import UserError
-from sb3_equivariant.experiments.backends import Backend, ProcessBackend
-from sb3_equivariant.experiments.folder import check_folder_free, output_folder
+from sb3_equivariant.errors import UserError, require_positive
+from sb3_equivariant.experiments.backends import Backend
+from sb3_equivariant.experiments.pipeline import run_comparison
+from sb3_equivariant.experiments.records import FinishedRun, RunResult
 from sb3_equivariant.experiments.report import MIN_SEEDS_FOR_INTERVALS, cell
-from sb3_equivariant.experiments.runner import Runner
-from sb3_equivariant.experiments.runs import Run, check_outcome, plural
-from sb3_equivariant.experiments.zoo import command, prepare, yaml_threshold, zoo_folder, zoo_result, zoo_settings, zoo_spec
+from sb3_equivariant.experiments.runs import Run, plural
+from sb3_equivariant.experiments.zoo import prepare, zoo_folder, zoo_result
 from sb3_equivariant.files import atomic_write
 from sb3_equivariant.wrappers import OneSideReset
 
 ARMS = ["EquivMlpPolicy", "MlpPolicy"]
+#: Episodes of the evaluations during training (the final one on each side has its own count)
+TRAINING_EVAL_EPISODES = 5
 
 
 def side_returns(model, env_id: str, side: int, coordinate: int | None, episodes: int) -> np.ndarray:
@@ -40,7 +42,7 @@ def side_returns(model, env_id: str, side: int, coordinate: int | None, episodes
     return np.array(returns)
 
 
-def generalize_result(run: Run, algo: str, env_id: str, coordinate: int | None, episodes: int) -> dict:
+def generalize_result(run: Run, algo: str, env_id: str, coordinate: int | None, episodes: int) -> RunResult:
     """A trained run's result with its mean returns on the trained side and on the mirrored side."""
     from rl_zoo3 import ALGOS
 
@@ -77,9 +79,12 @@ def generalize(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, ou
     :raises IncompleteResults: if a run failed (after writing the summary)
     """
     eval_freq = eval_freq if eval_freq is not None else max(timesteps // 10, 1)
-    conf, overrides, entry = prepare(
+    require_positive(eval_episodes=eval_episodes)
+    wrapper = repr([{"sb3_equivariant.wrappers.OneSideReset": {"side": 1, "coordinate": coordinate}}])
+    zoo = prepare(
         algo,
         env_id,
+        ARMS,
         conf=conf,
         hyperparams=hyperparams,
         seeds=seeds,
@@ -87,35 +92,39 @@ def generalize(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, ou
         timesteps=timesteps,
         jobs=jobs,
         eval_freq=eval_freq,
-        eval_episodes=eval_episodes,
+        eval_episodes=TRAINING_EVAL_EPISODES,
+        extra={"env_wrapper": wrapper},
     )
     try:  # the side's coordinate and the group's simulator matrices, checked before any run
         OneSideReset(gym.make(env_id), side=1, coordinate=coordinate).close()
     except ValueError as error:
         raise UserError(str(error)) from None
-    threshold = yaml_threshold(entry)
-    settings = zoo_settings("generalize", algo, env_id, entry, ARMS, timesteps=timesteps, eval_freq=eval_freq,
-                            coordinate=coordinate, eval_episodes=eval_episodes, hyperparams=overrides)  # fmt: skip
-    wrapper = repr([{"sb3_equivariant.wrappers.OneSideReset": {"side": 1, "coordinate": coordinate}}])
-    spec = zoo_spec(
-        algo, env_id, timesteps, eval_freq, int(entry.get("n_envs", 1)),
-        lambda run: command(run, algo=algo, env_id=env_id, conf=conf, entry=entry, timesteps=timesteps, eval_freq=eval_freq,
-                            eval_episodes=5, threshold=threshold, extra={"env_wrapper": wrapper}, overrides=overrides),
+    settings = zoo.settings("generalize", coordinate=coordinate, eval_episodes=eval_episodes)
+    kind = zoo.kind(
         read=lambda run: generalize_result(run, algo, env_id, coordinate, eval_episodes),
         numbers=("trained_side", "mirrored_side"),
-    )  # fmt: skip
-    check_folder_free(out)  # before a Ray backend takes its time to start
-    with backend or ProcessBackend() as backend, output_folder(out, settings, overwrite) as out:
-        runs = [Run(arm, s, out) for arm in ARMS for s in range(seed, seed + seeds)]
-        results, failures = Runner(spec, jobs, backend=backend).run_all(runs)
-        summary = generalize_summary(results, failures, algo, env_id, timesteps, coordinate, eval_episodes, out)
-    print(summary, flush=True)
-    check_outcome(results, failures, ARMS, out)
-    return summary
+    )
+
+    def summarize(results: list[FinishedRun], failures: list[str], folder: Path) -> str:
+        return generalize_summary(
+            results,
+            failures,
+            folder,
+            algo=algo,
+            env_id=env_id,
+            timesteps=timesteps,
+            coordinate=coordinate,
+            episodes=eval_episodes,
+        )
+
+    seeds_range = range(seed, seed + seeds)
+    return run_comparison(
+        out, settings, kind, ARMS, seeds_range, jobs=jobs, summarize=summarize, overwrite=overwrite, backend=backend
+    )
 
 
-def generalize_summary(results: list[dict], failures: list[str], algo: str, env_id: str, timesteps: int,
-                       coordinate: int | None, episodes: int, out: Path) -> str:  # fmt: skip
+def generalize_summary(results: list[FinishedRun], failures: list[str], out: Path, *, algo: str, env_id: str,
+                       timesteps: int, coordinate: int | None, episodes: int) -> str:  # fmt: skip
     """Write ``generalize.csv`` and ``summary.md``: per arm, returns on both sides and their gap."""
     rows = [
         (r["arm"], r["seed"], r["trained_side"], r["mirrored_side"], r["trained_side"] - r["mirrored_side"]) for r in results

@@ -24,7 +24,7 @@ from pathlib import Path
 
 from sb3_equivariant.errors import UserError, interrupt_in
 from sb3_equivariant.experiments.backends import GRACE, Backend, Job, fresh_folder, own_jobs, start_process
-from sb3_equivariant.experiments.runs import Run, RunSpec
+from sb3_equivariant.experiments.runs import Run, RunKind
 from sb3_equivariant.extras import require_extras
 
 #: Times Ray runs a task again when its worker dies (a run that fails on its own is not run again)
@@ -145,11 +145,11 @@ class _Task(Job):
 
     waiting = "running on Ray"
 
-    def __init__(self, run: Run, backend: RayBackend, spec: RunSpec) -> None:
+    def __init__(self, run: Run, backend: RayBackend, kind: RunKind) -> None:
         super().__init__(run)
         fresh_folder(run)
         self.ray = backend.ray
-        self.ref = backend.task().remote(spec.command, run.arm, run.seed, spec.models, backend.keep_models)
+        self.ref = backend.task().remote(kind.command, run.arm, run.seed, kind.models, backend.keep_models)
         #: What the task shipped back once it ended: ``run``, ``node``, ``bytes``, ``command_seconds``, ``seconds``
         self.shipment: dict | None = None
 
@@ -175,7 +175,7 @@ class _Task(Job):
                          "command_seconds": outcome["seconds"], "seconds": seconds}  # fmt: skip
         return outcome["returncode"]
 
-    def progress(self, spec: RunSpec) -> int | None:
+    def progress(self, kind: RunKind) -> int | None:
         return None  # the run's files are on its worker until it ends
 
 
@@ -185,7 +185,7 @@ class RayBackend(Backend):
     and shuts down).
 
     :param address: See ``check_address``
-    :param keep_models: Ship the trained models back too (``RunSpec.models``)
+    :param keep_models: Ship the trained models back too (``RunKind.models``)
     :param cpus: CPUs of a local instance (default: this machine's)
     """
 
@@ -235,8 +235,8 @@ class RayBackend(Backend):
             raise RuntimeError("RayBackend starts runs only inside its with block (connected to Ray)")
         return self.remote
 
-    def start(self, run: Run, spec: RunSpec) -> Job:
-        self.tasks.append(_Task(run, self, spec))
+    def start(self, run: Run, kind: RunKind) -> Job:
+        self.tasks.append(_Task(run, self, kind))
         return self.tasks[-1]
 
     def stop(self, jobs: list[Job]) -> None:

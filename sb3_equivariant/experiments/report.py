@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from sb3_equivariant.experiments import stats
+from sb3_equivariant.experiments.records import FinishedRun
 from sb3_equivariant.experiments.runs import plural
 from sb3_equivariant.files import atomic_write
 
@@ -23,7 +24,7 @@ MIN_SEEDS_FOR_INTERVALS = stats.MIN_RUNS_FOR_INTERVALS
 class ArmCurves:
     """One arm's finished runs and their curves on the evaluation grid, one row per run."""
 
-    runs: list[dict]
+    runs: list[FinishedRun]
     returns: np.ndarray
     cumulative: np.ndarray
     policy_error: np.ndarray
@@ -37,7 +38,7 @@ def step_values(times: list[float], values: list[float], grid: np.ndarray) -> np
     return np.where(index >= 0, values_a[np.clip(index, 0, None)] if len(values_a) else np.nan, np.nan)
 
 
-def evaluation_grid(results: list[dict]) -> np.ndarray:
+def evaluation_grid(results: list[FinishedRun]) -> np.ndarray:
     """The evaluation timesteps every run shares; runs on different grids were made with different settings."""
     grid = results[0]["eval_timesteps"]
     for result in results[1:]:
@@ -49,7 +50,7 @@ def evaluation_grid(results: list[dict]) -> np.ndarray:
     return np.asarray(grid, dtype=float)
 
 
-def arm_curves(runs: list[dict], grid: np.ndarray) -> ArmCurves:
+def arm_curves(runs: list[FinishedRun], grid: np.ndarray) -> ArmCurves:
     """Put an arm's runs on the grid (episode and equivariance logs as the last value at or before each point)."""
     if not runs:
         empty = np.empty((0, len(grid)))
@@ -116,10 +117,9 @@ def arm_table(curves: dict[str, ArmCurves]) -> list[str]:
     finished = [r for data in curves.values() for r in data.runs]
     has_cumulative = any(r["episodes"] for r in finished)  # training episodes (online runs only)
     has_off_grid = any(r["equivariance"].get("policy_off_grid") for r in finished)  # C_N groups of SO(2)
-    has_wall_time = any("wall_time" in r for r in finished)  # records from before the runner kept it have none
     header = "| arm | seeds | final evaluation return |" + (" cumulative average return |" if has_cumulative else "")
     header += " policy equivariance error |" + (" off-grid policy error |" if has_off_grid else "")
-    header += " wall time per run (median) |" if has_wall_time else ""
+    header += " wall time per run (median) |"
     lines = [header, "|---" * header.count(" |") + "|"]
     for arm, data in curves.items():
         if not data.runs:
@@ -135,14 +135,12 @@ def arm_table(curves: dict[str, ArmCurves]) -> list[str]:
                 r["equivariance"]["policy_off_grid"][-1] for r in data.runs if r["equivariance"].get("policy_off_grid")
             ]
             cells.append(f"{np.mean(off_grid):.1e}" if off_grid else "-")
-        if has_wall_time:
-            times = [r["wall_time"] for r in data.runs if "wall_time" in r]
-            cells.append(f"{np.median(times) / 60:.1f} min" if times else "-")
+        cells.append(f"{np.median([r['wall_time'] for r in data.runs]) / 60:.1f} min")
         lines.append("| " + " | ".join(cells) + " |")
     return lines
 
 
-def steps_to_threshold(result: dict, threshold: float) -> float | None:
+def steps_to_threshold(result: FinishedRun, threshold: float) -> float | None:
     """First evaluation timestep whose mean deterministic return reaches the threshold (``None`` if never)."""
     for timestep, value in zip(result["eval_timesteps"], result["eval_returns"]):
         if value >= threshold:
@@ -150,7 +148,7 @@ def steps_to_threshold(result: dict, threshold: float) -> float | None:
     return None
 
 
-def threshold_section(curves: dict[str, ArmCurves], threshold: float, budget: int, unit: str, reference: str,
+def threshold_section(curves: dict[str, ArmCurves], threshold: float, *, budget: int, unit: str, reference: str,
                       out: Path) -> list[str]:  # fmt: skip
     """
     Steps to the threshold per arm (a run that never reaches it counts as the budget), the first evaluation's return
@@ -202,7 +200,7 @@ def threshold_section(curves: dict[str, ArmCurves], threshold: float, budget: in
     return lines
 
 
-def aggregate(results: list[dict], arms: list[str], out: Path, title: str, threshold: float | None, budget: int,
+def aggregate(results: list[FinishedRun], arms: list[str], out: Path, *, title: str, threshold: float | None, budget: int,
               failures: list[str], reference: str | None = None, unit: str = "timesteps") -> str:  # fmt: skip
     """
     Write the CSVs, ``summary.md`` and the figures of a comparison; returns the summary text.
@@ -233,7 +231,7 @@ def aggregate(results: list[dict], arms: list[str], out: Path, title: str, thres
         )
         lines += [f"{plural(len(results), 'finished run')}; {intervals}", "", *arm_table(curves)]
         if threshold is not None:
-            lines += threshold_section(curves, threshold, budget, unit, reference, out)
+            lines += threshold_section(curves, threshold, budget=budget, unit=unit, reference=reference, out=out)
         write_curves(out, grid, curves)
     else:
         lines += ["No run finished."]
@@ -244,5 +242,5 @@ def aggregate(results: list[dict], arms: list[str], out: Path, title: str, thres
     if results:
         from sb3_equivariant.experiments.plots import plot_comparison
 
-        plot_comparison(grid, curves, out, title, threshold, unit)
+        plot_comparison(grid, curves, out, title=title, threshold=threshold, unit=unit)
     return summary

@@ -19,7 +19,8 @@ from pathlib import Path
 
 from sb3_equivariant.errors import Interrupted, interrupt_in
 from sb3_equivariant.experiments.backends import Backend, Job, ProcessBackend
-from sb3_equivariant.experiments.runs import Run, RunSpec, finished_result, plural
+from sb3_equivariant.experiments.records import FinishedRun
+from sb3_equivariant.experiments.runs import Run, RunKind, finished_result, plural
 from sb3_equivariant.files import atomic_write
 
 
@@ -43,27 +44,27 @@ class Runner:
     """
     Execute runs, ``jobs`` at a time, skipping finished ones.
 
-    :param spec: The kind of run
+    :param kind: The kind of run
     :param jobs: Runs at a time
     :param progress_every: Seconds between progress lines
     :param backend: Where the runs execute (default: local child processes)
     """
 
-    def __init__(self, spec: RunSpec, jobs: int, progress_every: float = 30.0, backend: Backend | None = None) -> None:
-        self.spec, self.jobs, self.progress_every = spec, jobs, progress_every
+    def __init__(self, kind: RunKind, jobs: int, progress_every: float = 30.0, backend: Backend | None = None) -> None:
+        self.kind, self.jobs, self.progress_every = kind, jobs, progress_every
         self.backend = backend if backend is not None else ProcessBackend()
         self.active: list[Job] = []
         self.wall_times: list[float] = []
 
-    def run_all(self, runs: list[Run]) -> tuple[list[dict], list[str]]:
+    def run_all(self, runs: list[Run]) -> tuple[list[FinishedRun], list[str]]:
         """
         Run what is not finished; returns the finished runs' results (in the order of ``runs``) and the failures. On
         SIGINT or SIGTERM (``Interrupted``), every child is stopped, nothing partial is recorded, and the interrupt
         propagates.
         """
-        results: dict[Run, dict] = {}
+        results: dict[Run, FinishedRun] = {}
         for run in runs:
-            result = finished_result(run, self.spec)
+            result = finished_result(run, self.kind)
             if result is not None:
                 results[run] = result
         todo = deque(run for run in runs if run not in results)
@@ -90,12 +91,12 @@ class Runner:
             raise interrupt from None  # an interrupt that came out of an extension function as another error
         return [results[run] for run in runs if run in results], failures
 
-    def _loop(self, todo: deque, results: dict, failures: list[str], total: int) -> None:
+    def _loop(self, todo: deque[Run], results: dict[Run, FinishedRun], failures: list[str], total: int) -> None:
         last_progress = time.monotonic()
         while todo or self.active:
             while todo and len(self.active) < self.jobs:
                 run = todo.popleft()
-                self.active.append(self.backend.start(run, self.spec))
+                self.active.append(self.backend.start(run, self.kind))
                 print(f"start {run.name} ({len(results) + len(failures) + len(self.active)}/{total})", flush=True)
             ended = [(a, code) for a in self.active if (code := a.poll()) is not None]
             for active, code in ended:
@@ -119,7 +120,7 @@ class Runner:
                 print(f"in flight: {flight}; {len(results)}/{total} finished{self._eta(len(todo))}", flush=True)
             time.sleep(0.1)
 
-    def _record(self, active: Job, code: int) -> dict:
+    def _record(self, active: Job, code: int) -> FinishedRun:
         """
         Check the output of an ended run (whatever its backend) and write its record; ``RuntimeError`` if it failed or
         is incomplete.
@@ -131,30 +132,30 @@ class Runner:
             last = _last_line(log)
             raise RuntimeError(f"exit code {code}{': ' + last if last else ''} (log: {log})")
         try:
-            result = self.spec.read(run)
+            result = self.kind.read(run)
         except Exception as error:
             raise RuntimeError(f"{error} (log: {log})") from error
-        why = self.spec.incomplete(result)
+        why = self.kind.incomplete(result)
         if why is not None:
             raise RuntimeError(f"incomplete, not recorded: {why} (log: {log})")
         wall_time = time.monotonic() - active.start
         self.wall_times.append(wall_time)
-        record = {**result, "status": "finished", "wall_time": wall_time}
+        record: FinishedRun = {**result, "status": "finished", "wall_time": wall_time}
         atomic_write(run.record, json.dumps(record))
         return record
 
     def _fraction(self, active: Job) -> float | None:
         with contextlib.suppress(Exception):
-            done = active.progress(self.spec)
+            done = active.progress(self.kind)
             if done is not None:
-                return min(max(done / self.spec.budget, 0.0), 1.0)
+                return min(max(done / self.kind.budget, 0.0), 1.0)
         return None
 
     def _where(self, active: Job) -> str:
         fraction = self._fraction(active)
         if fraction is None:
             return f"{active.run.name} {active.waiting}"
-        return f"{active.run.name} at {round(fraction * self.spec.budget):,}/{self.spec.budget:,} {self.spec.unit}"
+        return f"{active.run.name} at {round(fraction * self.kind.budget):,}/{self.kind.budget:,} {self.kind.unit}"
 
     def _eta(self, queued: int) -> str:
         """``; ~N s to go``: the work left (queued runs and the rest of those in flight) shared among ``jobs``."""

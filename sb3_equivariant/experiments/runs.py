@@ -1,4 +1,4 @@
-"""One run of a comparison: where its files go, what kind of run it is (``RunSpec``), and when its record counts."""
+"""One run of a comparison: where its files go, what kind of run it is (``RunKind``), and when its record counts."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from sb3_equivariant.errors import IncompleteResults
+from sb3_equivariant.experiments.records import FinishedRun, RunResult
 
 
 def plural(n: int, word: str) -> str:
@@ -38,7 +39,7 @@ class Run:
 
 
 @dataclass(frozen=True)
-class RunSpec:
+class RunKind:
     """
     What the runner needs to know of a kind of run.
 
@@ -55,8 +56,8 @@ class RunSpec:
     """
 
     command: Callable[[Run], list[str]]
-    read: Callable[[Run], dict]
-    incomplete: Callable[[dict], str | None]
+    read: Callable[[Run], RunResult]
+    incomplete: Callable[[RunResult], str | None]
     progress: Callable[[Run], int | None]
     budget: int
     unit: str = "timesteps"
@@ -85,12 +86,12 @@ def record_problem(run: Run, record: object) -> str | None:
     logs = [record.get(key, {}) for key in ("episodes", "equivariance")]
     if not all(isinstance(log, dict) and all(_numbers(v) for v in log.values()) for log in logs):
         return "its logs are damaged"
-    if not isinstance(record.get("wall_time", 0.0), (int, float)):
-        return "its wall time is damaged"
+    if isinstance(record.get("wall_time"), bool) or not isinstance(record.get("wall_time"), (int, float)):
+        return "its wall time is missing or damaged"
     return None
 
 
-def finished_result(run: Run, spec: RunSpec) -> dict | None:
+def finished_result(run: Run, kind: RunKind) -> FinishedRun | None:
     """
     The run's record if it is this run's, says the run finished and its content proves it, else ``None`` (the run is
     to be made again; a record found but not counted is said so on stdout).
@@ -105,7 +106,7 @@ def finished_result(run: Run, spec: RunSpec) -> dict | None:
     problem = record_problem(run, record)
     if problem is None:
         try:
-            problem = spec.incomplete(record)
+            problem = kind.incomplete(record)
         except (KeyError, TypeError, ValueError) as error:
             problem = f"damaged record ({type(error).__name__}: {error})"
     if problem is not None:
@@ -115,7 +116,7 @@ def finished_result(run: Run, spec: RunSpec) -> dict | None:
     return record
 
 
-def check_outcome(results: list[dict], failures: list[str], arms: list[str], out: Path) -> None:
+def check_outcome(results: list[FinishedRun], failures: list[str], arms: list[str], out: Path) -> None:
     """``IncompleteResults`` if a run failed or an arm has no finished run (the summary is written by then)."""
     missing = [arm for arm in arms if not any(r["arm"] == arm for r in results)]
     if failures or missing:

@@ -57,6 +57,7 @@ def check_new_dataset(name: str) -> Path:
 def train_agent(
     algo: str,
     env_id: str,
+    *,
     timesteps: int,
     seed: int,
     log_dir: Path,
@@ -82,7 +83,7 @@ def train_agent(
     """
     from rl_zoo3.exp_manager import ExperimentManager
 
-    from sb3_equivariant.experiments.zoo import default_conf
+    from sb3_equivariant.experiments.entries import default_conf
 
     manager = ExperimentManager(
         argparse.Namespace(algo=algo, env=env_id, seed=seed), algo, env_id, str(log_dir), n_timesteps=timesteps,
@@ -349,9 +350,14 @@ def collect(
             return loaded_agent(algo, path, env_id)
         print(f"training the {kind} {algo.upper()} agent on {env_id} ...", flush=True)
         agent = train_agent(
-            algo, env_id, int(settings[f"{kind}_timesteps"]), seed, scratch / kind,
-            threshold=threshold if kind == "expert" else None, policy=policy,
-        )  # fmt: skip
+            algo,
+            env_id,
+            timesteps=int(settings[f"{kind}_timesteps"]),
+            seed=seed,
+            log_dir=scratch / kind,
+            threshold=threshold if kind == "expert" else None,
+            policy=policy,
+        )
         if save_agents is not None:
             Path(save_agents).mkdir(parents=True, exist_ok=True)
             agent.save(Path(save_agents) / f"{kind}.zip")

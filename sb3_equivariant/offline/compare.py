@@ -9,11 +9,11 @@ from pathlib import Path
 
 import sb3_equivariant
 from sb3_equivariant.errors import UserError, require_non_negative, require_positive
-from sb3_equivariant.experiments.backends import Backend, ProcessBackend
-from sb3_equivariant.experiments.folder import check_folder_free, output_folder
+from sb3_equivariant.experiments.backends import Backend
+from sb3_equivariant.experiments.pipeline import run_comparison
+from sb3_equivariant.experiments.records import FinishedRun, RunResult, Settings
 from sb3_equivariant.experiments.report import aggregate
-from sb3_equivariant.experiments.runner import Runner
-from sb3_equivariant.experiments.runs import Run, RunSpec, check_outcome, plural
+from sb3_equivariant.experiments.runs import Run, RunKind, plural
 from sb3_equivariant.offline.config import MODELS
 
 
@@ -33,7 +33,7 @@ def dt_command(run: Run, dataset: str, steps: int, conf: Path | None, overrides:
     return command
 
 
-def dt_incomplete(result: dict, steps: int, eval_freq: int) -> str | None:
+def dt_incomplete(result: RunResult, steps: int, eval_freq: int) -> str | None:
     """Why a ``dt-train`` result does not prove a complete run (it evaluates every ``eval_freq`` steps and at the end)."""
     expected = steps // eval_freq + (steps % eval_freq != 0)
     found = result.get("eval_timesteps", [])
@@ -84,7 +84,7 @@ def dt_compare(dataset: str, seeds: int, steps: int, jobs: int, out: Path, *, mo
     env = data.recover_environment(eval_env=True)
     env_id = env.spec.id
     settings = dt_settings(env_id, conf, **overrides)
-    record = {
+    folder_settings: Settings = {
         "command": "dt-compare",
         "dataset": dataset,
         "dataset_size": {"episodes": data.total_episodes, "steps": data.total_steps},
@@ -95,7 +95,7 @@ def dt_compare(dataset: str, seeds: int, steps: int, jobs: int, out: Path, *, mo
         "arms": {m: {"group": dt_group(m, env_id, env.observation_space, env.action_space).to_record()} for m in models},
     }
     env.close()
-    spec = RunSpec(
+    kind = RunKind(
         command=lambda run: dt_command(run, dataset, steps, conf, overrides),
         read=lambda run: json.loads(run.record.read_text()),
         incomplete=lambda result: dt_incomplete(result, steps, int(settings["eval_freq"])),
@@ -104,13 +104,23 @@ def dt_compare(dataset: str, seeds: int, steps: int, jobs: int, out: Path, *, mo
         unit="gradient steps",
         models=("model.pt",),
     )
-    check_folder_free(out)  # before a Ray backend takes its time to start
-    with backend or ProcessBackend() as backend, output_folder(out, record, overwrite) as out:
-        runs = [Run(model, s, out) for model in models for s in range(seed, seed + seeds)]
-        results, failures = Runner(spec, jobs, backend=backend).run_all(runs)
-        title = f"Decision Transformer on {dataset} ({env_id}): {', '.join(models)} ({plural(seeds, 'seed')}, {steps} steps)"
-        reference = "equiv-dt" if "equiv-dt" in models else models[0]
-        summary = aggregate(results, models, out, title, settings["threshold"], steps, failures, reference, "gradient steps")
-    print(summary, flush=True)
-    check_outcome(results, failures, models, out)
-    return summary
+    title = f"Decision Transformer on {dataset} ({env_id}): {', '.join(models)} ({plural(seeds, 'seed')}, {steps} steps)"
+    reference = "equiv-dt" if "equiv-dt" in models else models[0]
+
+    def summarize(results: list[FinishedRun], failures: list[str], folder: Path) -> str:
+        return aggregate(
+            results,
+            models,
+            folder,
+            title=title,
+            threshold=settings["threshold"],
+            budget=steps,
+            failures=failures,
+            reference=reference,
+            unit="gradient steps",
+        )
+
+    seeds_range = range(seed, seed + seeds)
+    return run_comparison(
+        out, folder_settings, kind, models, seeds_range, jobs=jobs, summarize=summarize, overwrite=overwrite, backend=backend
+    )

@@ -57,7 +57,7 @@ class DTAgent:
     :param dataset: The Minari dataset it was trained on (for normalised scores)
     """
 
-    def __init__(self, model: DecisionTransformer, env_id: str, kind: str, normalizer: StateNormalizer,
+    def __init__(self, model: DecisionTransformer, env_id: str, kind: str, *, normalizer: StateNormalizer,
                  scaler: ActionScaler, context: int, return_scale: float, target_return: float,
                  dataset: str) -> None:  # fmt: skip
         self.model, self.env_id, self.kind = model, env_id, kind
@@ -219,6 +219,7 @@ def _train_step(
     model: DecisionTransformer,
     windows: TrajectoryWindows,
     settings: dict,
+    *,
     optimizer: th.optim.Optimizer,
     scheduler: th.optim.lr_scheduler.LRScheduler,
     rng: np.random.Generator,
@@ -237,7 +238,7 @@ def _train_step(
 
 
 def _log_evaluation(
-    writer: SummaryWriter, result: dict, step: int, mean_loss: float, returns: np.ndarray, score: float, error: float | None
+    writer: SummaryWriter, result: dict, step: int, *, mean_loss: float, returns: np.ndarray, score: float, error: float | None
 ) -> None:
     """An evaluation into TensorBoard, the result and stdout (``error``: the policy's equivariance error, if measured)."""
     writer.add_scalar("train/loss", mean_loss, step)
@@ -285,8 +286,17 @@ def dt_train(dataset: str, kind: str, steps: int, seed: int, out: Path, *, conf:
     max_timestep = settings["max_episode_steps"] if settings["timestep_embedding"] else None
     model = DecisionTransformer(group, **{k: settings[k] for k in MODEL_KEYS}, max_timestep=max_timestep)
     target_return = float(settings["target_return"] or max(float(e.rewards.sum()) for e in episodes))
-    agent = DTAgent(model, env_id, kind, windows.normalizer, windows.scaler, settings["context"],
-                    float(settings["return_scale"]), target_return, dataset)  # fmt: skip
+    agent = DTAgent(
+        model,
+        env_id,
+        kind,
+        normalizer=windows.normalizer,
+        scaler=windows.scaler,
+        context=settings["context"],
+        return_scale=float(settings["return_scale"]),
+        target_return=target_return,
+        dataset=dataset,
+    )
     # the env's group, if registered, also measures how far the standard DT is from equivariance
     registered = get_group(env_id) if env_id in list_groups() else None
     test_group = registered if isinstance(registered, GroupSpec) else None
@@ -305,14 +315,15 @@ def dt_train(dataset: str, kind: str, steps: int, seed: int, out: Path, *, conf:
     losses = []
     eval_freq = int(settings["eval_freq"])
     for step in range(1, steps + 1):
-        losses.append(_train_step(model, windows, settings, optimizer, scheduler, rng))
+        losses.append(_train_step(model, windows, settings, optimizer=optimizer, scheduler=scheduler, rng=rng))
         if not math.isfinite(losses[-1]):
             raise FloatingPointError(f"the training loss became {losses[-1]} at step {step}; lower learning_rate")
         if step % eval_freq == 0 or step == steps:
             returns = agent.evaluate(int(settings["eval_episodes"]), target_return, seed=seed * 1000 + step)
             score = float(np.mean(minari.get_normalized_score(data, returns)))
             error = None if test_group is None else equivariance_error(agent, test_group, probe)
-            _log_evaluation(writer, result, step, float(np.mean(losses[-eval_freq:])), returns, score, error)
+            mean_loss = float(np.mean(losses[-eval_freq:]))
+            _log_evaluation(writer, result, step, mean_loss=mean_loss, returns=returns, score=score, error=error)
             agent.save(out / "model.pt")
     writer.close()
     result["wall_time"] = time.perf_counter() - start
