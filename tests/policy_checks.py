@@ -2,7 +2,11 @@
 
 import numpy as np
 import torch as th
+from sb3_contrib import TQC
+from stable_baselines3 import A2C, DDPG, PPO, SAC, TD3
 from stable_baselines3.common.distributions import CategoricalDistribution
+
+#: One small equivariant model per algorithm: (class, env id, keyword arguments)
 
 
 def distribution_parameters(policy, obs: np.ndarray) -> list[th.Tensor]:
@@ -40,3 +44,20 @@ def predictions(model, obs: np.ndarray) -> dict[str, np.ndarray]:
     out["values"] = values.numpy()
     out["actions"] = model.predict(obs, deterministic=True)[0]
     return out
+
+
+ALGOS = {
+    "PPO": (PPO, "CartPole-v1", {}),
+    "A2C": (A2C, "InvertedPendulum-v5", {}),
+    "TD3": (TD3, "InvertedPendulum-v5", {"learning_starts": 0}),
+    "DDPG": (DDPG, "InvertedPendulum-v5", {"learning_starts": 0}),
+    "SAC": (SAC, "InvertedPendulum-v5", {"learning_starts": 0}),
+    "TQC": (TQC, "InvertedPendulum-v5", {"learning_starts": 0, "policy_kwargs": {"n_quantiles": 5}}),
+}
+
+
+def make(name: str, **extra):
+    algo, env_id, kwargs = ALGOS[name]
+    policy_kwargs = {"net_arch": [16, 16], **kwargs.get("policy_kwargs", {}), **extra.pop("policy_kwargs", {})}
+    return algo("EquivMlpPolicy", env_id, seed=0, policy_kwargs=policy_kwargs,
+                **{k: v for k, v in kwargs.items() if k != "policy_kwargs"}, **extra)  # fmt: skip

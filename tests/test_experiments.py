@@ -1,6 +1,7 @@
 """
 Experiments through rl_zoo3: the callbacks' TensorBoard keys, the bootstrap statistics, ``compare`` and
-``generalize`` end to end with tiny budgets, arm forms, rl_zoo3's train / enjoy / optimize, and every YAML entry.
+``generalize`` end to end with tiny budgets, the summary's intervals and ratios, rl_zoo3's train / enjoy / optimize,
+and every YAML entry.
 """
 
 import json
@@ -18,12 +19,12 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 import sb3_equivariant  # noqa: F401
 from sb3_equivariant.buffers import SymmetricRolloutBuffer
 from sb3_equivariant.callbacks import CumulativeReturnCallback, EquivarianceCallback
-from sb3_equivariant.errors import UserError
 from sb3_equivariant.experiments import stats
 from sb3_equivariant.experiments.arms import arm_changes
 from sb3_equivariant.experiments.compare import compare
 from sb3_equivariant.experiments.entries import yaml_threshold
 from sb3_equivariant.experiments.generalize import generalize
+from sb3_equivariant.experiments.report import aggregate
 from sb3_equivariant.groups import get_group
 from sb3_equivariant.policies.mirror_loss import MirrorLossActorCriticPolicy
 
@@ -83,14 +84,6 @@ def test_compare_end_to_end_and_resume(tmp_path, capsys):
     compare("ppo", "CartPole-v1", 2, 2000, 2, ["EquivMlpPolicy", "MlpPolicy"], out, eval_freq=500, eval_episodes=2)
     assert "4 runs: 4 already finished, 0 to go" in capsys.readouterr().out
     assert json.loads((out / "settings.json").read_text())["eval_freq"] == 500
-
-
-def test_compare_rejects_bad_arms(tmp_path):
-    with pytest.raises(ValueError, match="unknown arm 'Equiv'"):
-        compare("ppo", "CartPole-v1", 1, 1000, 1, ["Equiv"], tmp_path)
-    with pytest.raises(UserError, match="the mirror-loss arm is for ppo, a2c, sac only, not td3"):
-        compare("td3", "InvertedPendulum-v5", 1, 1000, 1, ["EquivMlpPolicy", "mirror-loss"], tmp_path)
-    assert list(tmp_path.iterdir()) == []
 
 
 def test_arm_widths_change_only_that_arms_hidden_units(tmp_path):
@@ -214,3 +207,23 @@ def test_every_yaml_entry_builds_an_equivariant_model(algo, env_id):
     params = ExperimentManager._preprocess_schedules(params)
     model = ALGOS[algo](env=env, seed=0, **params)
     assert model.policy.group_spec is get_group(env_id)
+
+
+def test_summary_gives_no_interval_below_three_seeds_and_no_ratio_when_nobody_reached(tmp_path):
+    results = [fake_result("a", 0, [1.0, 2.0]), fake_result("b", 0, [1.0, 3.0])]
+    summary = aggregate(results, ["a", "b"], tmp_path, title="t", threshold=50.0, budget=200, failures=[])
+    assert "no intervals: an arm has 1 seed," in summary and "2 finished runs" in summary
+    assert "| a | 1 | 2.0 |" in summary and "[" not in summary.split("## ")[0].split("|---")[1]
+    assert "a / b: **not reached** (no run of either arm reached 50)" in summary
+    three = [fake_result(arm, seed, [1.0, 10.0 * seed + (arm == "b")]) for arm in "ab" for seed in range(3)]
+    summary = aggregate(three, ["a", "b"], tmp_path, title="t", threshold=15.0, budget=200, failures=[])
+    assert "IQM over seeds with 95% bootstrap intervals." in summary and "| a | 3 | 10.0 [" in summary
+    assert "a / b: **1.00 [" in summary  # both arms reach 15 with seed 2 at step 200
+    for name in ("learning_curves", "equivariance"):
+        assert (tmp_path / f"{name}.pdf").read_bytes()[:4] == b"%PDF"
+        assert (tmp_path / f"{name}.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def fake_result(arm: str, seed: int, returns: list[float]) -> dict:
+    return {"arm": arm, "seed": seed, "eval_timesteps": [100 * (i + 1) for i in range(len(returns))], "eval_returns": returns,
+            "episodes": {}, "equivariance": {}, "wall_time": 1.0}  # fmt: skip

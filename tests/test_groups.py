@@ -338,3 +338,10 @@ def test_builtins_fit_real_envs(env_id):
         assert spec.state is not None and spec.simulator is not None
     finally:
         env.close()
+
+
+def test_register_group_needs_a_name():
+    with pytest.raises(TypeError, match="non-empty string"):
+        register_group(123, get_group("CartPole-v1"))
+    with pytest.raises(TypeError, match="non-empty string"):
+        register_group("", get_group("CartPole-v1"))

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import gymnasium as gym
@@ -22,19 +21,6 @@ from sb3_equivariant.offline.train import DTAgent, dt_train, equivariance_error
 from sb3_equivariant.offline.windows import ActionScaler, Episode, StateNormalizer, TrajectoryWindows
 
 FAST = {"hidden": 32, "n_layers": 1, "batch_size": 16, "warmup_steps": 20, "learning_rate": 1e-3, "eval_episodes": 3}
-
-
-@pytest.fixture(scope="module", autouse=True)
-def datasets_root(tmp_path_factory):
-    """Every test of this module writes its Minari datasets into one scratch root."""
-    root = tmp_path_factory.mktemp("minari")
-    old = os.environ.get("MINARI_DATASETS_PATH")
-    os.environ["MINARI_DATASETS_PATH"] = str(root)
-    yield root
-    if old is None:
-        del os.environ["MINARI_DATASETS_PATH"]
-    else:
-        os.environ["MINARI_DATASETS_PATH"] = old
 
 
 def balance(obs: np.ndarray) -> int:

@@ -19,8 +19,6 @@ import numpy as np
 import pytest
 from processes import CLI, ROOT, alive, children, cli, records
 
-from sb3_equivariant.experiments.report import aggregate
-
 pytestmark = pytest.mark.slow
 
 TINY = ["compare", "--policies", "EquivMlpPolicy", "--seeds", "2", "--timesteps", "2048", "--eval-freq", "512",
@@ -239,24 +237,6 @@ def test_a_bad_option_is_one_line_exit_2_and_creates_nothing(bad_option_runs, na
 
 
 # ------------------------------------------------------------------------------------------------ statistics
-def fake_result(arm: str, seed: int, returns: list[float]) -> dict:
-    return {"arm": arm, "seed": seed, "eval_timesteps": [100 * (i + 1) for i in range(len(returns))], "eval_returns": returns,
-            "episodes": {}, "equivariance": {}, "wall_time": 1.0}  # fmt: skip
-
-
-def test_summary_gives_no_interval_below_three_seeds_and_no_ratio_when_nobody_reached(tmp_path):
-    results = [fake_result("a", 0, [1.0, 2.0]), fake_result("b", 0, [1.0, 3.0])]
-    summary = aggregate(results, ["a", "b"], tmp_path, title="t", threshold=50.0, budget=200, failures=[])
-    assert "no intervals: an arm has 1 seed," in summary and "2 finished runs" in summary
-    assert "| a | 1 | 2.0 |" in summary and "[" not in summary.split("## ")[0].split("|---")[1]
-    assert "a / b: **not reached** (no run of either arm reached 50)" in summary
-    three = [fake_result(arm, seed, [1.0, 10.0 * seed + (arm == "b")]) for arm in "ab" for seed in range(3)]
-    summary = aggregate(three, ["a", "b"], tmp_path, title="t", threshold=15.0, budget=200, failures=[])
-    assert "IQM over seeds with 95% bootstrap intervals." in summary and "| a | 3 | 10.0 [" in summary
-    assert "a / b: **1.00 [" in summary  # both arms reach 15 with seed 2 at step 200
-    for name in ("learning_curves", "equivariance"):
-        assert (tmp_path / f"{name}.pdf").read_bytes()[:4] == b"%PDF"
-        assert (tmp_path / f"{name}.png").read_bytes()[:4] == b"\x89PNG"
 
 
 # ------------------------------------------------------------------------------------------------ collect

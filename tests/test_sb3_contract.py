@@ -1,7 +1,7 @@
 """
 Every way SB3 and PyTorch touch a policy keeps it exact to its current weights: weight writes that bypass the
-optimiser, policy and actor files, model files that carry their group, and non-finite observations refused by the
-symmetric normaliser.
+optimiser, policy and actor files, model files that carry their group and the policy kwargs they were trained with,
+frame stacks, the spaces and sizes a policy refuses, and the wrappers that break a symmetry.
 """
 
 from __future__ import annotations
@@ -12,31 +12,16 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from policy_checks import ALGOS, make
 from sb3_contrib import TQC
-from stable_baselines3 import A2C, DDPG, PPO, SAC, TD3
+from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import sb3_equivariant  # noqa: F401
 from sb3_equivariant.groups import GroupSpec, get_group, register_group
 from sb3_equivariant.groups import registry as registry_module
 from sb3_equivariant.metrics import policy_equivariance_error
-from sb3_equivariant.vec_normalize import NonFiniteObservation, SymmetricVecNormalize
-
-ALGOS = {
-    "PPO": (PPO, "CartPole-v1", {}),
-    "A2C": (A2C, "InvertedPendulum-v5", {}),
-    "TD3": (TD3, "InvertedPendulum-v5", {"learning_starts": 0}),
-    "DDPG": (DDPG, "InvertedPendulum-v5", {"learning_starts": 0}),
-    "SAC": (SAC, "InvertedPendulum-v5", {"learning_starts": 0}),
-    "TQC": (TQC, "InvertedPendulum-v5", {"learning_starts": 0, "policy_kwargs": {"n_quantiles": 5}}),
-}
-
-
-def make(name: str, **extra):
-    algo, env_id, kwargs = ALGOS[name]
-    policy_kwargs = {"net_arch": [16, 16], **kwargs.get("policy_kwargs", {}), **extra.pop("policy_kwargs", {})}
-    return algo("EquivMlpPolicy", env_id, seed=0, policy_kwargs=policy_kwargs,
-                **{k: v for k, v in kwargs.items() if k != "policy_kwargs"}, **extra)  # fmt: skip
+from sb3_equivariant.vec_normalize import SymmetricVecNormalize
 
 
 def observations(model, n: int = 200) -> np.ndarray:
@@ -142,40 +127,6 @@ def test_load_takes_the_policy_kwargs_the_model_was_trained_with(tmp_path, algo,
     assert loaded.policy.group_spec.same_matrices(model.policy.group_spec)
 
 
-def test_register_group_needs_a_name():
-    with pytest.raises(TypeError, match="non-empty string"):
-        register_group(123, get_group("CartPole-v1"))
-    with pytest.raises(TypeError, match="non-empty string"):
-        register_group("", get_group("CartPole-v1"))
-
-
-class NanAfter(gym.ObservationWrapper):
-    """Observations turn NaN in their third coordinate from the ``after``-th step on."""
-
-    def __init__(self, env: gym.Env, after: int) -> None:
-        super().__init__(env)
-        self.after, self.count = after, 0
-
-    def observation(self, observation):
-        self.count += 1
-        if self.count > self.after:
-            observation = observation.copy()
-            observation[2] = np.nan
-        return observation
-
-
-def test_symmetric_normaliser_refuses_a_nan_naming_the_step_and_keeps_its_statistics():
-    env = SymmetricVecNormalize(DummyVecEnv([lambda: NanAfter(gym.make("CartPole-v1"), after=5)]), group="CartPole-v1")
-    env.reset()
-    for _ in range(4):
-        env.step(np.array([0]))
-    mean, var = env.obs_rms.mean.copy(), env.obs_rms.var.copy()
-    with pytest.raises(NonFiniteObservation, match=r"vectorised step 5: non-finite observation \(env 0, coordinate 2"):
-        env.step(np.array([0]))
-    assert np.array_equal(env.obs_rms.mean, mean) and np.array_equal(env.obs_rms.var, var)
-    assert np.isfinite(env.obs_rms.mean).all()
-
-
 def test_frame_stacks_get_the_group_over_the_stack():
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import VecFrameStack
@@ -237,29 +188,6 @@ def test_symmetry_breaking_wrappers_warn_and_the_metric_sees_through_vecnormaliz
     shifted = DummyVecEnv([lambda: gym.wrappers.TransformObservation(gym.make("CartPole-v1"), lambda o: o + 1, None)])
     with pytest.warns(UserWarning, match="TransformObservation"):
         PPO("EquivMlpPolicy", shifted)
-
-
-@pytest.mark.parametrize("kind", ["torchscript", "onnx"])
-@pytest.mark.parametrize("name", list(ALGOS))
-def test_exported_actors_match_predict_and_stay_equivariant(name, kind, tmp_path):
-    from sb3_equivariant.export import export_actor, verify
-
-    model = make(name)
-    model.learn(64 if name in ("PPO", "A2C") else 100)
-    path = tmp_path / f"actor.{'pt' if kind == 'torchscript' else 'onnx'}"
-    errors = export_actor(model, path, kind)
-    assert errors["predict_error"] < 1e-5 and errors["equivariance_error"] < 1e-5
-    assert verify(model, path, kind, n=64, seed=5)["equivariance_error"] < 1e-5  # other observations, batch 64 and 1
-
-
-def test_a_plain_actor_exports_and_a_wrong_group_is_caught(tmp_path):
-    from sb3_equivariant.export import export_actor, verify
-
-    model = SAC("MlpPolicy", "InvertedPendulum-v5", seed=0, learning_starts=0, policy_kwargs={"net_arch": [16]})
-    model.learn(100)
-    assert np.isnan(export_actor(model, tmp_path / "plain.onnx")["equivariance_error"])  # plain: predict checked only
-    with pytest.raises(ValueError, match=r"off by .*equivariance_error"):
-        verify(model, tmp_path / "plain.onnx", "onnx", group=get_group("InvertedPendulum-v5"))
 
 
 @pytest.mark.parametrize("name", list(ALGOS))

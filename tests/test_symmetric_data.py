@@ -1,19 +1,21 @@
 """
 Symmetric data: ``SymmetricVecNormalize``'s statistics (those of the augmented data, exactly symmetric) against a
-plain ``VecNormalize``, and the replay buffer that stores every group image of a transition.
+plain ``VecNormalize``, its refusal of non-finite observations, and the replay buffer that stores every group image of a
+transition.
 """
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
 from groups_zoo import zoo
 from stable_baselines3 import DQN, PPO, TD3
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.vec_env import VecNormalize
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from sb3_equivariant.buffers import SymmetricReplayBuffer
 from sb3_equivariant.groups import get_group
-from sb3_equivariant.vec_normalize import SymmetricRunningMeanStd, SymmetricVecNormalize
+from sb3_equivariant.vec_normalize import NonFiniteObservation, SymmetricRunningMeanStd, SymmetricVecNormalize
 
 
 @pytest.mark.parametrize("name", ["C2-swap", "C3-cycle", "D4-plane", "C2-signflip"])
@@ -129,3 +131,30 @@ def test_replay_buffer_errors():
         )
     with pytest.raises(ValueError, match="SymmetricReplayBuffer needs a symmetry group"):
         TD3("MlpPolicy", "MountainCarContinuous-v0", replay_buffer_class=SymmetricReplayBuffer)
+
+
+class NanAfter(gym.ObservationWrapper):
+    """Observations turn NaN in their third coordinate from the ``after``-th step on."""
+
+    def __init__(self, env: gym.Env, after: int) -> None:
+        super().__init__(env)
+        self.after, self.count = after, 0
+
+    def observation(self, observation):
+        self.count += 1
+        if self.count > self.after:
+            observation = observation.copy()
+            observation[2] = np.nan
+        return observation
+
+
+def test_symmetric_normaliser_refuses_a_nan_naming_the_step_and_keeps_its_statistics():
+    env = SymmetricVecNormalize(DummyVecEnv([lambda: NanAfter(gym.make("CartPole-v1"), after=5)]), group="CartPole-v1")
+    env.reset()
+    for _ in range(4):
+        env.step(np.array([0]))
+    mean, var = env.obs_rms.mean.copy(), env.obs_rms.var.copy()
+    with pytest.raises(NonFiniteObservation, match=r"vectorised step 5: non-finite observation \(env 0, coordinate 2"):
+        env.step(np.array([0]))
+    assert np.array_equal(env.obs_rms.mean, mean) and np.array_equal(env.obs_rms.var, var)
+    assert np.isfinite(env.obs_rms.mean).all()

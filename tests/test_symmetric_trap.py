@@ -16,14 +16,13 @@ from policy_checks import assert_actor_critic_exact, predictions
 from stable_baselines3 import A2C, PPO, SAC, TD3
 
 import sb3_equivariant  # noqa: F401
-from sb3_equivariant.experiments.arms import arm_changes, parse_arm
 from sb3_equivariant.experiments.compare import compare
 from sb3_equivariant.groups import GroupSpec, check_symmetry, get_group
 from sb3_equivariant.metrics import policy_equivariance_error
 from sb3_equivariant.nn import EquivariantMLP, ResidualPathway
 from sb3_equivariant.nn.relaxed import plain_representation
 from sb3_equivariant.policies.relaxed import RelaxedEquivActorCriticPolicy
-from sb3_equivariant.wrappers import DEFAULT_PERIOD, GaitClock
+from sb3_equivariant.wrappers import GaitClock
 
 
 def clocked(env_id: str, **kwargs) -> GaitClock:
@@ -232,21 +231,6 @@ def test_the_relaxed_value_stays_exactly_invariant_and_bad_weights_are_refused()
 
 
 # --------------------------------------------------------------------------------------------- YAML and compare
-def test_arm_options_for_the_clock_and_the_relaxed_weight():
-    assert parse_arm("relaxed=0.1+clock=1.2@96x96").__dict__ == dict(
-        policy="relaxed", group="", widths=(96, 96), clock=1.2, weight=0.1
-    )
-    changes = arm_changes("augmented+clock", {}, "ppo")
-    assert eval(changes["env_wrapper"]) == [{"sb3_equivariant.wrappers.GaitClock": {"period": DEFAULT_PERIOD}}]
-    entry = {"env_wrapper": "rl_zoo3.wrappers.TimeFeatureWrapper", "policy_kwargs": "dict(net_arch=[64])"}
-    changes = arm_changes("EquivMlpPolicy:Walker2d-v5+clock=0.4", entry, "ppo")
-    assert eval(changes["env_wrapper"]) == [entry["env_wrapper"], {"sb3_equivariant.wrappers.GaitClock": {"period": 0.4}}]
-    assert eval(changes["policy_kwargs"]) == dict(net_arch=[64], group="Walker2d-v5+clock")
-    for arm, message in (("MlpPolicy=1", "only the relaxed arm takes a weight"), ("MlpPolicy+clock=0", "must be positive"),
-                         ("relaxed=-1", "must be a number >= 0"), ("MlpPolicy+clocks", r"write \+clock or \+clock=PERIOD"),
-                         ("mirror-loss:Ant-v5", "only EquivMlpPolicy and relaxed arms take a group")):  # fmt: skip
-        with pytest.raises(ValueError, match=message):
-            parse_arm(arm)
 
 
 @pytest.mark.slow

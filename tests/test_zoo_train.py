@@ -1,7 +1,7 @@
 """
 rl_zoo3's train with the package's YAML keys (``python -m sb3_equivariant.experiments.zoo_train``): symmetric
 normalisation saved with the model and loaded by stock ``rl_zoo3.enjoy`` and by ``-i``, ``rollout_buffer_class`` from
-the YAML, and the arms of ``compare`` per algorithm. Real processes and real training.
+the YAML. Real processes and real training.
 """
 
 from __future__ import annotations
@@ -25,9 +25,6 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_equivariant.buffers import SymmetricRolloutBuffer
 from sb3_equivariant.errors import UserError
-from sb3_equivariant.experiments.arms import ARMS, arm_changes
-from sb3_equivariant.experiments.runs import Run
-from sb3_equivariant.experiments.zoo import ZooRuns
 from sb3_equivariant.experiments.zoo_train import EquivariantExperimentManager
 from sb3_equivariant.groups import get_group
 from sb3_equivariant.vec_normalize import SymmetricVecNormalize
@@ -185,48 +182,3 @@ def test_rollout_buffer_expressions_and_kwargs_are_evaluated_and_bad_paths_named
     entry = {**CARTPOLE, "normalize": "dict(group='CartPole-v1')"}
     with pytest.raises(UserError, match=r"group=\.\.\. is for symmetric normalisation"):
         manager(tmp_path / "c", "CartPole-v1", entry, eval_freq=-1).setup_experiment()
-
-
-def test_arms_per_algorithm(tmp_path):
-    rollout = "'sb3_equivariant.buffers.SymmetricRolloutBuffer'"
-    replay = "'sb3_equivariant.buffers.SymmetricReplayBuffer'"
-    for algo in ("ppo", "a2c"):
-        assert arm_changes("augmented", {}, algo) == {"policy": "'MlpPolicy'", "rollout_buffer_class": rollout}
-    for algo in ("sac", "td3", "tqc"):
-        assert arm_changes("augmented", {}, algo) == {"policy": "'MlpPolicy'", "replay_buffer_class": replay}
-    for algo in ("ppo", "a2c", "sac"):
-        assert arm_changes("mirror-loss", {}, algo) == {"policy": "'MirrorLossMlpPolicy'"}
-    with pytest.raises(UserError, match=r"^the mirror-loss arm is for ppo, a2c, sac only, not td3$"):
-        arm_changes("mirror-loss", {}, "td3")
-    with pytest.raises(UserError, match=r"the augmented arm is for ppo, a2c, .* only, not trpo"):
-        arm_changes("augmented", {}, "trpo")
-    entry = {"policy_kwargs": "dict(net_arch=[64, 64])"}
-    for algo in ("ppo", "sac"):  # every arm keeps the entry's hidden units
-        forms = [arm for arm in ARMS if algo in ARMS[arm] or None in ARMS[arm]]
-        assert all("policy_kwargs" not in arm_changes(arm, entry, algo) for arm in forms)
-    kwargs = arm_changes("EquivMlpPolicy:Reacher-v5/C8", entry, "sac")["policy_kwargs"]
-    assert eval(kwargs) == {"net_arch": [64, 64], "group": "Reacher-v5/C8"}
-    runs = ZooRuns(
-        algo="ppo",
-        env_id="CartPole-v1",
-        conf=tmp_path / "c.yml",
-        entry={},
-        overrides={},
-        changes={"augmented": arm_changes("augmented", {}, "ppo")},
-        timesteps=1000,
-        eval_freq=500,
-        eval_episodes=2,
-        threshold=None,
-    )
-    line = runs.command(Run("augmented", 0, tmp_path))
-    assert line[1:3] == ["-m", "sb3_equivariant.experiments.zoo_train"]
-    assert f"rollout_buffer_class:{rollout}" in line
-
-
-def test_compare_refuses_an_arm_the_algorithm_lacks_in_one_line(tmp_path):
-    done = subprocess.run([sys.executable, "-m", "sb3_equivariant.cli", "compare", "--algo", "td3", "--env", ENV,
-                           "--policies", "EquivMlpPolicy,mirror-loss"], cwd=tmp_path, capture_output=True, text=True,
-                          timeout=300)  # fmt: skip
-    assert done.returncode == 2, done.stderr
-    assert done.stderr == "sb3-equivariant compare: error: the mirror-loss arm is for ppo, a2c, sac only, not td3\n"
-    assert list(tmp_path.iterdir()) == []

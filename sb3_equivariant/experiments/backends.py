@@ -44,7 +44,6 @@ def start_process(command: list[str], log: IO) -> subprocess.Popen:
     A run's command as a child in a process group of its own, with ``ONE_THREAD``, output to ``log``, ended when its
     parent dies.
     """
-    popen = {"preexec_fn": _die_with_parent} if sys.platform.startswith("linux") else {}
     return subprocess.Popen(
         command,
         stdout=log,
@@ -52,7 +51,7 @@ def start_process(command: list[str], log: IO) -> subprocess.Popen:
         stdin=subprocess.DEVNULL,
         start_new_session=True,
         env={**os.environ, **ONE_THREAD},
-        **popen,
+        preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
     )
 
 

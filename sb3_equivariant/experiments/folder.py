@@ -10,7 +10,7 @@ import json
 import shutil
 from collections.abc import Iterator, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from sb3_equivariant.errors import UserError
 from sb3_equivariant.experiments.records import Settings
@@ -62,7 +62,7 @@ def read_settings(out: Path) -> Settings | None:
         raise UserError(f"{path} is damaged ({error}): {fix}") from None
     if not isinstance(stored, dict) or stored.get("command") not in COMMANDS or not isinstance(stored.get("arms"), dict):
         raise UserError(f"{path} is not the settings file of a comparison: {fix}")
-    return stored
+    return cast(Settings, stored)
 
 
 def _is_comparison(out: Path) -> str | None:

@@ -6,6 +6,7 @@ import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeGuard
 
 from sb3_equivariant.errors import IncompleteResults
 from sb3_equivariant.experiments.records import FinishedRun, RunResult
@@ -64,7 +65,7 @@ class RunKind:
     models: tuple[str, ...] = ()
 
 
-def _numbers(value: object) -> bool:
+def _numbers(value: object) -> TypeGuard[list[int | float]]:
     return isinstance(value, list) and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
 
 

@@ -25,8 +25,9 @@ import os
 import re
 import sys
 import types
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from typing import Any
+from unittest import mock
 
 import rl_zoo3.exp_manager
 import rl_zoo3.train
@@ -140,15 +141,9 @@ class EquivariantExperimentManager(ExperimentManager):
         return SymmetricVecNormalize(env, **kwargs)
 
 
-@contextlib.contextmanager
-def experiment_manager(manager: type[ExperimentManager]) -> Iterator[None]:
+def experiment_manager(manager: type[ExperimentManager]) -> contextlib.AbstractContextManager:
     """Within the block, ``rl_zoo3.train.train()`` builds its experiment with ``manager``."""
-    original = rl_zoo3.train.ExperimentManager
-    rl_zoo3.train.ExperimentManager = manager
-    try:
-        yield
-    finally:
-        rl_zoo3.train.ExperimentManager = original
+    return mock.patch.object(rl_zoo3.train, "ExperimentManager", manager)
 
 
 class _ParserWithDefaults(argparse.ArgumentParser):
@@ -159,15 +154,10 @@ class _ParserWithDefaults(argparse.ArgumentParser):
         super().__init__(*args, **kwargs)
 
 
-@contextlib.contextmanager
-def _defaults_in_help() -> Iterator[None]:
+def _defaults_in_help() -> contextlib.AbstractContextManager:
     """Within the block, ``rl_zoo3.train.train()`` builds ``_ParserWithDefaults``."""
-    original = rl_zoo3.train.argparse
-    rl_zoo3.train.argparse = types.SimpleNamespace(**{**vars(argparse), "ArgumentParser": _ParserWithDefaults})
-    try:
-        yield
-    finally:
-        rl_zoo3.train.argparse = original
+    parsers = types.SimpleNamespace(**{**vars(argparse), "ArgumentParser": _ParserWithDefaults})
+    return mock.patch.object(rl_zoo3.train, "argparse", parsers)
 
 
 def main(argv: list[str] | None = None, prog: str | None = None) -> None:

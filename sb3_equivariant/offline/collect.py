@@ -90,7 +90,10 @@ def train_agent(
         eval_freq=-1, hyperparams={"policy": policy}, seed=seed, config=str(conf or default_conf(algo)), verbose=0,
     )  # fmt: skip
     with contextlib.redirect_stdout(io.StringIO()):  # rl_zoo3 prints its hyperparameters and paths
-        model, _ = manager.setup_experiment()
+        setup = manager.setup_experiment()
+    if setup is None:  # rl_zoo3 gives no model when it optimises hyperparameters, which this does not ask for
+        raise RuntimeError(f"rl_zoo3 set up no {algo} model for {env_id}")
+    model, _ = setup
     callbacks = list(manager.callbacks)
     if threshold is not None:
         stop = StopTrainingOnRewardThreshold(threshold, verbose=0)

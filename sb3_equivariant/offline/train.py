@@ -33,10 +33,10 @@ def dt_group(kind: str, env_id: str, observation_space: gym.Space, action_space:
     """The trivial group (``dt``) or the env's registered group (``equiv-dt``)."""
     if kind not in MODELS:
         raise UserError(f"unknown model {kind!r}; expected one of {', '.join(MODELS)}")
-    discrete = isinstance(action_space, gym.spaces.Discrete)
     if kind == "dt":
-        n = int(action_space.n) if discrete else int(np.prod(action_space.shape))
-        return GroupSpec.trivial_group(int(np.prod(observation_space.shape)), n, "discrete" if discrete else "box")
+        discrete = isinstance(action_space, gym.spaces.Discrete)
+        dims = (gym.spaces.flatdim(observation_space), gym.spaces.flatdim(action_space))  # a Discrete's: its n
+        return GroupSpec.trivial_group(*dims, "discrete" if discrete else "box")
     group = group_for(None, env_id, "equiv-dt", "Train the standard model (--model dt) instead")
     group.check_spaces(observation_space, action_space)
     return group
@@ -108,7 +108,8 @@ class DTAgent:
             model.load_state_dict(checkpoint["state_dict"])
             normalizer = StateNormalizer(**{key: value.numpy() for key, value in checkpoint["normalizer"].items()})
             env_id = checkpoint["env_id"]
-            fields = [checkpoint[key] for key in ("kind", "context", "return_scale", "target_return", "dataset")]
+            kind = checkpoint["kind"]
+            fields = {key: checkpoint[key] for key in ("context", "return_scale", "target_return", "dataset")}
         except Exception as error:  # whatever a damaged or foreign file raises, it is one message
             detail = (
                 f": missing {error}" if isinstance(error, KeyError) else ""
@@ -118,9 +119,7 @@ class DTAgent:
                 "train one with `sb3-equivariant dt-train`"
             ) from None
         env = gym.make(env_id)
-        kind, context, return_scale, target_return, dataset = fields
-        agent = cls(model.eval(), env_id, kind, normalizer, ActionScaler(env.action_space), context, return_scale,
-                    target_return, dataset)  # fmt: skip
+        agent = cls(model.eval(), env_id, kind, normalizer=normalizer, scaler=ActionScaler(env.action_space), **fields)
         env.close()
         return agent
 
@@ -139,7 +138,8 @@ class DTAgent:
         self.model.eval()
         envs = [gym.make(self.env_id) for _ in range(episodes)]
         obs = np.stack([env.reset(seed=seed + i)[0] for i, env in enumerate(envs)])
-        limit = max_steps or envs[0].spec.max_episode_steps or 1000
+        spec = envs[0].spec
+        limit = max_steps or (spec.max_episode_steps if spec is not None else None) or 1000
         discrete = self.scaler.discrete
         act_shape = () if discrete else (self.model.action_dim,)
         states = np.zeros((episodes, limit, obs.shape[1]), np.float32)
@@ -163,9 +163,9 @@ class DTAgent:
                 actions[i, t] = chosen[j]
                 obs_i, reward, terminated, truncated, _ = envs[i].step(self.scaler.unscale(chosen[j]))
                 obs[i] = obs_i
-                returns[i] += reward
+                returns[i] += float(reward)
                 if t + 1 < limit:
-                    rtg[i, t + 1, 0] = rtg[i, t, 0] - reward / self.return_scale
+                    rtg[i, t + 1, 0] = rtg[i, t, 0] - float(reward) / self.return_scale
                 if terminated or truncated:
                     alive[i] = False
             if not alive.any():

@@ -47,7 +47,8 @@ class ActionScaler:
 
     def __init__(self, action_space: spaces.Space) -> None:
         if isinstance(action_space, spaces.Discrete):
-            self.discrete, self.low, self.high = True, None, None
+            self.discrete = True
+            self.low = self.high = np.zeros(0)  # indices are not scaled
         elif isinstance(action_space, spaces.Box) and len(action_space.shape) == 1:
             if not (np.isfinite(action_space.low).all() and np.isfinite(action_space.high).all()):
                 raise UserError(f"the Decision Transformer needs bounded Box actions (tanh head), got {action_space}")
