@@ -85,8 +85,10 @@ def main() -> None:
     rows = []
     for env_id in ("InvertedPendulum-v5", "CartPole-v1"):
         for hidden, layers in ((128, 3), (64, 3)):
-            for what, size, train, target in (("training step, batch 64", 64, True, "<= 1.25x"),
-                                              ("evaluation forward, 10 rollouts", 10, False, "")):  # fmt: skip
+            for what, size, train, target in (
+                ("training step, batch 64", 64, True, "<= 1.25x"),
+                ("evaluation forward, 10 rollouts", 10, False, ""),
+            ):
                 t = time_arms(env_id, hidden, layers, size, 20, args.steps, args.repeats, train)
                 ratio = t["equiv-dt"] / t["dt"]
                 times = f"{t['dt']:.2f} | {t['equiv-dt']:.2f} | {ratio:.3f}x"

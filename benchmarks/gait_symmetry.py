@@ -160,13 +160,15 @@ def walk(
         touching = {b for step in contacts for b in step}
         pairs = {tuple(sorted((b, partner[b]))) for b in touching}
         fraction = {b: np.mean([b in step for step in contacts]) for pair in pairs for b in pair}
-        out.append({
-            "return": total,
-            "length": len(contacts),
-            "distance": float(env.unwrapped.data.qpos[0]) - start,
-            "stance": {mirror.model.body_label(b): round(float(f), 3) for b, f in sorted(fraction.items())},
-            "stance_asymmetry": max((abs(fraction[a] - fraction[b]) for a, b in pairs), default=0.0),
-        })  # fmt: skip
+        out.append(
+            {
+                "return": total,
+                "length": len(contacts),
+                "distance": float(env.unwrapped.data.qpos[0]) - start,
+                "stance": {mirror.model.body_label(b): round(float(f), 3) for b, f in sorted(fraction.items())},
+                "stance_asymmetry": max((abs(fraction[a] - fraction[b]) for a, b in pairs), default=0.0),
+            }
+        )
         body = np.array(raw)[:, : spec.obs_dim]
         out[-1]["side_difference"], out[-1]["mirror_shift_error"] = side_measures(body, spec.obs.matrices[1])
         out[-1]["phase_lag"] = phase_lag(body, spec.obs.matrices[1])
@@ -224,18 +226,29 @@ def main() -> None:
                 run = {key: float(np.nanmean([e[key] for e in episodes])) for key in KEYS}
             per_run.append(run)
             stance = "; ".join(f"{k} {v}" for k, v in episodes[0]["stance"].items())
-            rows.append(f"| {arm} | {seed_dir.name} | {run['return']:.0f} | {run['length']:.0f} | {run['distance']:.2f} | "
-                        f"{' | '.join(number(run[m]) for m in MEASURES)} | {stance} |")  # fmt: skip
+            rows.append(
+                f"| {arm} | {seed_dir.name} | {run['return']:.0f} | {run['length']:.0f} | {run['distance']:.2f} | "
+                f"{' | '.join(number(run[m]) for m in MEASURES)} | {stance} |"
+            )
             print(rows[-1], flush=True)
         if per_run:
             values = {key: np.array([r[key] for r in per_run]) for key in KEYS}
-            measured = [number(iqm(v[np.isfinite(v)])) + ("" if np.isfinite(v).all() else f" ({np.isfinite(v).sum()} runs)")
-                        for v in (values[m] for m in MEASURES)]  # fmt: skip
-            lines.append(f"| {arm} | {len(per_run)} | {iqm(values['return']):.0f} | {iqm(values['length']):.0f} | "
-                         f"{iqm(values['distance']):.2f} | {' | '.join(measured)} |")  # fmt: skip
-    lines += ["", "Each run (means over its episodes; stance fractions of its first episode):", "",
-              f"| arm | run | return | episode length | distance along x | {' | '.join(MEASURES.values())} | "
-              "stance fractions |", f"|---|---|---|---|---|{'---|' * len(MEASURES)}---|", *rows]  # fmt: skip
+            measured = [
+                number(iqm(v[np.isfinite(v)])) + ("" if np.isfinite(v).all() else f" ({np.isfinite(v).sum()} runs)")
+                for v in (values[m] for m in MEASURES)
+            ]
+            lines.append(
+                f"| {arm} | {len(per_run)} | {iqm(values['return']):.0f} | {iqm(values['length']):.0f} | "
+                f"{iqm(values['distance']):.2f} | {' | '.join(measured)} |"
+            )
+    lines += [
+        "",
+        "Each run (means over its episodes; stance fractions of its first episode):",
+        "",
+        f"| arm | run | return | episode length | distance along x | {' | '.join(MEASURES.values())} | stance fractions |",
+        f"|---|---|---|---|---|{'---|' * len(MEASURES)}---|",
+        *rows,
+    ]
     out = ROOT / "benchmarks" / "results" / f"gait_symmetry-{args.results.name}{'-' + args.suffix if args.suffix else ''}.md"
     out.write_text("\n".join(lines) + "\n")
     print(f"wrote {out.relative_to(ROOT)}", file=sys.stderr)

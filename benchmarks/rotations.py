@@ -30,8 +30,13 @@ from sb3_equivariant.metrics import (
 )
 
 RESULTS = Path(__file__).resolve().parent / "results" / "rotations.md"
-ARMS = ["EquivMlpPolicy:Reacher-v5/SO2", "EquivMlpPolicy:Reacher-v5/O2", "EquivMlpPolicy:Reacher-v5/C4",
-        "EquivMlpPolicy:Reacher-v5/C8", "MlpPolicy"]  # fmt: skip
+ARMS = [
+    "EquivMlpPolicy:Reacher-v5/SO2",
+    "EquivMlpPolicy:Reacher-v5/O2",
+    "EquivMlpPolicy:Reacher-v5/C4",
+    "EquivMlpPolicy:Reacher-v5/C8",
+    "MlpPolicy",
+]
 ANGLES = RotationSpec.random_angles(64, seed=1)
 
 

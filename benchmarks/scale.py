@@ -200,9 +200,7 @@ def pass_section(builds, repeats: int) -> list[str]:
             cls = {"ppo": PPO, "td3": TD3}[algo]
             models = {p: cls(p, env, seed=0, device="cpu", **_model_kwargs(algo, width, layers)) for p in POLICIES}
             for batch in (64, 256):
-                obs = th.as_tensor(
-                    [env.observation_space.sample() for _ in range(batch)], dtype=th.float32
-                ).reshape(batch, -1)  # fmt: skip
+                obs = th.as_tensor([env.observation_space.sample() for _ in range(batch)], dtype=th.float32).reshape(batch, -1)
                 actions = th.as_tensor([env.action_space.sample() for _ in range(batch)])
                 if algo == "td3":
                     actions = actions.float().reshape(batch, -1)
@@ -212,8 +210,10 @@ def pass_section(builds, repeats: int) -> list[str]:
                     for p, model in models.items():
                         times[p].append(_pass_seconds(model.policy, algo, obs, actions, calls))
                 plain, equiv = (statistics.median(times[p]) * 1e3 for p in POLICIES)
-                lines.append(f"| {algo.upper()} | {env_id} | {layers} x {width} | {batch} | {plain:.3f} | {equiv:.3f} "
-                             f"| {equiv / plain:.2f}x |")  # fmt: skip
+                lines.append(
+                    f"| {algo.upper()} | {env_id} | {layers} x {width} | {batch} | {plain:.3f} | {equiv:.3f} "
+                    f"| {equiv / plain:.2f}x |"
+                )
                 print(lines[-1], flush=True)
             del models
     return lines
@@ -275,9 +275,11 @@ def train_section(repeats: int, steps: int) -> list[str]:
                 model.learn(n, reset_num_timesteps=False)  # n steps more
                 rates[p].append(n / (time.perf_counter() - start))
         plain, equiv = (statistics.median(rates[p]) for p in POLICIES)
-        lines.append(f"| {algo} | {env_id} | {group or env_id} | {plain:.0f} | {equiv:.0f} | {plain / equiv:.2f}x "
-                     f"| {', '.join(f'{v:.0f}' for v in rates['MlpPolicy'])}; "
-                     f"{', '.join(f'{v:.0f}' for v in rates['EquivMlpPolicy'])} |")  # fmt: skip
+        lines.append(
+            f"| {algo} | {env_id} | {group or env_id} | {plain:.0f} | {equiv:.0f} | {plain / equiv:.2f}x "
+            f"| {', '.join(f'{v:.0f}' for v in rates['MlpPolicy'])}; "
+            f"{', '.join(f'{v:.0f}' for v in rates['EquivMlpPolicy'])} |"
+        )
         print(lines[-1], flush=True)
     return lines
 

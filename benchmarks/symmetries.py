@@ -62,14 +62,18 @@ def main() -> None:
         print(lines[-1], flush=True)
         if name in WALKER_MIRRORS:
             found = mirror_asymmetries(name, WALKER_MIRRORS[name])
-            notes.append(f"- {name}: derived from the MuJoCo model; parameters that differ between mirror images: "
-                         f"{'; '.join(found) if found else 'none'}")  # fmt: skip
+            notes.append(
+                f"- {name}: derived from the MuJoCo model; parameters that differ between mirror images: "
+                f"{'; '.join(found) if found else 'none'}"
+            )
     for name in ("Humanoid-v5", "HumanoidStandup-v5"):
         env = gym.make(name)
         removed = make_symmetric(env, WALKER_MIRRORS[name])
         report = check_symmetry(env, name, n_states=args.states, seed=0)
-        notes.append(f"- {name} made symmetric with `make_symmetric` ({len(removed)} parameters of the right side set to "
-                     f"the left's): {report.summary()}")  # fmt: skip
+        notes.append(
+            f"- {name} made symmetric with `make_symmetric` ({len(removed)} parameters of the right side set to "
+            f"the left's): {report.summary()}"
+        )
     for name, reflection in NO_MIRROR.items():
         try:
             mirror_group(name, reflection)

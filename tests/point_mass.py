@@ -54,9 +54,16 @@ class PointMass(gym.Env):
 def point_mass_group(reflection: bool = False, name: str | None = None, **changes) -> RotationSpec:
     """The point mass's SO(2) (or O(2)), with optional changes to the declaration (to get it wrong)."""
     options = dict(
-        obs_dim=6, action_dim=2, frame=(4, 5), obs_vectors=PAIRS, action_vectors=[(0, 1)], simulator="classic",
-        state_dim=6, state_pairs=PAIRS, name=name or ("PointMass/O2" if reflection else "PointMass/SO2"),
-    )  # fmt: skip
+        obs_dim=6,
+        action_dim=2,
+        frame=(4, 5),
+        obs_vectors=PAIRS,
+        action_vectors=[(0, 1)],
+        simulator="classic",
+        state_dim=6,
+        state_pairs=PAIRS,
+        name=name or ("PointMass/O2" if reflection else "PointMass/SO2"),
+    )
     if reflection:
         options.update(reflection_obs=MIRROR, reflection_action=np.diag([1.0, -1.0]), reflection_state=MIRROR)
     options.update(changes)

@@ -59,5 +59,11 @@ ALGOS = {
 def make(name: str, **extra):
     algo, env_id, kwargs = ALGOS[name]
     policy_kwargs = {"net_arch": [16, 16], **kwargs.get("policy_kwargs", {}), **extra.pop("policy_kwargs", {})}
-    return algo("EquivMlpPolicy", env_id, seed=0, policy_kwargs=policy_kwargs,
-                **{k: v for k, v in kwargs.items() if k != "policy_kwargs"}, **extra)  # fmt: skip
+    return algo(
+        "EquivMlpPolicy",
+        env_id,
+        seed=0,
+        policy_kwargs=policy_kwargs,
+        **{k: v for k, v in kwargs.items() if k != "policy_kwargs"},
+        **extra,
+    )

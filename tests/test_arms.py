@@ -81,8 +81,12 @@ def test_arm_options_for_the_clock_and_the_relaxed_weight():
     changes = arm_changes("EquivMlpPolicy:Walker2d-v5+clock=0.4", entry, "ppo")
     assert eval(changes["env_wrapper"]) == [entry["env_wrapper"], {"sb3_equivariant.wrappers.GaitClock": {"period": 0.4}}]
     assert eval(changes["policy_kwargs"]) == dict(net_arch=[64], group="Walker2d-v5+clock")
-    for arm, message in (("MlpPolicy=1", "only the relaxed arm takes a weight"), ("MlpPolicy+clock=0", "must be positive"),
-                         ("relaxed=-1", "must be a number >= 0"), ("MlpPolicy+clocks", r"write \+clock or \+clock=PERIOD"),
-                         ("mirror-loss:Ant-v5", "only EquivMlpPolicy and relaxed arms take a group")):  # fmt: skip
+    for arm, message in (
+        ("MlpPolicy=1", "only the relaxed arm takes a weight"),
+        ("MlpPolicy+clock=0", "must be positive"),
+        ("relaxed=-1", "must be a number >= 0"),
+        ("MlpPolicy+clocks", r"write \+clock or \+clock=PERIOD"),
+        ("mirror-loss:Ant-v5", "only EquivMlpPolicy and relaxed arms take a group"),
+    ):
         with pytest.raises(ValueError, match=message):
             parse_arm(arm)

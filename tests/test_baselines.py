@@ -167,8 +167,10 @@ def test_injected_gradient_is_the_gradient_of_the_weighted_mirror_loss(algo, env
         actions = actions.long().flatten()
 
     loss = weight * policy_mirror_loss(policy, obs, spec)
-    expected = [th.zeros_like(p) if g is None else g for p, g in
-                zip(trained.parameters(), th.autograd.grad(loss, list(trained.parameters()), allow_unused=True))]  # fmt: skip
+    expected = [
+        th.zeros_like(p) if g is None else g
+        for p, g in zip(trained.parameters(), th.autograd.grad(loss, list(trained.parameters()), allow_unused=True))
+    ]
     assert max(g.abs().max().item() for g in expected) > 1e-6
 
     # no gradient from downstream: what reaches the parameters is exactly the mirror loss's gradient

@@ -29,8 +29,23 @@ def test_no_function_is_longer_than_60_lines():
 
 
 #: The library's layers, and what each may import: the package's own layers and third-party packages
-LIBRARY = ("groups", "nn", "policies", "buffers", "vec_normalize", "callbacks", "metrics", "export", "wrappers",
-           "construction", "registration", "errors", "files", "extras", "__init__")  # fmt: skip
+LIBRARY = (
+    "groups",
+    "nn",
+    "policies",
+    "buffers",
+    "vec_normalize",
+    "callbacks",
+    "metrics",
+    "export",
+    "wrappers",
+    "construction",
+    "registration",
+    "errors",
+    "files",
+    "extras",
+    "__init__",
+)
 TOOLING = ("experiments", "offline", "cli")
 FORBIDDEN = {
     "groups": {"torch", "stable_baselines3", "sb3_contrib"} | {f"sb3_equivariant.{m}" for m in (*LIBRARY, *TOOLING)},

@@ -99,13 +99,29 @@ def test_arm_widths_change_only_that_arms_hidden_units(tmp_path):
     entry = {"policy_kwargs": "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.Tanh)"}
     kwargs = arm_changes("EquivMlpPolicy:Reacher-v5/C8@96x96", entry, "sac")["policy_kwargs"]
     assert eval(kwargs, {"nn": th.nn}) == dict(net_arch=[96, 96], activation_fn=th.nn.Tanh, group="Reacher-v5/C8")
-    for arm, message in (("MlpPolicy@", "@WIDTHS are the hidden layers' units joined by x"), ("MlpPolicy@64x0", "joined by x"),
-                         ("MlpPolicy@64,64", "joined by x"), ("Mlp@64", "unknown arm 'Mlp@64'"),
-                         ("augmented:CartPole-v1@8", "only EquivMlpPolicy and relaxed arms take a group")):  # fmt: skip
+    for arm, message in (
+        ("MlpPolicy@", "@WIDTHS are the hidden layers' units joined by x"),
+        ("MlpPolicy@64x0", "joined by x"),
+        ("MlpPolicy@64,64", "joined by x"),
+        ("Mlp@64", "unknown arm 'Mlp@64'"),
+        ("augmented:CartPole-v1@8", "only EquivMlpPolicy and relaxed arms take a group"),
+    ):
         with pytest.raises(ValueError, match=message):
             arm_changes(arm, entry, "ppo")
-    cli = subprocess.run([sys.executable, "-m", "sb3_equivariant.cli", "compare", "--policies", "MlpPolicy@64x0",
-                          "--out", str(tmp_path / "cli")], capture_output=True, text=True)  # fmt: skip
+    cli = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "sb3_equivariant.cli",
+            "compare",
+            "--policies",
+            "MlpPolicy@64x0",
+            "--out",
+            str(tmp_path / "cli"),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert cli.returncode == 2 and "joined by x" in cli.stderr and "Traceback" not in cli.stderr
     assert not (tmp_path / "cli").exists()
 
@@ -225,5 +241,12 @@ def test_summary_gives_no_interval_below_three_seeds_and_no_ratio_when_nobody_re
 
 
 def fake_result(arm: str, seed: int, returns: list[float]) -> dict:
-    return {"arm": arm, "seed": seed, "eval_timesteps": [100 * (i + 1) for i in range(len(returns))], "eval_returns": returns,
-            "episodes": {}, "equivariance": {}, "wall_time": 1.0}  # fmt: skip
+    return {
+        "arm": arm,
+        "seed": seed,
+        "eval_timesteps": [100 * (i + 1) for i in range(len(returns))],
+        "eval_returns": returns,
+        "episodes": {},
+        "equivariance": {},
+        "wall_time": 1.0,
+    }

@@ -37,12 +37,22 @@ def one_line_exit_2(done: subprocess.CompletedProcess) -> bool:
 
 
 def record(arm: str, seed: int) -> dict:
-    return {"arm": arm, "seed": seed, "status": "finished", "eval_timesteps": [100, 200], "eval_returns": [1.0, 2.0],
-            "episodes": {}, "equivariance": {}, "timesteps": 200, "wall_time": 1.0}  # fmt: skip
+    return {
+        "arm": arm,
+        "seed": seed,
+        "status": "finished",
+        "eval_timesteps": [100, 200],
+        "eval_returns": [1.0, 2.0],
+        "episodes": {},
+        "equivariance": {},
+        "timesteps": 200,
+        "wall_time": 1.0,
+    }
 
 
-SPEC = RunKind(command=lambda run: [], read=lambda run: {}, incomplete=lambda result: None, progress=lambda run: None,
-               budget=200)  # fmt: skip
+SPEC = RunKind(
+    command=lambda run: [], read=lambda run: {}, incomplete=lambda result: None, progress=lambda run: None, budget=200
+)
 
 
 # ------------------------------------------------------------------------------------ what is not ours stays
@@ -100,8 +110,10 @@ def test_a_damaged_record_is_a_run_to_redo(tmp_path, damage):
     assert finished_result(run, SPEC) is None
 
 
-@pytest.mark.parametrize(("content", "message"), [("[1, 2]", "is not the settings file of a comparison"),
-                                                  ('{"command": "compare", "arms"', "is damaged")])  # fmt: skip
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [("[1, 2]", "is not the settings file of a comparison"), ('{"command": "compare", "arms"', "is damaged")],
+)
 def test_a_damaged_settings_file_is_one_line_naming_it(tmp_path, content, message):
     (tmp_path / "out").mkdir()
     (tmp_path / "out" / "settings.json").write_text(content)
@@ -154,10 +166,12 @@ def test_written_files_get_the_mode_of_any_new_file(tmp_path, umask, mode):
         (["--policies", "EquivMlpPolicy:Pendulum-v1"], "group 'Pendulum-v1' acts on 3-dimensional observations"),
         (["--policies", "MlpPolicy", "--seed", str(2**32)], "a seed must be below 2**32"),
         (["--policies", "EquivMlpPolicy@²"], "joined by x"),
-        (["--env", "MountainCar-v0", "--conf", "MOUNTAIN", "--policies", "MlpPolicy,mirror-loss"],
-         "arm mirror-loss needs a symmetry group, and none is registered as 'MountainCar-v0'"),
+        (
+            ["--env", "MountainCar-v0", "--conf", "MOUNTAIN", "--policies", "MlpPolicy,mirror-loss"],
+            "arm mirror-loss needs a symmetry group, and none is registered as 'MountainCar-v0'",
+        ),
     ],
-)  # fmt: skip
+)
 def test_an_arm_that_cannot_train_is_refused_before_anything_is_created(tmp_path, args, message):
     conf = tmp_path / "mountain.yml"
     conf.write_text("MountainCar-v0:\n  policy: 'MlpPolicy'\n  n_timesteps: 256\n")
@@ -184,9 +198,11 @@ def test_collect_with_a_model_of_another_algorithm_or_env_says_so(tmp_path):
     PPO("MlpPolicy", "CartPole-v1", n_steps=64, batch_size=64).save(tmp_path / "ppo_cartpole.zip")
     SAC("MlpPolicy", "Pendulum-v1").save(tmp_path / "sac_pendulum.zip")
     env = {**os.environ, "MINARI_DATASETS_PATH": str(tmp_path / "minari")}
-    for algo, model, message in (("sac", "ppo_cartpole.zip", "is not a SAC model"),
-                                 ("ppo", "sac_pendulum.zip", "is not a PPO model"),
-                                 ("ppo", "ppo_cartpole.zip", "pass a model trained on InvertedPendulum-v5")):  # fmt: skip
+    for algo, model, message in (
+        ("sac", "ppo_cartpole.zip", "is not a SAC model"),
+        ("ppo", "sac_pendulum.zip", "is not a PPO model"),
+        ("ppo", "ppo_cartpole.zip", "pass a model trained on InvertedPendulum-v5"),
+    ):
         env_id = "InvertedPendulum-v5" if "trained on" in message else "CartPole-v1"
         done = cli("collect", "--env", env_id, "--algo", algo,
                    "--quality", "expert", "--episodes", "2", "--model", model, "--name", "test/x-v0", cwd=tmp_path,
@@ -261,7 +277,11 @@ def test_symmetric_normalisation_refuses_a_nan_naming_the_step(what, training):
 
 def test_a_tiny_budget_still_reports_the_equivariance_it_measured(tmp_path):
     """PPO's one rollout of 2048 steps ends after the last evaluation at 2000: its measurement is shown, not '-'."""
-    result = {**record("EquivMlpPolicy", 0), "eval_timesteps": [1000, 2000], "eval_returns": [10.0, 20.0],
-              "equivariance": {"timestep": [2048.0], "policy": [2e-10], "value": [1e-10]}}  # fmt: skip
+    result = {
+        **record("EquivMlpPolicy", 0),
+        "eval_timesteps": [1000, 2000],
+        "eval_returns": [10.0, 20.0],
+        "equivariance": {"timestep": [2048.0], "policy": [2e-10], "value": [1e-10]},
+    }
     summary = aggregate([result], ["EquivMlpPolicy"], tmp_path, title="tiny", threshold=None, budget=2048, failures=[])
     assert "| EquivMlpPolicy | 1 | 20.0 | 2.0e-10 |" in summary

@@ -24,12 +24,21 @@ BLOCKS = {
     "Walker2d-v5": {"qpos": range(0, 8), "qvel": range(8, 17)},
     "Swimmer-v5": {"qpos": range(0, 3), "qvel": range(3, 8)},
     # Ant's cfrc_ext: 6 entries per body from 27 on, the torque (a pseudo-vector) then the force (a vector)
-    "Ant-v5": {"free position": [0], "quaternion": range(1, 5), "hinge": range(5, 13), "qvel": range(13, 27),
-               "torque": [27 + 6 * body + i for body in range(13) for i in range(3)],
-               "force": [30 + 6 * body + i for body in range(13) for i in range(3)]},
-    "Humanoid-v5": {"cinert": range(45, 175), "cvel": range(175, 253), "qfrc_actuator": range(253, 270),
-                    "cfrc_ext": range(270, 348)},
-}  # fmt: skip
+    "Ant-v5": {
+        "free position": [0],
+        "quaternion": range(1, 5),
+        "hinge": range(5, 13),
+        "qvel": range(13, 27),
+        "torque": [27 + 6 * body + i for body in range(13) for i in range(3)],
+        "force": [30 + 6 * body + i for body in range(13) for i in range(3)],
+    },
+    "Humanoid-v5": {
+        "cinert": range(45, 175),
+        "cvel": range(175, 253),
+        "qfrc_actuator": range(253, 270),
+        "cfrc_ext": range(270, 348),
+    },
+}
 
 
 @pytest.mark.parametrize("env_id", ["Walker2d-v5", "Swimmer-v5", "Ant-v5"])
@@ -75,8 +84,11 @@ def test_pairing_trusts_geometry_over_names():
 
 def flipped(spec: GroupSpec, kind: str, row: int) -> GroupSpec:
     """The spec with one wrong sign: the mirror's entry of ``row`` (and its transpose, so it stays an involution)."""
-    matrices = {"obs": spec.obs.matrices[1].copy(), "action": spec.action.matrices[1].copy(),
-                "state": spec.state.matrices[1].copy()}  # fmt: skip
+    matrices = {
+        "obs": spec.obs.matrices[1].copy(),
+        "action": spec.action.matrices[1].copy(),
+        "state": spec.state.matrices[1].copy(),
+    }
     m = matrices[kind]
     column = int(np.flatnonzero(m[row])[0])
     m[row, column] *= -1

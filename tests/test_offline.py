@@ -34,8 +34,16 @@ def cartpole_dataset() -> str:
     rng = np.random.default_rng(0)
     noisy = lambda obs: int(rng.integers(2)) if rng.random() < 0.3 else balance(obs)  # noqa: E731
     buffers = record("CartPole-v1", balance, 10, seed=0) + record("CartPole-v1", noisy, 10, seed=100, start_id=10)
-    write_dataset("test/cartpole-mixed-v0", buffers, "CartPole-v1", algorithm_name="scripted", ref_min_score=20.0,
-                  ref_max_score=500.0, author="tests", description="scripted")  # fmt: skip
+    write_dataset(
+        "test/cartpole-mixed-v0",
+        buffers,
+        "CartPole-v1",
+        algorithm_name="scripted",
+        ref_min_score=20.0,
+        ref_max_score=500.0,
+        author="tests",
+        description="scripted",
+    )
     return "test/cartpole-mixed-v0"
 
 
@@ -230,8 +238,17 @@ def test_equivariant_dt_is_exactly_equivariant(env_id, tmp_path):
     # after save / load, with the same predictions
     space = gym.make(env_id).action_space
     normalizer = StateNormalizer.fit(group, rng.normal(size=(100, group.obs_dim)))
-    agent = DTAgent(model, env_id, "equiv-dt", normalizer=normalizer, scaler=ActionScaler(space), context=20,
-                    return_scale=1000.0, target_return=1000.0, dataset="none")  # fmt: skip
+    agent = DTAgent(
+        model,
+        env_id,
+        "equiv-dt",
+        normalizer=normalizer,
+        scaler=ActionScaler(space),
+        context=20,
+        return_scale=1000.0,
+        target_return=1000.0,
+        dataset="none",
+    )
     agent.save(tmp_path / "m.pt")
     loaded = DTAgent.load(tmp_path / "m.pt")
     assert _max_equivariance_error(loaded.model, group, batch) < 1e-5

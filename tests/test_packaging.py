@@ -61,8 +61,10 @@ def test_import_sb3_equivariant_registers_the_policy_in_any_order(imports):
     assert done.stdout.split() == ["EquivActorCriticPolicy", "EquivSACPolicy", "EquivTQCPolicy"]
 
 
-@pytest.mark.parametrize(("command", "module", "extra"), [("compare", "rl_zoo3", "zoo"), ("dt-eval", "minari", "offline"),
-                                                         ("dt-compare", "scipy", "plots")])  # fmt: skip
+@pytest.mark.parametrize(
+    ("command", "module", "extra"),
+    [("compare", "rl_zoo3", "zoo"), ("dt-eval", "minari", "offline"), ("dt-compare", "scipy", "plots")],
+)
 def test_a_command_whose_extra_is_missing_names_the_install_in_one_line(tmp_path, command, module, extra):
     hide = f"import sys\nsys.modules[{module!r}] = None  # as if not installed\nfrom sb3_equivariant.cli import main\n"
     args = {"compare": [], "dt-eval": ["--checkpoint", __file__], "dt-compare": ["--dataset", "test/x-v0"]}[command]
@@ -106,8 +108,12 @@ def test_rl_zoo3_spellings_and_a_first_seed():
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
     folder = tmp_path_factory.mktemp("wheel")
-    built = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(folder), str(ROOT)],
-                           capture_output=True, text=True, timeout=600)  # fmt: skip
+    built = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(folder), str(ROOT)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert built.returncode == 0, built.stderr[-3000:]
     return next(folder.glob("sb3_equivariant-*.whl"))
 
@@ -133,8 +139,12 @@ def test_the_core_metadata_lists_no_extra_package(wheel):
 
 def test_the_installed_wheel_works_from_outside_the_repository(wheel, tmp_path):
     target = tmp_path / "site"
-    done = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(target), str(wheel)],
-                          capture_output=True, text=True, timeout=600)  # fmt: skip
+    done = subprocess.run(
+        [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(target), str(wheel)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     work = tmp_path / "work"
     work.mkdir()

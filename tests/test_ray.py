@@ -34,8 +34,14 @@ def cli(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProc
 def cluster():
     """A Ray instance on 127.0.0.1 with 2 CPUs, shared by the module's drivers (``--ray ADDRESS``)."""
     ray = pytest.importorskip("ray")
-    context = ray.init(address="local", _node_ip_address="127.0.0.1", num_cpus=2, include_dashboard=False,
-                       object_store_memory=200 * 1024**2, log_to_driver=False)  # fmt: skip
+    context = ray.init(
+        address="local",
+        _node_ip_address="127.0.0.1",
+        num_cpus=2,
+        include_dashboard=False,
+        object_store_memory=200 * 1024**2,
+        log_to_driver=False,
+    )
     yield context.address_info["gcs_address"]
     ray.shutdown()
 
@@ -96,12 +102,12 @@ def test_a_comparison_on_ray_gives_the_local_backends_results_for_the_same_seeds
     [(signal.SIGINT, True, 130), (signal.SIGTERM, False, 143)],
     ids=["SIGINT to the process group", "SIGTERM to the driver"],
 )
-def test_an_interrupt_cancels_every_task_records_nothing_and_leaves_no_run_training(tmp_path, cluster, signum, to_group,
-                                                                                     code):  # fmt: skip
+def test_an_interrupt_cancels_every_task_records_nothing_and_leaves_no_run_training(tmp_path, cluster, signum, to_group, code):
     args = ["compare", "--policies", "EquivMlpPolicy", "--seeds", "2", "--timesteps", "50000", "--eval-freq", "5000",
             "--eval-episodes", "1", "--jobs", "2", "--out", "out", "--ray", cluster]  # fmt: skip
-    driver = subprocess.Popen([*CLI, *args], cwd=tmp_path, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                              text=True, start_new_session=True)  # fmt: skip
+    driver = subprocess.Popen(
+        [*CLI, *args], cwd=tmp_path, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
     running = wait_for_trainers(2, driver)
     workers = [process.parent() for process in running]
     if to_group:
@@ -123,8 +129,7 @@ def test_an_interrupt_cancels_every_task_records_nothing_and_leaves_no_run_train
 def test_a_run_whose_worker_is_killed_is_retried_and_the_comparison_completes(tmp_path, cluster):
     args = ["compare", "--policies", "EquivMlpPolicy", "--seeds", "2", "--timesteps", "4096", "--eval-freq", "1024",
             "--eval-episodes", "1", "--jobs", "2", "--out", "out", "--ray", cluster]  # fmt: skip
-    driver = subprocess.Popen([*CLI, *args], cwd=tmp_path, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                              text=True)  # fmt: skip
+    driver = subprocess.Popen([*CLI, *args], cwd=tmp_path, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     victim = wait_for_trainers(1, driver)[0]
     worker = victim.parent()
     worker.kill()  # SIGKILL to the Ray worker executing the task
@@ -187,8 +192,14 @@ def test_a_locked_folder_is_refused_before_ray_starts(tmp_path):
 def test_sigterm_during_ray_start_up_stops_cleanly_and_leaves_no_ray_process(tmp_path):
     psutil = pytest.importorskip("psutil")
     pytest.importorskip("ray")
-    driver = subprocess.Popen([*CLI, *TINY, "--out", "out", "--ray", "local"], cwd=tmp_path, env=ENV,
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    driver = subprocess.Popen(
+        [*CLI, *TINY, "--out", "out", "--ray", "local"],
+        cwd=tmp_path,
+        env=ENV,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     deadline = time.monotonic() + 60
     started = []
     while not started:  # Ray's processes appear: its start-up is under way
@@ -239,8 +250,13 @@ print(" ".join(outcomes))
 
 def test_interrupts_arriving_while_a_task_is_polled_raise_interrupted_every_time(tmp_path, cluster):
     """Polled without pause, a task spends most of its time inside Ray's extension functions, where signals land."""
-    done = subprocess.run([sys.executable, "-c", POLLING_DRIVER, cluster, str(tmp_path), "50"], env=ENV,
-                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    done = subprocess.run(
+        [sys.executable, "-c", POLLING_DRIVER, cluster, str(tmp_path), "50"],
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 0, done.stderr
     outcomes = done.stdout.split()
     assert outcomes == ["Interrupted"] * 50, sorted(set(outcomes))

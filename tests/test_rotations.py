@@ -115,8 +115,15 @@ def test_records_round_trip():
 
 
 # ------------------------------------------------------------------------------------------------ the checker
-@pytest.mark.parametrize("env_id, group", [("Reacher-v5", "Reacher-v5/SO2"), ("Reacher-v5", "Reacher-v5/O2"),
-                                           ("Reacher-v4", "Reacher-v4/O2"), ("PointMass-v0", None)])  # fmt: skip
+@pytest.mark.parametrize(
+    "env_id, group",
+    [
+        ("Reacher-v5", "Reacher-v5/SO2"),
+        ("Reacher-v5", "Reacher-v5/O2"),
+        ("Reacher-v4", "Reacher-v4/O2"),
+        ("PointMass-v0", None),
+    ],
+)
 def test_rotations_are_exact_symmetries_at_random_angles(env_id, group):
     spec = point_mass_group(reflection=True) if group is None else group
     report = check_symmetry(env_id, spec, n_states=25)
@@ -133,9 +140,17 @@ def test_a_rotation_group_without_a_simulator_is_unchecked_with_its_reason():
 
 def reacher_so2(**changes) -> RotationSpec:
     options = dict(
-        obs_dim=10, action_dim=2, frame=(0, 2), obs_angles=[(0, 2)], obs_vectors=[(4, 5), (8, 9)], name="wrong",
-        simulator="mujoco", state_dim=9, state_angles=(0,), state_pairs=[(0, 1), (3, 4), (7, 8)],
-    )  # fmt: skip
+        obs_dim=10,
+        action_dim=2,
+        frame=(0, 2),
+        obs_angles=[(0, 2)],
+        obs_vectors=[(4, 5), (8, 9)],
+        name="wrong",
+        simulator="mujoco",
+        state_dim=9,
+        state_angles=(0,),
+        state_pairs=[(0, 1), (3, 4), (7, 8)],
+    )
     options.update(changes)
     return RotationSpec(**options)
 
@@ -191,8 +206,12 @@ def errors(model, obs: np.ndarray) -> list[float]:
         second = value_invariance_error(model, obs)
     else:
         second = q_invariance_error(model, obs, rng.uniform(-1, 1, size=(len(obs), 2)).astype(np.float32))
-    return [policy_equivariance_error(model, obs), off_grid_equivariance_error(model, obs),
-            off_grid_equivariance_error(model, obs, angles=ODD_ANGLES), second]  # fmt: skip
+    return [
+        policy_equivariance_error(model, obs),
+        off_grid_equivariance_error(model, obs),
+        off_grid_equivariance_error(model, obs, angles=ODD_ANGLES),
+        second,
+    ]
 
 
 @pytest.mark.parametrize("algo, env_id, group", MODELS, ids=[f"{a.__name__}-{g}" for a, _, g in MODELS])
@@ -264,16 +283,25 @@ def test_components_for_finite_groups_refuse_rotations():
     with pytest.raises(ValueError, match="RelaxedEquivMlpPolicy works with finite groups, and 'Reacher-v5/SO2' is the"):
         SAC("RelaxedEquivMlpPolicy", "Reacher-v5", policy_kwargs=dict(group="Reacher-v5/SO2"))
     with pytest.raises(ValueError, match="works with finite groups"):
-        SAC("MlpPolicy", "Reacher-v5", replay_buffer_class=SymmetricReplayBuffer,
-            replay_buffer_kwargs=dict(group="Reacher-v5/SO2"))  # fmt: skip
+        SAC(
+            "MlpPolicy",
+            "Reacher-v5",
+            replay_buffer_class=SymmetricReplayBuffer,
+            replay_buffer_kwargs=dict(group="Reacher-v5/SO2"),
+        )
     with pytest.raises(ValueError, match="works with finite groups"):
         PPO("MirrorLossMlpPolicy", "Reacher-v5", policy_kwargs=dict(group="Reacher-v5/O2"))
 
 
 def test_vec_env_of_several_envs():
     env = make_vec_env("PointMass-v0", n_envs=2, seed=0)
-    model = SAC("EquivMlpPolicy", env, policy_kwargs=dict(group=point_mass_group(reflection=True), net_arch=[16, 16]),
-                learning_starts=20, batch_size=16)  # fmt: skip
+    model = SAC(
+        "EquivMlpPolicy",
+        env,
+        policy_kwargs=dict(group=point_mass_group(reflection=True), net_arch=[16, 16]),
+        learning_starts=20,
+        batch_size=16,
+    )
     model.learn(60)
     assert policy_equivariance_error(model, point_mass_states(32)) < 1e-6
 
@@ -294,8 +322,13 @@ def test_exported_actors_carry_the_canonical_frame(algo, env_id, group, kind, tm
 
 @pytest.mark.slow
 def test_yaml_training_with_a_rotation_group(tmp_path):
-    entry = {"n_timesteps": 300, "policy": "EquivMlpPolicy", "learning_starts": 100, "batch_size": 32,
-             "policy_kwargs": "dict(net_arch=[16, 16], group='Reacher-v5/O2')"}  # fmt: skip
+    entry = {
+        "n_timesteps": 300,
+        "policy": "EquivMlpPolicy",
+        "learning_starts": 100,
+        "batch_size": 32,
+        "policy_kwargs": "dict(net_arch=[16, 16], group='Reacher-v5/O2')",
+    }
     (tmp_path / "conf.yml").write_text(yaml.safe_dump({"Reacher-v5": entry}))
     done = zoo_train(
         "--algo", "sac", "--env", "Reacher-v5", "-conf", "conf.yml", "--eval-freq", "-1", "-f", "logs", cwd=tmp_path

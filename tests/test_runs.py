@@ -49,8 +49,9 @@ def copy_of(tiny: Path, tmp_path: Path) -> Path:
 def test_interrupt_stops_every_run_records_nothing_partial_and_the_same_command_resumes(tmp_path, how):
     args = ["compare", "--policies", "EquivMlpPolicy", "--seeds", "2", "--timesteps", "20000", "--eval-freq", "2000",
             "--eval-episodes", "2", "--jobs", "2", "--out", "out"]  # fmt: skip
-    parent = subprocess.Popen([*CLI, *args], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                              start_new_session=True)  # fmt: skip
+    parent = subprocess.Popen(
+        [*CLI, *args], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
     runs = [tmp_path / "out" / "runs" / "EquivMlpPolicy" / f"seed{seed}" for seed in (0, 1)]
     deadline = time.monotonic() + 120
     while not all(logged_episodes(run) > 0 for run in runs):  # both runs are training
@@ -78,8 +79,13 @@ def test_interrupt_stops_every_run_records_nothing_partial_and_the_same_command_
 
 
 def test_a_killed_runner_takes_its_children_with_it(tmp_path):
-    parent = subprocess.Popen([*CLI, *TINY[:-1], "out", "--timesteps", "50000"], cwd=tmp_path, stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL, start_new_session=True)  # fmt: skip
+    parent = subprocess.Popen(
+        [*CLI, *TINY[:-1], "out", "--timesteps", "50000"],
+        cwd=tmp_path,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     deadline = time.monotonic() + 60
     while len(children(parent.pid)) < 2:
         assert time.monotonic() < deadline

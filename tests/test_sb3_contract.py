@@ -110,9 +110,14 @@ def test_a_model_file_keeps_its_group_when_the_name_changes_meaning(tmp_path):
 
 @pytest.mark.parametrize(
     ("algo", "policy", "extra"),
-    [(TD3, "EquivMlpPolicy", {}), (SAC, "EquivMlpPolicy", {"group": "Pendulum-v1"}), (PPO, "EquivMlpPolicy", {}),
-     (PPO, "MirrorLossMlpPolicy", {}), (TQC, "EquivMlpPolicy", {})],
-)  # fmt: skip
+    [
+        (TD3, "EquivMlpPolicy", {}),
+        (SAC, "EquivMlpPolicy", {"group": "Pendulum-v1"}),
+        (PPO, "EquivMlpPolicy", {}),
+        (PPO, "MirrorLossMlpPolicy", {}),
+        (TQC, "EquivMlpPolicy", {}),
+    ],
+)
 def test_load_takes_the_policy_kwargs_the_model_was_trained_with(tmp_path, algo, policy, extra):
     """SB3's own large-model round trip, at a small size: ``load(path, env=env, **kwargs)`` with the training kwargs."""
     env = gym.make("Pendulum-v1")

@@ -134,8 +134,14 @@ def test_the_clocked_policy_is_exact_and_breaks_the_tie_at_a_symmetric_state(tmp
 
 @pytest.mark.parametrize("algo", [SAC, TD3])
 def test_off_policy_clocked_policies_are_exact_after_training_and_reload(algo, tmp_path):
-    model = algo("EquivMlpPolicy", clocked("Swimmer-v5"), learning_starts=64, batch_size=32, seed=0,
-                 policy_kwargs=dict(net_arch=[32, 32]))  # fmt: skip
+    model = algo(
+        "EquivMlpPolicy",
+        clocked("Swimmer-v5"),
+        learning_starts=64,
+        batch_size=32,
+        seed=0,
+        policy_kwargs=dict(net_arch=[32, 32]),
+    )
     assert model.policy.group_spec.name == "Swimmer-v5+clock"
     obs = np.random.default_rng(2).normal(size=(32, 10)).astype(np.float32)
     assert policy_equivariance_error(model, obs) < 1e-6
@@ -191,8 +197,14 @@ def test_the_residual_pathway_adds_its_prior_gradient_once():
 @pytest.mark.parametrize("algo", [PPO, A2C, SAC, TD3])
 def test_relaxed_policies_start_exact_and_leave_exactness_when_trained(algo, tmp_path):
     kwargs = {PPO: dict(n_steps=128, batch_size=64), A2C: dict(n_steps=16)}.get(algo, dict(learning_starts=64, batch_size=64))
-    model = algo("RelaxedEquivMlpPolicy", "Pendulum-v1", seed=0, policy_kwargs=dict(net_arch=[32, 32], relaxed_weight=0.01),
-                 learning_rate=3e-3, **kwargs)  # fmt: skip
+    model = algo(
+        "RelaxedEquivMlpPolicy",
+        "Pendulum-v1",
+        seed=0,
+        policy_kwargs=dict(net_arch=[32, 32], relaxed_weight=0.01),
+        learning_rate=3e-3,
+        **kwargs,
+    )
     obs = np.random.default_rng(0).normal(size=(64, 3)).astype(np.float32)
     assert policy_equivariance_error(model, obs) < 1e-6
     model.learn(512)
@@ -208,8 +220,15 @@ def test_relaxed_policies_start_exact_and_leave_exactness_when_trained(algo, tmp
 def test_the_equivariance_callback_logs_the_relaxed_policys_drift(tmp_path):
     from sb3_equivariant.callbacks import EquivarianceCallback
 
-    model = PPO("RelaxedEquivMlpPolicy", "Pendulum-v1", n_steps=128, batch_size=64, seed=0, learning_rate=3e-3,
-                policy_kwargs=dict(relaxed_weight=0.01))  # fmt: skip
+    model = PPO(
+        "RelaxedEquivMlpPolicy",
+        "Pendulum-v1",
+        n_steps=128,
+        batch_size=64,
+        seed=0,
+        learning_rate=3e-3,
+        policy_kwargs=dict(relaxed_weight=0.01),
+    )
     callback = EquivarianceCallback(eval_freq=128, log_path=str(tmp_path / "equivariance.csv"))
     model.learn(512, callback=callback)
     drift = [row["free_pathway"] for row in callback.history]
@@ -218,8 +237,15 @@ def test_the_equivariance_callback_logs_the_relaxed_policys_drift(tmp_path):
 
 
 def test_the_relaxed_value_stays_exactly_invariant_and_bad_weights_are_refused():
-    model = PPO("RelaxedEquivMlpPolicy", "Pendulum-v1", n_steps=128, batch_size=64, seed=0, learning_rate=3e-3,
-                policy_kwargs=dict(relaxed_weight=0.0, relaxed_net_arch=[16]))  # fmt: skip
+    model = PPO(
+        "RelaxedEquivMlpPolicy",
+        "Pendulum-v1",
+        n_steps=128,
+        batch_size=64,
+        seed=0,
+        learning_rate=3e-3,
+        policy_kwargs=dict(relaxed_weight=0.0, relaxed_net_arch=[16]),
+    )
     assert isinstance(model.policy, RelaxedEquivActorCriticPolicy)
     model.learn(256)
     obs = th.randn(32, 3)
@@ -236,14 +262,26 @@ def test_the_relaxed_value_stays_exactly_invariant_and_bad_weights_are_refused()
 @pytest.mark.slow
 def test_compare_runs_clocked_and_relaxed_arms(tmp_path):
     arms = ["EquivMlpPolicy+clock", "MlpPolicy+clock=0.4", "relaxed=0.5"]
-    compare("ppo", "Swimmer-v5", 1, 256, 2, arms, tmp_path, eval_freq=128, eval_episodes=1,
-            hyperparams=["n_steps:128", "batch_size:64", "n_epochs:1"])  # fmt: skip
+    compare(
+        "ppo",
+        "Swimmer-v5",
+        1,
+        256,
+        2,
+        arms,
+        tmp_path,
+        eval_freq=128,
+        eval_episodes=1,
+        hyperparams=["n_steps:128", "batch_size:64", "n_epochs:1"],
+    )
     settings = json.loads((tmp_path / "settings.json").read_text())
     assert settings["arms"]["EquivMlpPolicy+clock"]["group"]["name"] == "Swimmer-v5+clock"
     assert settings["arms"]["MlpPolicy+clock=0.4"]["group"] is None
-    for arm, policy, obs_dim in (("EquivMlpPolicy+clock", "EquivActorCriticPolicy", 10),
-                                 ("MlpPolicy+clock=0.4", "ActorCriticPolicy", 10),
-                                 ("relaxed=0.5", "RelaxedEquivActorCriticPolicy", 8)):  # fmt: skip
+    for arm, policy, obs_dim in (
+        ("EquivMlpPolicy+clock", "EquivActorCriticPolicy", 10),
+        ("MlpPolicy+clock=0.4", "ActorCriticPolicy", 10),
+        ("relaxed=0.5", "RelaxedEquivActorCriticPolicy", 8),
+    ):
         model = PPO.load(next((tmp_path / "runs" / arm / "seed0").rglob("Swimmer-v5.zip")), device="cpu")
         assert type(model.policy).__name__ == policy and model.observation_space.shape == (obs_dim,)
     relaxed = PPO.load(next((tmp_path / "runs" / "relaxed=0.5" / "seed0").rglob("Swimmer-v5.zip")), device="cpu")

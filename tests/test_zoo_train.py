@@ -121,13 +121,15 @@ def manager(tmp_path: Path, env_id: str, entry: dict, **kwargs) -> EquivariantEx
     tmp_path.mkdir(exist_ok=True)
     conf = write_conf(tmp_path / "conf.yml", env_id, entry)
     args = argparse.Namespace(algo="ppo", env=env_id, seed=0)
-    return EquivariantExperimentManager(args, "ppo", env_id, str(tmp_path / "logs"), seed=0, config=str(conf), verbose=0,
-                                        log_interval=-1, **kwargs)  # fmt: skip
+    return EquivariantExperimentManager(
+        args, "ppo", env_id, str(tmp_path / "logs"), seed=0, config=str(conf), verbose=0, log_interval=-1, **kwargs
+    )
 
 
 def test_the_evaluation_env_is_symmetric_synced_from_training_and_never_updated(tmp_path):
-    experiment = manager(tmp_path, ENV, {**PENDULUM, "normalize": "symmetric"}, n_timesteps=1024, eval_freq=384,
-                         n_eval_episodes=2)  # fmt: skip
+    experiment = manager(
+        tmp_path, ENV, {**PENDULUM, "normalize": "symmetric"}, n_timesteps=1024, eval_freq=384, n_eval_episodes=2
+    )
     model, saved = experiment.setup_experiment()
     assert saved["normalize"] == "dict(symmetric=True)"  # the short form, saved as settings rl_zoo3.enjoy evaluates
     experiment.learn(model)
@@ -147,8 +149,9 @@ def test_the_evaluation_env_is_symmetric_synced_from_training_and_never_updated(
 @pytest.mark.parametrize("eval_env_kwargs", [None, {"reset_noise_scale": 0.0}])
 def test_the_evaluation_env_gets_the_yaml_env_kwargs_unless_eval_env_kwargs_are_given(tmp_path, eval_env_kwargs):
     entry = {**PENDULUM, "env_kwargs": {"reset_noise_scale": 0.05}}
-    experiment = manager(tmp_path, ENV, entry, n_timesteps=256, eval_freq=128, n_eval_episodes=1,
-                         eval_env_kwargs=eval_env_kwargs)  # fmt: skip
+    experiment = manager(
+        tmp_path, ENV, entry, n_timesteps=256, eval_freq=128, n_eval_episodes=1, eval_env_kwargs=eval_env_kwargs
+    )
     model, _ = experiment.setup_experiment()
     evaluation = next(c for c in experiment.callbacks if isinstance(c, EvalCallback))
     assert model.get_env().get_attr("_reset_noise_scale") == [0.05, 0.05]

@@ -16,10 +16,24 @@ from sb3_equivariant.experiments.runs import plural
 from sb3_equivariant.experiments.zoo import prepare
 
 
-def compare(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, arms: list[str], out: Path, *,
-            conf: Path | None = None, eval_freq: int | None = None, eval_episodes: int = 10,
-            threshold: float | None = None, overwrite: bool = False, seed: int = 0,
-            hyperparams: list[str] | None = None, backend: Backend | None = None) -> str:  # fmt: skip
+def compare(
+    algo: str,
+    env_id: str,
+    seeds: int,
+    timesteps: int,
+    jobs: int,
+    arms: list[str],
+    out: Path,
+    *,
+    conf: Path | None = None,
+    eval_freq: int | None = None,
+    eval_episodes: int = 10,
+    threshold: float | None = None,
+    overwrite: bool = False,
+    seed: int = 0,
+    hyperparams: list[str] | None = None,
+    backend: Backend | None = None,
+) -> str:
     """
     Run and aggregate a comparison; see the module docstring. Re-running the same command resumes: finished runs are
     kept, anything else runs again from scratch. Other settings on the same ``out`` are refused.

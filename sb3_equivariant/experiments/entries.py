@@ -30,8 +30,9 @@ def check_env(env_id: str) -> None:
     try:
         gym.make(env_id).close()
     except gym.error.DependencyNotInstalled as error:
-        raise MissingExtra(f"{env_id} needs a package that is not installed ({error}); for Box2D envs: pip install "
-                           '"sb3-equivariant[box2d]"') from None  # fmt: skip
+        raise MissingExtra(
+            f'{env_id} needs a package that is not installed ({error}); for Box2D envs: pip install "sb3-equivariant[box2d]"'
+        ) from None
     except gym.error.Error as error:
         raise UserError(f"gymnasium cannot make {env_id!r}: {error}") from None
 

@@ -53,10 +53,23 @@ def generalize_result(run: Run, algo: str, env_id: str, coordinate: int | None, 
     return result
 
 
-def generalize(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, out: Path, *, coordinate: int | None = None,
-               eval_episodes: int = 20, conf: Path | None = None, overwrite: bool = False, seed: int = 0,
-               hyperparams: list[str] | None = None, eval_freq: int | None = None,
-               backend: Backend | None = None) -> str:  # fmt: skip
+def generalize(
+    algo: str,
+    env_id: str,
+    seeds: int,
+    timesteps: int,
+    jobs: int,
+    out: Path,
+    *,
+    coordinate: int | None = None,
+    eval_episodes: int = 20,
+    conf: Path | None = None,
+    overwrite: bool = False,
+    seed: int = 0,
+    hyperparams: list[str] | None = None,
+    eval_freq: int | None = None,
+    backend: Backend | None = None,
+) -> str:
     """
     Train both arms on one side (``side=+1`` of ``coordinate``), evaluate on both sides, write ``generalize.csv``
     and ``summary.md``.
@@ -123,8 +136,17 @@ def generalize(algo: str, env_id: str, seeds: int, timesteps: int, jobs: int, ou
     )
 
 
-def generalize_summary(results: list[FinishedRun], failures: list[str], out: Path, *, algo: str, env_id: str,
-                       timesteps: int, coordinate: int | None, episodes: int) -> str:  # fmt: skip
+def generalize_summary(
+    results: list[FinishedRun],
+    failures: list[str],
+    out: Path,
+    *,
+    algo: str,
+    env_id: str,
+    timesteps: int,
+    coordinate: int | None,
+    episodes: int,
+) -> str:
     """Write ``generalize.csv`` and ``summary.md``: per arm, returns on both sides and their gap."""
     rows = [
         (r["arm"], r["seed"], r["trained_side"], r["mirrored_side"], r["trained_side"] - r["mirrored_side"]) for r in results

@@ -15,8 +15,18 @@ from sb3_equivariant.experiments.runs import Run, RunKind, check_outcome
 Summarize = Callable[[list[FinishedRun], list[str], Path], str]
 
 
-def run_comparison(out: Path, settings: Settings, kind: RunKind, arms: list[str], seeds: range, *, jobs: int,
-                   summarize: Summarize, overwrite: bool = False, backend: Backend | None = None) -> str:  # fmt: skip
+def run_comparison(
+    out: Path,
+    settings: Settings,
+    kind: RunKind,
+    arms: list[str],
+    seeds: range,
+    *,
+    jobs: int,
+    summarize: Summarize,
+    overwrite: bool = False,
+    backend: Backend | None = None,
+) -> str:
     """
     Run every (arm, seed) not yet finished in ``out`` and summarise them all; print and return the summary.
 

@@ -45,8 +45,9 @@ def _save(fig, out: Path, name: str, title: str, wide: bool) -> None:
     plt.close(fig)
 
 
-def plot_comparison(grid: np.ndarray, curves: dict, out: Path, *, title: str, threshold: float | None,
-                    unit: str = "timesteps") -> None:  # fmt: skip
+def plot_comparison(
+    grid: np.ndarray, curves: dict, out: Path, *, title: str, threshold: float | None, unit: str = "timesteps"
+) -> None:
     """
     Write ``learning_curves.{png,pdf}`` (evaluation return, and the cumulative average return of training episodes
     when logged) and ``equivariance.{png,pdf}`` (policy error, and value / Q error when logged).

@@ -113,8 +113,12 @@ def execute(command: Callable[[Run], list[str]], arm: str, seed: int, models: tu
         with (run.dir / "log.txt").open("w") as log:
             code = start_process(command(run), log).wait()
         seconds = time.monotonic() - start
-        return {"returncode": code, "files": run_files(run.dir, models, keep_models), "node": socket.gethostname(),
-                "seconds": seconds}  # fmt: skip
+        return {
+            "returncode": code,
+            "files": run_files(run.dir, models, keep_models),
+            "node": socket.gethostname(),
+            "seconds": seconds,
+        }
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
 
@@ -171,8 +175,13 @@ class _Task(Job):
             path.write_bytes(content)
             shipped += len(content)
         seconds = time.monotonic() - self.start
-        self.shipment = {"run": self.run.name, "node": outcome["node"], "bytes": shipped,
-                         "command_seconds": outcome["seconds"], "seconds": seconds}  # fmt: skip
+        self.shipment = {
+            "run": self.run.name,
+            "node": outcome["node"],
+            "bytes": shipped,
+            "command_seconds": outcome["seconds"],
+            "seconds": seconds,
+        }
         return outcome["returncode"]
 
     def progress(self, kind: RunKind) -> int | None:
@@ -200,8 +209,13 @@ class RayBackend(Backend):
         main = threading.current_thread() is threading.main_thread()
         handler = signal.getsignal(signal.SIGTERM) if main else None
         if self.address == "local":
-            options = dict(address="local", _node_ip_address="127.0.0.1", include_dashboard=False, num_cpus=self.cpus,
-                           object_store_memory=LOCAL_OBJECT_STORE)  # fmt: skip
+            options = dict(
+                address="local",
+                _node_ip_address="127.0.0.1",
+                include_dashboard=False,
+                num_cpus=self.cpus,
+                object_store_memory=LOCAL_OBJECT_STORE,
+            )
         else:
             if self.address != "auto":
                 check_reachable(self.address)

@@ -148,8 +148,9 @@ def steps_to_threshold(result: FinishedRun, threshold: float) -> float | None:
     return None
 
 
-def threshold_section(curves: dict[str, ArmCurves], threshold: float, *, budget: int, unit: str, reference: str,
-                      out: Path) -> list[str]:  # fmt: skip
+def threshold_section(
+    curves: dict[str, ArmCurves], threshold: float, *, budget: int, unit: str, reference: str, out: Path
+) -> list[str]:
     """
     Steps to the threshold per arm (a run that never reaches it counts as the budget), the first evaluation's return
     beside it (with a warning when the threshold is met there already: a standing start) and each arm's ratio to the
@@ -200,8 +201,18 @@ def threshold_section(curves: dict[str, ArmCurves], threshold: float, *, budget:
     return lines
 
 
-def aggregate(results: list[FinishedRun], arms: list[str], out: Path, *, title: str, threshold: float | None, budget: int,
-              failures: list[str], reference: str | None = None, unit: str = "timesteps") -> str:  # fmt: skip
+def aggregate(
+    results: list[FinishedRun],
+    arms: list[str],
+    out: Path,
+    *,
+    title: str,
+    threshold: float | None,
+    budget: int,
+    failures: list[str],
+    reference: str | None = None,
+    unit: str = "timesteps",
+) -> str:
     """
     Write the CSVs, ``summary.md`` and the figures of a comparison; returns the summary text.
 

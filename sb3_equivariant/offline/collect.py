@@ -86,9 +86,17 @@ def train_agent(
     from sb3_equivariant.experiments.entries import default_conf
 
     manager = ExperimentManager(
-        argparse.Namespace(algo=algo, env=env_id, seed=seed), algo, env_id, str(log_dir), n_timesteps=timesteps,
-        eval_freq=-1, hyperparams={"policy": policy}, seed=seed, config=str(conf or default_conf(algo)), verbose=0,
-    )  # fmt: skip
+        argparse.Namespace(algo=algo, env=env_id, seed=seed),
+        algo,
+        env_id,
+        str(log_dir),
+        n_timesteps=timesteps,
+        eval_freq=-1,
+        hyperparams={"policy": policy},
+        seed=seed,
+        config=str(conf or default_conf(algo)),
+        verbose=0,
+    )
     with contextlib.redirect_stdout(io.StringIO()):  # rl_zoo3 prints its hyperparameters and paths
         setup = manager.setup_experiment()
     if setup is None:  # rl_zoo3 gives no model when it optimises hyperparameters, which this does not ask for
@@ -146,9 +154,14 @@ def record(env_id: str, policy: Policy, episodes: int, seed: int, start_id: int 
             if terminated or truncated:
                 break
         episode = EpisodeBuffer(
-            id=start_id + i, seed=seed + i, observations=np.asarray(observations), actions=np.asarray(actions),
-            rewards=rewards, terminations=terminations, truncations=truncations,
-        )  # fmt: skip
+            id=start_id + i,
+            seed=seed + i,
+            observations=np.asarray(observations),
+            actions=np.asarray(actions),
+            rewards=rewards,
+            terminations=terminations,
+            truncations=truncations,
+        )
         buffers.append(episode)
     env.close()
     return buffers
@@ -386,11 +399,15 @@ def collect(
             buffers += part
             summary.append(f"{n} {kind} episodes (mean return {mean_return(part):.1f})")
         path = write_dataset(
-            name, buffers, env_id,
+            name,
+            buffers,
+            env_id,
             algorithm_name=f"{algo.upper()} ({', '.join(agents)})" if agents else "random",
             author="sb3-equivariant collect",
             description=f"{quality} {env_id} dataset: " + ", ".join(summary),
-            ref_min_score=ref_min, ref_max_score=ref_max, num_episodes_average_score=ref_episodes,
-        )  # fmt: skip
+            ref_min_score=ref_min,
+            ref_max_score=ref_max,
+            num_episodes_average_score=ref_episodes,
+        )
     print(f"wrote {name} ({', '.join(summary)}; ref scores {ref_min:.1f} / {ref_max:.1f}) to {path}")
     return path

@@ -48,9 +48,20 @@ def dt_progress(run: Run) -> int | None:
     return int(steps[-1]) if steps else None
 
 
-def dt_compare(dataset: str, seeds: int, steps: int, jobs: int, out: Path, *, models: list[str] | None = None,
-               conf: Path | None = None, overwrite: bool = False, seed: int = 0, backend: Backend | None = None,
-               **overrides) -> str:  # fmt: skip
+def dt_compare(
+    dataset: str,
+    seeds: int,
+    steps: int,
+    jobs: int,
+    out: Path,
+    *,
+    models: list[str] | None = None,
+    conf: Path | None = None,
+    overwrite: bool = False,
+    seed: int = 0,
+    backend: Backend | None = None,
+    **overrides,
+) -> str:
     """
     Train each model over seeds ``seed .. seed + seeds - 1`` (one process per run, ``jobs`` at a time, finished runs kept) and
     aggregate evaluation returns, equivariance errors and gradient steps to the threshold (IQM, bootstrap intervals,

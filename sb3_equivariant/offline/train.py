@@ -57,9 +57,19 @@ class DTAgent:
     :param dataset: The Minari dataset it was trained on (for normalised scores)
     """
 
-    def __init__(self, model: DecisionTransformer, env_id: str, kind: str, *, normalizer: StateNormalizer,
-                 scaler: ActionScaler, context: int, return_scale: float, target_return: float,
-                 dataset: str) -> None:  # fmt: skip
+    def __init__(
+        self,
+        model: DecisionTransformer,
+        env_id: str,
+        kind: str,
+        *,
+        normalizer: StateNormalizer,
+        scaler: ActionScaler,
+        context: int,
+        return_scale: float,
+        target_return: float,
+        dataset: str,
+    ) -> None:
         self.model, self.env_id, self.kind = model, env_id, kind
         self.normalizer, self.scaler = normalizer, scaler
         self.context, self.return_scale = context, return_scale
@@ -152,9 +162,11 @@ class DTAgent:
             lo = max(0, t + 1 - self.context)
             idx = np.flatnonzero(alive)
             steps = {
-                "states": states[idx, lo : t + 1], "actions": actions[idx, lo : t + 1], "returns_to_go": rtg[idx, lo : t + 1],
+                "states": states[idx, lo : t + 1],
+                "actions": actions[idx, lo : t + 1],
+                "returns_to_go": rtg[idx, lo : t + 1],
                 "timesteps": np.broadcast_to(np.arange(lo, t + 1), (len(idx), t + 1 - lo)),
-            }  # fmt: skip
+            }
             batch = {k: th.as_tensor(v) for k, v in left_pad(steps, self.context, axis=1).items()}
             prediction = self.model(**batch)
             last = prediction[:, -1].numpy()
@@ -308,9 +320,19 @@ def dt_train(dataset: str, kind: str, steps: int, seed: int, out: Path, *, conf:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     writer = SummaryWriter(str(out / "tb"))
-    result = {"arm": kind, "seed": seed, "dataset": dataset, "settings": settings, "target_return": target_return,
-              "eval_timesteps": [], "eval_returns": [], "eval_normalized_scores": [], "losses": [],
-              "episodes": {}, "equivariance": {"timestep": [], "policy": []}}  # fmt: skip
+    result = {
+        "arm": kind,
+        "seed": seed,
+        "dataset": dataset,
+        "settings": settings,
+        "target_return": target_return,
+        "eval_timesteps": [],
+        "eval_returns": [],
+        "eval_normalized_scores": [],
+        "losses": [],
+        "episodes": {},
+        "equivariance": {"timestep": [], "policy": []},
+    }
     start = time.perf_counter()
     losses = []
     eval_freq = int(settings["eval_freq"])

@@ -19,13 +19,21 @@ import sb3_equivariant  # noqa: F401
 
 HERE = Path(__file__).resolve().parent
 MODELS = {
-    "ppo-Walker2d-v5": lambda: PPO("EquivMlpPolicy", "Walker2d-v5", n_steps=64, batch_size=32, n_epochs=2, seed=0,
-                                   policy_kwargs=dict(net_arch=[32, 32])),
-    "sac-Reacher-v5-C8": lambda: SAC("EquivMlpPolicy", "Reacher-v5", learning_starts=32, batch_size=32, seed=0,
-                                     policy_kwargs=dict(net_arch=[16, 16], group="Reacher-v5/C8")),
-    "ppo-CartPole-v1": lambda: PPO("EquivMlpPolicy", "CartPole-v1", n_steps=64, batch_size=32, n_epochs=2, seed=0,
-                                   policy_kwargs=dict(net_arch=[16, 16])),
-}  # fmt: skip
+    "ppo-Walker2d-v5": lambda: PPO(
+        "EquivMlpPolicy", "Walker2d-v5", n_steps=64, batch_size=32, n_epochs=2, seed=0, policy_kwargs=dict(net_arch=[32, 32])
+    ),
+    "sac-Reacher-v5-C8": lambda: SAC(
+        "EquivMlpPolicy",
+        "Reacher-v5",
+        learning_starts=32,
+        batch_size=32,
+        seed=0,
+        policy_kwargs=dict(net_arch=[16, 16], group="Reacher-v5/C8"),
+    ),
+    "ppo-CartPole-v1": lambda: PPO(
+        "EquivMlpPolicy", "CartPole-v1", n_steps=64, batch_size=32, n_epochs=2, seed=0, policy_kwargs=dict(net_arch=[16, 16])
+    ),
+}
 
 
 def outputs(model, obs: np.ndarray) -> dict[str, np.ndarray]:
