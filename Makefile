@@ -25,6 +25,7 @@ test-fast: setup
 lint: setup
 	$(VENV)/bin/ruff check sb3_equivariant tests examples benchmarks
 	$(VENV)/bin/ruff format --check sb3_equivariant tests examples benchmarks
+	$(VENV)/bin/mypy sb3_equivariant
 
 bench: setup
 	$(PY) benchmarks/overhead.py
