@@ -22,6 +22,7 @@ Verdicts, with the tolerances below (gaps are maxima of absolute differences ove
 from __future__ import annotations
 
 import copy
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
@@ -168,10 +169,9 @@ def check_symmetry(
     if n_states < 1:
         raise ValueError(f"n_states must be at least 1, got {n_states}")
     owned = isinstance(env, str)
-    env_id = env if isinstance(env, str) else _env_id(env)
+    env_id = env if isinstance(env, str) else (_env_id(env) or type(env.unwrapped).__name__)
     group_name = env if isinstance(env, str) else env_group_name(env)
     spec = group_for(spec, group_name, "check_symmetry", "Pass spec=... (a registry name or a GroupSpec)", rotations=True)
-    env_id = env_id or type(env.unwrapped).__name__
     if spec.simulator is None:
         return SymmetryReport(
             env_id,
@@ -228,14 +228,14 @@ def _elements(spec: AnyGroup, seed: int) -> Callable[[int], list[Element]]:
     """The non-identity elements compared at the i-th sampled state: all of a finite group's, or random rotations."""
     if isinstance(spec, GroupSpec):
         assert spec.state is not None
-        fixed = [
-            (spec.obs.matrices[g], spec.state.matrices[g], lambda a, g=g: spec.transform_action(g, a))
+        fixed: list[Element] = [
+            (spec.obs.matrices[g], spec.state.matrices[g], functools.partial(spec.transform_action, g))
             for g in range(1, spec.order)
         ]
         return lambda i: fixed
 
     def sampled(i: int) -> list[Element]:
-        out = []
+        out: list[Element] = []
         for e in spec.sample_elements(ROTATION_SAMPLES, seed=seed * 100_003 + i):
             act = e["action"]
             move = (lambda a, m=act: np.argmax(m, axis=1)[a]) if spec.action_type == "discrete" else (lambda a, m=act: m @ a)
@@ -366,7 +366,11 @@ def _check(env: gym.Env, env_id: str, spec: AnyGroup, n_states: int, seed: int) 
     assert spec.simulator is not None
     sim = Simulator(env, spec.simulator, spec.state_angles)
     states, actions = _sample(env, sim, n_states, seed)
-    state_dim = spec.state.dim if isinstance(spec, GroupSpec) else spec.state_dim
+    if isinstance(spec, GroupSpec):
+        assert spec.state is not None  # a GroupSpec has simulator-state matrices exactly when it has a simulator
+        state_dim: int | None = spec.state.dim
+    else:
+        state_dim = spec.state_dim
     if state_dim != len(states[0]):
         raise ValueError(
             f"group '{spec.name}': simulator-state matrices are {state_dim}x{state_dim}, "

@@ -11,7 +11,7 @@ from sb3_equivariant.groups.representation import MATRIX_ATOL, is_signed_permuta
 
 def as_matrices(matrices: Sequence[np.ndarray] | np.ndarray, what: str) -> list[np.ndarray]:
     """The matrices as float64 arrays, checked: square, all of one shape, at least one (``what`` names them)."""
-    out = []
+    out: list[np.ndarray] = []
     for i, m in enumerate(matrices):
         m = np.asarray(m, dtype=np.float64)
         if m.ndim != 2 or m.shape[0] != m.shape[1]:
@@ -76,8 +76,9 @@ def multiplication_table(stacks: dict[str, np.ndarray], name: str) -> np.ndarray
     composed = {what: signed_permutations(stack) for what, stack in stacks.items()}
 
     def find(what: str, i: int, j: int) -> set[int]:
-        if composed[what] is not None:
-            source, sign = composed[what]
+        permutations = composed[what]
+        if permutations is not None:
+            source, sign = permutations
             product = source[j][source[i]], sign[i] * sign[j][source[i]]
             same = (source == product[0]).all(axis=1) & (sign == product[1]).all(axis=1)
             return set(np.flatnonzero(same).tolist())

@@ -31,12 +31,15 @@ compare may make a mirror approximate, or no symmetry at all.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import gymnasium as gym
 import numpy as np
 
 from sb3_equivariant.groups.spec import GroupSpec
+
+if TYPE_CHECKING:
+    from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 
 #: Geometric tolerance of the pairing (MuJoCo's compiled models keep positions to float64 round-off)
 TOLERANCE = 1e-6
@@ -292,6 +295,9 @@ class MujocoMirror:
         def mirrored(sign: float) -> Callable[[np.ndarray], np.ndarray]:
             return same if sign > 0 else lambda value: -value[::-1]
 
+        def scaled(sign: float) -> Callable[[np.ndarray], np.ndarray]:
+            return lambda value: sign * value
+
         for body, image in enumerate(self.body_partner):
             if image < body:
                 continue
@@ -314,8 +320,7 @@ class MujocoMirror:
             if kind in (mujoco.mjtJoint.mjJNT_SLIDE, mujoco.mjtJoint.mjJNT_HINGE):  # ranges and spring positions mirror
                 if m.jnt_limited[j] or m.jnt_limited[k]:
                     yield f"{names} range (mirrored)", m.jnt_range, j, k, mirrored(sign)
-                yield (f"{names} spring position (mirrored)", m.qpos_spring, m.jnt_qposadr[j], m.jnt_qposadr[k],
-                       lambda value, sign=sign: sign * value)  # fmt: skip
+                yield f"{names} spring position (mirrored)", m.qpos_spring, m.jnt_qposadr[j], m.jnt_qposadr[k], scaled(sign)
         for i in range(m.nu):
             image = int(np.flatnonzero(self.action[:, i])[0])
             if image < i:
@@ -434,13 +439,15 @@ def _derive(env_id: str, reflection: Sequence[float], env_kwargs: dict) -> tuple
     """The mirror of an env's model and its observation matrix."""
     env = gym.make(env_id, **env_kwargs)
     try:
-        unwrapped = env.unwrapped
+        unwrapped = cast("MujocoEnv", env.unwrapped)
         kind = type(unwrapped).__name__
         if kind not in OBSERVATIONS:
             raise MirrorError(f"{env_id} ({kind}) has no known observation layout; known: {', '.join(OBSERVATIONS)}")
         mirror = MujocoMirror(unwrapped.model, Reflection(reflection))
         obs = _block_diagonal(OBSERVATIONS[kind](unwrapped, mirror))
-        obs_dim = env.observation_space.shape[0]
+        shape = env.observation_space.shape
+        assert shape is not None, "MuJoCo envs observe a Box"
+        obs_dim = shape[0]
         if obs.shape[0] != obs_dim:
             raise MirrorError(f"{env_id}: the observation blocks have {obs.shape[0]} entries, its observations {obs_dim}")
     finally:
@@ -469,7 +476,7 @@ def make_symmetric(env: gym.Env, reflection: Sequence[float]) -> list[str]:
     :param reflection: As for ``mirror_group``
     :return: The asymmetries that were removed (``mirror_asymmetries``' descriptions)
     """
-    return MujocoMirror(env.unwrapped.model, Reflection(reflection)).symmetrize()
+    return MujocoMirror(cast("MujocoEnv", env.unwrapped).model, Reflection(reflection)).symmetrize()
 
 
 def mirror_group(env_id: str, reflection: Sequence[float], name: str | None = None, **env_kwargs) -> GroupSpec:

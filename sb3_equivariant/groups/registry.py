@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Literal, overload
 
 import gymnasium as gym
 import numpy as np
 
 from sb3_equivariant.groups.rotation import RotationSpec
-from sb3_equivariant.groups.spec import CLOCK_SUFFIX, GroupSpec, rotation_matrix
+from sb3_equivariant.groups.spec import CLOCK_SUFFIX, ActionType, GroupSpec, rotation_matrix
 
 #: A symmetry group of an env: finite (``GroupSpec``) or the continuous rotations (``RotationSpec``)
 AnyGroup = GroupSpec | RotationSpec
@@ -173,7 +173,7 @@ def _group_for(group: str | AnyGroup | dict | None, env_id: str | None, who: str
     return spec
 
 
-def _mirror(dim: int, flipped: list[int], swapped: list[tuple[int, int]] = ()) -> np.ndarray:
+def _mirror(dim: int, flipped: list[int], swapped: Sequence[tuple[int, int]] = ()) -> np.ndarray:
     """The reflection that negates the ``flipped`` coordinates and exchanges each ``swapped`` pair."""
     m = np.eye(dim)
     for i in flipped:
@@ -183,13 +183,13 @@ def _mirror(dim: int, flipped: list[int], swapped: list[tuple[int, int]] = ()) -
     return m
 
 
-def _reflection(name: str, obs: np.ndarray, action: np.ndarray, action_type: str, state: np.ndarray | None = None,
+def _reflection(name: str, obs: np.ndarray, action: np.ndarray, action_type: ActionType, state: np.ndarray | None = None,
                 simulator: str | None = None, unchecked_reason: str | None = None) -> GroupSpec:  # fmt: skip
     """A two-element group: the identity and one reflection."""
     return GroupSpec(
         [np.eye(len(obs)), obs],
         [np.eye(len(action)), action],
-        action_type=action_type,  # type: ignore[arg-type]
+        action_type=action_type,
         name=name,
         state_matrices=None if state is None else [np.eye(len(state)), state],
         simulator=simulator,
@@ -244,17 +244,14 @@ def reacher_rotations(version: str = "v5", reflection: bool = False) -> Rotation
     # observation: cos q0, cos q1, sin q0, sin q1, target x, y, q0_dot, q1_dot, fingertip - target (x, y[, z])
     obs_dim = {"v4": 11, "v5": 10}[version]
     # simulator state: (cos q0, sin q0), q1, target x, y, then the velocities of q0, q1, target x, y
-    options = {}
-    if reflection:
-        options = dict(
-            reflection_obs=_mirror(obs_dim, [2, 3, 5, 6, 7, 9]),
-            reflection_action=-np.eye(2),
-            reflection_state=_mirror(9, [1, 2, 4, 5, 6, 8]),
-        )
+    mirror_obs = _mirror(obs_dim, [2, 3, 5, 6, 7, 9]) if reflection else None
+    mirror_action = -np.eye(2) if reflection else None
+    mirror_state = _mirror(9, [1, 2, 4, 5, 6, 8]) if reflection else None
     return RotationSpec(
         obs_dim, 2, frame=(0, 2), obs_angles=[(0, 2)], obs_vectors=[(4, 5), (8, 9)],
         name=f"Reacher-{version}/{'O2' if reflection else 'SO2'}", simulator="mujoco", state_dim=9, state_angles=(0,),
-        state_pairs=[(0, 1), (3, 4), (7, 8)], **options,
+        state_pairs=[(0, 1), (3, 4), (7, 8)], reflection_obs=mirror_obs, reflection_action=mirror_action,
+        reflection_state=mirror_state,
     )  # fmt: skip
 
 
@@ -296,10 +293,11 @@ def _register_builtins() -> None:
     # orientation engine, main engine, right orientation engine. Box actions: main throttle, lateral (left below
     # -0.5, right above 0.5)
     lander = _mirror(8, [0, 2, 4, 5], [(6, 7)])
-    for name, action, action_type in (
+    landers: tuple[tuple[str, np.ndarray, ActionType], ...] = (
         ("LunarLander-v3", _mirror(4, [], [(1, 3)]), "discrete"),
         ("LunarLanderContinuous-v3", _mirror(2, [1]), "box"),
-    ):
+    )
+    for name, action, action_type in landers:
         register_group(name, _reflection(name, lander, action, action_type, unchecked_reason=_LUNAR_LANDER_UNCHECKED))
 
 

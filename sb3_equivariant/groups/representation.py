@@ -42,9 +42,10 @@ def signed_permutations(stack: np.ndarray) -> tuple[np.ndarray, np.ndarray] | No
 
 
 def _stacked(parts: list[tuple[np.ndarray, np.ndarray] | None]) -> tuple[np.ndarray, np.ndarray] | None:
-    if any(part is None for part in parts):
+    present = [part for part in parts if part is not None]
+    if len(present) != len(parts):
         return None
-    return np.stack([p[0] for p in parts]), np.stack([p[1] for p in parts]).astype(np.int64)
+    return np.stack([p[0] for p in present]), np.stack([p[1] for p in present]).astype(np.int64)
 
 
 class Representation:

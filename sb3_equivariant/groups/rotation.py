@@ -135,7 +135,7 @@ class RotationSpec:
         self.unchecked_reason = unchecked_reason
         self.state_angles = tuple(int(i) for i in state_angles)
         self.state_dim = None if state_dim is None else int(state_dim)
-        self.state_pairs = [] if state_dim is None else _pairs(state_pairs, self.state_dim, "simulator-state", name)
+        self.state_pairs = [] if state_dim is None else _pairs(state_pairs, int(state_dim), "simulator-state", name)
         self.reflection: dict[str, np.ndarray] | None = None
         if reflection_obs is not None:
             self.reflection = {
@@ -270,8 +270,8 @@ class RotationSpec:
         :param action_space: ``Box`` of size ``action_dim`` whose rotating pairs have equal, symmetric bounds (and
             whose bounds the reflection maps onto themselves), or ``Discrete(action_dim)``
         """
-        check_flat_box(observation_space, f"group '{self.name}'")
-        if observation_space.shape[0] != self.obs_dim:
+        box = check_flat_box(observation_space, f"group '{self.name}'")
+        if box.shape[0] != self.obs_dim:
             raise ValueError(
                 f"group '{self.name}' acts on {self.obs_dim}-dimensional observations, "
                 f"but the observation space has shape {observation_space.shape}"

@@ -21,12 +21,25 @@ the rest, and advanced by a step as the wrapper advances it.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Protocol, TypeGuard
 
 import gymnasium as gym
 import numpy as np
 
 from sb3_equivariant.groups.spec import SIMULATORS
+
+
+class Clock(Protocol):
+    """What a gait clock wrapper (``GaitClock``) has: its phase in radians, the phase's step, and a setter."""
+
+    phase: float
+    increment: float
+
+    def set_phase(self, phase: float) -> None: ...
+
+
+def _is_clock(env: gym.Env) -> TypeGuard[Clock]:
+    return all(hasattr(env, a) for a in ("phase", "set_phase", "increment"))
 
 
 class Simulator:
@@ -42,7 +55,8 @@ class Simulator:
         if kind not in SIMULATORS:
             raise ValueError(f"unknown simulator {kind!r}; expected one of {SIMULATORS}")
         self.env = env
-        self.unwrapped: Any = env.unwrapped
+        unwrapped: Any = env.unwrapped  # a classic-control or MuJoCo env, read by its own attributes
+        self.unwrapped = unwrapped
         self.kind = kind
         self.angles = tuple(sorted(angles))
         name = type(self.unwrapped).__name__
@@ -51,8 +65,8 @@ class Simulator:
         if kind == "classic":
             self._obs_fn = getattr(self.unwrapped, "_get_obs", None) or getattr(self.unwrapped, "_get_ob", None)
         else:
-            self._obs_fn = self.unwrapped._get_obs
-        clocks = [w for w in _wrappers(env) if all(hasattr(w, a) for a in ("phase", "set_phase", "increment"))]
+            self._obs_fn = unwrapped._get_obs
+        clocks = [w for w in _wrappers(env) if _is_clock(w)]
         if len(clocks) > 1:
             raise ValueError("the env has more than one gait clock")
         #: The env's gait clock, if it has one

@@ -34,10 +34,10 @@ def rotation_matrix(generator: np.ndarray, theta: float) -> np.ndarray:
     return np.where(np.abs(matrix - rounded) < 1e-12, rounded, matrix)
 
 
-def check_flat_box(observation_space: spaces.Space, who: str) -> None:
-    """``ValueError`` naming the space unless it is a flat ``Box`` (what the groups act on)."""
+def check_flat_box(observation_space: spaces.Space, who: str) -> spaces.Box:
+    """The space, which must be a flat ``Box`` (what the groups act on): ``ValueError`` naming it otherwise."""
     if isinstance(observation_space, spaces.Box) and len(observation_space.shape) == 1:
-        return
+        return observation_space
     kind = type(observation_space).__name__
     if isinstance(observation_space, spaces.Box):
         kind = f"multi-dimensional Box (shape {observation_space.shape}: an image?)"
@@ -244,16 +244,16 @@ class GroupSpec:
                     "period, with_clock(shifted=[...])"
                 )
             shifted = range(1, self.order)
-        shifted = set(int(g) for g in shifted)
-        if not shifted <= set(range(1, self.order)):
+        shifting = set(int(g) for g in shifted)
+        if not shifting <= set(range(1, self.order)):
             raise ValueError(f"shifted must list non-identity elements of group '{self.name}' (1 to {self.order - 1})")
 
         def extended(matrices: np.ndarray) -> list[np.ndarray]:
-            out = []
+            out: list[np.ndarray] = []
             for g, m in enumerate(matrices):
                 block = np.zeros((len(m) + 2, len(m) + 2))
                 block[: len(m), : len(m)] = m
-                block[len(m) :, len(m) :] = -np.eye(2) if g in shifted else np.eye(2)
+                block[len(m) :, len(m) :] = -np.eye(2) if g in shifting else np.eye(2)
                 out.append(block)
             return out
 
@@ -355,9 +355,9 @@ class GroupSpec:
         :param observation_space: Must be a flat ``Box`` of size ``obs_dim``
         :param action_space: ``Box`` of size ``action_dim`` whose bounds ``G`` maps onto themselves, or ``Discrete(n)``
         """
-        check_flat_box(observation_space, f"group '{self.name}'")
-        if observation_space.shape[0] != self.obs_dim:
-            n, rest = divmod(observation_space.shape[0], self.obs_dim)
+        box = check_flat_box(observation_space, f"group '{self.name}'")
+        if box.shape[0] != self.obs_dim:
+            n, rest = divmod(box.shape[0], self.obs_dim)
             stacked = (
                 f"; if the env stacks {n} frames (VecFrameStack({n})), use the group over the stack, "
                 f"spec.stacked({n}) (e.g. get_group('{self.name}').stacked({n}))"
