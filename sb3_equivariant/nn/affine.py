@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Literal, cast, overload
 
 import numpy as np
 import torch as th
@@ -94,7 +96,10 @@ class _Snapshot:
         tensor = tensor.detach()
         if (tensor.data_ptr(), tensor.shape, tensor.dtype, tensor.device) != self.key:
             return False
-        return self.view.tobytes() == self.values if self.view is not None else th.equal(self.values, tensor)
+        if self.view is not None:
+            return self.view.tobytes() == self.values
+        assert isinstance(self.values, th.Tensor)  # off the CPU the snapshot is a copy
+        return th.equal(self.values, tensor)
 
 
 def _combine(coefficients: th.Tensor, basis: th.Tensor) -> th.Tensor:
@@ -164,6 +169,28 @@ def _size(basis: SparseBasis | np.ndarray | None) -> int:
     return 0 if basis is None else basis.size if isinstance(basis, SparseBasis) else len(basis)
 
 
+def _assembly(bases: tuple[SparseBasis | np.ndarray, ...], entries: int) -> tuple[str, list[SparseBasis]]:
+    """
+    How a map whose weight (and bias) have these bases is assembled (see ``_Affine``), and the bases when all of them
+    have disjoint supports (else none).
+
+    :param bases: The weight's basis, and the bias's if the map has a bias
+    :param entries: Entries of the map's weight
+    """
+    sparse = [basis for basis in bases if isinstance(basis, SparseBasis) and basis.size]
+    if len(sparse) < len(bases):
+        return "dense", []
+    if all((basis.value == 1).all() and basis.value.size == 1 for basis in sparse):
+        return "view", sparse
+    return ("shared" if entries < LARGE_WEIGHT else "own"), sparse
+
+
+def _dense_product(coefficients: th.Tensor, basis: SparseBasis | np.ndarray) -> th.Tensor:
+    """``_combine`` of coefficients with a basis given as disjoint supports or as an array."""
+    dense = basis.dense() if isinstance(basis, SparseBasis) else basis
+    return _combine(coefficients, th.tensor(dense, dtype=coefficients.dtype, device=coefficients.device))
+
+
 class EquivariantMaps(nn.Module):
     """
     Equivariant affine maps ``x -> W x + b`` with ``W (I (x) F_g) = (I (x) G_g) W`` and ``b`` invariant, for every
@@ -190,6 +217,9 @@ class EquivariantMaps(nn.Module):
     :param cache_weight: Whether gradient-free calls may reuse the assembled weights
     """
 
+    shared_index: th.Tensor | None
+    shared_values: th.Tensor | None
+
     def __init__(self, specs: list[AffineSpec], cache_weight: bool = True) -> None:
         super().__init__()
         self.cache_weight = cache_weight
@@ -197,7 +227,9 @@ class EquivariantMaps(nn.Module):
         self._bases: list[tuple[SparseBasis | np.ndarray, SparseBasis | np.ndarray | None]] = []
         self._part_sizes: list[int] = []  # the weight and bias coefficients of each layer, in order
         layers: list[_Affine] = []
-        shared_index, shared_values, self._shared_sizes = [], [], []
+        shared_index: list[th.Tensor] = []
+        shared_values: list[th.Tensor] = []
+        self._shared_sizes: list[int] = []
         offset = 0
         for i, spec in enumerate(specs):
             r_in, r_out, c_in, c_out = spec.rep_in, spec.rep_out, spec.in_channels, spec.out_channels
@@ -206,19 +238,11 @@ class EquivariantMaps(nn.Module):
             weight_basis = _layer_basis(r_in, r_out)
             bias_basis = _layer_basis(r_out.trivial(), r_out) if spec.bias else None
             n_basis, n_bias = _size(weight_basis), _size(bias_basis)
-            bases = (weight_basis, bias_basis) if n_bias else (weight_basis,)
-            sparse = all(isinstance(basis, SparseBasis) and basis.size for basis in bases)
-            ones = sparse and all((basis.value == 1).all() for basis in bases)
-            entries = c_out * r_out.dim * c_in * r_in.dim
-            if sparse and ones and all(basis.value.size == 1 for basis in bases):
-                assembly = "view"
-            elif sparse:
-                assembly = "shared" if entries < LARGE_WEIGHT else "own"
-            else:
-                assembly = "dense"
-            plan = _stack_plan(weight_basis, c_in) if assembly == "own" else None
-            stacked = plan is not None and (not n_bias or (bias_basis.size == 1 and bool((bias_basis.value == 1).all())))
-            if stacked:
+            bases = (weight_basis, bias_basis) if n_bias and bias_basis is not None else (weight_basis,)
+            assembly, sparse = _assembly(bases, c_out * r_out.dim * c_in * r_in.dim)
+            plan = _stack_plan(sparse[0], c_in) if assembly == "own" else None
+            stacked = plan is not None and (not n_bias or (sparse[1].size == 1 and bool((sparse[1].value == 1).all())))
+            if stacked and plan is not None:
                 self.register_buffer(f"stack_index{i}", plan[0], persistent=False)
                 self.register_buffer(f"stack_value{i}", plan[1], persistent=False)
             layer = _Affine(
@@ -226,19 +250,14 @@ class EquivariantMaps(nn.Module):
                 weight_offset=offset, n_basis=n_basis, bias_offset=offset + c_out * c_in * n_basis, n_bias_basis=n_bias,
                 assembly=assembly, stacked=stacked,
             )  # fmt: skip
-            for part, basis, channels, start in zip(("weight", "bias"), bases, (c_in, 1), (offset, layer.bias_offset)):
-                if assembly == "shared":
+            if assembly == "shared":
+                for basis, channels, start in zip(sparse, (c_in, 1), (offset, layer.bias_offset)):
                     index, values = _gather_plan(basis, c_out, channels, start)
                     shared_index.append(index)
                     shared_values.append(values)
                     self._shared_sizes.append(len(index))
-                elif assembly == "own":
-                    self.register_buffer(f"{part}_index{i}", _gather_index(basis, channels), persistent=False)
-                    value = None if (basis.value == 1).all() else th.tensor(basis.value, dtype=th.float32)[:, None, :]
-                    self.register_buffer(f"{part}_value{i}", value, persistent=False)
-                elif assembly == "dense":
-                    dense = basis.dense() if isinstance(basis, SparseBasis) else basis
-                    self.register_buffer(f"{part}_basis{i}", th.tensor(dense, dtype=th.float32), persistent=False)
+            else:
+                self._keep_bases(i, assembly, bases, sparse, c_in)
             offset = layer.bias_offset + c_out * n_bias
             self._part_sizes += [c_out * c_in * n_basis, c_out * n_bias]
             layers.append(layer)
@@ -250,6 +269,29 @@ class EquivariantMaps(nn.Module):
         self.register_buffer("shared_values", None if bool((values == 1).all()) else values, persistent=False)
         self._split = any(layer.assembly != "shared" for layer in layers)  # some layer reads its own coefficient parts
         self.reset_parameters()
+
+    def _keep_bases(
+        self, i: int, assembly: str, bases: tuple[SparseBasis | np.ndarray, ...], sparse: list[SparseBasis], in_channels: int
+    ) -> None:
+        """
+        The buffers layer i's own assembly reads: its gather indices and values (``"own"``) or its dense bases
+        (``"dense"``), of the weight and the bias.
+
+        :param i: The layer
+        :param assembly: How it is assembled (see ``_Affine``)
+        :param bases: The weight's basis, and the bias's if the map has a bias
+        :param sparse: The same bases, if they have disjoint supports
+        :param in_channels: The layer's input channels (one for the bias)
+        """
+        if assembly == "own":
+            for part, support, channels in zip(("weight", "bias"), sparse, (in_channels, 1)):
+                self.register_buffer(f"{part}_index{i}", _gather_index(support, channels), persistent=False)
+                value = None if (support.value == 1).all() else th.tensor(support.value, dtype=th.float32)[:, None, :]
+                self.register_buffer(f"{part}_value{i}", value, persistent=False)
+        elif assembly == "dense":
+            for part, basis in zip(("weight", "bias"), bases):
+                dense = basis.dense() if isinstance(basis, SparseBasis) else basis
+                self.register_buffer(f"{part}_basis{i}", th.tensor(dense, dtype=th.float32), persistent=False)
 
     @property
     def plain(self) -> bool:
@@ -271,7 +313,7 @@ class EquivariantMaps(nn.Module):
                 weight, bias = self._layer_coefficients(self.coefficients, i)
                 # E|W|^2 = std^2 * channels * sum_k |V_k|^2 must equal variance * (number of weight entries)
                 for coefficients, basis in zip((weight, bias), self._bases[i]):
-                    if coefficients is None or coefficients.numel() == 0:
+                    if coefficients is None or basis is None or coefficients.numel() == 0:
                         continue
                     norm, entries = _block_norm(basis)
                     if norm == 0 or (coefficients is bias and gain is not None):
@@ -300,9 +342,21 @@ class EquivariantMaps(nn.Module):
 
     def assemble(self) -> list[tuple[th.Tensor, th.Tensor | None]]:
         """Weight (out_features, in_features) and bias (out_features,) of every layer, from the current coefficients."""
-        return self._assemble(skip_stacked=False)[0]  # type: ignore[return-value]
+        return self._assemble(skip_stacked=False)[0]
 
-    def _assemble(self, skip_stacked: bool) -> tuple[list[tuple[th.Tensor, th.Tensor | None] | None], tuple[th.Tensor, ...]]:
+    @overload
+    def _assemble(
+        self, skip_stacked: Literal[False]
+    ) -> tuple[list[tuple[th.Tensor, th.Tensor | None]], tuple[th.Tensor, ...]]: ...
+
+    @overload
+    def _assemble(
+        self, skip_stacked: bool
+    ) -> tuple[list[tuple[th.Tensor, th.Tensor | None] | None], tuple[th.Tensor, ...]]: ...
+
+    def _assemble(
+        self, skip_stacked: bool
+    ) -> tuple[Sequence[tuple[th.Tensor, th.Tensor | None] | None], tuple[th.Tensor, ...]]:
         """
         Every layer's weight and bias (``None`` for stacked layers if ``skip_stacked``), and the coefficients split into
         each layer's weight and bias parts (empty if no layer needed them).
@@ -351,18 +405,16 @@ class EquivariantMaps(nn.Module):
 
     def assemble_dense(self) -> list[tuple[th.Tensor, th.Tensor | None]]:
         """Every layer as the sum over its dense basis (``_combine``), whatever the fast path (a reference for tests)."""
-        out = []
+        out: list[tuple[th.Tensor, th.Tensor | None]] = []
         for i, layer in enumerate(self.layers):
             weight, bias = self._layer_coefficients(self.coefficients, i)
-            parts = []
-            for coefficients, basis, cols in zip((weight, bias), self._bases[i], (layer.shape[1], 1)):
-                if coefficients is None:
-                    parts.append(None)
-                    continue
-                dense = basis.dense() if isinstance(basis, SparseBasis) else basis
-                dense = th.tensor(dense, dtype=coefficients.dtype, device=coefficients.device)
-                parts.append(_combine(coefficients, dense).reshape(layer.shape[0], cols))
-            out.append((parts[0], None if parts[1] is None else parts[1].view(-1)))
+            weight_basis, bias_basis = self._bases[i]
+            rows, cols = layer.shape
+            dense_weight = _dense_product(weight, weight_basis).reshape(rows, cols)
+            if bias is None or bias_basis is None:
+                out.append((dense_weight, None))
+            else:
+                out.append((dense_weight, _dense_product(bias, bias_basis).reshape(rows, 1).view(-1)))
         return out
 
     def apply_maps(self, x: th.Tensor, activation: nn.Module | None = None, n_activations: int = 0) -> th.Tensor:
@@ -375,6 +427,8 @@ class EquivariantMaps(nn.Module):
         :param activation: Point-wise activation
         :param n_activations: How many maps, from the first, are followed by the activation
         """
+        weights: Sequence[tuple[th.Tensor, th.Tensor | None] | None]
+        parts: tuple[th.Tensor, ...]
         if self._caching():
             weights, parts = self._cached(), ()
         else:
@@ -386,6 +440,7 @@ class EquivariantMaps(nn.Module):
             else:
                 x = F.linear(x, *weight_and_bias)
             if i < n_activations:
+                assert activation is not None, "maps followed by an activation need one"
                 x = activation(x)
         return x
 
@@ -397,7 +452,7 @@ class EquivariantMaps(nn.Module):
         lead = x.shape[:-1]
         x = x.reshape(-1, cols)
         n = x.shape[0]
-        gathered = th.index_select(x, 1, self._buffers[f"stack_index{i}"])
+        gathered = th.index_select(x, 1, cast(th.Tensor, self._buffers[f"stack_index{i}"]))  # registered as a tensor
         value = self._buffers[f"stack_value{i}"]
         if value is not None:
             gathered = gathered.view(n, d_out, layer.in_channels, -1).mul_(value)

@@ -43,6 +43,8 @@ class PairTurn(nn.Module):
     :param size: Size of the vectors
     """
 
+    matrix: th.Tensor
+
     def __init__(self, pairs: Sequence[Pair], size: int) -> None:
         super().__init__()
         self.pairs, self.size = _check_pairs(pairs, size), size
@@ -80,6 +82,8 @@ class CanonicalFrame(nn.Module):
     #: Smallest frame length divided by: a shorter frame pair gives ``(cos, sin)`` of length ``|frame| / EPSILON``
     #: (a scaled rotation: still exact, and (0, 0) at zero, not 0 / 0). The squares of shorter float32 pairs underflow.
     EPSILON = 1e-18
+
+    matrix: th.Tensor
 
     def __init__(self, frame: Pair, pairs: Sequence[Pair], size: int) -> None:
         super().__init__()

@@ -33,12 +33,12 @@ class _AddLossGradient(th.autograd.Function):
     """Forward: the carrier, unchanged. Backward: the carrier's gradient passed through, and 1 for the loss."""
 
     @staticmethod
-    def forward(ctx, carrier: th.Tensor, loss: th.Tensor) -> th.Tensor:  # type: ignore[override]
+    def forward(ctx, carrier: th.Tensor, loss: th.Tensor) -> th.Tensor:
         ctx.loss_shape, ctx.loss_dtype = loss.shape, loss.dtype
         return carrier.clone()
 
     @staticmethod
-    def backward(ctx, grad: th.Tensor) -> tuple[th.Tensor, th.Tensor]:  # type: ignore[override]
+    def backward(ctx, grad: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         return grad, th.ones(ctx.loss_shape, dtype=ctx.loss_dtype, device=grad.device)
 
 

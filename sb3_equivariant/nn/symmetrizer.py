@@ -12,6 +12,7 @@ positive there.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -54,7 +55,9 @@ def _check_same_group(rep_in: Representation, rep_out: Representation) -> None:
 
 def _signed_permutation_action(rep: Representation) -> tuple[np.ndarray, np.ndarray]:
     """``(target, sign)``, each (order, dim), with ``M_g e_j = sign[g, j] e_{target[g, j]}``."""
-    source, sign = rep.signed_permutations()  # (M_g x)_i = sign[g, i] x[source[g, i]]: column source[g, i] -> row i
+    permutations = rep.signed_permutations()
+    assert permutations is not None, "only signed-permutation representations have an orbit basis"
+    source, sign = permutations  # (M_g x)_i = sign[g, i] x[source[g, i]]: column source[g, i] -> row i
     target = np.argsort(source, axis=1)
     return target, np.take_along_axis(sign, target, axis=1)
 
@@ -91,7 +94,7 @@ def _orthonormal_columns(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """
     scale = np.linalg.norm(matrix, axis=0).max(initial=0.0)
     basis = np.zeros((matrix.shape[0], min(matrix.shape)))
-    pivots = []
+    pivots: list[int] = []
     for j, column in enumerate(matrix.T):
         norm = np.linalg.norm(column)
         if norm <= _RANK_TOL * max(scale, 1.0):
@@ -121,7 +124,8 @@ def _block_basis(rep_in: Representation, rep_out: Representation) -> np.ndarray:
         for cols in blocks_in:
             f_block = rep_in.matrices[:, cols][:, :, cols]
             # Row-major vec: vec(G^T W F) = (G^T kron F^T) vec(W); the symmetrizer is the mean over the group.
-            projector = sum(np.kron(g.T, f.T) for f, g in zip(f_block, g_block)) / rep_in.order
+            # a sum over the (never empty) group: an array, not sum's start value 0
+            projector = cast(np.ndarray, sum(np.kron(g.T, f.T) for f, g in zip(f_block, g_block))) / rep_in.order
             basis, pivots = _orthonormal_columns(projector)
             for v, pivot in zip(basis.T, pivots):
                 element = np.zeros((d_out, d_in))
