@@ -7,12 +7,16 @@ and DDPG, whose actor is called several times per gradient step.
 """
 
 from stable_baselines3 import A2C, PPO, SAC, TD3
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.policies import BasePolicy
 
 from sb3_equivariant.policies.actor_critic import EquivActorCriticPolicy, EquivMlpExtractor
 from sb3_equivariant.policies.mirror_loss import MirrorLossActorCriticPolicy, MirrorLossSACPolicy
 from sb3_equivariant.policies.off_policy import EquivSACPolicy, EquivTD3Policy
 from sb3_equivariant.policies.relaxed import RelaxedEquivActorCriticPolicy, RelaxedEquivSACPolicy, RelaxedEquivTD3Policy
 
+_algo: type[BaseAlgorithm]
+_policy: type[BasePolicy]
 # DDPG inherits TD3's alias dict
 for _algo, _policy in ((PPO, EquivActorCriticPolicy), (A2C, EquivActorCriticPolicy), (TD3, EquivTD3Policy)):
     _algo.policy_aliases["EquivMlpPolicy"] = _policy

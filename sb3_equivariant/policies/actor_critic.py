@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -94,6 +95,11 @@ class EquivActorCriticPolicy(ActorCriticPolicy):
     #: The policy's name in SB3's ``policy_aliases``, for messages
     alias = "EquivMlpPolicy"
 
+    # SB3 infers ActorCriticPolicy.mlp_extractor as its MlpExtractor; its policies only call forward, forward_actor and
+    # forward_critic, and read latent_dim_pi and latent_dim_vf, which EquivMlpExtractor has
+    mlp_extractor: EquivMlpExtractor  # type: ignore[assignment]
+    log_std_index: th.Tensor
+
     def __init__(
         self,
         observation_space: spaces.Space,
@@ -164,14 +170,19 @@ class EquivActorCriticPolicy(ActorCriticPolicy):
         spec, extractor = self.network_group, self.mlp_extractor
         vf = extractor.value_net
         self.action_net = self._make_action_net()
-        self.value_net = EquivariantLinear(vf.out_rep, spec.trivial, vf.out_channels, 1, gain=1.0 if self.ortho_init else None)
+        # SB3 infers ActorCriticPolicy.value_net as nn.Linear from its own head; its policies only call it
+        self.value_net = EquivariantLinear(  # type: ignore[assignment]
+            vf.out_rep, spec.trivial, vf.out_channels, 1, gain=1.0 if self.ortho_init else None
+        )
         if isinstance(self.action_dist, DiagGaussianDistribution):
             orbits = _joined(spec.action.orbits(), action_pairs(self.group_spec))
             self.log_std = nn.Parameter(th.full((int(orbits.max()) + 1,), float(self.log_std_init)))
             self.register_buffer("log_std_index", th.as_tensor(orbits, dtype=th.long), persistent=False)
         elif not isinstance(self.action_dist, CategoricalDistribution):
             raise ValueError(f"EquivMlpPolicy supports Box and Discrete actions, not {self.action_space}")
-        self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
+        # SB3 types optimizer_class as type[Optimizer], whose constructor takes no lr; every torch optimizer takes one
+        optimizer_class: Callable[..., th.optim.Optimizer] = self.optimizer_class
+        self.optimizer = optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
 
     def _make_action_net(self) -> nn.Module:
         """The head from the actor's latent features to the action mean or the logits (turned back, with a frame)."""

@@ -61,7 +61,7 @@ def resolve_policy_group(
     action_space: spaces.Space,
     rotations: bool = True,
     who: str = "EquivMlpPolicy",
-) -> tuple[str | AnyGroup, AnyGroup]:
+) -> tuple[str | AnyGroup | dict, AnyGroup]:
     """
     Find the group of a policy (see ``algorithm_group``) and check it against the policy's spaces. A rotation group
     whose frame is a vector (undefined at the origin) is accepted with a warning that says so.
@@ -71,10 +71,10 @@ def resolve_policy_group(
     :param action_space: The policy's action space
     :param rotations: Whether the policy takes continuous rotation groups
     :param who: The policy's name, for messages
-    :return: The group as given (or its registry name) and the resolved spec
+    :return: The group as given (its registry name, or the record of the model file loaded) and the resolved spec
     """
     check_flat_box(observation_space, "EquivMlpPolicy")  # the actual space named, before any group lookup
-    group, spec = algorithm_group(group, "policy_kwargs", who, rotations=rotations)
+    found, spec = algorithm_group(group, "policy_kwargs", who, rotations=rotations)
     spec.check_spaces(observation_space, action_space)
     if isinstance(spec, RotationSpec) and spec.frame_can_vanish:
         warnings.warn(
@@ -85,7 +85,7 @@ def resolve_policy_group(
             stacklevel=2,
         )
     warn_symmetry_breaking_wrappers(constructing_algorithm())
-    return group, spec
+    return found, spec
 
 
 def network_group(spec: AnyGroup) -> GroupSpec:

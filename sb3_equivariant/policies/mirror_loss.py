@@ -20,8 +20,10 @@ from stable_baselines3.sac import policies as sac_policies
 
 from sb3_equivariant.construction import algorithm_group, keep_group_record, record_of
 from sb3_equivariant.groups import GroupSpec, group_for
+from sb3_equivariant.groups.registry import AnyGroup
 from sb3_equivariant.groups.spec import check_flat_box
 from sb3_equivariant.nn.mirror import mirror_loss, with_loss_gradient
+from sb3_equivariant.policies.bases import PolicyBase
 
 #: Yu, Turk & Liu (2018) weigh their mean-squared mirror loss by 4
 DEFAULT_MIRROR_LOSS_WEIGHT = 4.0
@@ -39,13 +41,13 @@ def action_outputs(policy: BasePolicy, obs: th.Tensor) -> th.Tensor:
     if isinstance(policy, ActorCriticPolicy):
         features = BasePolicy.extract_features(policy, obs, policy.pi_features_extractor)
         return policy.action_net(policy.mlp_extractor.forward_actor(features))
-    actor = getattr(policy, "actor", policy)
-    if not hasattr(actor, "get_action_dist_params"):
+    dist_params = getattr(getattr(policy, "actor", policy), "get_action_dist_params", None)
+    if dist_params is None:
         raise ValueError(
             "the mirror loss needs an actor-critic policy or a squashed Gaussian actor (SAC, TQC), "
             f"not {type(policy).__name__}"
         )
-    return actor.get_action_dist_params(obs)[0]
+    return dist_params(obs)[0]
 
 
 def policy_mirror_loss(policy: BasePolicy, obs: th.Tensor, group: GroupSpec) -> th.Tensor:
@@ -78,14 +80,14 @@ def check_mirror_loss_weight(weight: float) -> float:
 
 def _resolve_group(
     group: str | GroupSpec | None, observation_space: spaces.Space, action_space: spaces.Space
-) -> tuple[str | GroupSpec, GroupSpec]:
+) -> tuple[str | AnyGroup | dict, GroupSpec]:
     check_flat_box(observation_space, "MirrorLossMlpPolicy")
-    group, spec = algorithm_group(group, "policy_kwargs", "MirrorLossMlpPolicy")
+    found, spec = algorithm_group(group, "policy_kwargs", "MirrorLossMlpPolicy")
     spec.check_spaces(observation_space, action_space)
-    return group, spec
+    return found, spec
 
 
-class _MirrorLoss:
+class _MirrorLoss(PolicyBase):
     """
     Adds ``w * policy_mirror_loss`` on the observations of a training pass to the gradients: only with gradients
     enabled (not in rollouts or SAC's target computation), and keeps the unweighted value as ``last_mirror_loss``.
@@ -98,7 +100,8 @@ class _MirrorLoss:
     def _add_mirror_loss(self, carrier: th.Tensor, obs: PyTorchObs) -> th.Tensor:
         if self.mirror_loss_weight == 0 or self.group_spec.order == 1 or not th.is_grad_enabled():
             return carrier
-        loss = policy_mirror_loss(self, obs, self.group_spec)  # type: ignore[arg-type]
+        assert isinstance(obs, th.Tensor)  # the policy takes flat Box observations only
+        loss = policy_mirror_loss(self, obs, self.group_spec)
         self.last_mirror_loss = loss.item()
         return with_loss_gradient(carrier, self.mirror_loss_weight * loss)
 
@@ -200,7 +203,7 @@ class MirrorLossSACPolicy(sac_policies.SACPolicy):
     def __init__(
         self,
         observation_space: spaces.Space,
-        action_space: spaces.Space,
+        action_space: spaces.Box,
         lr_schedule: Schedule,
         *args: Any,
         mirror_loss_weight: float = DEFAULT_MIRROR_LOSS_WEIGHT,

@@ -23,6 +23,7 @@ from sb3_equivariant.construction import keep_group_record, record_of
 from sb3_equivariant.groups import resolve_group
 from sb3_equivariant.groups.registry import AnyGroup
 from sb3_equivariant.nn import EquivariantMLP, FramedNetwork, PairTurn, set_weight_cache
+from sb3_equivariant.policies.bases import CriticBase, OffPolicyBase, PolicyBase, SquashedGaussianActorBase
 from sb3_equivariant.policies.common import (
     action_pairs,
     canonical_frame,
@@ -32,13 +33,13 @@ from sb3_equivariant.policies.common import (
 )
 
 
-class _GroupActor:
+class _GroupActor(PolicyBase):
     """An actor built for a group (a ``GroupSpec`` or its record), which its own save file keeps as a record."""
 
     group_spec: AnyGroup
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
-        return {**super()._get_constructor_parameters(), "group": self.group_spec.to_record()}  # type: ignore[misc]
+        return {**super()._get_constructor_parameters(), "group": self.group_spec.to_record()}
 
 
 class EquivTD3Actor(_GroupActor, td3_policies.Actor):
@@ -56,10 +57,11 @@ class EquivTD3Actor(_GroupActor, td3_policies.Actor):
         self.mu = nn.Sequential(EquivariantMLP(inner.obs, self.net_arch, inner.action, self.activation_fn), nn.Tanh())
         frame = canonical_frame(self.group_spec)
         if frame is not None:
-            self.mu = FramedNetwork(self.mu, frame, action_pairs(self.group_spec), inner.action_dim)
+            # SB3 infers the TD3 actor's mu as nn.Sequential from its own network; TD3 only calls it
+            self.mu = FramedNetwork(self.mu, frame, action_pairs(self.group_spec), inner.action_dim)  # type: ignore[assignment]
 
 
-class _EquivSquashedGaussianActor(_GroupActor):
+class _EquivSquashedGaussianActor(_GroupActor, SquashedGaussianActorBase):
     """
     SAC/TQC actor as one equivariant network ``net`` from the observation to (mean, log-std): the mean transforms
     with ``G``, the log-std with ``abs(G)`` (a permutation, so SB3's clamping commutes with it), and the tanh squashing
@@ -72,17 +74,17 @@ class _EquivSquashedGaussianActor(_GroupActor):
     """
 
     def __init__(self, *args, group: AnyGroup | dict, **kwargs) -> None:
-        super().__init__(*args, **kwargs)  # type: ignore[call-arg]
+        super().__init__(*args, **kwargs)
         self.group_spec = resolve_group(group)
         inner = network_group(self.group_spec)
         del self.latent_pi, self.mu, self.log_std
         heads = inner.action.direct_sum(inner.abs_action)
-        self.net = EquivariantMLP(inner.obs, self.net_arch, heads, self.activation_fn)
+        self.net: nn.Module = EquivariantMLP(inner.obs, self.net_arch, heads, self.activation_fn)
         self.frame = canonical_frame(self.group_spec)
         self.turn = PairTurn(action_pairs(self.group_spec), inner.action_dim)
 
     def get_action_dist_params(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor, dict[str, th.Tensor]]:
-        features = self.extract_features(obs, self.features_extractor)  # type: ignore[attr-defined]
+        features = self.extract_features(obs, self.features_extractor)
         if self.frame is not None:
             features = self.frame(features)[0]
         mean_actions, log_std = self.net(features).chunk(2, dim=-1)
@@ -92,14 +94,14 @@ class _EquivSquashedGaussianActor(_GroupActor):
         """Actions drawn in the observation's canonical frame, in the env's frame."""
         if self.frame is None or not self.turn.pairs:
             return actions
-        _, cos, sin = self.frame(self.extract_features(obs, self.features_extractor))  # type: ignore[attr-defined]
+        _, cos, sin = self.frame(self.extract_features(obs, self.features_extractor))
         return self.turn(actions, cos, sin)
 
     def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
-        return self._turned_back(super().forward(obs, deterministic), obs)  # type: ignore[misc]
+        return self._turned_back(super().forward(obs, deterministic), obs)
 
     def action_log_prob(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
-        actions, log_prob = super().action_log_prob(obs)  # type: ignore[misc]
+        actions, log_prob = super().action_log_prob(obs)
         return self._turned_back(actions, obs), log_prob
 
 
@@ -107,7 +109,7 @@ class EquivSACActor(_EquivSquashedGaussianActor, sac_policies.Actor):
     """SAC's squashed Gaussian actor, equivariant. :param group: The symmetry group"""
 
 
-class _EquivCritic:
+class _EquivCritic(CriticBase):
     """
     Critics whose every output (one Q-value, or ``n_quantiles``) is invariant: Q(F s, G a) = Q(s, a). With a
     rotation group, the input ``cat([features, actions])`` is put in the observation's frame once for all critics.
@@ -116,7 +118,7 @@ class _EquivCritic:
     def __init__(
         self, *args, net_arch: list[int], activation_fn: type[nn.Module] = nn.ReLU, group: AnyGroup, **kwargs
     ) -> None:
-        super().__init__(*args, net_arch=net_arch, activation_fn=activation_fn, **kwargs)  # type: ignore[call-arg]
+        super().__init__(*args, net_arch=net_arch, activation_fn=activation_fn, **kwargs)
         self.group_spec = group
         inner = network_group(group)
         n_outputs = getattr(self, "n_quantiles", 1)
@@ -128,10 +130,10 @@ class _EquivCritic:
             self.add_module(f"qf{i}", q_net)
             self.q_networks.append(q_net)
 
-    def _q_input(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+    def _q_input(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
         """What every critic network reads: SB3's ``cat([features, actions])``, in the observation's frame if any."""
-        with th.set_grad_enabled(not self.share_features_extractor):  # type: ignore[attr-defined]
-            features = self.extract_features(obs, self.features_extractor)  # type: ignore[attr-defined]
+        with th.set_grad_enabled(not self.share_features_extractor):
+            features = self.extract_features(obs, self.features_extractor)
         q_input = th.cat([features, actions], dim=1)
         return q_input if self.frame is None else self.frame(q_input)[0]
 
@@ -147,7 +149,7 @@ class EquivContinuousCritic(_EquivCritic, ContinuousCritic):
         return self.q_networks[0](self._q_input(obs, actions))
 
 
-class _EquivOffPolicy:
+class _EquivOffPolicy(OffPolicyBase):
     """
     Shared part of the off-policy ``EquivMlpPolicy`` classes: the group, the refused options, equivariant actor and
     critic classes, and target networks that never serve a cached weight (``polyak_update`` writes through ``.data``).
@@ -163,31 +165,31 @@ class _EquivOffPolicy:
     def __init__(self, observation_space, action_space, lr_schedule: Schedule, *args, group=None, **kwargs) -> None:
         reject_unsupported(kwargs.get("use_sde", False), kwargs.get("features_extractor_class", FlattenExtractor))
         self.group, self.group_spec = resolve_policy_group(group, observation_space, action_space, self.rotations, self.alias)
-        super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)  # type: ignore[call-arg]
-        keep_group_record(self, self.group, self.group_spec)  # type: ignore[arg-type]
+        super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
+        keep_group_record(self, self.group, self.group_spec)
 
     def _build(self, lr_schedule: Schedule) -> None:
-        super()._build(lr_schedule)  # type: ignore[misc]
+        super()._build(lr_schedule)
         for target in ("actor_target", "critic_target"):
             if hasattr(self, target):
                 set_weight_cache(getattr(self, target), False)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()  # type: ignore[misc]
+        data = super()._get_constructor_parameters()
         data.update(group=record_of(self.group, self.group_spec))
         return data
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None):
-        kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)  # type: ignore[attr-defined]
-        return self.actor_class(**kwargs, group=self.group_spec, **self._actor_options()).to(self.device)  # type: ignore[attr-defined]
+        kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
+        return self.actor_class(**kwargs, group=self.group_spec, **self._actor_options()).to(self.device)
 
     def _actor_options(self) -> dict[str, Any]:
         """Further keyword arguments of the actor class."""
         return {}
 
     def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None):
-        kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)  # type: ignore[attr-defined]
-        return self.critic_class(**kwargs, group=self.group_spec).to(self.device)  # type: ignore[attr-defined]
+        kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)
+        return self.critic_class(**kwargs, group=self.group_spec).to(self.device)
 
 
 class EquivTD3Policy(_EquivOffPolicy, td3_policies.TD3Policy):

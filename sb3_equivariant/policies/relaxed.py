@@ -16,13 +16,14 @@ from torch import nn
 from sb3_equivariant.nn import EquivariantMLP, ResidualPathway
 from sb3_equivariant.nn.relaxed import check_relaxed_weight
 from sb3_equivariant.policies.actor_critic import EquivActorCriticPolicy, EquivMlpExtractor
+from sb3_equivariant.policies.bases import ActorBase, PolicyBase
 from sb3_equivariant.policies.off_policy import EquivSACActor, EquivSACPolicy, EquivTD3Actor, EquivTD3Policy
 
 #: Default weight of the prior on the free pathway's output (see ``benchmarks/results/relaxed_weight.md``)
 DEFAULT_RELAXED_WEIGHT = 0.1
 
 
-class _Relaxed:
+class _Relaxed(PolicyBase):
     """The two options every relaxed policy and actor takes, validated, and kept in its save file."""
 
     relaxed_weight: float
@@ -39,7 +40,7 @@ class _Relaxed:
         return {"relaxed_weight": self.relaxed_weight, "relaxed_net_arch": self.relaxed_net_arch}
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
-        return {**super()._get_constructor_parameters(), **self._relaxed_options()}  # type: ignore[misc]
+        return {**super()._get_constructor_parameters(), **self._relaxed_options()}
 
 
 class RelaxedEquivActorCriticPolicy(_Relaxed, EquivActorCriticPolicy):
@@ -83,14 +84,15 @@ class RelaxedEquivActorCriticPolicy(_Relaxed, EquivActorCriticPolicy):
                                hidden_gain)  # fmt: skip
 
 
-class _RelaxedActor(_Relaxed):
+class _RelaxedActor(_Relaxed, ActorBase):
     """An off-policy actor whose equivariant network ``attribute`` (in ``net_arch`` units) gets a free pathway."""
 
     def _relax(self, exact: nn.Module, relaxed_weight: float, relaxed_net_arch: list[int] | None) -> ResidualPathway:
         self._set_relaxed(relaxed_weight, relaxed_net_arch)
-        units = self.net_arch if self.relaxed_net_arch is None else self.relaxed_net_arch  # type: ignore[attr-defined]
-        return ResidualPathway(exact, self.features_dim, get_action_dim(self.action_space), units,  # type: ignore[attr-defined]
-                               self.activation_fn, self.relaxed_weight)  # type: ignore[attr-defined]  # fmt: skip
+        units = self.net_arch if self.relaxed_net_arch is None else self.relaxed_net_arch
+        return ResidualPathway(
+            exact, self.features_dim, get_action_dim(self.action_space), units, self.activation_fn, self.relaxed_weight
+        )
 
 
 class RelaxedEquivTD3Actor(_RelaxedActor, EquivTD3Actor):

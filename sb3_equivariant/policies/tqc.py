@@ -8,6 +8,8 @@ from __future__ import annotations
 import torch as th
 from sb3_contrib import TQC
 from sb3_contrib.tqc import policies as tqc_policies
+from stable_baselines3.common.type_aliases import PyTorchObs
+from torch import nn
 
 from sb3_equivariant.policies.off_policy import _EquivCritic, _EquivOffPolicy, _EquivSquashedGaussianActor
 
@@ -19,7 +21,10 @@ class EquivTQCActor(_EquivSquashedGaussianActor, tqc_policies.Actor):
 class EquivTQCCritic(_EquivCritic, tqc_policies.Critic):
     """TQC's quantile critics, every quantile invariant. :param group: The symmetry group"""
 
-    def forward(self, obs: th.Tensor, action: th.Tensor) -> th.Tensor:
+    # sb3-contrib infers Critic.q_networks as a list of nn.Sequential from its own networks; TQC only calls them
+    q_networks: list[nn.Module]  # type: ignore[assignment]
+
+    def forward(self, obs: PyTorchObs, action: th.Tensor) -> th.Tensor:
         q_input = self._q_input(obs, action)
         return th.stack(tuple(q_net(q_input) for q_net in self.q_networks), dim=1)
 
