@@ -16,6 +16,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_equivariant.construction import algorithm_group, constructing_algorithm
 from sb3_equivariant.groups import GroupSpec
+from sb3_equivariant.groups.registry import AnyGroup
 
 
 class _BufferGroup:
@@ -26,6 +27,7 @@ class _BufferGroup:
 
     _kwargs_attribute: str
     _group_spec: GroupSpec | None
+    group: str | AnyGroup | dict | None
 
     def _find_group(self, group: str | GroupSpec | None, observation_space: spaces.Space, action_space: spaces.Space) -> None:
         self._group_given, self._spaces = group, (observation_space, action_space)

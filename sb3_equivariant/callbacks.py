@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import csv
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import torch as th
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 
 from sb3_equivariant.groups import GroupSpec
@@ -102,10 +104,10 @@ class EquivarianceCallback(BaseCallback):
             n = buffer.buffer_size if buffer.full else buffer.pos
             obs = buffer.observations[:n].reshape(-1, buffer.observations.shape[-1])
             return (obs[rng.choice(len(obs), min(self.n_states, len(obs)), replace=False)], None) if len(obs) else None
-        buffer = self.model.replay_buffer
-        if not isinstance(buffer, ReplayBuffer) or buffer.size() == 0:
+        replay = cast(OffPolicyAlgorithm, self.model).replay_buffer  # not on-policy: the states are in a replay buffer
+        if not isinstance(replay, ReplayBuffer) or replay.size() == 0:
             return None
-        batch = buffer.sample(min(self.n_states, buffer.size() * buffer.n_envs), env=self.model._vec_normalize_env)
+        batch = replay.sample(min(self.n_states, replay.size() * replay.n_envs), env=self.model._vec_normalize_env)
         return batch.observations.cpu().numpy(), batch.actions.cpu().numpy()
 
     def measure(self) -> dict[str, float] | None:

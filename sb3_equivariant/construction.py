@@ -70,7 +70,7 @@ def loading_record() -> dict | None:
     The group record in the policy parameters of the model file that ``BaseAlgorithm.load`` is loading, when that
     load is constructing the caller (the file's parameters are read before the policy is built from its settings).
     """
-    load = BaseAlgorithm.load.__func__.__code__  # type: ignore[attr-defined]
+    load = BaseAlgorithm.load.__code__
     frame = inspect.currentframe()
     while frame is not None:
         if frame.f_code is load:
@@ -120,7 +120,10 @@ def algorithm_group(
     env_id = vec_env_group_name(algorithm.env) if algorithm is not None and group is None else None
     fix = f"Pass {kwargs_attribute}=dict(group=...) (a registry name or a GroupSpec)"
     spec = group_for(group, env_id, who, fix, rotations=rotations)
-    return (env_id if group is None else group), spec
+    if group is not None:
+        return group, spec
+    assert env_id is not None  # group_for finds no group without a group or an env id
+    return env_id, spec
 
 
 def record_of(group: str | AnyGroup | dict, spec: AnyGroup) -> dict:

@@ -36,6 +36,9 @@ class DeterministicActor(nn.Module):
     :param model: The SB3 model
     """
 
+    low: th.Tensor
+    high: th.Tensor
+
     def __init__(self, model: BaseAlgorithm) -> None:
         super().__init__()
         # a policy of its own, rebuilt from the model's constructor parameters and weights: the model is left as it is
@@ -48,6 +51,7 @@ class DeterministicActor(nn.Module):
         space = model.action_space
         self.discrete = isinstance(space, spaces.Discrete)
         if not self.discrete:
+            assert isinstance(space, spaces.Box), f"only Discrete and Box actions are exported, not {space}"
             self.register_buffer("low", th.as_tensor(space.low, dtype=th.float32))
             self.register_buffer("high", th.as_tensor(space.high, dtype=th.float32))
 
@@ -62,6 +66,7 @@ class DeterministicActor(nn.Module):
 def _observations(model: BaseAlgorithm, n: int, seed: int) -> np.ndarray:
     """Random observations in the observation space (standard normal where it is unbounded)."""
     space = model.observation_space
+    assert isinstance(space, spaces.Box), f"only Box observations are exported, not {space}"
     rng = np.random.default_rng(seed)
     low, high = np.broadcast_to(space.low, space.shape), np.broadcast_to(space.high, space.shape)
     obs = rng.normal(size=(n, *space.shape))

@@ -12,6 +12,7 @@ import tempfile
 from collections.abc import Iterator
 from importlib import resources
 from pathlib import Path
+from typing import TextIO
 
 
 def package_file(name: str) -> Path:
@@ -81,7 +82,7 @@ class FolderLock:
 
     def __init__(self, folder: str | Path, what: str = "folder") -> None:
         self.folder, self.what = Path(folder), what
-        self._file = None
+        self._file: TextIO | None = None
 
     def acquire(self, wait: bool = False) -> FolderLock:
         """

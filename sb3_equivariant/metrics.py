@@ -7,12 +7,14 @@ model's env stack, the observations (as the policy receives them) are unnormalis
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import cast
 
 import numpy as np
 import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.distributions import CategoricalDistribution, DiagGaussianDistribution
 from stable_baselines3.common.policies import ActorCriticPolicy
+from torch import nn
 
 from sb3_equivariant.construction import vec_env_group_name
 from sb3_equivariant.groups import GroupSpec, RotationSpec, group_for
@@ -56,9 +58,10 @@ def raw_space(model: BaseAlgorithm) -> tuple[Callable[[np.ndarray], np.ndarray],
     normalizer = model.get_vec_normalize_env() if model.env is not None else None
     if normalizer is None or not normalizer.norm_obs:
         return (lambda obs: obs), (lambda obs: obs)
+    # SB3 types both for dict observations too; flat ones give arrays
     return (
-        lambda obs: normalizer.unnormalize_obs(obs).astype(np.float32),
-        lambda obs: normalizer.normalize_obs(obs).astype(np.float32),
+        lambda obs: cast(np.ndarray, normalizer.unnormalize_obs(obs)).astype(np.float32),
+        lambda obs: cast(np.ndarray, normalizer.normalize_obs(obs)).astype(np.float32),
     )
 
 
@@ -66,10 +69,10 @@ def _policy_outputs(model: BaseAlgorithm, obs: np.ndarray) -> list[th.Tensor]:
     """What the policy gives for a state: tensors that transform with ``G`` (first) and ``abs(G)`` (second, if any)."""
     obs_tensor, _ = model.policy.obs_to_tensor(obs)
     if not isinstance(model.policy, ActorCriticPolicy):  # off-policy: deterministic action, and the std if stochastic
-        actor = model.policy.actor
+        dist_params = getattr(model.policy.actor, "get_action_dist_params", None)
         outputs = [model.policy._predict(obs_tensor, deterministic=True)]
-        if hasattr(actor, "get_action_dist_params"):
-            outputs.append(actor.get_action_dist_params(obs_tensor)[1].exp())
+        if dist_params is not None:
+            outputs.append(dist_params(obs_tensor)[1].exp())
         return outputs
     distribution = model.policy.get_distribution(obs_tensor)
     if isinstance(distribution, CategoricalDistribution):
@@ -133,7 +136,7 @@ def q_invariance_error(
     spec = model_group(model, group)
     obs = np.asarray(obs, dtype=np.float32).reshape(-1, spec.obs_dim)
     actions = np.asarray(actions, dtype=np.float32).reshape(-1, spec.action_dim)
-    critic = model.policy.critic
+    critic = cast(nn.Module, model.policy.critic)
 
     def q_values(o: np.ndarray, a: np.ndarray) -> th.Tensor:
         out = critic(model.policy.obs_to_tensor(o)[0], th.as_tensor(a, device=model.device))
@@ -161,7 +164,7 @@ def value_invariance_error(model: BaseAlgorithm, obs: np.ndarray, group: str | A
     """
     spec = model_group(model, group)
     obs = np.asarray(obs, dtype=np.float32).reshape(-1, spec.obs_dim)
-    policy = model.policy
+    policy = cast(ActorCriticPolicy, model.policy)
     to_raw, to_policy = raw_space(model)
     raw = to_raw(obs)
     errors = []

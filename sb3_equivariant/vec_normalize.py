@@ -103,7 +103,8 @@ class SymmetricVecNormalize(VecNormalize):
         self.group = group
         self.steps = 0
         if self.norm_obs:
-            self.obs_rms = SymmetricRunningMeanStd(spec.obs)
+            # SB3 infers VecNormalize.obs_rms as a dict of RunningMeanStd from its first assignment (Dict observations)
+            self.obs_rms = SymmetricRunningMeanStd(spec.obs)  # type: ignore[assignment]
 
     def step_wait(self):
         self.steps += 1

@@ -58,7 +58,7 @@ class GaitClock(gym.Wrapper):
         self.observation_space = spaces.Box(
             np.concatenate([box.low, [-1.0, -1.0]]).astype(box.dtype),
             np.concatenate([box.high, [1.0, 1.0]]).astype(box.dtype),
-            dtype=box.dtype,  # type: ignore[arg-type]
+            dtype=box.dtype,
         )
 
     def set_phase(self, phase: float) -> None:
