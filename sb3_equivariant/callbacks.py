@@ -63,6 +63,7 @@ class EquivarianceCallback(BaseCallback):
         self,
         eval_freq: int = 5000,
         n_states: int = 256,
+        *,
         group: str | GroupSpec | None = None,
         log_path: str | None = None,
         off_grid: bool = False,

@@ -107,7 +107,7 @@ def _group_errors(group: AnyGroup, obs: np.ndarray, act, discrete: bool) -> floa
     return worst
 
 
-def verify(model: BaseAlgorithm, path: str | Path, kind: str, n: int = 256, seed: int = 0,
+def verify(model: BaseAlgorithm, path: str | Path, kind: str, *, n: int = 256, seed: int = 0,
            group: AnyGroup | None = None, tolerance: float = 1e-5) -> dict[str, float]:  # fmt: skip
     """
     Check an exported actor on ``n`` random observations (and a batch of 1): its actions against

@@ -92,7 +92,7 @@ def _with_clock_block(spec: GroupSpec, obs_block: np.ndarray, state_block: np.nd
     obs = [m.copy() for m in spec.obs.matrices]
     state = [m.copy() for m in spec.state.matrices]
     obs[1][-2:, -2:], state[1][-2:, -2:] = obs_block, state_block
-    return GroupSpec(obs, spec.action.matrices, "box", "hand-made", state, "mujoco")
+    return GroupSpec(obs, spec.action.matrices, "box", "hand-made", state_matrices=state, simulator="mujoco")
 
 
 @pytest.mark.parametrize(
@@ -175,7 +175,7 @@ def test_every_arm_finds_the_clocked_group_through_the_wrapper():
 def test_the_residual_pathway_adds_its_prior_gradient_once():
     rep = plain_representation(3)
     exact = EquivariantMLP(rep, [8], plain_representation(1), th.nn.Tanh, out_channels=4)
-    pathway = ResidualPathway(exact, 3, 2, [8], th.nn.Tanh, weight=0.5)
+    pathway = ResidualPathway(exact, in_features=3, out_features=2, hidden_units=[8], activation_fn=th.nn.Tanh, weight=0.5)
     x = th.randn(16, 3)
     assert th.equal(pathway(x), exact(x))  # the free pathway starts at zero
     with th.no_grad():
@@ -191,7 +191,7 @@ def test_the_residual_pathway_adds_its_prior_gradient_once():
     assert th.allclose(got, pathway.free.coefficients.grad, atol=1e-6)
     assert pathway.last_prior == pytest.approx(float(free.detach().pow(2).sum(-1).mean()), rel=1e-6)
     with pytest.raises(ValueError, match="relaxed_weight must be a finite number >= 0"):
-        ResidualPathway(exact, 3, 2, [8], th.nn.Tanh, weight=-1.0)
+        ResidualPathway(exact, in_features=3, out_features=2, hidden_units=[8], activation_fn=th.nn.Tanh, weight=-1.0)
 
 
 @pytest.mark.parametrize("algo", [PPO, A2C, SAC, TD3])

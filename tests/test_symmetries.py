@@ -54,7 +54,15 @@ def with_element(spec: GroupSpec, element: int, obs=None, action=None, state=Non
     obs_m[1] = obs_m[1] if obs is None else obs
     action_m[1] = action_m[1] if action is None else action
     state_m[1] = state_m[1] if state is None else state
-    return GroupSpec(obs_m, action_m, spec.action_type, "wrong", state_m, spec.simulator, spec.state_angles)
+    return GroupSpec(
+        obs_m,
+        action_m,
+        spec.action_type,
+        "wrong",
+        state_matrices=state_m,
+        simulator=spec.simulator,
+        state_angles=spec.state_angles,
+    )
 
 
 def wrong_variants() -> list[tuple[str, GroupSpec]]:
@@ -83,7 +91,13 @@ def test_wrong_reacher_rotation_fails():
     angle = np.pi / 2
     state = reacher_group(4).state.matrices[1]
     wrong = GroupSpec.from_generators(
-        [rotation_matrix(generator, angle)], [np.eye(2)], "box", "wrong", [state], "mujoco", state_angles=(0,)
+        [rotation_matrix(generator, angle)],
+        [np.eye(2)],
+        "box",
+        "wrong",
+        state_generators=[state],
+        simulator="mujoco",
+        state_angles=(0,),
     )
     report = check_symmetry("Reacher-v5", wrong, n_states=60)
     assert report.verdict == "broken", str(report)

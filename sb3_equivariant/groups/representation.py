@@ -85,7 +85,7 @@ class Representation:
 
     def _signed_permutation_parts(self) -> list[tuple[np.ndarray, np.ndarray] | None]:
         """Each matrix as ``(source, sign)`` if it is a signed permutation (else ``None``), computed once."""
-        parts = getattr(self, "_signed_permutations", None)  # a representation unpickled from before the cache has none
+        parts = self._signed_permutations
         if parts is None:
             parts = self._signed_permutations = [_as_signed_permutation(m) for m in self.matrices]
         return parts

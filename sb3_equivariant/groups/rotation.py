@@ -94,6 +94,7 @@ class RotationSpec:
         obs_dim: int,
         action_dim: int,
         frame: Pair,
+        *,
         obs_angles: Sequence[Pair] = (),
         obs_vectors: Sequence[Pair] = (),
         action_vectors: Sequence[Pair] = (),
@@ -310,10 +311,17 @@ class RotationSpec:
         if missing:
             raise ValueError(f"a rotation group record needs {', '.join(sorted(missing))}")
         return cls(
-            record["obs_dim"], record["action_dim"], tuple(record["frame"]), record["obs_angles"], record["obs_vectors"],
-            record["action_vectors"], record["action_type"], record["name"], record.get("reflection_obs"),
-            record.get("reflection_action"),
-        )  # fmt: skip
+            record["obs_dim"],
+            record["action_dim"],
+            tuple(record["frame"]),
+            obs_angles=record["obs_angles"],
+            obs_vectors=record["obs_vectors"],
+            action_vectors=record["action_vectors"],
+            action_type=record["action_type"],
+            name=record["name"],
+            reflection_obs=record.get("reflection_obs"),
+            reflection_action=record.get("reflection_action"),
+        )
 
     def same_matrices(self, other: object) -> bool:
         """Whether ``other`` is the same group acting in the same way (as its record says)."""

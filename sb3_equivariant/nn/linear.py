@@ -28,6 +28,7 @@ class EquivariantLinear(EquivariantMLP):
         rep_out: Representation,
         in_channels: int = 1,
         out_channels: int = 1,
+        *,
         bias: bool = True,
         gain: float | None = None,
         cache_weight: bool = True,

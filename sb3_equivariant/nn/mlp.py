@@ -56,6 +56,7 @@ class EquivariantMLP(EquivariantMaps):
         hidden_units: list[int],
         rep_out: Representation | None = None,
         activation_fn: type[nn.Module] = nn.ReLU,
+        *,
         in_channels: int = 1,
         out_channels: int = 1,
         hidden_gain: float | None = None,

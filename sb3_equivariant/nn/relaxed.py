@@ -50,6 +50,7 @@ class ResidualPathway(nn.Module):
     def __init__(
         self,
         exact: nn.Module,
+        *,
         in_features: int,
         out_features: int,
         hidden_units: list[int],

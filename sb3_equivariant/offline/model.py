@@ -46,6 +46,7 @@ class DecisionTransformer(nn.Module):
     def __init__(
         self,
         group: GroupSpec,
+        *,
         hidden: int = 128,
         n_layers: int = 3,
         n_heads: int = 1,

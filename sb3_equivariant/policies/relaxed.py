@@ -80,8 +80,15 @@ class RelaxedEquivActorCriticPolicy(_Relaxed, EquivActorCriticPolicy):
         exact = EquivariantMLP(spec.obs, pi_units, spec.action, self.activation_fn, hidden_gain=hidden_gain,
                                output_gain=0.01 if self.ortho_init else None)  # fmt: skip
         free_units = pi_units if self.relaxed_net_arch is None else self.relaxed_net_arch
-        return ResidualPathway(exact, spec.obs_dim, spec.action_dim, free_units, self.activation_fn, self.relaxed_weight,
-                               hidden_gain)  # fmt: skip
+        return ResidualPathway(
+            exact,
+            in_features=spec.obs_dim,
+            out_features=spec.action_dim,
+            hidden_units=free_units,
+            activation_fn=self.activation_fn,
+            weight=self.relaxed_weight,
+            hidden_gain=hidden_gain,
+        )
 
 
 class _RelaxedActor(_Relaxed, ActorBase):
@@ -91,7 +98,12 @@ class _RelaxedActor(_Relaxed, ActorBase):
         self._set_relaxed(relaxed_weight, relaxed_net_arch)
         units = self.net_arch if self.relaxed_net_arch is None else self.relaxed_net_arch
         return ResidualPathway(
-            exact, self.features_dim, get_action_dim(self.action_space), units, self.activation_fn, self.relaxed_weight
+            exact,
+            in_features=self.features_dim,
+            out_features=get_action_dim(self.action_space),
+            hidden_units=units,
+            activation_fn=self.activation_fn,
+            weight=self.relaxed_weight,
         )
 
 
