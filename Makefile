@@ -14,7 +14,7 @@ $(VENV)/.installed: pyproject.toml
 	touch $@
 
 demo: setup
-	$(VENV)/bin/sb3-equivariant compare --algo ppo --env CartPole-v1 --seeds 3 --timesteps 50000 --jobs 2 --out results/demo
+	$(VENV)/bin/sb3-equivariant compare --algo ppo --env CartPole-v1 --seeds 6 --timesteps 30000 --eval-freq 1500 --eval-episodes 5 --jobs 2 --out results/demo
 
 test: setup
 	$(PY) -m pytest -q
