@@ -107,8 +107,16 @@ def _group_errors(group: AnyGroup, obs: np.ndarray, act, discrete: bool) -> floa
     return worst
 
 
-def verify(model: BaseAlgorithm, path: str | Path, kind: str, *, n: int = 256, seed: int = 0,
-           group: AnyGroup | None = None, tolerance: float = 1e-5) -> dict[str, float]:  # fmt: skip
+def verify(
+    model: BaseAlgorithm,
+    path: str | Path,
+    kind: str,
+    *,
+    n: int = 256,
+    seed: int = 0,
+    group: AnyGroup | None = None,
+    tolerance: float = 1e-5,
+) -> dict[str, float]:
     """
     Check an exported actor on ``n`` random observations (and a batch of 1): its actions against
     ``model.predict(obs, deterministic=True)``, and, for an equivariant model (or with ``group``), its equivariance.
@@ -169,9 +177,15 @@ def export_actor(model: BaseAlgorithm, path: str | Path, kind: str = "onnx", ops
             th.jit.trace(actor, example).save(str(partial))
         else:
             th.onnx.export(
-                actor, (example,), str(partial), input_names=["observation"], output_names=["action"],
-                dynamic_axes={"observation": {0: "batch"}, "action": {0: "batch"}}, opset_version=opset, dynamo=False,
-            )  # fmt: skip
+                actor,
+                (example,),
+                str(partial),
+                input_names=["observation"],
+                output_names=["action"],
+                dynamic_axes={"observation": {0: "batch"}, "action": {0: "batch"}},
+                opset_version=opset,
+                dynamo=False,
+            )
         if check:
             errors = verify(model, partial, kind)
     return errors

@@ -132,8 +132,9 @@ def _side_names(name: str) -> set[str]:
 
 def _same_axes(a: np.ndarray, b: np.ndarray) -> bool:
     """Whether two frames have the same axes, each up to its direction (the geoms MuJoCo has are symmetric so)."""
-    return all(np.allclose(a[:, k], b[:, k], atol=TOLERANCE) or np.allclose(a[:, k], -b[:, k], atol=TOLERANCE)
-               for k in range(3))  # fmt: skip
+    return all(
+        np.allclose(a[:, k], b[:, k], atol=TOLERANCE) or np.allclose(a[:, k], -b[:, k], atol=TOLERANCE) for k in range(3)
+    )
 
 
 class _Model:
@@ -197,8 +198,10 @@ def pair_bodies(model: _Model, reflection: Reflection) -> list[int]:
         partner[body] = candidates[0]
     for body, image in enumerate(partner):
         if partner[image] != body:
-            raise MirrorError(f"the pairing of bodies is not a mirror: {model.body_label(body)} -> "
-                              f"{model.body_label(image)} -> {model.body_label(partner[image])}")  # fmt: skip
+            raise MirrorError(
+                f"the pairing of bodies is not a mirror: {model.body_label(body)} -> "
+                f"{model.body_label(image)} -> {model.body_label(partner[image])}"
+            )
     return partner
 
 
@@ -221,8 +224,10 @@ class MujocoMirror:
         for body, image in enumerate(self.body_partner):
             joints, images = self.model.joints(body), self.model.joints(image)
             if len(joints) != len(images):
-                raise MirrorError(f"{self.model.body_label(body)} has {len(joints)} joints, its mirror image "
-                                  f"{self.model.body_label(image)} {len(images)}")  # fmt: skip
+                raise MirrorError(
+                    f"{self.model.body_label(body)} has {len(joints)} joints, its mirror image "
+                    f"{self.model.body_label(image)} {len(images)}"
+                )
             for j, k in zip(joints, images, strict=True):
                 self._pair_joint(j, k)
         self.action = self._actuators()
@@ -250,8 +255,10 @@ class MujocoMirror:
             axis = (rule.pseudo_vector if kind == mujoco.mjtJoint.mjJNT_HINGE else rule.vector) * m.jnt_axis[j]
             sign = float(np.dot(axis, m.jnt_axis[k]))
             if not np.isclose(abs(sign), 1.0, atol=TOLERANCE):
-                raise MirrorError(f"{names} have axes {m.jnt_axis[j].tolist()} and {m.jnt_axis[k].tolist()}, which "
-                                  f"the reflection r={rule.r.tolist()} does not map onto each other")  # fmt: skip
+                raise MirrorError(
+                    f"{names} have axes {m.jnt_axis[j].tolist()} and {m.jnt_axis[k].tolist()}, which "
+                    f"the reflection r={rule.r.tolist()} does not map onto each other"
+                )
             sign = float(np.sign(sign))
             self.qpos[qk, qj] = sign
             self.qvel[vk, vj] = sign
@@ -264,21 +271,26 @@ class MujocoMirror:
         driving: dict[int, int] = {}
         for i in range(m.nu):
             if m.actuator_trntype[i] != mujoco.mjtTrn.mjTRN_JOINT:
-                raise MirrorError(f"actuator {m.actuator(i).name or i} does not drive a joint; only joint actuators are "
-                                  "mirrored")  # fmt: skip
+                raise MirrorError(
+                    f"actuator {m.actuator(i).name or i} does not drive a joint; only joint actuators are mirrored"
+                )
             driving[int(m.actuator_trnid[i, 0])] = i
         action = np.zeros((m.nu, m.nu))
         for i in range(m.nu):
             joint = int(m.actuator_trnid[i, 0])
             image_joint = self.joint_partner[joint]
             if image_joint not in driving:
-                raise MirrorError(f"joint {self.model.joint_names[joint]!r} is actuated, its mirror image "
-                                  f"{self.model.joint_names[image_joint]!r} is not")  # fmt: skip
+                raise MirrorError(
+                    f"joint {self.model.joint_names[joint]!r} is actuated, its mirror image "
+                    f"{self.model.joint_names[image_joint]!r} is not"
+                )
             image = driving[image_joint]
             gear, image_gear = m.actuator_gear[i, 0], m.actuator_gear[image, 0]
             if not np.isclose(abs(gear), abs(image_gear)):
-                raise MirrorError(f"the actuators of joints {self.model.joint_names[joint]!r} and "
-                                  f"{self.model.joint_names[image_joint]!r} have gears {gear} and {image_gear}")  # fmt: skip
+                raise MirrorError(
+                    f"the actuators of joints {self.model.joint_names[joint]!r} and "
+                    f"{self.model.joint_names[image_joint]!r} have gears {gear} and {image_gear}"
+                )
             action[image, i] = self.joint_sign[joint] * np.sign(gear * image_gear)
         return action
 

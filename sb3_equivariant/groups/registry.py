@@ -128,17 +128,20 @@ FIX = "Pass group=... (a registry name or a GroupSpec)"
 
 
 @overload
-def group_for(group: str | AnyGroup | dict | None, env_id: str | None, who: str, fix: str = FIX,
-              rotations: Literal[False] = False) -> GroupSpec: ...  # fmt: skip
+def group_for(
+    group: str | AnyGroup | dict | None, env_id: str | None, who: str, fix: str = FIX, rotations: Literal[False] = False
+) -> GroupSpec: ...
 
 
 @overload
-def group_for(group: str | AnyGroup | dict | None, env_id: str | None, who: str, fix: str = FIX, *,
-              rotations: bool) -> AnyGroup: ...  # fmt: skip
+def group_for(
+    group: str | AnyGroup | dict | None, env_id: str | None, who: str, fix: str = FIX, *, rotations: bool
+) -> AnyGroup: ...
 
 
-def group_for(group: str | AnyGroup | dict | None, env_id: str | None, who: str, fix: str = FIX,
-              rotations: bool = False) -> AnyGroup:  # fmt: skip
+def group_for(
+    group: str | AnyGroup | dict | None, env_id: str | None, who: str, fix: str = FIX, rotations: bool = False
+) -> AnyGroup:
     """
     The one lookup of the group a component works with: ``group`` if given (a registry name, a spec or a record),
     else the group registered under the env id; a ``ValueError`` that says how to give one otherwise.
@@ -183,8 +186,15 @@ def _mirror(dim: int, flipped: list[int], swapped: Sequence[tuple[int, int]] = (
     return m
 
 
-def _reflection(name: str, obs: np.ndarray, action: np.ndarray, action_type: ActionType, state: np.ndarray | None = None,
-                simulator: str | None = None, unchecked_reason: str | None = None) -> GroupSpec:  # fmt: skip
+def _reflection(
+    name: str,
+    obs: np.ndarray,
+    action: np.ndarray,
+    action_type: ActionType,
+    state: np.ndarray | None = None,
+    simulator: str | None = None,
+    unchecked_reason: str | None = None,
+) -> GroupSpec:
     """A two-element group: the identity and one reflection."""
     return GroupSpec(
         [np.eye(len(obs)), obs],
@@ -248,11 +258,20 @@ def reacher_rotations(version: str = "v5", reflection: bool = False) -> Rotation
     mirror_action = -np.eye(2) if reflection else None
     mirror_state = _mirror(9, [1, 2, 4, 5, 6, 8]) if reflection else None
     return RotationSpec(
-        obs_dim, 2, frame=(0, 2), obs_angles=[(0, 2)], obs_vectors=[(4, 5), (8, 9)],
-        name=f"Reacher-{version}/{'O2' if reflection else 'SO2'}", simulator="mujoco", state_dim=9, state_angles=(0,),
-        state_pairs=[(0, 1), (3, 4), (7, 8)], reflection_obs=mirror_obs, reflection_action=mirror_action,
+        obs_dim,
+        2,
+        frame=(0, 2),
+        obs_angles=[(0, 2)],
+        obs_vectors=[(4, 5), (8, 9)],
+        name=f"Reacher-{version}/{'O2' if reflection else 'SO2'}",
+        simulator="mujoco",
+        state_dim=9,
+        state_angles=(0,),
+        state_pairs=[(0, 1), (3, 4), (7, 8)],
+        reflection_obs=mirror_obs,
+        reflection_action=mirror_action,
         reflection_state=mirror_state,
-    )  # fmt: skip
+    )
 
 
 _LUNAR_LANDER_UNCHECKED = (

@@ -290,10 +290,16 @@ class RotationSpec:
     def to_record(self) -> dict:
         """What a policy needs of the group, as JSON-friendly data (model files keep it)."""
         record = {
-            "kind": "rotation", "name": self.name, "action_type": self.action_type, "obs_dim": self.obs_dim,
-            "action_dim": self.action_dim, "frame": list(self.frame), "obs_angles": [list(p) for p in self.obs_angles],
-            "obs_vectors": [list(p) for p in self.obs_vectors], "action_vectors": [list(p) for p in self.action_pairs],
-        }  # fmt: skip
+            "kind": "rotation",
+            "name": self.name,
+            "action_type": self.action_type,
+            "obs_dim": self.obs_dim,
+            "action_dim": self.action_dim,
+            "frame": list(self.frame),
+            "obs_angles": [list(p) for p in self.obs_angles],
+            "obs_vectors": [list(p) for p in self.obs_vectors],
+            "action_vectors": [list(p) for p in self.action_pairs],
+        }
         if self.reflection is not None:
             record["reflection_obs"] = self.reflection["observation"].tolist()
             record["reflection_action"] = self.reflection["action"].tolist()

@@ -222,8 +222,13 @@ class GroupSpec:
             raise ValueError(f"n_stack must be a positive integer, not {n_stack!r}")
         eye = np.eye(n_stack)
         generator = None if self.rotation_generator is None else np.kron(eye, self.rotation_generator)
-        return GroupSpec([np.kron(eye, f) for f in self.obs.matrices], self.action.matrices, self.action_type,
-                         f"{self.name}x{n_stack}", rotation_generator=generator)  # fmt: skip
+        return GroupSpec(
+            [np.kron(eye, f) for f in self.obs.matrices],
+            self.action.matrices,
+            self.action_type,
+            f"{self.name}x{n_stack}",
+            rotation_generator=generator,
+        )
 
     def with_clock(self, shifted: Sequence[int] | None = None) -> GroupSpec:
         """
@@ -276,8 +281,12 @@ class GroupSpec:
         What a policy needs of the group, as JSON-friendly data: its name, action type, observation and action
         matrices, and the rotation generator if it has one. Model files keep this, so they stay exact wherever loaded.
         """
-        record = {"name": self.name, "action_type": self.action_type, "obs": self.obs.matrices.tolist(),
-                  "action": self.action.matrices.tolist()}  # fmt: skip
+        record = {
+            "name": self.name,
+            "action_type": self.action_type,
+            "obs": self.obs.matrices.tolist(),
+            "action": self.action.matrices.tolist(),
+        }
         if self.rotation_generator is not None:
             record["rotation_generator"] = self.rotation_generator.tolist()
         return record
@@ -292,8 +301,13 @@ class GroupSpec:
         missing = {"name", "action_type", "obs", "action"} - set(record)
         if missing:
             raise ValueError(f"a group record needs {', '.join(sorted(missing))}; it has {', '.join(sorted(record))}")
-        return cls(np.asarray(record["obs"]), np.asarray(record["action"]), record["action_type"], record["name"],
-                   rotation_generator=record.get("rotation_generator"))  # fmt: skip
+        return cls(
+            np.asarray(record["obs"]),
+            np.asarray(record["action"]),
+            record["action_type"],
+            record["name"],
+            rotation_generator=record.get("rotation_generator"),
+        )
 
     def same_matrices(self, other: object) -> bool:
         """Whether ``other`` is a finite group with exactly these observation and action matrices, in the same order."""

@@ -246,10 +246,19 @@ class EquivariantMaps(nn.Module):
                 self.register_buffer(f"stack_index{i}", plan[0], persistent=False)
                 self.register_buffer(f"stack_value{i}", plan[1], persistent=False)
             layer = _Affine(
-                r_in, r_out, c_in, c_out, spec.gain, spec.bias,
-                weight_offset=offset, n_basis=n_basis, bias_offset=offset + c_out * c_in * n_basis, n_bias_basis=n_bias,
-                assembly=assembly, stacked=stacked,
-            )  # fmt: skip
+                r_in,
+                r_out,
+                c_in,
+                c_out,
+                spec.gain,
+                spec.bias,
+                weight_offset=offset,
+                n_basis=n_basis,
+                bias_offset=offset + c_out * c_in * n_basis,
+                n_bias_basis=n_bias,
+                assembly=assembly,
+                stacked=stacked,
+            )
             if assembly == "shared":
                 for basis, channels, start in zip(sparse, (c_in, 1), (offset, layer.bias_offset)):
                     index, values = _gather_plan(basis, c_out, channels, start)

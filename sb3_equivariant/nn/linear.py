@@ -34,9 +34,15 @@ class EquivariantLinear(EquivariantMLP):
         cache_weight: bool = True,
     ) -> None:
         super().__init__(
-            rep_in, [], rep_out, in_channels=in_channels, out_channels=out_channels, output_gain=gain, bias=bias,
+            rep_in,
+            [],
+            rep_out,
+            in_channels=in_channels,
+            out_channels=out_channels,
+            output_gain=gain,
+            bias=bias,
             cache_weight=cache_weight,
-        )  # fmt: skip
+        )
 
     def weight_and_bias(self) -> tuple[th.Tensor, th.Tensor | None]:
         """The assembled weight (out_features, in_features) and bias (out_features,) or ``None``."""

@@ -61,9 +61,14 @@ class ResidualPathway(nn.Module):
         super().__init__()
         self.exact = exact
         self.free = EquivariantMLP(
-            plain_representation(in_features), list(hidden_units), plain_representation(1), activation_fn,
-            out_channels=out_features, hidden_gain=hidden_gain, output_gain=0.0,
-        )  # fmt: skip
+            plain_representation(in_features),
+            list(hidden_units),
+            plain_representation(1),
+            activation_fn,
+            out_channels=out_features,
+            hidden_gain=hidden_gain,
+            output_gain=0.0,
+        )
         self.out_features = out_features
         self.weight = check_relaxed_weight(weight)
         self._last_prior: th.Tensor | None = None

@@ -116,8 +116,10 @@ def _block_basis(rep_in: Representation, rep_out: Representation) -> np.ndarray:
     projector is ``(|A| |B|)^2`` instead of ``(d_out d_in)^2``.
     """
     d_out, d_in = rep_out.dim, rep_in.dim
-    blocks_in, blocks_out = ([np.flatnonzero(labels == k) for k in range(labels.max(initial=-1) + 1)]
-                             for labels in (rep_in.orbits(), rep_out.orbits()))  # fmt: skip
+    blocks_in, blocks_out = (
+        [np.flatnonzero(labels == k) for k in range(labels.max(initial=-1) + 1)]
+        for labels in (rep_in.orbits(), rep_out.orbits())
+    )
     elements, firsts = [], []
     for rows in blocks_out:
         g_block = rep_out.matrices[:, rows][:, :, rows]

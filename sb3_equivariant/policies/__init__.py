@@ -22,9 +22,11 @@ for _algo, _policy in ((PPO, EquivActorCriticPolicy), (A2C, EquivActorCriticPoli
     _algo.policy_aliases["EquivMlpPolicy"] = _policy
 SAC.policy_aliases["EquivMlpPolicy"] = EquivSACPolicy
 for _algo, _policy in (
-    (PPO, RelaxedEquivActorCriticPolicy), (A2C, RelaxedEquivActorCriticPolicy), (TD3, RelaxedEquivTD3Policy),
+    (PPO, RelaxedEquivActorCriticPolicy),
+    (A2C, RelaxedEquivActorCriticPolicy),
+    (TD3, RelaxedEquivTD3Policy),
     (SAC, RelaxedEquivSACPolicy),
-):  # fmt: skip
+):
     _algo.policy_aliases["RelaxedEquivMlpPolicy"] = _policy
 for _algo, _policy in ((PPO, MirrorLossActorCriticPolicy), (A2C, MirrorLossActorCriticPolicy), (SAC, MirrorLossSACPolicy)):
     _algo.policy_aliases["MirrorLossMlpPolicy"] = _policy

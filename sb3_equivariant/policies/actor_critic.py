@@ -156,9 +156,12 @@ class EquivActorCriticPolicy(ActorCriticPolicy):
 
     def _build_mlp_extractor(self) -> None:
         self.mlp_extractor = EquivMlpExtractor(
-            self.network_group, self.net_arch, self.activation_fn, hidden_gain=np.sqrt(2) if self.ortho_init else None,
+            self.network_group,
+            self.net_arch,
+            self.activation_fn,
+            hidden_gain=np.sqrt(2) if self.ortho_init else None,
             frame=canonical_frame(self.group_spec),
-        )  # fmt: skip
+        )
 
     def _build(self, lr_schedule: Schedule) -> None:
         """

@@ -55,9 +55,12 @@ class RelaxedEquivActorCriticPolicy(_Relaxed, EquivActorCriticPolicy):
     """
 
     def __init__(
-        self, *args: Any, relaxed_weight: float = DEFAULT_RELAXED_WEIGHT, relaxed_net_arch: list[int] | None = None,
+        self,
+        *args: Any,
+        relaxed_weight: float = DEFAULT_RELAXED_WEIGHT,
+        relaxed_net_arch: list[int] | None = None,
         **kwargs: Any,
-    ) -> None:  # fmt: skip
+    ) -> None:
         self._set_relaxed(relaxed_weight, relaxed_net_arch)
         super().__init__(*args, **kwargs)
 
@@ -77,8 +80,14 @@ class RelaxedEquivActorCriticPolicy(_Relaxed, EquivActorCriticPolicy):
         spec = self.network_group  # the policy's own group: relaxed policies take finite groups only
         pi_units, _ = self._actor_units()
         hidden_gain = np.sqrt(2) if self.ortho_init else None
-        exact = EquivariantMLP(spec.obs, pi_units, spec.action, self.activation_fn, hidden_gain=hidden_gain,
-                               output_gain=0.01 if self.ortho_init else None)  # fmt: skip
+        exact = EquivariantMLP(
+            spec.obs,
+            pi_units,
+            spec.action,
+            self.activation_fn,
+            hidden_gain=hidden_gain,
+            output_gain=0.01 if self.ortho_init else None,
+        )
         free_units = pi_units if self.relaxed_net_arch is None else self.relaxed_net_arch
         return ResidualPathway(
             exact,
@@ -110,8 +119,13 @@ class _RelaxedActor(_Relaxed, ActorBase):
 class RelaxedEquivTD3Actor(_RelaxedActor, EquivTD3Actor):
     """TD3's actor ``tanh(exact(s) + free(s))``. :param relaxed_weight: see ``ResidualPathway``"""
 
-    def __init__(self, *args: Any, relaxed_weight: float = DEFAULT_RELAXED_WEIGHT,
-                 relaxed_net_arch: list[int] | None = None, **kwargs: Any) -> None:  # fmt: skip
+    def __init__(
+        self,
+        *args: Any,
+        relaxed_weight: float = DEFAULT_RELAXED_WEIGHT,
+        relaxed_net_arch: list[int] | None = None,
+        **kwargs: Any,
+    ) -> None:
         super().__init__(*args, **kwargs)
         self.mu[0] = self._relax(self.mu[0], relaxed_weight, relaxed_net_arch)
 
@@ -119,15 +133,25 @@ class RelaxedEquivTD3Actor(_RelaxedActor, EquivTD3Actor):
 class RelaxedEquivSACActor(_RelaxedActor, EquivSACActor):
     """SAC's actor with mean ``exact(s) + free(s)`` (the log-std stays exact). :param relaxed_weight: see above"""
 
-    def __init__(self, *args: Any, relaxed_weight: float = DEFAULT_RELAXED_WEIGHT,
-                 relaxed_net_arch: list[int] | None = None, **kwargs: Any) -> None:  # fmt: skip
+    def __init__(
+        self,
+        *args: Any,
+        relaxed_weight: float = DEFAULT_RELAXED_WEIGHT,
+        relaxed_net_arch: list[int] | None = None,
+        **kwargs: Any,
+    ) -> None:
         super().__init__(*args, **kwargs)
         self.net = self._relax(self.net, relaxed_weight, relaxed_net_arch)
 
 
 class _RelaxedOffPolicy(_Relaxed):
-    def __init__(self, *args: Any, relaxed_weight: float = DEFAULT_RELAXED_WEIGHT,
-                 relaxed_net_arch: list[int] | None = None, **kwargs: Any) -> None:  # fmt: skip
+    def __init__(
+        self,
+        *args: Any,
+        relaxed_weight: float = DEFAULT_RELAXED_WEIGHT,
+        relaxed_net_arch: list[int] | None = None,
+        **kwargs: Any,
+    ) -> None:
         self._set_relaxed(relaxed_weight, relaxed_net_arch)
         super().__init__(*args, **kwargs)
 
