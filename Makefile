@@ -3,14 +3,14 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 TORCH := torch==2.13.0
 
-.PHONY: setup demo test test-fast lint bench
+.PHONY: setup demo test test-fast lint docs bench
 
 setup: $(VENV)/.installed
 
 $(VENV)/.installed: pyproject.toml
 	python3 -m venv $(VENV)
 	$(PY) -m pip install --quiet $(TORCH)
-	$(PY) -m pip install --quiet -e ".[all,test]"
+	$(PY) -m pip install --quiet -e ".[all,test,docs]"
 	touch $@
 
 demo: setup
@@ -25,6 +25,10 @@ test-fast: setup
 lint: setup
 	$(VENV)/bin/ruff check sb3_equivariant tests examples benchmarks
 	$(VENV)/bin/ruff format --check sb3_equivariant tests examples benchmarks
+
+# the documentation site, strict: any warning fails the build
+docs: setup
+	$(VENV)/bin/sphinx-build -W --keep-going -b html docs docs/_build/html
 
 bench: setup
 	$(PY) benchmarks/overhead.py
