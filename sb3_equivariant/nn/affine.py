@@ -129,6 +129,7 @@ class AffineSpec:
 
     @property
     def shape(self) -> tuple[int, int]:
+        """The weight's shape, ``(out_channels * rep_out.dim, in_channels * rep_in.dim)``."""
         return self.out_channels * self.rep_out.dim, self.in_channels * self.rep_in.dim
 
 

@@ -93,6 +93,7 @@ class DecisionTransformer(nn.Module):
 
     @property
     def action_dim(self) -> int:
+        """Size of an action (the number of actions for ``Discrete``)."""
         return self.group.action_dim
 
     def _channels_to_features(self, x: th.Tensor) -> th.Tensor:

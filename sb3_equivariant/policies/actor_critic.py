@@ -64,12 +64,14 @@ class EquivMlpExtractor(nn.Module):
         return th.cat([self.policy_net(canonical), cos, sin], dim=-1), self.value_net(canonical)
 
     def forward_actor(self, features: th.Tensor) -> th.Tensor:
+        """The policy network's latent features (with a frame, followed by its ``(cos phi, sin phi)``)."""
         if self.frame is None:
             return self.policy_net(features)
         canonical, cos, sin = self.frame(features)
         return th.cat([self.policy_net(canonical), cos, sin], dim=-1)
 
     def forward_critic(self, features: th.Tensor) -> th.Tensor:
+        """The value network's latent features (of the canonical observation, with a frame)."""
         return self.value_net(features if self.frame is None else self.frame(features)[0])
 
 
