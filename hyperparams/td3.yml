@@ -47,7 +47,7 @@ Pendulum-v1:
         threshold: -200
 
 # Reacher: the group is C4 by default; `policy_kwargs` group='Reacher-v5/SO2' (exact at every angle, the best
-# arm in the README's SAC results), '/O2', '/C8' or '/C2' picks another
+# arm in the SAC results of docs/measured/sample-efficiency.md), '/O2', '/C8' or '/C2' picks another
 Reacher-v4:
   n_timesteps: !!float 3e4
   policy: 'EquivMlpPolicy'
