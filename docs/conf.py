@@ -29,7 +29,6 @@ autodoc_member_order = "bysource"
 autodoc_inherit_docstrings = False
 autodoc_typehints = "description"
 autodoc_typehints_description_target = "documented"
-autodoc_class_signature = "separated"
 
 html_theme = "furo"
 html_title = f"sb3-equivariant {release}"
