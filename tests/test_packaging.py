@@ -134,7 +134,7 @@ def test_the_core_metadata_lists_no_extra_package(wheel):
     assert core == {"stable-baselines3", "sb3-contrib", "gymnasium", "torch", "numpy", "pyyaml", "tensorboard"}
     assert "License-Expression: MIT" in metadata
     extras = {line.split(":", 1)[1].strip() for line in metadata.splitlines() if line.startswith("Provides-Extra:")}
-    assert set(EXTRAS) | {"all", "test"} == extras
+    assert set(EXTRAS) | {"all", "test", "docs"} == extras  # docs and test: for working on the package
 
 
 def test_the_installed_wheel_works_from_outside_the_repository(wheel, tmp_path):
