@@ -76,6 +76,7 @@ def assert_targets_current(model) -> None:
                     assert th.allclose(net(inp), fresh, rtol=0, atol=1e-6)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", ALGOS, ids=lambda a: a.__name__)
 def test_exact_at_init_after_learning_and_after_reload(algo, tmp_path):
     model = algo("EquivMlpPolicy", ENV, seed=0, **SMALL)

@@ -268,6 +268,24 @@ def _log_evaluation(
     print(f"step {step}: loss {mean_loss:.4f}, evaluation return {returns.mean():.1f} (score {score:.2f})", flush=True)
 
 
+def _new_agent(
+    group: GroupSpec, windows: TrajectoryWindows, settings: dict, *, env_id: str, kind: str, target_return: float, dataset: str
+) -> DTAgent:
+    """A Decision Transformer of ``group`` with the settings' architecture, for the states and actions of ``windows``."""
+    max_timestep = settings["max_episode_steps"] if settings["timestep_embedding"] else None
+    return DTAgent(
+        DecisionTransformer(group, **{k: settings[k] for k in MODEL_KEYS}, max_timestep=max_timestep),
+        env_id,
+        kind,
+        normalizer=windows.normalizer,
+        scaler=windows.scaler,
+        context=settings["context"],
+        return_scale=float(settings["return_scale"]),
+        target_return=target_return,
+        dataset=dataset,
+    )
+
+
 def dt_train(dataset: str, kind: str, steps: int, seed: int, out: Path, *, conf: Path | None = None, **overrides) -> dict:
     """
     Train a Decision Transformer on a local Minari dataset, evaluating every ``eval_freq`` gradient steps; writes
@@ -295,20 +313,9 @@ def dt_train(dataset: str, kind: str, steps: int, seed: int, out: Path, *, conf:
     th.manual_seed(seed)
     rng = np.random.default_rng(seed)
     windows = TrajectoryWindows(episodes, group, env.action_space, settings["context"], float(settings["return_scale"]))
-    max_timestep = settings["max_episode_steps"] if settings["timestep_embedding"] else None
-    model = DecisionTransformer(group, **{k: settings[k] for k in MODEL_KEYS}, max_timestep=max_timestep)
     target_return = float(settings["target_return"] or max(float(e.rewards.sum()) for e in episodes))
-    agent = DTAgent(
-        model,
-        env_id,
-        kind,
-        normalizer=windows.normalizer,
-        scaler=windows.scaler,
-        context=settings["context"],
-        return_scale=float(settings["return_scale"]),
-        target_return=target_return,
-        dataset=dataset,
-    )
+    agent = _new_agent(group, windows, settings, env_id=env_id, kind=kind, target_return=target_return, dataset=dataset)
+    model = agent.model
     # the env's group, if registered, also measures how far the standard DT is from equivariance
     registered = get_group(env_id) if env_id in list_groups() else None
     test_group = registered if isinstance(registered, GroupSpec) else None
