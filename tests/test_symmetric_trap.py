@@ -217,18 +217,23 @@ def test_relaxed_policies_start_exact_and_leave_exactness_when_trained(algo, tmp
     assert [m.weight for m in loaded.policy.modules() if isinstance(m, ResidualPathway)] == [p.weight for p in pathways]
 
 
-def test_the_equivariance_callback_logs_the_relaxed_policys_drift(tmp_path):
-    from sb3_equivariant.callbacks import EquivarianceCallback
-
-    model = PPO(
+def relaxed_pendulum_ppo(**policy_kwargs) -> PPO:
+    """A small PPO with ``RelaxedEquivMlpPolicy`` on Pendulum-v1, learning fast enough for the free pathway to move."""
+    return PPO(
         "RelaxedEquivMlpPolicy",
         "Pendulum-v1",
         n_steps=128,
         batch_size=64,
         seed=0,
         learning_rate=3e-3,
-        policy_kwargs=dict(relaxed_weight=0.01),
+        policy_kwargs=policy_kwargs,
     )
+
+
+def test_the_equivariance_callback_logs_the_relaxed_policys_drift(tmp_path):
+    from sb3_equivariant.callbacks import EquivarianceCallback
+
+    model = relaxed_pendulum_ppo(relaxed_weight=0.01)
     callback = EquivarianceCallback(eval_freq=128, log_path=str(tmp_path / "equivariance.csv"))
     model.learn(512, callback=callback)
     drift = [row["free_pathway"] for row in callback.history]
@@ -237,15 +242,7 @@ def test_the_equivariance_callback_logs_the_relaxed_policys_drift(tmp_path):
 
 
 def test_the_relaxed_value_stays_exactly_invariant_and_bad_weights_are_refused():
-    model = PPO(
-        "RelaxedEquivMlpPolicy",
-        "Pendulum-v1",
-        n_steps=128,
-        batch_size=64,
-        seed=0,
-        learning_rate=3e-3,
-        policy_kwargs=dict(relaxed_weight=0.0, relaxed_net_arch=[16]),
-    )
+    model = relaxed_pendulum_ppo(relaxed_weight=0.0, relaxed_net_arch=[16])
     assert isinstance(model.policy, RelaxedEquivActorCriticPolicy)
     model.learn(256)
     obs = th.randn(32, 3)

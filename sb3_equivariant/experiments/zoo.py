@@ -77,10 +77,6 @@ class ZooRuns:
     threshold: float | None
     extra: dict[str, str] = field(default_factory=dict)
 
-    @property
-    def arms(self) -> list[str]:
-        return list(self.changes)
-
     def settings(self, command_name: str, **specific: int | float | None) -> Settings:
         """
         The settings the comparison's folder keeps: what is shared, the command's ``specific`` settings, and per arm
