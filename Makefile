@@ -1,16 +1,22 @@
-# Set-up installs the pinned CPU build of torch first, so that no CUDA build is pulled, then the package.
+# Set-up installs the pinned torch first, then the package with every extra. From PyPI, torch on Linux is the CUDA
+# build (it runs on a CPU too); for the CPU-only build: make setup TORCH_INDEX=https://download.pytorch.org/whl/cpu
 VENV ?= .venv
 PY := $(VENV)/bin/python
 TORCH := torch==2.13.0
+TORCH_INDEX ?=
 
 .PHONY: setup demo test test-fast lint docs bench
 
 setup: $(VENV)/.installed
 
 $(VENV)/.installed: pyproject.toml
+	@echo "set-up: creating the virtual environment $(VENV)"
 	python3 -m venv $(VENV)
-	$(PY) -m pip install --quiet $(TORCH)
+	@echo "set-up: installing $(TORCH)$(if $(TORCH_INDEX), from $(TORCH_INDEX)) (a few minutes; pip is quiet meanwhile)"
+	$(PY) -m pip install --quiet $(TORCH)$(if $(TORCH_INDEX), --index-url $(TORCH_INDEX))
+	@echo "set-up: installing the package with every extra and the test and docs tools (a few minutes more)"
 	$(PY) -m pip install --quiet -e ".[all,test,docs]"
+	@echo "set-up: done ($(VENV) is ready)"
 	touch $@
 
 demo: setup

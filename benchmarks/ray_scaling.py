@@ -21,6 +21,7 @@ from pathlib import Path
 import ray
 
 from sb3_equivariant.experiments.backends import ProcessBackend
+from sb3_equivariant.experiments.folder import output_folder
 from sb3_equivariant.experiments.ray_backend import RayBackend
 from sb3_equivariant.experiments.runner import Runner
 from sb3_equivariant.experiments.runs import Run
@@ -32,11 +33,12 @@ RESULTS = ROOT / "benchmarks" / "results" / "ray_scaling.md"
 
 def batch(backend, spec, runs: int, jobs: int) -> dict:
     """``runs`` runs through the runner on ``backend``: wall time of the batch and per run."""
-    with tempfile.TemporaryDirectory() as root:
-        folder = [Run("EquivMlpPolicy", seed, Path(root)) for seed in range(runs)]
-        runner = Runner(spec, jobs, progress_every=1e9, backend=backend)
+    settings = {"command": "compare", "version": "0", "arms": {"EquivMlpPolicy": {}}}
+    with tempfile.TemporaryDirectory() as root, output_folder(Path(root), settings) as folder:
+        planned = [Run("EquivMlpPolicy", seed, folder.path) for seed in range(runs)]
+        runner = Runner(spec, jobs, folder, progress_every=1e9, backend=backend)
         start = time.monotonic()
-        results, failures = runner.run_all(folder)
+        results, failures = runner.run_all(planned)
         wall = time.monotonic() - start
     assert not failures and len(results) == runs, failures
     return {"wall": wall, "per_run": runner.wall_times}

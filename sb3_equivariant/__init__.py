@@ -1,6 +1,7 @@
 """Exactly equivariant policies for Stable-Baselines3: ``PPO("EquivMlpPolicy", "CartPole-v1")``."""
 
 from sb3_equivariant import registration
+from sb3_equivariant.extras import name_env_extras
 from sb3_equivariant.groups import GroupSpec, RotationSpec, get_group, list_groups, register_group
 
 __version__ = "0.1.0"
@@ -15,5 +16,6 @@ def __getattr__(name: str):
 
 
 registration.install()
+name_env_extras()  # LunarLander without Box2D names the package's extra
 
 __all__ = ["EquivActorCriticPolicy", "GroupSpec", "RotationSpec", "__version__", "get_group", "list_groups", "register_group"]

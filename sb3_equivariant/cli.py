@@ -144,6 +144,11 @@ def train(argv: list[str]) -> None:
     zoo_train(args, prog="sb3-equivariant train")
 
 
+#: What the help of the commands that train through rl_zoo3 says of their YAML values
+TRUSTED = """\
+-params / --hyperparams values and the YAML file are Python expressions, evaluated in every run's process (and on
+every Ray worker with --ray): give trusted input only."""
+
 #: What ``train --help`` says before rl_zoo3's options
 TRAIN_HELP = """\
 sb3-equivariant train: rl_zoo3's train (all its options below), with the package's YAML keys (rollout_buffer_class,
@@ -175,7 +180,8 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
 DESCRIPTION = """\
 Exactly equivariant policies for Stable-Baselines3: train with rl_zoo3 (train), compare arms over seeds (compare),
 test mirrored-side generalisation (generalize); offline, record Minari datasets from SB3 agents (collect) and train,
-evaluate and compare standard and equivariant Decision Transformers (dt-train, dt-eval, dt-compare).
+evaluate and compare standard and equivariant Decision Transformers (dt-train, dt-eval, dt-compare); export a
+model's actor to ONNX or TorchScript (export).
 `sb3-equivariant COMMAND --help` describes each command."""
 
 
@@ -199,8 +205,12 @@ def add_run_options(p: argparse.ArgumentParser, seeds: int, out: str) -> None:
         default=2,
         help="runs at a time (one process and one torch thread each; with --ray, tasks in flight: the cluster's CPUs)",
     )
-    add_out(p, f"results folder (default: {out})")
-    p.add_argument("--overwrite", action="store_true", help="delete the runs in the results folder first instead of resuming")
+    add_out(p, f"results folder: missing, empty, or one this command made, to resume (default: {out})")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="delete what the comparison wrote into the results folder first (never other files) instead of resuming",
+    )
     p.add_argument(
         "--ray",
         metavar="ADDRESS",
@@ -269,6 +279,7 @@ def build_parser() -> Parser:
     )
     p = command("compare", "train arms (equivariant, plain, augmented, mirror loss) over seeds with rl_zoo3 and compare them")
     p.set_defaults(func=run_compare)
+    p.epilog = TRUSTED
     add_zoo_options(p, "timesteps / 20", 10, "episodes per evaluation")
     add_run_options(p, 3, "results/compare-ALGO-ENV")
     p.add_argument(
@@ -291,6 +302,7 @@ def build_parser() -> Parser:
     )
     p = command("generalize", "train on initial states of one side of the mirror, evaluate on both sides")
     p.set_defaults(func=run_generalize)
+    p.epilog = TRUSTED
     add_zoo_options(p, "timesteps / 10", 20, "episodes of the final evaluation on each side")
     add_run_options(p, 3, "results/generalize-ALGO-ENV")
     p.add_argument(
@@ -300,10 +312,33 @@ def build_parser() -> Parser:
         help="observation coordinate whose sign decides the side (default: the first one the mirror negates)",
     )
     add_offline_parsers(command)
+    _add_export_parser(command)
     for name, p in sub.choices.items():
         if name != "train":
             p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help="show the traceback of an error")
     return parser
+
+
+def _add_export_parser(command) -> None:
+    from sb3_equivariant.export import ALGORITHMS, FORMATS
+
+    p = command(
+        "export",
+        "export the deterministic actor of a saved SB3 model to ONNX or TorchScript, checked against its predict (the "
+        "model is read with SB3's load, which unpickles parts of it: give trusted files only)",
+    )
+    p.set_defaults(func=run_export)
+    p.add_argument("model", metavar="MODEL", type=Path, help="the saved model (.zip)")
+    p.add_argument("--algo", required=True, choices=ALGORITHMS, help="the algorithm it was trained with")
+    p.add_argument("--format", required=True, choices=FORMATS, help="onnx (needs the export extra) or torchscript")
+    p.add_argument(
+        "--out",
+        metavar="PATH",
+        type=Path,
+        default=None,
+        help="file to write (default: beside the model, MODEL.onnx or MODEL.pt)",
+    )
+    p.add_argument("--overwrite", action="store_true", help="replace an existing file at the output path")
 
 
 def _dt_options() -> dict[str, type]:
@@ -349,6 +384,13 @@ def _add_collect_parser(command) -> None:
     )
 
 
+#: The help of the offline commands' ``--env``
+ENV_HELP = (
+    "Gymnasium env id to evaluate in; MODULE:ID imports MODULE first (default: {source} env id, which must be "
+    "registered: an id read from a file never imports a module)"
+)
+
+
 def _add_dt_parsers(command) -> None:
     from sb3_equivariant.offline.config import DEFAULTS, HELP, MODELS
 
@@ -359,6 +401,7 @@ def _add_dt_parsers(command) -> None:
     ):
         p = parsers[name] = command(name, help_text)
         p.add_argument("--dataset", required=True, help="local Minari dataset id")
+        p.add_argument("--env", default=None, help=ENV_HELP.format(source="the dataset's"))
         p.add_argument("--steps", type=positive_int, default=10_000, help="gradient steps per run")
         add_conf(p, "DT YAML file (default: the package's dt.yml)")
         p.add_argument("--timestep-embedding", action="store_true", default=None, help="add an (invariant) timestep embedding")
@@ -372,7 +415,8 @@ def _add_dt_parsers(command) -> None:
             )
     p = parsers["dt-train"]
     p.set_defaults(func=run_dt_train)
-    add_out(p, "output folder (default: results/dt-DATASET-MODEL-seedSEED)")
+    add_out(p, "output folder: missing, empty or one dt-train made (default: results/dt-DATASET-MODEL-seedSEED)")
+    p.add_argument("--overwrite", action="store_true", help="replace what dt-train wrote into the output folder before")
     p.add_argument("--model", default="equiv-dt", choices=MODELS, help="dt (standard) or equiv-dt (the env's group)")
     p.add_argument("--seed", type=non_negative_int, default=0, help="seed of initialisation, batches and evaluation resets")
     p.add_argument("--threads", type=positive_int, default=None, help="torch threads (default: torch's)")
@@ -383,6 +427,7 @@ def _add_dt_parsers(command) -> None:
     p = command("dt-eval", "evaluate a Decision Transformer checkpoint by returns-to-go-conditioned rollouts")
     p.set_defaults(func=run_dt_eval)
     p.add_argument("--checkpoint", type=existing_file, required=True, help="model.pt written by dt-train")
+    p.add_argument("--env", default=None, help=ENV_HELP.format(source="the checkpoint's"))
     p.add_argument("--eval-episodes", type=positive_int, default=10, help="episodes")
     p.add_argument(
         "--target-return", type=finite_float, default=None, help="return to condition on (default: the checkpoint's)"
@@ -466,10 +511,17 @@ def run_collect(args: argparse.Namespace) -> None:
     )
 
 
+def run_export(args: argparse.Namespace) -> None:
+    from sb3_equivariant.export import describe, export_model
+
+    path, errors = export_model(args.model, args.algo, args.format, args.out, overwrite=args.overwrite)
+    print(describe(path, args.format, errors))
+
+
 def run_dt_eval(args: argparse.Namespace) -> None:
     from sb3_equivariant.offline.train import dt_eval
 
-    dt_eval(args.checkpoint, episodes=args.eval_episodes, target_return=args.target_return, seed=args.seed)
+    dt_eval(args.checkpoint, episodes=args.eval_episodes, target_return=args.target_return, seed=args.seed, env=args.env)
 
 
 def _dt_overrides(args: argparse.Namespace) -> dict:
@@ -485,7 +537,17 @@ def run_dt_train(args: argparse.Namespace) -> None:
     if args.threads is not None:
         th.set_num_threads(args.threads)
     out = _out(args, f"dt-{args.dataset.replace('/', '-')}-{args.model}-seed{args.seed}")
-    dt_train(args.dataset, args.model, args.steps, args.seed, out, conf=args.conf, **_dt_overrides(args))
+    dt_train(
+        args.dataset,
+        args.model,
+        args.steps,
+        args.seed,
+        out,
+        conf=args.conf,
+        overwrite=args.overwrite,
+        env=args.env,
+        **_dt_overrides(args),
+    )
     print(f"results in {out}")
 
 
@@ -505,6 +567,7 @@ def run_dt_compare(args: argparse.Namespace) -> None:
         overwrite=args.overwrite,
         seed=args.seed,
         backend=backend(args),
+        env=args.env,
         **_dt_overrides(args),
     )
     print(f"results in {out}")

@@ -17,14 +17,17 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import ActorCriticPolicy
 from torch import nn
 
+from sb3_equivariant.errors import UserError
 from sb3_equivariant.extras import require_extras
 from sb3_equivariant.files import atomic_path
 from sb3_equivariant.groups import resolve_group
 from sb3_equivariant.groups.registry import AnyGroup
 from sb3_equivariant.metrics import measured_elements
-from sb3_equivariant.nn import set_weight_cache
+from sb3_equivariant.nn import ResidualPathway, set_weight_cache
 
 FORMATS = ("torchscript", "onnx")
+#: Largest difference ``export_actor`` allows, relative to the largest action
+TOLERANCE = 1e-5
 
 
 class DeterministicActor(nn.Module):
@@ -107,32 +110,16 @@ def _group_errors(group: AnyGroup, obs: np.ndarray, act, discrete: bool) -> floa
     return worst
 
 
-def verify(
-    model: BaseAlgorithm,
-    path: str | Path,
-    kind: str,
-    *,
-    n: int = 256,
-    seed: int = 0,
-    group: AnyGroup | None = None,
-    tolerance: float = 1e-5,
-) -> dict[str, float]:
-    """
-    Check an exported actor on ``n`` random observations (and a batch of 1): its actions against
-    ``model.predict(obs, deterministic=True)``, and, for an equivariant model (or with ``group``), its equivariance.
+def _relaxed(model: BaseAlgorithm) -> bool:
+    """Whether the policy is relaxed (``RelaxedEquivMlpPolicy``): equivariant plus a free pathway, not exact by design."""
+    return any(isinstance(m, ResidualPathway) for m in model.policy.modules())
 
-    :param model: The model it was exported from
-    :param path: The exported file
-    :param kind: ``torchscript`` or ``onnx``
-    :param n: Observations
-    :param seed: Seed of the observations
-    :param group: The group to check (default: an equivariant policy's own; plain models are not checked)
-    :param tolerance: Largest difference allowed, relative to the largest action
-    :return: ``predict_error`` and ``equivariance_error`` (relative; ``nan`` when not checked)
-    """
+
+def _measure(model: BaseAlgorithm, path: Path, kind: str, *, n: int, seed: int, group: AnyGroup | None) -> dict[str, float]:
+    """``verify``'s errors of an exported file, unchecked."""
     obs = _observations(model, n, seed)
     expected = model.predict(obs, deterministic=True)[0]
-    act = _loaded(Path(path), kind)
+    act = _loaded(path, kind)
     got, one = act(obs), act(obs[:1])
     scale = max(float(np.abs(expected).max()), 1.0)
     errors = {
@@ -144,9 +131,44 @@ def verify(
         errors["equivariance_error"] = _group_errors(
             resolve_group(group), obs, act, isinstance(model.action_space, spaces.Discrete)
         )
-    bad = {k: v for k, v in errors.items() if v > tolerance}
+    return errors
+
+
+def _off(model: BaseAlgorithm, errors: dict[str, float], tolerance: float, group: AnyGroup | None) -> dict[str, float]:
+    """The errors over ``tolerance`` that count: a relaxed policy's own equivariance error is measured, not checked."""
+    checked = {k: v for k, v in errors.items() if not (k == "equivariance_error" and group is None and _relaxed(model))}
+    return {k: v for k, v in checked.items() if v > tolerance}
+
+
+def verify(
+    model: BaseAlgorithm,
+    path: str | Path,
+    kind: str,
+    *,
+    n: int = 256,
+    seed: int = 0,
+    group: AnyGroup | None = None,
+    tolerance: float = TOLERANCE,
+) -> dict[str, float]:
+    """
+    Check an exported actor on ``n`` random observations (and a batch of 1): its actions against
+    ``model.predict(obs, deterministic=True)``, and, for an equivariant model (or with ``group``), its equivariance.
+    A relaxed policy (``RelaxedEquivMlpPolicy``) is not exact by design: its equivariance error is measured and
+    returned, and checked only against a ``group`` given here.
+
+    :param model: The model it was exported from
+    :param path: The exported file
+    :param kind: ``torchscript`` or ``onnx``
+    :param n: Observations
+    :param seed: Seed of the observations
+    :param group: The group to check (default: an equivariant policy's own; plain models are not checked)
+    :param tolerance: Largest difference allowed, relative to the largest action
+    :return: ``predict_error`` and ``equivariance_error`` (relative; ``nan`` when not measured)
+    """
+    errors = _measure(model, Path(path), kind, n=n, seed=seed, group=group)
+    bad = _off(model, errors, tolerance, group)
     if bad:
-        raise ValueError(f"the exported {kind} actor at {path} is off by {bad} (tolerance {tolerance:g}); it was not kept")
+        raise ValueError(f"the exported {kind} actor at {path} is off by {bad} (tolerance {tolerance:g})")
     return errors
 
 
@@ -155,7 +177,8 @@ def export_actor(model: BaseAlgorithm, path: str | Path, kind: str = "onnx", ops
     Export the deterministic actor of a model to TorchScript (``torch.jit.trace``) or ONNX (the TorchScript-based
     exporter: the graphs of equivariant SAC/TQC actors split one fused mean / log-std output, which the
     ``torch.export``-based exporter does not export validly), with a dynamic batch axis. With ``check``, the file is
-    verified (``verify``) before it replaces ``path``: a failed check leaves nothing behind.
+    verified (``verify``) before it replaces ``path``: a failed check leaves nothing behind (and ``path`` as it was).
+    A relaxed policy's equivariance error is measured and returned, not checked (see ``verify``).
 
     :param model: An SB3 model
     :param path: Where to write (``.pt`` / ``.onnx``)
@@ -187,5 +210,99 @@ def export_actor(model: BaseAlgorithm, path: str | Path, kind: str = "onnx", ops
                 dynamo=False,
             )
         if check:
-            errors = verify(model, partial, kind)
+            errors = _measure(model, partial, kind, n=256, seed=0, group=None)
+            bad = _off(model, errors, TOLERANCE, None)
+            if bad:
+                kept = f"{path} was left as it was" if Path(path).exists() else "nothing was written"
+                raise ValueError(f"the {kind} actor exported for {path} is off by {bad} (tolerance {TOLERANCE:g}): {kept}")
     return errors
+
+
+#: The algorithms whose saved models ``export_model`` reads, by rl_zoo3's names
+ALGORITHMS = ("ppo", "a2c", "sac", "td3", "ddpg", "tqc")
+#: The suffix of an exported file, by format
+SUFFIXES = {"torchscript": ".pt", "onnx": ".onnx"}
+
+
+def load_model(path: Path, algo: str) -> BaseAlgorithm:
+    """
+    A saved SB3 model of ``algo`` on the CPU; ``UserError`` naming the file if it is missing or not such a model.
+    SB3's ``load`` unpickles parts of the file: give trusted files only.
+
+    :param path: The ``.zip`` file
+    :param algo: One of ``ALGORITHMS``
+    """
+    if algo not in ALGORITHMS:
+        raise UserError(f"unknown algorithm {algo!r}; choose among {', '.join(ALGORITHMS)}")
+    if not path.is_file():
+        raise UserError(f"no model file {path}")
+    cls: type[BaseAlgorithm]
+    if algo == "tqc":
+        from sb3_contrib import TQC
+
+        cls = TQC
+    else:
+        import stable_baselines3
+
+        cls = getattr(stable_baselines3, algo.upper())
+    try:
+        model = cls.load(path, device="cpu")
+    except Exception as error:  # a file of another algorithm, or not a model: whatever SB3 raises, it is one message
+        raise UserError(
+            f"{path} is not a {algo.upper()} model ({type(error).__name__}: {' '.join(str(error).split())[:200]}); "
+            "pass the --algo it was trained with"
+        ) from None
+    exported = isinstance(model.action_space, (spaces.Box, spaces.Discrete))
+    if not isinstance(model.observation_space, spaces.Box) or not exported:
+        raise UserError(
+            f"{path} acts on {model.observation_space} with {model.action_space}: only Box observations and Box or "
+            "Discrete actions are exported"
+        )
+    return model
+
+
+def _check_output(model_path: Path, out: Path, kind: str, overwrite: bool) -> None:
+    """``UserError`` if the export may not write ``out``: the model itself, a folder, or a file without ``overwrite``."""
+    if out.resolve() == model_path.resolve():
+        raise UserError(f"the output {out} is the model file: choose another --out")
+    if out.is_dir():
+        raise UserError(f"{out} is a folder: --out names the file to write (e.g. {out / model_path.stem}{SUFFIXES[kind]})")
+    if out.exists() and not overwrite:
+        raise UserError(f"{out} exists: nothing was changed; --overwrite replaces it, or choose another --out")
+
+
+def export_model(
+    model_path: str | Path, algo: str, kind: str, out: str | Path | None = None, *, overwrite: bool = False
+) -> tuple[Path, dict[str, float]]:
+    """
+    Export the deterministic actor of a saved model (``export_actor``), by default beside it with the format's suffix
+    (``model.zip`` to ``model.onnx`` or ``model.pt``). An existing file is replaced only with ``overwrite``.
+
+    :param model_path: The saved model (trusted: SB3's ``load`` unpickles parts of it)
+    :param algo: Its algorithm, one of ``ALGORITHMS``
+    :param kind: ``torchscript`` or ``onnx``
+    :param out: Where to write (default: beside the model)
+    :param overwrite: Replace an existing file at ``out``
+    :return: The file written and the errors ``verify`` measured
+    """
+    if kind not in FORMATS:
+        raise UserError(f"unknown export format {kind!r}; choose among {', '.join(FORMATS)}")
+    model_path = Path(model_path)
+    target = Path(out) if out is not None else model_path.with_suffix(SUFFIXES[kind])
+    if not model_path.is_file():
+        raise UserError(f"no model file {model_path}")
+    _check_output(model_path, target, kind, overwrite)
+    if kind == "onnx":
+        require_extras("ONNX export", "export")
+    return target, export_actor(load_model(model_path, algo), target, kind)
+
+
+def describe(path: Path, kind: str, errors: dict[str, float]) -> str:
+    """One line on an export: the file, and the errors ``verify`` measured."""
+    equivariance = errors.get("equivariance_error", float("nan"))
+    line = f"wrote the {kind} actor to {path}: predict error {errors.get('predict_error', float('nan')):.1e}"
+    if np.isnan(equivariance):
+        return line + " (a plain policy: equivariance not measured)"
+    # an exact policy's export is refused beyond the tolerance: what is beyond it is a relaxed policy's
+    relaxed = " (relaxed: not exact by design)" if equivariance > TOLERANCE else ""
+    return line + f", equivariance error {equivariance:.1e}{relaxed}"

@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import functools
 import importlib.util
+from typing import NoReturn
+
+import gymnasium as gym
+from gymnasium.error import DependencyNotInstalled
 
 from sb3_equivariant.errors import UserError
 
@@ -24,6 +29,7 @@ COMMANDS = {
     "dt-train": ("offline",),
     "dt-eval": ("offline",),
     "dt-compare": ("offline", "plots"),
+    "export": (),  # ONNX needs the export extra: said when --format onnx is asked for
 }
 
 
@@ -50,3 +56,36 @@ def require_extras(what: str, *extras: str) -> None:
             f"{what} needs {', '.join(m for m in modules if importlib.util.find_spec(m) is None)}: "
             f'pip install "sb3-equivariant[{",".join(missing)}]"'
         )
+
+
+#: The extras some of gymnasium's envs need, by the module their entry points are in
+ENV_EXTRAS = {"gymnasium.envs.box2d": "box2d"}  # LunarLander, BipedalWalker, CarRacing
+
+
+class MissingEnvExtra(MissingExtra, DependencyNotInstalled):
+    """An env needs an extra that is not installed (also gymnasium's ``DependencyNotInstalled``)."""
+
+
+def name_env_extras() -> None:
+    """
+    Point gymnasium's envs whose extra is missing at it: making one (``gym.make``, or an SB3 algorithm given the env
+    id) raises ``MissingEnvExtra`` with the ``pip install "sb3-equivariant[EXTRA]"`` that gives it, instead of
+    gymnasium's advice to build the package from source (swig). Envs whose extra is installed are left alone.
+    """
+    missing = {prefix: extra for prefix, extra in ENV_EXTRAS.items() if missing_extras(extra)}
+    if not missing:
+        return
+    for spec in gym.registry.values():
+        entry = spec.entry_point
+        extra = next((e for p, e in missing.items() if isinstance(entry, str) and entry.startswith(p + ".")), None)
+        if extra is not None:
+            spec.entry_point = functools.partial(_needs_extra, spec.id, extra)
+
+
+def _needs_extra(env_id: str, extra: str, **kwargs: object) -> NoReturn:
+    """The entry point of an env whose extra is missing."""
+    try:
+        require_extras(env_id, extra)
+    except MissingExtra as error:
+        raise MissingEnvExtra(str(error)) from None
+    raise MissingEnvExtra(f'{env_id} needs the {extra} extra: pip install "sb3-equivariant[{extra}]"')

@@ -73,8 +73,8 @@ class FolderBusyError(RuntimeError):
 
 class FolderLock:
     """
-    An exclusive lock on a folder (``flock`` on its ``.lock`` file), for one writer at a time. The kernel releases it
-    when the holder exits, however it exits, so a crash never leaves a folder locked.
+    An exclusive lock on a folder (``flock`` on its ``.lock`` file, deleted on release), for one writer at a time. The
+    kernel releases it when the holder exits, however it exits, so a crash never leaves a folder locked (only the file).
 
     :param folder: The folder (created if missing)
     :param what: What the folder is, for the message a second process gets
@@ -91,28 +91,41 @@ class FolderLock:
         :param wait: Wait for the holder to release it instead of raising
         """
         self.folder.mkdir(parents=True, exist_ok=True)
-        handle = open(self.folder / ".lock", "a+")  # held until release
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            handle.seek(0)
-            holder = handle.read().strip() or "another process"
+        path = self.folder / ".lock"
+        while True:
+            handle = open(path, "a+")  # held until release
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                handle.seek(0)
+                holder = handle.read().strip() or "another process"
+                handle.close()
+                raise FolderBusyError(
+                    f"{self.what} {self.folder} is in use by {holder}: wait for it to finish, or choose another folder"
+                ) from None
+            try:  # the holder before may have deleted the file it released: the lock is on the file at the path
+                current = os.stat(path).st_ino
+            except FileNotFoundError:
+                current = None
+            if current == os.fstat(handle.fileno()).st_ino:
+                break
             handle.close()
-            raise FolderBusyError(
-                f"{self.what} {self.folder} is in use by {holder}: wait for it to finish, or choose another folder"
-            ) from None
-        handle.seek(0)
-        handle.truncate()
-        handle.write(f"process {os.getpid()}")
-        handle.flush()
         self._file = handle
+        try:
+            handle.seek(0)
+            handle.truncate()
+            handle.write(f"process {os.getpid()}")
+            handle.flush()
+        except OSError:  # a full disk: no lock, and no lock file left behind
+            self.release()
+            raise
         return self
 
     def check_free(self) -> None:
         """``FolderBusyError`` if another process holds the lock now (nothing is created; the lock is not kept)."""
         try:
             handle = open(self.folder / ".lock")
-        except FileNotFoundError:
+        except (FileNotFoundError, NotADirectoryError):  # no lock, or no folder: nothing holds it
             return
         with handle:
             try:
@@ -124,7 +137,10 @@ class FolderLock:
                 ) from None
 
     def release(self) -> None:
+        """Release the lock and delete its file (while still held, so that no other process holds a deleted file)."""
         if self._file is not None:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(self.folder / ".lock")
             self._file.close()  # closing the file releases the flock
             self._file = None
 

@@ -27,6 +27,21 @@ def _first_non_finite(arr: np.ndarray, what: str) -> str | None:
     return f"non-finite {what} ({where}: {arr[tuple(bad[0])]})"
 
 
+def _check_terminal_observations(dones: np.ndarray, infos: list[dict]) -> None:
+    """``NonFiniteObservation`` naming the first env whose terminal observation has a NaN or infinite entry."""
+    for index, (done, info) in enumerate(zip(dones, infos)):
+        terminal = info.get("terminal_observation") if done else None
+        if terminal is None:
+            continue
+        terminal = np.asarray(terminal, dtype=np.float64).reshape(-1)
+        bad = np.flatnonzero(~np.isfinite(terminal))
+        if len(bad):
+            raise NonFiniteObservation(
+                f"non-finite terminal observation (env {index}, coordinate {bad[0]}: {terminal[bad[0]]}): refused "
+                "before it reaches the policy. Find what made the env return it"
+            )
+
+
 class SymmetricRunningMeanStd(RunningMeanStd):
     """
     Running mean and variance of the observations *and all their images under the group*, kept exactly symmetric:
@@ -107,11 +122,30 @@ class SymmetricVecNormalize(VecNormalize):
             self.obs_rms = SymmetricRunningMeanStd(spec.obs)  # type: ignore[assignment]
 
     def step_wait(self):
+        """``VecNormalize.step_wait``, refusing a NaN or infinite observation, reward or terminal observation."""
         self.steps += 1
+        obs, rewards, dones, infos = self.venv.step_wait()
         try:
-            return super().step_wait()
+            if self.norm_obs:  # as for the observations: what is not normalised is passed on as it is
+                _check_terminal_observations(dones, infos)
+            return self._normalized_step(obs, rewards, dones, infos)
         except NonFiniteObservation as error:
             raise NonFiniteObservation(f"SymmetricVecNormalize, vectorised step {self.steps}: {error}") from None
+
+    def _normalized_step(self, obs, rewards: np.ndarray, dones: np.ndarray, infos: list[dict]):
+        """What ``VecNormalize.step_wait`` does with a step of the wrapped env (statistics, normalisation)."""
+        self.old_obs, self.old_reward = obs, rewards
+        if self.training and self.norm_obs:
+            self.obs_rms.update(obs)
+        obs = self.normalize_obs(obs)
+        if self.training:
+            self._update_reward(rewards)
+        rewards = self.normalize_reward(rewards)
+        for done, info in zip(dones, infos):
+            if done and "terminal_observation" in info:
+                info["terminal_observation"] = self.normalize_obs(info["terminal_observation"])
+        self.returns[dones] = 0
+        return obs, rewards, dones, infos
 
     def _update_reward(self, reward: np.ndarray) -> None:
         bad = _first_non_finite(np.asarray(reward, dtype=np.float64), "reward")

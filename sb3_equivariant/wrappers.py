@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import numbers
 
 import gymnasium as gym
 import numpy as np
@@ -15,6 +16,15 @@ from sb3_equivariant.groups.spec import CLOCK_SUFFIX, check_flat_box
 
 #: Default period of ``GaitClock`` in seconds (see ``benchmarks/results/gait_clock_period.md``)
 DEFAULT_PERIOD = 0.8
+
+
+def _seconds(name: str, value: object) -> float:
+    """A positive, finite number of seconds (Python's or numpy's), as a float; ``ValueError`` naming it otherwise."""
+    if isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_)):
+        seconds = float(value)
+        if math.isfinite(seconds) and seconds > 0:
+            return seconds
+    raise ValueError(f"GaitClock's {name} must be a positive number of seconds, got {value!r}")
 
 
 class GaitClock(gym.Wrapper):
@@ -44,12 +54,14 @@ class GaitClock(gym.Wrapper):
         dt = getattr(env.unwrapped, "dt", None) if dt is None else dt
         if dt is None:
             raise ValueError(f"{type(env.unwrapped).__name__} has no dt: pass GaitClock(env, dt=seconds per step)")
-        for name, value in (("period", period), ("dt", dt)):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-                raise ValueError(f"GaitClock's {name} must be a positive number of seconds, got {value!r}")
-        self.period, self.dt = float(period), float(dt)
+        self.period, self.dt = _seconds("period", period), _seconds("dt", dt)
         #: How far the phase moves per step
         self.increment = 2 * math.pi * self.dt / self.period
+        if not math.isfinite(self.increment) or self.increment <= 0:
+            raise ValueError(
+                f"GaitClock's phase step 2 pi dt / period is {self.increment} with dt={self.dt!r} and "
+                f"period={self.period!r}: choose a period of a few steps or more (e.g. {DEFAULT_PERIOD} seconds)"
+            )
         self.phase = 0.0
         #: The registry name of this env's group: the wrapped env's with a clock
         self.symmetry_group_name = None if base is None else base + CLOCK_SUFFIX

@@ -23,7 +23,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 import sb3_equivariant  # noqa: F401
 from sb3_equivariant.experiments.report import aggregate
-from sb3_equivariant.experiments.runs import Run, RunKind, finished_result
+from sb3_equivariant.experiments.runs import Run, RunKind, finished_result, made_with
 from sb3_equivariant.export import export_actor
 from sb3_equivariant.files import atomic_write
 from sb3_equivariant.vec_normalize import NonFiniteObservation, SymmetricVecNormalize
@@ -36,8 +36,13 @@ def one_line_exit_2(done: subprocess.CompletedProcess) -> bool:
     return done.returncode == 2 and done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
 
 
+#: The settings of the folder the hand-made records are checked against
+SETTINGS = {"command": "compare", "version": "0", "timesteps": 200, "arms": {"a": {}, "b": {}}}
+
+
 def record(arm: str, seed: int) -> dict:
     return {
+        "made_with": made_with(SETTINGS, arm),
         "arm": arm,
         "seed": seed,
         "status": "finished",
@@ -62,15 +67,16 @@ def test_overwrite_refuses_a_folder_that_is_not_a_comparison_and_deletes_nothing
     (tmp_path / "runs" / "Dec17_tensorboard" / "events.out").write_text("logs")
     (tmp_path / "train.py").write_text("print('my code')")
     done = cli(*TINY, "--out", ".", "--overwrite", cwd=tmp_path)
-    assert one_line_exit_2(done) and "not a comparison's results folder" in done.stderr, done.stderr
+    assert one_line_exit_2(done) and "is not empty and was not made by compare" in done.stderr, done.stderr
     assert (tmp_path / "train.py").read_text() == "print('my code')" and (tmp_path / "runs" / "Dec17_tensorboard").is_dir()
     other = tmp_path / "other"
     other.mkdir()
     (other / "settings.json").write_text(json.dumps({"learning_rate": 0.1}))
     (other / "notes.md").write_text("mine")
     done = cli(*TINY, "--out", "other", "--overwrite", cwd=tmp_path)
-    assert one_line_exit_2(done) and "not a comparison's results folder" in done.stderr, done.stderr
+    assert one_line_exit_2(done) and "made by an earlier version" in done.stderr, done.stderr
     assert (other / "notes.md").read_text() == "mine"
+    assert sorted(p.name for p in other.iterdir()) == ["notes.md", "settings.json"]
 
 
 def test_a_run_copied_into_another_slot_is_not_counted(tmp_path, capsys):
@@ -79,9 +85,9 @@ def test_a_run_copied_into_another_slot_is_not_counted(tmp_path, capsys):
         run = Run(arm, seed, tmp_path)
         run.dir.mkdir(parents=True)
         run.record.write_text(json.dumps(content))
-    assert finished_result(Run("a", 0, tmp_path), SPEC) is not None
-    assert finished_result(Run("a", 1, tmp_path), SPEC) is None
-    assert finished_result(Run("b", 0, tmp_path), SPEC) is None
+    assert finished_result(Run("a", 0, tmp_path), SPEC, made_with(SETTINGS, "a")) is not None
+    assert finished_result(Run("a", 1, tmp_path), SPEC, made_with(SETTINGS, "a")) is None
+    assert finished_result(Run("b", 0, tmp_path), SPEC, made_with(SETTINGS, "b")) is None
     out = capsys.readouterr().out
     assert "the record is of a seed 0, not of a seed 1): running it again" in out and "not of b seed 0" in out
 
@@ -101,13 +107,14 @@ def test_a_run_copied_into_another_slot_is_not_counted(tmp_path, capsys):
 def test_a_damaged_record_is_a_run_to_redo(tmp_path, damage):
     run = Run("a", 0, tmp_path)
     run.dir.mkdir(parents=True)
+    expected = made_with(SETTINGS, "a")
     run.record.write_text(json.dumps({**record("a", 0), **damage}))
-    assert finished_result(run, SPEC) is None
+    assert finished_result(run, SPEC, expected) is None
     missing = {key: value for key, value in record("a", 0).items() if key != "eval_returns"}
     run.record.write_text(json.dumps(missing))
-    assert finished_result(run, SPEC) is None
+    assert finished_result(run, SPEC, expected) is None
     run.record.write_bytes(b"\xff\xfe not json")
-    assert finished_result(run, SPEC) is None
+    assert finished_result(run, SPEC, expected) is None
 
 
 @pytest.mark.parametrize(
@@ -117,6 +124,8 @@ def test_a_damaged_record_is_a_run_to_redo(tmp_path, damage):
 def test_a_damaged_settings_file_is_one_line_naming_it(tmp_path, content, message):
     (tmp_path / "out").mkdir()
     (tmp_path / "out" / "settings.json").write_text(content)
+    manifest = {"written_by": "sb3-equivariant", "command": "compare", "files": ["manifest.json", "settings.json"], "open": []}
+    (tmp_path / "out" / "manifest.json").write_text(json.dumps(manifest))
     done = cli(*TINY, "--out", "out", cwd=tmp_path)
     assert one_line_exit_2(done) and message in done.stderr and "out/settings.json" in done.stderr, done.stderr
     assert "--overwrite" in done.stderr

@@ -10,6 +10,7 @@ import minari
 import numpy as np
 import pytest
 import torch as th
+from processes import cli
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from sb3_equivariant.cli import main
@@ -322,6 +323,35 @@ def test_equiv_dt_train_stays_equivariant(cartpole_dataset, tmp_path):
 
 
 @pytest.mark.slow
+def test_dt_train_writes_only_a_missing_empty_or_its_own_folder(cartpole_dataset, tmp_path):
+    """A folder of the user's is never written; a model is replaced only with --overwrite, which keeps the user's files."""
+    args = ["dt-train", "--dataset", cartpole_dataset, "--model", "dt", "--steps", "2", "--eval-freq", "2",
+            "--eval-episodes", "1", "--hidden", "16", "--n-layers", "1", "--batch-size", "8", "--out", "model"]  # fmt: skip
+    folder = tmp_path / "model"
+    folder.mkdir()
+    (folder / "result.json").write_text("the user's")
+    for overwrite in ([], ["--overwrite"]):
+        done = cli(*args, *overwrite, cwd=tmp_path)
+        assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
+        assert "is not empty and was not made by dt-train" in done.stderr
+        assert sorted(p.name for p in folder.iterdir()) == ["result.json"]
+        assert (folder / "result.json").read_text() == "the user's"
+    (folder / "result.json").unlink()
+    assert cli(*args, cwd=tmp_path).returncode == 0
+    model = (folder / "model.pt").read_bytes()
+    (folder / "notes.md").write_text("the user's")
+    done = cli(*args, "--seed", "1", cwd=tmp_path)
+    assert done.returncode == 2 and "holds what dt-train wrote before" in done.stderr and "--overwrite" in done.stderr
+    assert (folder / "model.pt").read_bytes() == model
+    done = cli(*args, "--seed", "1", "--overwrite", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert "--overwrite kept what dt-train did not write: notes.md" in done.stdout
+    assert json.loads((folder / "result.json").read_text())["seed"] == 1 and (folder / "notes.md").read_text() == "the user's"
+    assert len(list((folder / "tb").iterdir())) == 1  # one run's events, not two mixed
+    assert sorted(p.name for p in folder.iterdir()) == ["manifest.json", "model.pt", "notes.md", "result.json", "tb"]
+
+
+@pytest.mark.slow
 def test_dt_compare_tiny(cartpole_dataset, tmp_path, capsys):
     out = tmp_path / "cmp"
     fast = ["--eval-freq", "20", "--eval-episodes", "1", "--hidden", "16", "--n-layers", "1", "--batch-size", "8"]
@@ -343,7 +373,7 @@ def test_dt_compare_tiny(cartpole_dataset, tmp_path, capsys):
     summary = (out / "summary.md").read_text()
     assert "Gradient steps to threshold, equiv-dt / dt" in summary and "no intervals: an arm has 1 seed" in summary
     assert (out / "learning_curves.png").exists() and (out / "equivariance.pdf").exists()
-    assert Path(out / "runs" / "equiv-dt" / "seed0" / "model.pt").exists()
+    assert Path(out / "runs" / "equiv-dt" / "seed0" / "dt" / "model.pt").exists()
     record = json.loads((out / "runs" / "dt" / "seed0" / "result.json").read_text())
     assert record["status"] == "finished" and record["eval_timesteps"] == [20, 40]
     # a record that says finished but holds no evaluations (as from `dt-train --steps 0` once) is run again

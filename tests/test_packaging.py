@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -107,9 +108,13 @@ def test_rl_zoo3_spellings_and_a_first_seed():
 # ------------------------------------------------------------------------------------------------ the wheel
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
+    """The wheel, built from a copy of the repository: a build in the repository leaves build/ in it."""
     folder = tmp_path_factory.mktemp("wheel")
+    source = tmp_path_factory.mktemp("source") / "sb3-equivariant"
+    generated = (".git", ".venv", "build", "*.egg-info", "__pycache__", ".*_cache", "_build", "results", "MUJOCO_LOG.TXT")
+    shutil.copytree(ROOT, source, ignore=shutil.ignore_patterns(*generated))
     built = subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(folder), str(ROOT)],
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(folder), str(source)],
         capture_output=True,
         text=True,
         timeout=600,

@@ -151,8 +151,12 @@ def test_incomplete_records_and_stale_rl_zoo3_folders_are_never_read(tiny, tmp_p
     record = json.loads((seed0 / "result.json").read_text())
     record["eval_timesteps"], record["eval_returns"] = record["eval_timesteps"][:-1], record["eval_returns"][:-1]
     (seed0 / "result.json").write_text(json.dumps(record))
-    # seed 1: no record, and stale rl_zoo3 experiments beside the one a new run writes
+    # seed 1: no record, and stale rl_zoo3 experiments beside the one a new run writes, as a runner killed while the run
+    # was in flight leaves them (the folder is open in the manifest: all of its content is the comparison's)
     (seed1 / "result.json").unlink()
+    manifest = json.loads((out / "manifest.json").read_text())
+    manifest["open"].append("runs/EquivMlpPolicy/seed1")
+    (out / "manifest.json").write_text(json.dumps(manifest))
     for stale in ("CartPole-v1_9", "CartPole-v1_10"):
         folder = seed1 / "zoo" / "ppo" / stale
         folder.mkdir(parents=True)
@@ -314,6 +318,7 @@ def test_a_run_process_gets_one_thread_per_numerical_library(tmp_path, monkeypat
 
 
 def test_runner_reports_progress_with_an_eta_for_its_jobs_and_refuses_incomplete_output(tmp_path, capsys):
+    from sb3_equivariant.experiments.folder import output_folder
     from sb3_equivariant.experiments.runner import Runner
     from sb3_equivariant.experiments.runs import Run, RunKind
 
@@ -329,7 +334,9 @@ def test_runner_reports_progress_with_an_eta_for_its_jobs_and_refuses_incomplete
         unit="steps",
     )
     runs = [Run(arm, seed, tmp_path) for arm in ("full", "short") for seed in range(2)]
-    results, failures = Runner(spec, jobs=2, progress_every=0.5).run_all(runs)
+    settings = {"command": "compare", "version": "0", "arms": {"full": {}, "short": {}}}
+    with output_folder(tmp_path, settings) as folder:
+        results, failures = Runner(spec, 2, folder, progress_every=0.5).run_all(runs)
     printed = capsys.readouterr().out
     assert [(r["arm"], r["seed"]) for r in results] == [("full", 0), ("full", 1)]
     logs = [tmp_path / "runs" / "short" / f"seed{s}" / "log.txt" for s in (0, 1)]
@@ -338,7 +345,8 @@ def test_runner_reports_progress_with_an_eta_for_its_jobs_and_refuses_incomplete
     assert "start full seed 0 (1/4)" in printed and "in flight: full seed 0 at " in printed and "/40 steps" in printed
     assert "s to go" in printed
     # the resumed runner keeps the finished runs and runs the others again from scratch
-    results, failures = Runner(spec, jobs=2).run_all(runs)
+    with output_folder(tmp_path, settings) as folder:
+        results, failures = Runner(spec, 2, folder).run_all(runs)
     assert "4 runs: 2 already finished, 2 to go" in capsys.readouterr().out and len(failures) == 2
 
 

@@ -104,8 +104,20 @@ def parse_arm(arm: str) -> Arm:
         if not all(w.isascii() and w.isdigit() and int(w) > 0 for w in parts):
             raise UserError(f"arm {arm!r}: @WIDTHS are the hidden layers' units joined by x, e.g. {policy}@96x96")
         widths = tuple(int(w) for w in parts)
-    weight = _number(arm, weight_text, "the weight") if equals else None
+    weight = _weight(arm, weight_text) if equals else None
     return Arm(policy, group, widths, clock, weight)
+
+
+def _weight(arm: str, text: str) -> float:
+    """The relaxed arm's weight, within the bounds the network takes."""
+    from sb3_equivariant.nn.relaxed import check_relaxed_weight
+
+    try:
+        return check_relaxed_weight(_number(arm, text, "the weight"))
+    except UserError:
+        raise
+    except ValueError as error:
+        raise UserError(f"arm {arm!r}: {error}") from None
 
 
 def _wrappers(entry: dict) -> list:
@@ -203,14 +215,17 @@ def measured_group(arm: str, env_id: str) -> str | None:
 
 def check_arm_groups(arms: list[str], env_id: str) -> None:
     """
-    ``UserError`` for an arm whose group is unknown or does not fit the env's spaces (with the arm's clock), so that
-    it is refused before anything is created. Plain arms need no group.
+    ``UserError`` for an arm whose group is unknown or does not fit the env's spaces (with the arm's clock), whose
+    hidden units are not multiples of its group's order, or whose clock the env cannot drive (no ``dt``), so that it is
+    refused before anything is created. Plain arms need no group.
 
     :param arms: The arms
     :param env_id: The env id
     """
     for arm in arms:
         parsed = parse_arm(arm)
+        if parsed.clock is not None:
+            _check_clock(arm, parsed, env_id)
         if parsed.policy == "MlpPolicy":
             continue
         name = _group_name(parsed, env_id)
@@ -234,3 +249,35 @@ def check_arm_groups(arms: list[str], env_id: str) -> None:
             raise UserError(f"arm {arm}: {error}") from None
         finally:
             env.close()
+        if parsed.policy in EQUIVARIANT_ARMS:
+            _check_widths(arm, parsed, group)
+
+
+def _check_clock(arm: str, parsed: Arm, env_id: str) -> None:
+    """``UserError`` for a clock the env cannot drive: a gait clock advances by the env's ``dt`` every step."""
+    env = gym.make(env_id)
+    try:
+        if getattr(env.unwrapped, "dt", None) is None:
+            raise UserError(
+                f"arm {arm}: a gait clock advances by the env's dt (seconds per step), and {env_id} has no dt: drop "
+                "+clock, or compare on an env that has one (MuJoCo's)"
+            )
+        GaitClock(env, period=parsed.clock or DEFAULT_PERIOD)
+    except ValueError as error:
+        raise UserError(f"arm {arm}: {error}") from None
+    finally:
+        env.close()
+
+
+def _check_widths(arm: str, parsed: Arm, group: AnyGroup) -> None:
+    """``UserError`` for ``@WIDTHS`` that are not multiples of the order of the group the networks are equivariant to."""
+    finite = group.inner if isinstance(group, RotationSpec) else group  # a rotation group's networks: canonical frame
+    order = finite.order
+    wrong = [w for w in parsed.widths or () if w % order]
+    if wrong:
+        fixed = "x".join(str(max(order, round(w / order) * order)) for w in parsed.widths or ())
+        raise UserError(
+            f"arm {arm}: {wrong[0]} is not a multiple of the order {order} of group '{finite.name}': the hidden units of "
+            f"an equivariant network are channels of the group's regular representation ({order} units each); use e.g. "
+            f"{arm.partition('@')[0]}@{fixed}"
+        )

@@ -9,7 +9,6 @@ import abc
 import contextlib
 import ctypes
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -26,12 +25,6 @@ def _die_with_parent() -> None:
     """In the child, before exec: receive SIGTERM if the runner dies (even by SIGKILL), so no run trains orphaned."""
     with contextlib.suppress(Exception):
         ctypes.CDLL(None).prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG
-
-
-def fresh_folder(run: Run) -> None:
-    """Empty the run's folder: whatever an earlier attempt left is never read."""
-    shutil.rmtree(run.dir, ignore_errors=True)
-    run.dir.mkdir(parents=True)
 
 
 #: A run is one core's work (``jobs`` runs at a time), so its numerical libraries get one thread each: threaded BLAS
@@ -93,7 +86,7 @@ class Backend(abc.ABC):
 
     @abc.abstractmethod
     def start(self, run: Run, kind: RunKind) -> Job:
-        """Start a run."""
+        """Start a run (its folder exists, without what an earlier attempt wrote)."""
 
     @abc.abstractmethod
     def stop(self, jobs: list[Job]) -> None:
@@ -117,7 +110,6 @@ class _Process(Job):
 
     def __init__(self, run: Run, command: list[str]) -> None:
         super().__init__(run)
-        fresh_folder(run)
         self.log = (run.dir / "log.txt").open("w")
         self.process = start_process(command, self.log)
 

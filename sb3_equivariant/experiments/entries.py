@@ -6,7 +6,10 @@ rl_zoo3's YAML files as a comparison reads them: the package's file per algorith
 from __future__ import annotations
 
 import ast
+import difflib
+import inspect
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import gymnasium as gym
 import yaml
@@ -14,6 +17,17 @@ import yaml
 from sb3_equivariant.errors import UserError
 from sb3_equivariant.extras import MissingExtra
 from sb3_equivariant.files import package_file
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.base_class import BaseAlgorithm
+
+#: The keys of an entry that rl_zoo3 reads itself; every other key is an argument of the algorithm's constructor
+ZOO_KEYS = frozenset(
+    {"n_timesteps", "n_envs", "policy", "normalize", "monitor_kwargs", "env_kwargs", "frame_stack", "env_wrapper",
+     "vec_env_wrapper", "callback", "noise_type", "noise_std"}
+)  # fmt: skip
+#: The constructor arguments rl_zoo3 gives itself, from its own options
+ZOO_ARGUMENTS = frozenset({"env", "tensorboard_log", "seed", "verbose", "device"})
 
 
 def default_conf(algo: str) -> Path:
@@ -29,6 +43,8 @@ def check_env(env_id: str) -> None:
     """``UserError`` for an env that gymnasium cannot make here: unknown, or a dependency missing (Box2D)."""
     try:
         gym.make(env_id).close()
+    except MissingExtra:  # an env of the package's extras: the message names it
+        raise
     except gym.error.DependencyNotInstalled as error:
         raise MissingExtra(
             f'{env_id} needs a package that is not installed ({error}); for Box2D envs: pip install "sb3-equivariant[box2d]"'
@@ -37,20 +53,86 @@ def check_env(env_id: str) -> None:
         raise UserError(f"gymnasium cannot make {env_id!r}: {error}") from None
 
 
+def read_yaml(conf: Path | str) -> dict:
+    """
+    The entries of an rl-zoo YAML file, by env id.
+
+    :param conf: The YAML file
+    :raises UserError: for a file that is missing, unreadable, not YAML or not a mapping
+    """
+    conf = Path(conf)
+    if not conf.is_file():
+        raise UserError(f"no YAML file {conf}")
+    try:
+        entries = yaml.safe_load(conf.read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as error:
+        raise UserError(f"{conf} is not a readable YAML file: {' '.join(str(error).split())}") from None
+    if entries is None:
+        return {}
+    if not isinstance(entries, dict):
+        raise UserError(f"{conf} is not an rl-zoo YAML file: it must map env ids to their settings")
+    return entries
+
+
 def yaml_entry(conf: Path, env_id: str) -> dict:
     """
     One env's entry of an rl-zoo YAML file.
 
     :param conf: The YAML file
     :param env_id: The env id
+    :raises UserError: as ``read_yaml``, and for an env without an entry or an entry that is not a mapping
     """
-    conf = Path(conf)
-    if not conf.is_file():
-        raise FileNotFoundError(f"no YAML file {conf}")
-    entries = yaml.safe_load(conf.read_text()) or {}
+    entries = read_yaml(conf)
     if env_id not in entries:
-        raise UserError(f"{conf} has no entry for {env_id}; it has {', '.join(entries) or 'none'}")
+        raise UserError(f"{conf} has no entry for {env_id}; it has {', '.join(map(str, entries)) or 'none'}")
+    if not isinstance(entries[env_id], dict):
+        raise UserError(f"{conf}'s entry for {env_id} is not a mapping of settings to values")
     return entries[env_id]
+
+
+def algorithm_class(algo: str) -> type[BaseAlgorithm]:
+    """
+    rl_zoo3's class of an algorithm name.
+
+    :raises UserError: for a name rl_zoo3 does not know
+    """
+    from rl_zoo3.utils import ALGOS
+
+    if algo not in ALGOS:
+        raise UserError(f"rl_zoo3 has no algorithm {algo!r}; choose among {', '.join(ALGOS)}")
+    return ALGOS[algo]
+
+
+def check_keys(algo: str, settings: dict, where: str) -> None:
+    """
+    ``UserError`` for a setting that neither rl_zoo3 nor the algorithm's constructor takes (a misspelt key, with the
+    closest one suggested) or that rl_zoo3 sets itself (``seed``, ``device``, ...).
+
+    :param algo: rl_zoo3 algorithm name
+    :param settings: An entry, or the ``--hyperparams`` overrides
+    :param where: Where the settings come from, for the message
+    """
+    cls = algorithm_class(algo)
+    parameters = inspect.signature(cls).parameters
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters.values()):
+        return
+    known = sorted((set(parameters) - ZOO_ARGUMENTS) | ZOO_KEYS)
+    for key in settings:
+        if key in ZOO_ARGUMENTS:
+            raise UserError(f"{where}: {key} is set by rl_zoo3 from its own options (--seed, --device, ...), not a setting")
+        if key not in known:
+            close = difflib.get_close_matches(str(key), known, n=1)
+            hint = f"; did you mean {close[0]}?" if close else f" (it takes {', '.join(known)})"
+            raise UserError(f"{where}: {key} is not a setting of {cls.__name__}{hint}")
+
+
+def require_budget(entry: dict, where: str, option: str) -> None:
+    """``UserError`` for an entry without ``n_timesteps``, which rl_zoo3 needs in every entry (``option`` overrides it)."""
+    if "n_timesteps" not in entry:
+        raise UserError(
+            f"{where} has no n_timesteps, which rl_zoo3 needs in every entry ({option} overrides its value): add "
+            "n_timesteps: N to the entry"
+        )
 
 
 def yaml_threshold(entry: dict) -> float | None:
@@ -70,6 +152,11 @@ def parse_hyperparams(hyperparams: list[str] | None) -> dict[str, str]:
     bad = [key + sep + value for key, sep, value in pairs if not sep or not key]
     if bad:
         raise UserError(f"hyperparams must be key:value (as rl_zoo3's --hyperparams), not {', '.join(bad)}")
+    for key, _, value in pairs:  # rl_zoo3 evaluates each value: one that does not parse fails every run
+        try:
+            compile(value, "--hyperparams", "eval")
+        except SyntaxError as error:
+            raise UserError(f"hyperparams {key}:{value}: {value!r} is not a Python expression ({error.msg})") from None
     return {key: value for key, _, value in pairs}
 
 

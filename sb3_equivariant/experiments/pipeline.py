@@ -6,7 +6,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from sb3_equivariant.experiments.backends import Backend, ProcessBackend
-from sb3_equivariant.experiments.folder import check_folder_free, output_folder
+from sb3_equivariant.experiments.folder import check_folder, output_folder
 from sb3_equivariant.experiments.records import FinishedRun, Settings
 from sb3_equivariant.experiments.runner import Runner
 from sb3_equivariant.experiments.runs import Run, RunKind, check_outcome
@@ -41,11 +41,13 @@ def run_comparison(
     :param backend: Where the runs execute (default: local child processes)
     :raises IncompleteResults: if a run failed or an arm has no finished run (after writing the summary)
     """
-    check_folder_free(out)  # before a Ray backend takes its time to start
-    with backend or ProcessBackend() as backend, output_folder(out, settings, overwrite) as out:
-        runs = [Run(arm, s, out) for arm in arms for s in seeds]
-        results, failures = Runner(kind, jobs, backend=backend).run_all(runs)
-        summary = summarize(results, failures, out)
+    check_folder(out, settings["command"])  # before a Ray backend takes its time to start
+    with backend or ProcessBackend() as backend, output_folder(out, settings, overwrite) as folder:
+        runs = [Run(arm, s, folder.path) for arm in arms for s in seeds]
+        results, failures = Runner(kind, jobs, folder, backend=backend).run_all(runs)
+        with folder.outputs():
+            summary = summarize(results, failures, folder.path)
+    out = folder.path
     print(summary, flush=True)
     check_outcome(results, failures, arms, out)
     return summary

@@ -23,7 +23,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from sb3_equivariant.errors import UserError, interrupt_in
-from sb3_equivariant.experiments.backends import GRACE, Backend, Job, fresh_folder, own_jobs, start_process
+from sb3_equivariant.experiments.backends import GRACE, Backend, Job, own_jobs, start_process
 from sb3_equivariant.experiments.runs import Run, RunKind
 from sb3_equivariant.extras import require_extras
 
@@ -108,7 +108,7 @@ def execute(command: Callable[[Run], list[str]], arm: str, seed: int, models: tu
     scratch = scratch_folder()
     try:
         run = Run(arm, seed, scratch)
-        fresh_folder(run)
+        run.dir.mkdir(parents=True)
         start = time.monotonic()
         with (run.dir / "log.txt").open("w") as log:
             code = start_process(command(run), log).wait()
@@ -151,7 +151,6 @@ class _Task(Job):
 
     def __init__(self, run: Run, backend: RayBackend, kind: RunKind) -> None:
         super().__init__(run)
-        fresh_folder(run)
         self.ray = backend.ray
         self.ref = backend.task().remote(kind.command, run.arm, run.seed, kind.models, backend.keep_models)
         #: What the task shipped back once it ended: ``run``, ``node``, ``bytes``, ``command_seconds``, ``seconds``

@@ -44,10 +44,13 @@ class FinishedRun(RunResult):
 
     :param status: ``"finished"``
     :param wall_time: Seconds from the run's start to its check (runs sharing the machine with ``--jobs`` others)
+    :param made_with: What the run was made with (``runs.made_with``): its budget, evaluation settings and a digest
+        of the folder's settings that it depends on
     """
 
     status: str
     wall_time: float
+    made_with: dict
 
 
 class ArmSettings(TypedDict, total=False):

@@ -201,6 +201,39 @@ def threshold_section(
     return lines
 
 
+def words(results: list[FinishedRun]) -> list[str]:
+    """What the summary's terms mean: the interquartile mean, and the cumulative average return when logged."""
+    text = (
+        "The interquartile mean (IQM) is the mean of the middle half of the seeds' values (the lowest and highest "
+        "quarters left out), less thrown by one odd seed than the mean."
+    )
+    if any(r["episodes"] for r in results):
+        text += (
+            " Cumulative average return: the mean return of all training episodes so far (in the table: over the whole "
+            "budget), which counts how fast an arm learned as well as where it ended."
+        )
+    return [text]
+
+
+def files_section(finished: bool, threshold: bool, unit: str) -> list[str]:
+    """The files of a comparison's folder, as the summary lists them at its end."""
+    lines = ["", "## Files", "", "- `summary.md`: this summary"]
+    if finished:
+        lines += [
+            f"- `eval_returns.csv`, `cumulative_returns.csv`, `equivariance.csv`: every run's curves, one row per (arm, "
+            f"seed, evaluation {unit.rstrip('s')})",
+            *([f"- `threshold.csv`: every run's {unit} to the threshold"] if threshold else []),
+            "- `learning_curves.png`, `learning_curves.pdf`: evaluation and cumulative average returns",
+            "- `equivariance.png`, `equivariance.pdf`: equivariance errors",
+        ]
+    lines += [
+        "- `settings.json`: the comparison's settings (a re-run with other settings is refused)",
+        "- `manifest.json`: every file the comparison wrote (what `--overwrite` deletes)",
+        "- `runs/ARM/seedN/`: each run's record (`result.json`), log and files",
+    ]
+    return lines
+
+
 def aggregate(
     results: list[FinishedRun],
     arms: list[str],
@@ -240,7 +273,7 @@ def aggregate(
             else f"IQM over seeds; no intervals: an arm has {plural(fewest, 'seed')}, and a bootstrap interval needs at "
             f"least {MIN_SEEDS_FOR_INTERVALS} to mean anything."
         )
-        lines += [f"{plural(len(results), 'finished run')}; {intervals}", "", *arm_table(curves)]
+        lines += [f"{plural(len(results), 'finished run')}; {intervals}", "", *words(results), "", *arm_table(curves)]
         if threshold is not None:
             lines += threshold_section(curves, threshold, budget=budget, unit=unit, reference=reference, out=out)
         write_curves(out, grid, curves)
@@ -248,6 +281,7 @@ def aggregate(
         lines += ["No run finished."]
     if failures:
         lines += ["", "## Failed runs", ""] + [f"- {f}" for f in failures]
+    lines += files_section(bool(results), threshold is not None, unit)
     summary = "\n".join(lines) + "\n"
     atomic_write(out / "summary.md", summary)
     if results:

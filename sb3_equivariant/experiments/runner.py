@@ -19,6 +19,7 @@ from pathlib import Path
 
 from sb3_equivariant.errors import Interrupted, interrupt_in
 from sb3_equivariant.experiments.backends import Backend, Job, ProcessBackend
+from sb3_equivariant.experiments.folder import ResultsFolder
 from sb3_equivariant.experiments.records import FinishedRun
 from sb3_equivariant.experiments.runs import Run, RunKind, finished_result, plural
 from sb3_equivariant.files import atomic_write
@@ -46,12 +47,16 @@ class Runner:
 
     :param kind: The kind of run
     :param jobs: Runs at a time
+    :param folder: The results folder the runs are in (``folder.output_folder``): what they must have been made with,
+        and its manifest, which lists what each run writes
     :param progress_every: Seconds between progress lines
     :param backend: Where the runs execute (default: local child processes)
     """
 
-    def __init__(self, kind: RunKind, jobs: int, progress_every: float = 30.0, backend: Backend | None = None) -> None:
-        self.kind, self.jobs, self.progress_every = kind, jobs, progress_every
+    def __init__(
+        self, kind: RunKind, jobs: int, folder: ResultsFolder, progress_every: float = 30.0, backend: Backend | None = None
+    ) -> None:
+        self.kind, self.jobs, self.folder, self.progress_every = kind, jobs, folder, progress_every
         self.backend = backend if backend is not None else ProcessBackend()
         self.active: list[Job] = []
         self.wall_times: list[float] = []
@@ -64,7 +69,9 @@ class Runner:
         """
         results: dict[Run, FinishedRun] = {}
         for run in runs:
-            result = finished_result(run, self.kind)
+            if run.root != self.folder.path:
+                raise ValueError(f"{run.name} is not a run of {self.folder.path}")
+            result = finished_result(run, self.kind, self.folder.made_with(run.arm))
             if result is not None:
                 results[run] = result
         todo = deque(run for run in runs if run not in results)
@@ -96,11 +103,13 @@ class Runner:
         while todo or self.active:
             while todo and len(self.active) < self.jobs:
                 run = todo.popleft()
+                self.folder.begin_run(run.dir)
                 self.active.append(self.backend.start(run, self.kind))
                 print(f"start {run.name} ({len(results) + len(failures) + len(self.active)}/{total})", flush=True)
             ended = [(a, code) for a in self.active if (code := a.poll()) is not None]
             for active, code in ended:
                 self.active.remove(active)
+                self.folder.end_run(active.run.dir)
                 done = len(results) + len(failures) + 1
                 try:
                     result = self._record(active, code)
@@ -140,7 +149,13 @@ class Runner:
             raise RuntimeError(f"incomplete, not recorded: {why} (log: {log})")
         wall_time = time.monotonic() - active.start
         self.wall_times.append(wall_time)
-        record: FinishedRun = {**result, "status": "finished", "wall_time": wall_time}
+        record: FinishedRun = {
+            **result,
+            "status": "finished",
+            "wall_time": wall_time,
+            "made_with": self.folder.made_with(run.arm),
+        }
+        self.folder.manifest.add(run.record)
         atomic_write(run.record, json.dumps(record))
         return record
 
@@ -182,6 +197,8 @@ class Runner:
         try:
             self.backend.stop(self.active)
         finally:
+            for job in self.active:
+                self.folder.end_run(job.run.dir)
             self.active = []
             for s, handler in ignored.items():
                 signal.signal(s, handler)

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
-from collections.abc import Callable
+import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TypeGuard
+from typing import Any, TypeGuard
 
 from sb3_equivariant.errors import IncompleteResults
 from sb3_equivariant.experiments.records import FinishedRun, RunResult
@@ -65,50 +67,114 @@ class RunKind:
     models: tuple[str, ...] = ()
 
 
+#: The settings that say what budget and evaluations a run had, named when a record's differ
+BUDGET = ("timesteps", "steps", "eval_freq", "eval_episodes")
+
+
+def made_with(settings: Mapping[str, Any], arm: str) -> dict[str, Any]:
+    """
+    What a run of ``arm`` is made with, as its record keeps it: the budget and evaluation settings, and a digest of
+    everything the run depends on (the folder's shared settings and the arm's own).
+    """
+    shared = {key: value for key, value in settings.items() if key != "arms"}
+    everything = json.dumps({**shared, "arm": settings["arms"].get(arm)}, sort_keys=True)
+    return {**{key: shared[key] for key in BUDGET if key in shared}, "digest": hashlib.sha256(everything.encode()).hexdigest()}
+
+
+def made_with_problem(record: Mapping[str, Any], expected: Mapping[str, Any]) -> str | None:
+    """Why a record was not made with ``expected`` (``made_with``), or ``None``."""
+    found = record.get("made_with")
+    if not isinstance(found, dict):
+        return "it does not say what it was made with (an earlier version's record)"
+    changed = [
+        f"{key} {found.get(key)!r}, now {value!r}"
+        for key, value in expected.items()
+        if key != "digest" and found.get(key) != value
+    ]
+    if changed:
+        return f"it was made with {', '.join(changed)}"
+    return None if found.get("digest") == expected["digest"] else "it was made with other settings"
+
+
 def _numbers(value: object) -> TypeGuard[list[int | float]]:
-    return isinstance(value, list) and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+    """A list of finite numbers (no booleans, NaN or infinities)."""
+    return isinstance(value, list) and all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value
+    )
 
 
-def record_problem(run: Run, record: object) -> str | None:
+def _log_problem(name: str, log: object) -> str | None:
+    """Why a record's log (columns of numbers) is damaged, or ``None``."""
+    if not isinstance(log, dict):
+        return f"its {name} log is not a table"
+    if not all(_numbers(v) for v in log.values()):
+        return f"its {name} log holds values that are not finite numbers"
+    if len({len(v) for v in log.values()}) > 1:
+        return f"its {name} log has columns of different lengths"
+    return None
+
+
+def _non_finite(value: object) -> str | None:
+    """The path of the first number in ``value`` (a parsed JSON record) that is not finite, or ``None``."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return ""
+    items = value.items() if isinstance(value, dict) else enumerate(value) if isinstance(value, list) else ()
+    for key, item in items:
+        inner = _non_finite(item)
+        if inner is not None:
+            return f"{key}{'.' + inner if inner else ''}"
+    return None
+
+
+def record_problem(run: Run, record: object, made_with: Mapping[str, Any]) -> str | None:
     """
     Why a run's record cannot be counted as this run's result: not a finished record, not of this run (a folder copied
-    into another arm's or seed's place), or damaged (keys missing, wrong types). ``None`` when it can.
+    into another arm's or seed's place), made with other settings (another budget, evaluations or hyperparameters), or
+    damaged (keys missing, wrong types, numbers that are not finite, columns of different lengths). ``None`` when it can.
 
     :param run: The run the record was found for
     :param record: The parsed ``result.json``
+    :param made_with: What the run must have been made with (``folder.made_with``)
     """
     if not isinstance(record, dict) or record.get("status") != "finished":
         return "not a finished run's record"
     if record.get("arm") != run.arm or record.get("seed") != run.seed:
         return f"the record is of {record.get('arm')} seed {record.get('seed')}, not of {run.name}"
+    problem = made_with_problem(record, made_with)
+    if problem is not None:
+        return problem
+    bad = _non_finite(record)
+    if bad is not None:
+        return f"its {bad} is not a finite number"
     timesteps, returns = record.get("eval_timesteps"), record.get("eval_returns")
     if not (_numbers(timesteps) and _numbers(returns) and len(timesteps) == len(returns) and timesteps):
         return "its evaluations are missing or damaged"
-    logs = [record.get(key, {}) for key in ("episodes", "equivariance")]
-    if not all(isinstance(log, dict) and all(_numbers(v) for v in log.values()) for log in logs):
-        return "its logs are damaged"
-    if isinstance(record.get("wall_time"), bool) or not isinstance(record.get("wall_time"), (int, float)):
+    for key in ("episodes", "equivariance"):
+        problem = _log_problem(key, record.get(key, {}))
+        if problem is not None:
+            return problem
+    if not _numbers([record.get("wall_time")]):
         return "its wall time is missing or damaged"
     return None
 
 
-def finished_result(run: Run, kind: RunKind) -> FinishedRun | None:
+def finished_result(run: Run, kind: RunKind, made_with: Mapping[str, Any]) -> FinishedRun | None:
     """
-    The run's record if it is this run's, says the run finished and its content proves it, else ``None`` (the run is
-    to be made again; a record found but not counted is said so on stdout).
+    The run's record if it is this run's, was made with ``made_with``, says the run finished and its content proves it,
+    else ``None`` (the run is to be made again; a record found but not counted is said so on stdout, with why).
     """
     try:
         record = json.loads(run.record.read_text())
     except FileNotFoundError:
         return None
-    except (json.JSONDecodeError, UnicodeDecodeError):
-        print(f"{run.name}: {run.record} is not JSON: running it again", flush=True)
+    except (ValueError, OSError) as error:
+        print(f"{run.name}: {run.record} cannot be read ({type(error).__name__}): running it again", flush=True)
         return None
-    problem = record_problem(run, record)
+    problem = record_problem(run, record, made_with)
     if problem is None:
         try:
             problem = kind.incomplete(record)
-        except (KeyError, TypeError, ValueError) as error:
+        except (KeyError, TypeError, ValueError, OverflowError, IndexError) as error:
             problem = f"damaged record ({type(error).__name__}: {error})"
     if problem is not None:
         if isinstance(record, dict) and record.get("status") == "finished":

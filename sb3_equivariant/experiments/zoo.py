@@ -23,8 +23,10 @@ from sb3_equivariant.experiments.arms import arm_changes, arm_group, check_arm, 
 from sb3_equivariant.experiments.entries import (
     changed_entry,
     check_env,
+    check_keys,
     default_conf,
     parse_hyperparams,
+    require_budget,
     yaml_entry,
     yaml_threshold,
 )
@@ -163,8 +165,9 @@ def prepare(
 ) -> ZooRuns:
     """
     What every rl_zoo3 comparison checks before it creates anything, in this order: the arms (distinct, known, with a
-    form for ``algo``), its numbers, the YAML file, the user's ``--hyperparams`` overrides, the env and the arms'
-    groups; ``UserError`` naming what is wrong.
+    form for ``algo``), its numbers, the YAML file and its entry, the user's ``--hyperparams`` overrides (keys the
+    algorithm or rl_zoo3 takes, values that parse, ``n_timesteps`` in the entry), the env and the arms' groups, widths
+    and clocks; ``UserError`` naming what is wrong.
 
     :param threshold: Return for timesteps to threshold (default: the YAML's ``CumulativeReturnCallback`` threshold)
     :param extra: Further ``--hyperparams`` of every run
@@ -183,7 +186,11 @@ def prepare(
         raise UserError(f"eval_freq {eval_freq} is larger than the budget of {timesteps} timesteps: no evaluation would run")
     conf = Path(conf) if conf is not None else default_conf(algo)
     overrides = parse_hyperparams(hyperparams)
-    entry = changed_entry(yaml_entry(conf, env_id), overrides)
+    entry = yaml_entry(conf, env_id)
+    check_keys(algo, entry, f"{conf}'s entry for {env_id}")
+    check_keys(algo, overrides, "--hyperparams")
+    entry = changed_entry(entry, overrides)
+    require_budget(entry, f"{conf}'s entry for {env_id}", "--timesteps")
     check_env(env_id)
     check_arm_groups(arms, env_id)
     return ZooRuns(

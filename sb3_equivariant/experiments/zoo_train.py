@@ -21,14 +21,17 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import difflib
+import importlib
 import os
 import re
 import sys
 import types
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NoReturn
 from unittest import mock
 
+import gymnasium as gym
 import rl_zoo3.exp_manager
 import rl_zoo3.train
 from rl_zoo3.exp_manager import ExperimentManager
@@ -37,6 +40,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_equivariant.errors import UserError
+from sb3_equivariant.experiments.entries import algorithm_class, check_keys, read_yaml, require_budget
 from sb3_equivariant.vec_normalize import SymmetricVecNormalize
 
 #: Keys whose string value names a class: a dotted path, or an expression evaluated as rl_zoo3 does
@@ -88,11 +92,40 @@ class EquivariantExperimentManager(ExperimentManager):
     normalize_group: str | None = None
 
     def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        self._check_entry_exists()
         hyperparams, saved_hyperparams = super().read_hyperparameters()
+        self._check_hyperparameters(hyperparams)
         if isinstance(hyperparams.get("normalize"), str) and hyperparams["normalize"].strip() == SYMMETRIC:
             # saved as settings rl_zoo3.enjoy can evaluate (it evaluates a string ``normalize``)
             hyperparams["normalize"] = saved_hyperparams["normalize"] = SYMMETRIC_SETTINGS
         return hyperparams, saved_hyperparams
+
+    def _entry_name(self) -> str:
+        return f"{self.config}'s entry for {self.env_name.gym_id}"
+
+    def _check_entry_exists(self) -> None:
+        """``UserError`` for a YAML file that is not one, or has no entry for the env (nor an atari or default one)."""
+        if not str(self.config).endswith((".yml", ".yaml")):
+            return
+        entries = read_yaml(self.config)
+        env_id = self.env_name.gym_id
+        if env_id not in entries and "default" not in entries and not (self._is_atari and "atari" in entries):
+            raise UserError(f"{self.config} has no entry for {env_id}; it has {', '.join(map(str, entries)) or 'none'}")
+
+    def _check_hyperparameters(self, hyperparams: dict[str, Any]) -> None:
+        """
+        ``UserError`` (before any folder or env is created) for a key that neither rl_zoo3 nor the algorithm takes, an
+        unknown policy name, or an entry without ``n_timesteps``.
+        """
+        given = self.custom_hyperparams or {}
+        check_keys(self.algo, given, "--hyperparams")
+        check_keys(self.algo, {k: v for k, v in hyperparams.items() if k not in given}, self._entry_name())
+        require_budget(hyperparams, self._entry_name(), "-n")
+        policy, cls = hyperparams.get("policy"), algorithm_class(self.algo)
+        if isinstance(policy, str) and "." not in policy and policy not in cls.policy_aliases:
+            raise UserError(
+                f"{self._entry_name()}: {cls.__name__} has no policy {policy!r}; it has {', '.join(cls.policy_aliases)}"
+            )
 
     def _preprocess_normalization(self, hyperparams: dict[str, Any]) -> dict[str, Any]:
         hyperparams = super()._preprocess_normalization(hyperparams)
@@ -146,17 +179,60 @@ def experiment_manager(manager: type[ExperimentManager]) -> contextlib.AbstractC
     return mock.patch.object(rl_zoo3.train, "ExperimentManager", manager)
 
 
-class _ParserWithDefaults(argparse.ArgumentParser):
-    """rl_zoo3's parser, with every option's default in its help."""
+class _ZooParser(argparse.ArgumentParser):
+    """
+    rl_zoo3's parser, with every option's default in its help, its errors in one line (exit code 2), and the
+    arguments checked once parsed: the env is registered, the YAML file and the trained agent exist.
+    """
 
     def __init__(self, *args, **kwargs) -> None:
         kwargs.setdefault("formatter_class", argparse.ArgumentDefaultsHelpFormatter)
         super().__init__(*args, **kwargs)
 
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())}\n")
 
-def _defaults_in_help() -> contextlib.AbstractContextManager:
-    """Within the block, ``rl_zoo3.train.train()`` builds ``_ParserWithDefaults``."""
-    parsers = types.SimpleNamespace(**{**vars(argparse), "ArgumentParser": _ParserWithDefaults})
+    def parse_known_args(self, args=None, namespace=None):
+        try:
+            return super().parse_known_args(args, namespace)
+        except (SyntaxError, NameError, TypeError, ValueError, AttributeError) as error:
+            # rl_zoo3 evaluates --hyperparams, --env-kwargs, ... values as Python while it parses them
+            self.error(f"an option's value (--hyperparams, --env-kwargs, ... take key:value, the value in Python): "
+                       f"{type(error).__name__}: {error}")  # fmt: skip
+
+    def parse_args(self, args=None, namespace=None):
+        parsed = super().parse_args(args, namespace)
+        check_arguments(parsed)
+        return parsed
+
+
+def check_arguments(args: argparse.Namespace) -> None:
+    """
+    ``UserError`` for rl_zoo3.train arguments it would fail on with a traceback: an env id not registered (after the
+    ``--gym-packages`` are imported), a YAML file or a trained agent (``-i``) that is not there.
+
+    :param args: rl_zoo3.train's parsed arguments
+    """
+    for module in args.gym_packages:
+        try:
+            importlib.import_module(module)
+        except ImportError as error:
+            raise UserError(f"--gym-packages {module}: cannot import it ({error})") from None
+    if args.env not in gym.registry:
+        close = difflib.get_close_matches(args.env, list(gym.registry), n=1)
+        hint = f"; did you mean {close[0]}?" if close else " (gymnasium.pprint_registry() lists them)"
+        raise UserError(f"{args.env} is not a registered env id{hint}")
+    conf = args.conf_file
+    if conf is not None and str(conf).endswith((".yml", ".yaml", ".py")) and not os.path.isfile(conf):
+        raise UserError(f"no YAML file {conf}" if not str(conf).endswith(".py") else f"no file {conf}")
+    agent = args.trained_agent
+    if agent and not (agent.endswith(".zip") and os.path.isfile(agent)):
+        raise UserError(f"-i/--trained-agent {agent}: no such model file (a .zip that rl_zoo3 or SB3 saved)")
+
+
+def _zoo_parser() -> contextlib.AbstractContextManager:
+    """Within the block, ``rl_zoo3.train.train()`` builds ``_ZooParser``."""
+    parsers = types.SimpleNamespace(**{**vars(argparse), "ArgumentParser": _ZooParser})
     return mock.patch.object(rl_zoo3.train, "argparse", parsers)
 
 
@@ -171,7 +247,7 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> None:
     if argv is not None:
         sys.argv = [prog or sys.argv[0], *argv]
     try:
-        with experiment_manager(EquivariantExperimentManager), _defaults_in_help():
+        with experiment_manager(EquivariantExperimentManager), _zoo_parser():
             rl_zoo3.train.train()
     finally:
         sys.argv = command_line

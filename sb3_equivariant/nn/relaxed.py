@@ -22,10 +22,23 @@ def plain_representation(dim: int) -> Representation:
     return Representation(np.eye(dim)[None], np.zeros((1, 1), dtype=np.int64), "plain")
 
 
+#: The largest weight of the prior: far past it, ``weight * |free(x)|^2`` and its gradient overflow float32 (NaN
+#: parameters), while a weight this large already holds the free pathway at zero
+MAX_RELAXED_WEIGHT = 1e6
+
+
 def check_relaxed_weight(weight: float) -> float:
-    """``weight`` as a float; ``ValueError`` unless it is a finite number >= 0."""
-    if isinstance(weight, bool) or not isinstance(weight, numbers.Real) or not math.isfinite(weight) or weight < 0:
-        raise ValueError(f"relaxed_weight must be a finite number >= 0 (0: no prior on the free pathway), got {weight!r}")
+    """``weight`` as a float; ``ValueError`` unless it is a finite number from 0 to ``MAX_RELAXED_WEIGHT``."""
+    if (
+        isinstance(weight, bool)
+        or not isinstance(weight, numbers.Real)
+        or not math.isfinite(weight)
+        or not 0 <= weight <= MAX_RELAXED_WEIGHT
+    ):
+        raise ValueError(
+            f"relaxed_weight must be a finite number >= 0 and at most {MAX_RELAXED_WEIGHT:g} (0: no prior on the free "
+            f"pathway; larger weights overflow float32 training), got {weight!r}"
+        )
     return float(weight)
 
 

@@ -45,6 +45,8 @@ def check_new_dataset(name: str) -> Path:
         parse_dataset_id(name)
     except ValueError as error:  # Minari's message names the expected form
         raise UserError(str(error)) from None
+    except TypeError:  # a name without -vN
+        raise UserError(f"{name!r} is not a Minari dataset id: write (namespace/)name-vN, e.g. test/cartpole-v0") from None
     target = get_dataset_path(name)
     if target.exists():
         raise FileExistsError(

@@ -17,14 +17,21 @@ from sb3_equivariant.experiments.runs import Run, RunKind, plural
 from sb3_equivariant.offline.config import MODELS
 
 
-def dt_command(run: Run, dataset: str, steps: int, conf: Path | None, overrides: dict) -> list[str]:
-    """The ``sb3-equivariant dt-train`` command line of one run (one torch thread)."""
+def dt_folder(run: Run) -> Path:
+    """Where a run's ``dt-train`` writes its model folder: ``dt`` in the run's folder."""
+    return run.dir / "dt"
+
+
+def dt_command(run: Run, dataset: str, steps: int, conf: Path | None, overrides: dict, env: str | None = None) -> list[str]:
+    """The ``sb3-equivariant dt-train`` command line of one run (one torch thread; ``env``: the user's ``--env``)."""
     command = [
         sys.executable, "-m", "sb3_equivariant.cli", "dt-train", "--dataset", dataset, "--model", run.arm,
-        "--steps", str(steps), "--seed", str(run.seed), "--out", str(run.dir), "--threads", "1",
+        "--steps", str(steps), "--seed", str(run.seed), "--out", str(dt_folder(run)), "--threads", "1",
     ]  # fmt: skip
     if conf is not None:
         command += ["--conf", str(conf)]
+    if env is not None:
+        command += ["--env", env]
     for key, value in overrides.items():
         if value is True:
             command.append(f"--{key.replace('_', '-')}")
@@ -60,6 +67,7 @@ def dt_compare(
     overwrite: bool = False,
     seed: int = 0,
     backend: Backend | None = None,
+    env: str | None = None,
     **overrides,
 ) -> str:
     """
@@ -77,12 +85,14 @@ def dt_compare(
     :param overwrite: Delete what ``out`` holds first
     :param seed: The first seed
     :param backend: Where the runs execute (default: local child processes; ``RayBackend`` for a Ray cluster)
+    :param env: The env to evaluate in, named by the user (default: the dataset's, if registered; see ``offline.envs``)
     :param overrides: ``dt-train`` settings (``eval_freq``, ``eval_episodes``, ``hidden``, ...)
     :return: The summary (also in ``out/summary.md``)
     :raises IncompleteResults: if a run failed or a model has no finished run (after writing the summary)
     """
     from sb3_equivariant.offline.collect import load_episodes
     from sb3_equivariant.offline.config import dt_settings
+    from sb3_equivariant.offline.envs import dataset_env, spec_id
     from sb3_equivariant.offline.train import dt_group
 
     require_positive(seeds=seeds, steps=steps, jobs=jobs)
@@ -92,8 +102,8 @@ def dt_compare(
     if unknown or len(set(models)) != len(models):
         raise UserError(f"models must be distinct, among {', '.join(MODELS)}; not {models}")
     data, _ = load_episodes(dataset)  # a clear error now rather than in every run
-    env = data.recover_environment(eval_env=True)
-    env_id = env.spec.id
+    made = dataset_env(data, dataset, env)
+    env_id = spec_id(made)
     settings = dt_settings(env_id, conf, **overrides)
     folder_settings: Settings = {
         "command": "dt-compare",
@@ -103,17 +113,17 @@ def dt_compare(
         "steps": steps,
         "dt_settings": settings,
         "version": sb3_equivariant.__version__,
-        "arms": {m: {"group": dt_group(m, env_id, env.observation_space, env.action_space).to_record()} for m in models},
+        "arms": {m: {"group": dt_group(m, env_id, made.observation_space, made.action_space).to_record()} for m in models},
     }
-    env.close()
+    made.close()
     kind = RunKind(
-        command=lambda run: dt_command(run, dataset, steps, conf, overrides),
-        read=lambda run: json.loads(run.record.read_text()),
+        command=lambda run: dt_command(run, dataset, steps, conf, overrides, env),
+        read=lambda run: json.loads((dt_folder(run) / "result.json").read_text()),
         incomplete=lambda result: dt_incomplete(result, steps, int(settings["eval_freq"])),
         progress=dt_progress,
         budget=steps,
         unit="gradient steps",
-        models=("model.pt",),
+        models=("dt/model.pt",),
     )
     title = f"Decision Transformer on {dataset} ({env_id}): {', '.join(models)} ({plural(seeds, 'seed')}, {steps} steps)"
     reference = "equiv-dt" if "equiv-dt" in models else models[0]

@@ -112,9 +112,16 @@ def dt_entry(env_id: str, conf: Path | None = None) -> dict:
     conf = Path(conf or package_file("dt.yml"))
     if not conf.is_file():
         raise FileNotFoundError(f"no DT YAML file {conf}")
-    entries = yaml.safe_load(conf.read_text()) or {}
+    try:
+        entries = yaml.safe_load(conf.read_text()) or {}
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as error:
+        raise UserError(f"{conf} is not a readable YAML file: {' '.join(str(error).split())}") from None
+    if not isinstance(entries, dict):
+        raise UserError(f"{conf} is not a DT YAML file: it must map env ids to their settings")
     if env_id not in entries:
-        raise UserError(f"{conf} has no entry for {env_id}; it has {', '.join(entries) or 'none'}")
+        raise UserError(f"{conf} has no entry for {env_id}; it has {', '.join(map(str, entries)) or 'none'}")
+    if not isinstance(entries[env_id], dict):
+        raise UserError(f"{conf}'s entry for {env_id} is not a mapping of settings to values")
     return dict(entries[env_id])
 
 

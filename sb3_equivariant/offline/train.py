@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import time
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -16,10 +18,12 @@ import torch as th
 from torch.nn import functional as F
 
 from sb3_equivariant.errors import UserError, require_finite, require_positive
-from sb3_equivariant.files import atomic_path, atomic_write
+from sb3_equivariant.files import FolderBusyError, FolderLock, atomic_path, atomic_write
 from sb3_equivariant.groups import GroupSpec, get_group, group_for, list_groups
+from sb3_equivariant.manifest import Manifest
 from sb3_equivariant.offline.collect import load_episodes
 from sb3_equivariant.offline.config import MODELS, dt_settings
+from sb3_equivariant.offline.envs import dataset_env, registered_env_id, spec_id, user_env
 from sb3_equivariant.offline.model import DecisionTransformer
 from sb3_equivariant.offline.windows import ActionScaler, StateNormalizer, TrajectoryWindows, left_pad
 
@@ -102,8 +106,13 @@ class DTAgent:
             th.save(checkpoint, partial)
 
     @classmethod
-    def load(cls, path: Path) -> DTAgent:
-        """Read a checkpoint written by ``save``."""
+    def load(cls, path: Path, env: str | None = None) -> DTAgent:
+        """
+        Read a checkpoint written by ``save``.
+
+        :param path: The checkpoint
+        :param env: The env to act in, named by the user (default: the checkpoint's, if registered; see ``offline.envs``)
+        """
         path = Path(path)
         if not path.exists():
             raise FileNotFoundError(f"no Decision Transformer checkpoint at {path}; train one with `sb3-equivariant dt-train`")
@@ -128,10 +137,15 @@ class DTAgent:
                 f"{path} is not a Decision Transformer checkpoint written by dt-train ({type(error).__name__}{detail}); "
                 "train one with `sb3-equivariant dt-train`"
             ) from None
-        env = gym.make(env_id)
-        agent = cls(model.eval(), env_id, kind, normalizer=normalizer, scaler=ActionScaler(env.action_space), **fields)
-        env.close()
-        return agent
+        env_id = env if env is not None else registered_env_id(env_id, str(path))
+        made = user_env(env_id)
+        try:
+            group.check_spaces(made.observation_space, made.action_space)
+        except ValueError as error:
+            raise UserError(f"{path} holds a model that cannot act in {env_id}: {error}") from None
+        finally:
+            made.close()
+        return cls(model.eval(), env_id, kind, normalizer=normalizer, scaler=ActionScaler(made.action_space), **fields)
 
     @th.no_grad()
     def evaluate(self, episodes: int, target_return: float, seed: int = 0, max_steps: int | None = None) -> np.ndarray:
@@ -286,7 +300,57 @@ def _new_agent(
     )
 
 
-def dt_train(dataset: str, kind: str, steps: int, seed: int, out: Path, *, conf: Path | None = None, **overrides) -> dict:
+#: The command whose model folders ``dt_train`` writes, and what they are called in messages
+DT_TRAIN, MODEL_FOLDER = "dt-train", "the model folder"
+
+
+def _check_model_folder(out: Path, overwrite: bool) -> Manifest:
+    """
+    The manifest of ``out`` if ``dt_train`` may write it: missing, empty, or a model folder of its own that holds no
+    model yet or ``overwrite`` is given; ``UserError`` otherwise (nothing is created or changed).
+    """
+    manifest = Manifest.claim(out, (DT_TRAIN,), MODEL_FOLDER)
+    if manifest.written() and not overwrite:
+        raise UserError(
+            f"{MODEL_FOLDER} {out} holds what dt-train wrote before (model.pt, result.json, tb/): nothing was changed; "
+            "--overwrite replaces it, or choose another --out"
+        )
+    return manifest
+
+
+@contextlib.contextmanager
+def _model_folder(out: Path, overwrite: bool) -> Iterator[Manifest]:
+    """``out`` for one ``dt_train``, locked: what it wrote before deleted (``overwrite``), what it writes announced."""
+    try:
+        lock = FolderLock(out, MODEL_FOLDER).acquire()
+    except FolderBusyError as error:
+        raise UserError(str(error)) from None
+    try:
+        manifest = _check_model_folder(out, overwrite)  # again, now that no other process writes it
+        if manifest.written():
+            manifest.restart()
+        manifest.open_folder(out / "tb")  # TensorBoard names its event files
+        manifest.add(out / "model.pt", out / "result.json")
+        try:
+            yield manifest
+        finally:
+            manifest.close_folder(out / "tb")
+    finally:
+        lock.release()
+
+
+def dt_train(
+    dataset: str,
+    kind: str,
+    steps: int,
+    seed: int,
+    out: Path,
+    *,
+    conf: Path | None = None,
+    overwrite: bool = False,
+    env: str | None = None,
+    **overrides,
+) -> dict:
     """
     Train a Decision Transformer on a local Minari dataset, evaluating every ``eval_freq`` gradient steps; writes
     TensorBoard logs, ``model.pt`` (the latest checkpoint) and ``result.json`` (evaluation returns per gradient step,
@@ -296,43 +360,60 @@ def dt_train(dataset: str, kind: str, steps: int, seed: int, out: Path, *, conf:
     :param kind: ``dt`` or ``equiv-dt``
     :param steps: Gradient steps
     :param seed: Seed (initialisation, batches, evaluation resets)
-    :param out: Output folder
+    :param out: Output folder: missing, empty, or one that dt-train made (``overwrite`` to replace its model)
     :param conf: DT YAML file (default: the package's ``hyperparams/dt.yml``)
+    :param overwrite: Delete what dt-train wrote into ``out`` before (never anything else)
+    :param env: The env to evaluate in, named by the user (default: the dataset's, if registered; see ``offline.envs``)
     :param overrides: Settings replacing the YAML's (``None`` keeps it)
     :return: The result
     """
-    from torch.utils.tensorboard import SummaryWriter
-
     require_positive(steps=steps)
+    out = Path(out)
+    _check_model_folder(out, overwrite)
     data, episodes = load_episodes(dataset)
-    env = data.recover_environment(eval_env=True)
-    env_id = env.spec.id
+    made = dataset_env(data, dataset, env)
+    env_id = spec_id(made)
     settings = dt_settings(env_id, conf, **overrides)
-    group = dt_group(kind, env_id, env.observation_space, env.action_space)
-    env.close()
+    group = dt_group(kind, env_id, made.observation_space, made.action_space)
+    made.close()
     th.manual_seed(seed)
-    rng = np.random.default_rng(seed)
-    windows = TrajectoryWindows(episodes, group, env.action_space, settings["context"], float(settings["return_scale"]))
+    windows = TrajectoryWindows(episodes, group, made.action_space, settings["context"], float(settings["return_scale"]))
     target_return = float(settings["target_return"] or max(float(e.rewards.sum()) for e in episodes))
     agent = _new_agent(group, windows, settings, env_id=env_id, kind=kind, target_return=target_return, dataset=dataset)
-    model = agent.model
     # the env's group, if registered, also measures how far the standard DT is from equivariance
     registered = get_group(env_id) if env_id in list_groups() else None
     test_group = registered if isinstance(registered, GroupSpec) else None
-    probe = windows.sample(64, np.random.default_rng(seed + 1))
 
+    with _model_folder(out, overwrite):
+        return _train(agent, windows, settings, data=data, steps=steps, seed=seed, test_group=test_group, out=out)
+
+
+def _train(
+    agent: DTAgent,
+    windows: TrajectoryWindows,
+    settings: dict,
+    *,
+    data,
+    steps: int,
+    seed: int,
+    test_group: GroupSpec | None,
+    out: Path,
+) -> dict:
+    """``dt_train``'s gradient steps and evaluations, logged to ``out/tb``; the latest model and the result in ``out``."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    model, rng = agent.model, np.random.default_rng(seed)
+    probe = windows.sample(64, np.random.default_rng(seed + 1))
     optimizer = th.optim.AdamW(model.parameters(), lr=settings["learning_rate"], weight_decay=settings["weight_decay"])
     warmup = max(int(settings["warmup_steps"]), 1)
     scheduler = th.optim.lr_scheduler.LambdaLR(optimizer, lambda step: min((step + 1) / warmup, 1.0))
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     writer = SummaryWriter(str(out / "tb"))
     result = {
-        "arm": kind,
+        "arm": agent.kind,
         "seed": seed,
-        "dataset": dataset,
+        "dataset": agent.dataset,
         "settings": settings,
-        "target_return": target_return,
+        "target_return": agent.target_return,
         "eval_timesteps": [],
         "eval_returns": [],
         "eval_normalized_scores": [],
@@ -348,7 +429,7 @@ def dt_train(dataset: str, kind: str, steps: int, seed: int, out: Path, *, conf:
         if not math.isfinite(losses[-1]):
             raise FloatingPointError(f"the training loss became {losses[-1]} at step {step}; lower learning_rate")
         if step % eval_freq == 0 or step == steps:
-            returns = agent.evaluate(int(settings["eval_episodes"]), target_return, seed=seed * 1000 + step)
+            returns = agent.evaluate(int(settings["eval_episodes"]), agent.target_return, seed=seed * 1000 + step)
             score = float(np.mean(minari.get_normalized_score(data, returns)))
             error = None if test_group is None else equivariance_error(agent, test_group, probe)
             mean_loss = float(np.mean(losses[-eval_freq:]))
@@ -360,7 +441,9 @@ def dt_train(dataset: str, kind: str, steps: int, seed: int, out: Path, *, conf:
     return result
 
 
-def dt_eval(checkpoint: Path, *, episodes: int = 10, target_return: float | None = None, seed: int = 0) -> np.ndarray:
+def dt_eval(
+    checkpoint: Path, *, episodes: int = 10, target_return: float | None = None, seed: int = 0, env: str | None = None
+) -> np.ndarray:
     """
     Evaluate a checkpoint by returns-to-go-conditioned rollouts; prints the mean return and Minari's normalised score.
 
@@ -368,11 +451,12 @@ def dt_eval(checkpoint: Path, *, episodes: int = 10, target_return: float | None
     :param episodes: Number of episodes
     :param target_return: Return to condition on (default: the one it was trained with)
     :param seed: Seed of the first reset
+    :param env: The env to evaluate in, named by the user (default: the checkpoint's, if registered)
     :return: The episode returns
     """
     require_positive(episodes=episodes)
     require_finite(target_return=target_return)
-    agent = DTAgent.load(checkpoint)
+    agent = DTAgent.load(checkpoint, env)
     target = agent.target_return if target_return is None else target_return
     returns = agent.evaluate(episodes, target, seed)
     line = f"{agent.kind} on {agent.env_id}, target return {target:g}: mean return {returns.mean():.1f} +- {returns.std():.1f}"

@@ -1,0 +1,189 @@
+"""
+Folders that a command writes as its own. Its ``manifest.json`` lists every file the command wrote there and the
+folders whose whole content is a process's it started, so that starting again deletes exactly those and nothing a user
+added; a folder that is neither missing, empty nor the command's own is never written.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+from sb3_equivariant.errors import UserError
+from sb3_equivariant.files import atomic_write
+
+MANIFEST = "manifest.json"
+#: What the manifests of this package say wrote them
+WRITER = "sb3-equivariant"
+#: Entries of a folder that do not make it anybody's: its lock
+IGNORED = (".lock",)
+
+
+def _entries(folder: Path) -> list[str]:
+    return sorted(p.name for p in folder.iterdir() if p.name not in IGNORED)
+
+
+def _files_under(folder: Path) -> list[Path]:
+    """Every file (and link) under ``folder``, without following links."""
+    found = []
+    for root, dirs, files in os.walk(folder):
+        found += [Path(root) / name for name in files]
+        found += [Path(root) / name for name in dirs if (Path(root) / name).is_symlink()]
+    return found
+
+
+class Manifest:
+    """
+    What ``command`` wrote into ``folder``: ``files`` (paths relative to the folder) and ``open`` folders (written by
+    a process in flight, or one that ended unseen: all of their content is the command's). Every change is saved at
+    once, before the files it announces are written, so a crash never leaves a file of the command's unlisted.
+
+    :param folder: The folder
+    :param command: The command that writes it (``compare``, ``dt-train``, ...)
+    """
+
+    def __init__(self, folder: Path, command: str, files: set[str] | None = None, open_: set[str] | None = None) -> None:
+        self.folder, self.command = Path(folder), command
+        self.files, self.open = set(files or ()), set(open_ or ())
+
+    @property
+    def path(self) -> Path:
+        return self.folder / MANIFEST
+
+    @classmethod
+    def read(cls, folder: Path) -> Manifest | None:
+        """The folder's manifest, ``None`` if it has none or one that this package did not write."""
+        try:
+            data = json.loads((Path(folder) / MANIFEST).read_text())
+        except (OSError, ValueError):
+            return None
+        if not isinstance(data, dict) or data.get("written_by") != WRITER or not isinstance(data.get("command"), str):
+            return None
+        files, open_ = data.get("files"), data.get("open")
+        if not (isinstance(files, list) and isinstance(open_, list)):
+            return None
+        if not all(isinstance(p, str) for p in files + open_):
+            return None
+        return cls(Path(folder), data["command"], set(files), set(open_))
+
+    @classmethod
+    def claim(cls, folder: Path, commands: tuple[str, ...], what: str) -> Manifest:
+        """
+        The manifest to write ``folder`` with: the folder's own if one of ``commands`` made it, a new one (for
+        ``commands[0]``, not yet saved) if it is missing or empty; ``UserError`` for any other folder (nothing is
+        created or changed).
+
+        :param folder: The folder
+        :param commands: The commands whose folders may be continued
+        :param what: What the folder is, for the message (``the results folder``)
+        """
+        folder = Path(folder)
+        if folder.exists() and not folder.is_dir():
+            raise UserError(f"{what} {folder} is a file, not a folder: choose a folder that is missing or empty")
+        if not folder.exists() or not _entries(folder):
+            return cls(folder, commands[0])
+        own = cls.read(folder)
+        if own is None or own.command not in commands:
+            maker = "no " + MANIFEST if own is None else f"its {MANIFEST} is {own.command}'s"
+            raise UserError(
+                f"{what} {folder} is not empty and was not made by {' or '.join(commands)} ({maker}): nothing was "
+                "changed; choose a folder that is missing or empty"
+            )
+        return own
+
+    def save(self) -> None:
+        self.files.add(MANIFEST)
+        data = {"written_by": WRITER, "command": self.command, "files": sorted(self.files), "open": sorted(self.open)}
+        atomic_write(self.path, json.dumps(data, indent=1))
+
+    def _relative(self, path: Path) -> str:
+        return str(Path(path).relative_to(self.folder))
+
+    def add(self, *paths: Path) -> None:
+        """Announce files about to be written (paths inside the folder)."""
+        self.files.update(self._relative(p) for p in paths)
+        self.save()
+
+    def open_folder(self, folder: Path) -> None:
+        """Announce a folder that a process writes: all of its content is the command's until ``close_folder``."""
+        self.open.add(self._relative(folder))
+        self.save()
+        Path(folder).mkdir(parents=True, exist_ok=True)
+
+    def close_folder(self, folder: Path) -> None:
+        """The process writing ``folder`` has ended: list what it wrote."""
+        relative = self._relative(folder)
+        if relative in self.open:
+            self.open.discard(relative)
+            self.files.update(self._relative(p) for p in _files_under(Path(folder)))
+            self.save()
+
+    def written(self) -> bool:
+        """Whether the command wrote anything here yet (beside this manifest)."""
+        return bool(self.files - {MANIFEST} or self.open)
+
+    def restart(self) -> None:
+        """Delete everything the command wrote here (``--overwrite``), saying so and what stays."""
+        kept = self.remove()
+        print(f"--overwrite deleted what {self.command} wrote into {self.folder}", flush=True)
+        if kept:
+            print(f"--overwrite kept what {self.command} did not write: {', '.join(kept)}", flush=True)
+
+    def _links(self, paths: list[str]) -> str | None:
+        """The first link on the way to one of ``paths`` (inside the folder), or ``None``."""
+        for relative in paths:
+            step = self.folder
+            for part in Path(relative).parts[:-1]:
+                step = step / part
+                if step.is_symlink():
+                    return str(step)
+        return None
+
+    def remove(self, under: str = "") -> list[str]:
+        """
+        Delete what the command wrote (all of it, or what is ``under`` one of its folders) and the folders left empty;
+        refused before anything is deleted if a link is on the way. The manifest itself stays (re-saved without them).
+
+        :param under: A folder relative to the folder (default: everything)
+        :return: What stays in the folders emptied (relative paths): files and folders the command did not write
+        """
+        inside = (lambda p: p == under or p.startswith(under + "/")) if under else (lambda p: p != MANIFEST)
+        files, folders = sorted(p for p in self.files if inside(p)), sorted(p for p in self.open if inside(p))
+        link = self._links(files + [f + "/x" for f in folders])
+        if link is not None:
+            raise UserError(
+                f"{link} is a symbolic link: only what is inside {self.folder} is deleted, never through a link. Nothing "
+                "was deleted; remove the link (what it points to stays) or choose another folder"
+            )
+        for relative in files:
+            path = self.folder / relative
+            if path.is_symlink() or path.is_file():
+                path.unlink()
+        for relative in folders:
+            shutil.rmtree(self.folder / relative, ignore_errors=True)
+        self.files -= set(files)
+        self.open -= set(folders)
+        self.save()
+        kept = self._prune({str(Path(p).parent) for p in files} | {str(Path(f).parent) for f in folders} | set(folders))
+        kept = [p for p in kept if inside(p)]
+        if not under:  # what the user keeps beside the command's files
+            tops = {Path(p).parts[0] for p in files + folders}
+            kept += [e for e in _entries(self.folder) if e != MANIFEST and e not in tops]
+        return sorted(kept)
+
+    def _prune(self, parents: set[str]) -> list[str]:
+        """Delete the now-empty folders among ``parents`` and theirs (deepest first); returns what keeps the others."""
+        candidates = {str(p) for q in parents for p in [Path(q), *Path(q).parents] if str(p) != "."}
+        kept: list[str] = []
+        for relative in sorted(candidates, key=lambda p: -len(Path(p).parts)):
+            path = self.folder / relative
+            if not path.is_dir() or path.is_symlink():
+                continue
+            entries = _entries(path)
+            if entries:
+                kept += [f"{relative}/{e}" for e in entries if f"{relative}/{e}" not in candidates]
+            else:
+                path.rmdir()
+        return kept
