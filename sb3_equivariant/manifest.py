@@ -141,6 +141,15 @@ class Manifest:
                     return str(step)
         return None
 
+    def _refuse_links(self, files: list[str], folders: list[str]) -> None:
+        """``UserError`` before anything is deleted if a link is on the way to one of ``files`` or into ``folders``."""
+        link = self._links(files + [f + "/x" for f in folders])
+        if link is not None:
+            raise UserError(
+                f"{link} is a symbolic link: only what is inside {self.folder} is deleted, never through a link. Nothing "
+                "was deleted; remove the link (what it points to stays) or choose another folder"
+            )
+
     def remove(self, under: str = "") -> list[str]:
         """
         Delete what the command wrote (all of it, or what is ``under`` one of its folders) and the folders left empty;
@@ -150,15 +159,9 @@ class Manifest:
         :return: What stays in the folders emptied (relative paths): files and folders the command did not write
         """
         inside = (lambda p: p == under or p.startswith(under + "/")) if under else (lambda p: p != MANIFEST)
-        files, folders = sorted(p for p in self.files if inside(p)), sorted(p for p in self.open if inside(p))
-        link = self._links(files + [f + "/x" for f in folders])
-        if link is not None:
-            raise UserError(
-                f"{link} is a symbolic link: only what is inside {self.folder} is deleted, never through a link. Nothing "
-                "was deleted; remove the link (what it points to stays) or choose another folder"
-            )
-        for relative in files:
-            path = self.folder / relative
+        files, folders = sorted(filter(inside, self.files)), sorted(filter(inside, self.open))
+        self._refuse_links(files, folders)
+        for path in (self.folder / relative for relative in files):
             if path.is_symlink() or path.is_file():
                 path.unlink()
         for relative in folders:
@@ -166,12 +169,11 @@ class Manifest:
         self.files -= set(files)
         self.open -= set(folders)
         self.save()
-        kept = self._prune({str(Path(p).parent) for p in files} | {str(Path(f).parent) for f in folders} | set(folders))
-        kept = [p for p in kept if inside(p)]
-        if not under:  # what the user keeps beside the command's files
-            tops = {Path(p).parts[0] for p in files + folders}
-            kept += [e for e in _entries(self.folder) if e != MANIFEST and e not in tops]
-        return sorted(kept)
+        kept = self._prune({str(Path(p).parent) for p in files + folders} | set(folders))
+        if under:
+            return sorted(filter(inside, kept))
+        tops = {Path(p).parts[0] for p in files + folders}  # and what the user keeps beside the command's files
+        return sorted(kept + [e for e in _entries(self.folder) if e != MANIFEST and e not in tops])
 
     def _prune(self, parents: set[str]) -> list[str]:
         """Delete the now-empty folders among ``parents`` and theirs (deepest first); returns what keeps the others."""
