@@ -32,6 +32,7 @@ lint: setup
 	$(VENV)/bin/ruff check sb3_equivariant tests examples benchmarks
 	$(VENV)/bin/ruff format --check sb3_equivariant tests examples benchmarks
 	$(VENV)/bin/mypy sb3_equivariant
+	$(PY) .ci/complexity.py sb3_equivariant
 
 # the documentation site, strict: any warning fails the build
 docs: setup
