@@ -108,6 +108,24 @@ def cell(values: np.ndarray, digits: int = 1) -> str:
     return f"{point:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
 
 
+def _last_mean(runs: list[FinishedRun], key: str) -> str:
+    """The mean over runs of each run's last ``key`` equivariance error (``-`` when no run measured it)."""
+    last = [r["equivariance"][key][-1] for r in runs if r["equivariance"].get(key)]
+    return f"{np.mean(last):.1e}" if last else "-"
+
+
+def _arm_row(arm: str, data: ArmCurves, has_cumulative: bool, has_off_grid: bool) -> list[str]:
+    """One arm's cells of the arm table (it has finished runs)."""
+    cells = [arm, str(len(data.runs)), cell(data.returns[:, -1])]
+    if has_cumulative:
+        cells.append(cell(np.nan_to_num(data.cumulative[:, -1])))
+    cells.append(_last_mean(data.runs, "policy"))
+    if has_off_grid:
+        cells.append(_last_mean(data.runs, "policy_off_grid"))
+    cells.append(f"{np.median([r['wall_time'] for r in data.runs]) / 60:.1f} min")
+    return cells
+
+
 def arm_table(curves: dict[str, ArmCurves]) -> list[str]:
     """
     Per arm: seeds, final evaluation return, cumulative average return, policy (and off-grid) errors (each run's last
@@ -125,18 +143,7 @@ def arm_table(curves: dict[str, ArmCurves]) -> list[str]:
         if not data.runs:
             lines.append(f"| {arm} | 0 | no finished runs |" + " |" * (header.count(" |") - 3))
             continue
-        cells = [arm, str(len(data.runs)), cell(data.returns[:, -1])]
-        if has_cumulative:
-            cells.append(cell(np.nan_to_num(data.cumulative[:, -1])))
-        last = [r["equivariance"]["policy"][-1] for r in data.runs if r["equivariance"].get("policy")]
-        cells.append(f"{np.mean(last):.1e}" if last else "-")
-        if has_off_grid:
-            off_grid = [
-                r["equivariance"]["policy_off_grid"][-1] for r in data.runs if r["equivariance"].get("policy_off_grid")
-            ]
-            cells.append(f"{np.mean(off_grid):.1e}" if off_grid else "-")
-        cells.append(f"{np.median([r['wall_time'] for r in data.runs]) / 60:.1f} min")
-        lines.append("| " + " | ".join(cells) + " |")
+        lines.append("| " + " | ".join(_arm_row(arm, data, has_cumulative, has_off_grid)) + " |")
     return lines
 
 
@@ -148,6 +155,91 @@ def steps_to_threshold(result: FinishedRun, threshold: float) -> float | None:
     return None
 
 
+def threshold_steps(curves: dict[str, ArmCurves], threshold: float) -> dict[str, list[float | None]]:
+    """Each arm's runs' steps to the threshold, in run order (``None`` for a run that never reaches it)."""
+    return {arm: [steps_to_threshold(r, threshold) for r in data.runs] for arm, data in curves.items()}
+
+
+def censored(steps: list[float | None], budget: int) -> np.ndarray:
+    """Steps to the threshold with a run that never reaches it counted as the budget."""
+    return np.array([budget if s is None else s for s in steps])
+
+
+def write_threshold_csv(out: Path, curves: dict[str, ArmCurves], steps: dict[str, list[float | None]], unit: str) -> None:
+    """``threshold.csv``: one row per (arm, seed), its steps to the threshold (empty if never) and whether it got there."""
+    rows = [
+        [arm, r["seed"], "" if s is None else int(s), s is not None]
+        for arm, data in curves.items()
+        for r, s in zip(data.runs, steps[arm])
+    ]
+    atomic_write(out / "threshold.csv", _csv_text(["arm", "seed", f"{unit.replace(' ', '_')}_to_threshold", "reached"], rows))
+
+
+def threshold_table(
+    curves: dict[str, ArmCurves], steps: dict[str, list[float | None]], threshold: float, *, budget: int, unit: str
+) -> list[str]:
+    """The section's heading, its words on censoring and one row per arm with finished runs."""
+    lines = ["", f"## {unit.capitalize()} to an evaluation return of {threshold:g}", ""]
+    lines += [f"A run that never reaches it counts as the budget, {budget} (censored): the IQM of an arm with such runs"]
+    lines += ["is a lower bound.", "", f"| arm | reached | IQM {unit} | per seed | first evaluation return |"]
+    lines += ["|---|---|---|---|---|"]
+    for arm, data in curves.items():
+        if not data.runs:
+            continue
+        per_seed = ", ".join("-" if s is None else str(int(s)) for s in steps[arm])
+        reached = sum(s is not None for s in steps[arm])
+        first = cell(data.returns[:, 0])
+        lines.append(
+            f"| {arm} | {reached}/{len(steps[arm])} | {cell(censored(steps[arm], budget), 0)} | {per_seed} | {first} |"
+        )
+    return lines
+
+
+def standing_start(curves: dict[str, ArmCurves], threshold: float, unit: str) -> list[str]:
+    """A warning when runs meet the threshold at their first evaluation already (nothing when none does)."""
+    at_first = [
+        (f"{arm} seed {r['seed']}", r["eval_timesteps"][0])
+        for arm, data in curves.items()
+        for r in data.runs
+        if r["eval_returns"][0] >= threshold
+    ]
+    if not at_first:
+        return []
+    return [
+        "",
+        f"**The threshold is already met at the first evaluation** ({int(at_first[0][1])} {unit}) by "
+        f"{plural(len(at_first), 'run')} ({', '.join(name for name, _ in at_first)}): reaching it does not show "
+        "learning here. "
+        "Compare the arms on cumulative average return and final return (the table above) instead.",
+    ]
+
+
+def threshold_ratio(
+    label: str, reference: list[float | None], arm: list[float | None], threshold: float, budget: int
+) -> list[str]:
+    """The IQM ratio of the reference arm's steps to the threshold to an arm's, with its interval from enough seeds."""
+    if all(s is None for s in reference + arm):
+        return ["", f"{label}: **not reached** (no run of either arm reached {threshold:g})"]
+    numerator, denominator = censored(reference, budget), censored(arm, budget)
+    if min(len(numerator), len(denominator)) < MIN_SEEDS_FOR_INTERVALS:
+        return ["", f"{label}: **{stats.iqm(numerator) / stats.iqm(denominator):.2f}** (IQM ratio)"]
+    point, low, high = stats.ratio_ci(numerator, denominator)
+    return ["", f"{label}: **{point:.2f} [{low:.2f}, {high:.2f}]** (IQM ratio, 95% interval)"]
+
+
+def threshold_ratios(
+    steps: dict[str, list[float | None]], threshold: float, *, budget: int, unit: str, reference: str
+) -> list[str]:
+    """Each arm's ratio to the reference arm (arms without finished runs, and the reference itself, left out)."""
+    lines = []
+    for arm in steps:
+        if arm == reference or not steps.get(arm) or not steps.get(reference):
+            continue
+        label = f"{unit.capitalize()} to threshold, {reference} / {arm}"
+        lines += threshold_ratio(label, steps[reference], steps[arm], threshold, budget)
+    return lines
+
+
 def threshold_section(
     curves: dict[str, ArmCurves], threshold: float, *, budget: int, unit: str, reference: str, out: Path
 ) -> list[str]:
@@ -156,49 +248,10 @@ def threshold_section(
     beside it (with a warning when the threshold is met there already: a standing start) and each arm's ratio to the
     reference arm; writes ``threshold.csv``.
     """
-    lines = ["", f"## {unit.capitalize()} to an evaluation return of {threshold:g}", ""]
-    lines += [f"A run that never reaches it counts as the budget, {budget} (censored): the IQM of an arm with such runs"]
-    lines += ["is a lower bound.", "", f"| arm | reached | IQM {unit} | per seed | first evaluation return |"]
-    lines += ["|---|---|---|---|---|"]
-    steps: dict[str, list[float | None]] = {}
-    rows = []
-    at_first = []  # runs whose first evaluation already meets the threshold
-    for arm, data in curves.items():
-        steps[arm] = [steps_to_threshold(r, threshold) for r in data.runs]
-        rows += [[arm, r["seed"], "" if s is None else int(s), s is not None] for r, s in zip(data.runs, steps[arm])]
-        if not data.runs:
-            continue
-        censored = np.array([budget if s is None else s for s in steps[arm]])
-        per_seed = ", ".join("-" if s is None else str(int(s)) for s in steps[arm])
-        reached = sum(s is not None for s in steps[arm])
-        at_first += [
-            (f"{arm} seed {r['seed']}", r["eval_timesteps"][0]) for r in data.runs if r["eval_returns"][0] >= threshold
-        ]
-        first = cell(data.returns[:, 0])
-        lines.append(f"| {arm} | {reached}/{len(steps[arm])} | {cell(censored, 0)} | {per_seed} | {first} |")
-    if at_first:
-        lines += [
-            "",
-            f"**The threshold is already met at the first evaluation** ({int(at_first[0][1])} {unit}) by "
-            f"{plural(len(at_first), 'run')} ({', '.join(name for name, _ in at_first)}): reaching it does not show "
-            "learning here. "
-            "Compare the arms on cumulative average return and final return (the table above) instead.",
-        ]
-    atomic_write(out / "threshold.csv", _csv_text(["arm", "seed", f"{unit.replace(' ', '_')}_to_threshold", "reached"], rows))
-    for arm in curves:
-        if arm == reference or not steps.get(arm) or not steps.get(reference):
-            continue
-        label = f"{unit.capitalize()} to threshold, {reference} / {arm}"
-        if all(s is None for s in steps[reference] + steps[arm]):
-            lines += ["", f"{label}: **not reached** (no run of either arm reached {threshold:g})"]
-            continue
-        numerator, denominator = (np.array([budget if s is None else s for s in steps[a]]) for a in (reference, arm))
-        if min(len(numerator), len(denominator)) < MIN_SEEDS_FOR_INTERVALS:
-            lines += ["", f"{label}: **{stats.iqm(numerator) / stats.iqm(denominator):.2f}** (IQM ratio)"]
-        else:
-            point, low, high = stats.ratio_ci(numerator, denominator)
-            lines += ["", f"{label}: **{point:.2f} [{low:.2f}, {high:.2f}]** (IQM ratio, 95% interval)"]
-    return lines
+    steps = threshold_steps(curves, threshold)
+    lines = threshold_table(curves, steps, threshold, budget=budget, unit=unit) + standing_start(curves, threshold, unit)
+    write_threshold_csv(out, curves, steps, unit)
+    return lines + threshold_ratios(steps, threshold, budget=budget, unit=unit, reference=reference)
 
 
 def words(results: list[FinishedRun]) -> list[str]:
