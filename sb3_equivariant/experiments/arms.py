@@ -71,6 +71,37 @@ def _number(arm: str, text: str, what: str) -> float:
     return value
 
 
+def _check_policy(arm: str, policy: str, group: str, weighted: bool) -> None:
+    """An arm's policy is one of ``ARMS``, and takes the group and weight the arm gives it."""
+    if policy not in ARMS:
+        raise UserError(
+            f"unknown arm {arm!r}; choose among {', '.join(ARMS)}, with :GROUP ({', '.join(EQUIVARIANT_ARMS)}), "
+            "+clock[=PERIOD] or @WIDTHS"
+        )
+    if group and policy not in EQUIVARIANT_ARMS:
+        raise UserError(f"arm {arm!r}: only {' and '.join(EQUIVARIANT_ARMS)} arms take a group")
+    if weighted and policy != "relaxed":
+        raise UserError(f"arm {arm!r}: only the relaxed arm takes a weight (relaxed=WEIGHT)")
+
+
+def _clock(arm: str, policy: str, text: str) -> float:
+    """The period of an arm's ``+clock`` (the text after it): ``0`` for the default one."""
+    if text and not text.startswith("="):
+        raise UserError(f"arm {arm!r}: write +clock or +clock=PERIOD (seconds), e.g. {policy}+clock=0.8")
+    clock = _number(arm, text[1:], "the clock period") if text else 0.0
+    if text and clock == 0:
+        raise UserError(f"arm {arm!r}: the clock period must be positive")
+    return clock
+
+
+def _widths(arm: str, policy: str, text: str) -> tuple[int, ...]:
+    """An arm's ``@WIDTHS``: hidden layer units joined by ``x``."""
+    parts = text.split("x")
+    if not all(w.isascii() and w.isdigit() and int(w) > 0 for w in parts):
+        raise UserError(f"arm {arm!r}: @WIDTHS are the hidden layers' units joined by x, e.g. {policy}@96x96")
+    return tuple(int(w) for w in parts)
+
+
 def parse_arm(arm: str) -> Arm:
     """
     An arm's parts (see ``Arm``).
@@ -82,28 +113,9 @@ def parse_arm(arm: str) -> Arm:
     name, plus, clock_text = name.partition("+clock")
     policy, _, group = name.partition(":")
     policy, equals, weight_text = policy.partition("=")
-    if policy not in ARMS:
-        raise UserError(
-            f"unknown arm {arm!r}; choose among {', '.join(ARMS)}, with :GROUP ({', '.join(EQUIVARIANT_ARMS)}), "
-            "+clock[=PERIOD] or @WIDTHS"
-        )
-    if group and policy not in EQUIVARIANT_ARMS:
-        raise UserError(f"arm {arm!r}: only {' and '.join(EQUIVARIANT_ARMS)} arms take a group")
-    if equals and policy != "relaxed":
-        raise UserError(f"arm {arm!r}: only the relaxed arm takes a weight (relaxed=WEIGHT)")
-    clock = None
-    if plus:
-        if clock_text and not clock_text.startswith("="):
-            raise UserError(f"arm {arm!r}: write +clock or +clock=PERIOD (seconds), e.g. {policy}+clock=0.8")
-        clock = _number(arm, clock_text[1:], "the clock period") if clock_text else 0.0
-        if clock_text and clock == 0:
-            raise UserError(f"arm {arm!r}: the clock period must be positive")
-    widths = None
-    if at:
-        parts = widths_text.split("x")
-        if not all(w.isascii() and w.isdigit() and int(w) > 0 for w in parts):
-            raise UserError(f"arm {arm!r}: @WIDTHS are the hidden layers' units joined by x, e.g. {policy}@96x96")
-        widths = tuple(int(w) for w in parts)
+    _check_policy(arm, policy, group, bool(equals))
+    clock = _clock(arm, policy, clock_text) if plus else None
+    widths = _widths(arm, policy, widths_text) if at else None
     weight = _weight(arm, weight_text) if equals else None
     return Arm(policy, group, widths, clock, weight)
 
