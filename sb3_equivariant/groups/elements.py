@@ -24,6 +24,48 @@ def as_matrices(matrices: Sequence[np.ndarray] | np.ndarray, what: str) -> list[
     return out
 
 
+def _check_orthogonal(stacks: dict[str, np.ndarray], name: str) -> None:
+    """Every matrix of every kind is orthogonal (signed permutations are, without a product)."""
+    for what, stack in stacks.items():
+        eye = np.eye(stack.shape[1])
+        for i, m in enumerate(stack):
+            if not is_signed_permutation(m) and not np.allclose(m @ m.T, eye, atol=MATRIX_ATOL):
+                raise ValueError(f"group '{name}': {what} matrix of element {i} is not orthogonal (M M^T != I)")
+
+
+def _check_action_matrices(actions: np.ndarray, name: str, action_type: str) -> None:
+    """``Box`` action matrices are signed permutations, ``Discrete`` ones permutations."""
+    for i, m in enumerate(actions):
+        if action_type == "box" and not is_signed_permutation(m):
+            raise ValueError(
+                f"group '{name}': action matrix of element {i} is not a signed permutation; Box actions need "
+                "signed permutations (one +1 or -1 per row and column) so that clipping and tanh commute with them"
+            )
+        if action_type == "discrete" and not is_signed_permutation(m, allow_signs=False):
+            raise ValueError(
+                f"group '{name}': action matrix of element {i} is not a permutation matrix; Discrete actions "
+                "are permuted, so each row and column needs exactly one 1"
+            )
+
+
+def _check_identity_first(stacks: dict[str, np.ndarray], name: str, n: int) -> None:
+    """Element 0, and no other before it, has every matrix equal to the identity."""
+    identity = [i for i in range(n) if all(np.allclose(s[i], np.eye(s.shape[1]), atol=MATRIX_ATOL) for s in stacks.values())]
+    if not identity:
+        raise ValueError(f"group '{name}': missing identity (no element has all matrices equal to I)")
+    if identity[0] != 0:
+        raise ValueError(f"group '{name}': element 0 is not the identity (element {identity[0]} is); put it first")
+
+
+def _check_distinct(stacks: dict[str, np.ndarray], name: str, n: int) -> None:
+    """No two elements have all their matrices equal."""
+    flat = np.concatenate([s.reshape(n, -1) for s in stacks.values()], axis=1)
+    for i in range(n):
+        same = np.flatnonzero(np.all(np.isclose(flat[i + 1 :], flat[i], atol=MATRIX_ATOL), axis=1))
+        if len(same):
+            raise ValueError(f"group '{name}': elements {i} and {i + 1 + same[0]} are equal; list each once")
+
+
 def validate_matrices(stacks: dict[str, np.ndarray], name: str, action_type: str) -> None:
     """
     ``ValueError`` naming the element and the kind of matrix unless every matrix is orthogonal, ``Box`` action
@@ -35,32 +77,10 @@ def validate_matrices(stacks: dict[str, np.ndarray], name: str, action_type: str
     :param action_type: ``"box"`` or ``"discrete"``
     """
     n = len(stacks["observation"])
-    for what, stack in stacks.items():
-        eye = np.eye(stack.shape[1])
-        for i, m in enumerate(stack):
-            if not is_signed_permutation(m) and not np.allclose(m @ m.T, eye, atol=MATRIX_ATOL):
-                raise ValueError(f"group '{name}': {what} matrix of element {i} is not orthogonal (M M^T != I)")
-    for i, m in enumerate(stacks["action"]):
-        if action_type == "box" and not is_signed_permutation(m):
-            raise ValueError(
-                f"group '{name}': action matrix of element {i} is not a signed permutation; Box actions need "
-                "signed permutations (one +1 or -1 per row and column) so that clipping and tanh commute with them"
-            )
-        if action_type == "discrete" and not is_signed_permutation(m, allow_signs=False):
-            raise ValueError(
-                f"group '{name}': action matrix of element {i} is not a permutation matrix; Discrete actions "
-                "are permuted, so each row and column needs exactly one 1"
-            )
-    identity = [i for i in range(n) if all(np.allclose(s[i], np.eye(s.shape[1]), atol=MATRIX_ATOL) for s in stacks.values())]
-    if not identity:
-        raise ValueError(f"group '{name}': missing identity (no element has all matrices equal to I)")
-    if identity[0] != 0:
-        raise ValueError(f"group '{name}': element 0 is not the identity (element {identity[0]} is); put it first")
-    flat = np.concatenate([s.reshape(n, -1) for s in stacks.values()], axis=1)
-    for i in range(n):
-        same = np.flatnonzero(np.all(np.isclose(flat[i + 1 :], flat[i], atol=MATRIX_ATOL), axis=1))
-        if len(same):
-            raise ValueError(f"group '{name}': elements {i} and {i + 1 + same[0]} are equal; list each once")
+    _check_orthogonal(stacks, name)
+    _check_action_matrices(stacks["action"], name, action_type)
+    _check_identity_first(stacks, name, n)
+    _check_distinct(stacks, name, n)
 
 
 def multiplication_table(stacks: dict[str, np.ndarray], name: str) -> np.ndarray:

@@ -205,6 +205,26 @@ def pair_bodies(model: _Model, reflection: Reflection) -> list[int]:
     return partner
 
 
+#: A physical parameter of a part and of its mirror image: description, the model's array, the part's index, the
+#: image's index, and the map from the part's value to the value the image must have
+PairedParameter = tuple[str, np.ndarray, Any, Any, Callable[[np.ndarray], np.ndarray]]
+
+
+def _same(value: np.ndarray) -> np.ndarray:
+    """A parameter the image has unchanged."""
+    return np.asarray(value)
+
+
+def _mirrored(sign: float) -> Callable[[np.ndarray], np.ndarray]:
+    """A range, mirrored (negated and reversed) for a negative sign."""
+    return _same if sign > 0 else lambda value: -value[::-1]
+
+
+def _scaled(sign: float) -> Callable[[np.ndarray], np.ndarray]:
+    """A position, times the sign."""
+    return lambda value: sign * value
+
+
 class MujocoMirror:
     """
     The mirror of a MuJoCo model as signed permutations of ``qpos``, ``qvel``, the controls and the bodies.
@@ -294,51 +314,58 @@ class MujocoMirror:
             action[image, i] = self.joint_sign[joint] * np.sign(gear * image_gear)
         return action
 
-    def _paired_parameters(self) -> Iterator[tuple[str, np.ndarray, Any, Any, Callable[[np.ndarray], np.ndarray]]]:
+    def _paired_parameters(self) -> Iterator[PairedParameter]:
         """
         Each physical parameter of a part and of its mirror image, once per pair: its description, the model's array,
         the part's index, the image's index, and the map from the part's value to the value the image must have (an
         involution: ranges mirror with the joint's or actuator's sign).
         """
-        import mujoco
+        yield from self._body_parameters()
+        yield from self._joint_parameters()
+        yield from self._actuator_parameters()
 
-        m, same = self.model.m, np.asarray
-
-        def mirrored(sign: float) -> Callable[[np.ndarray], np.ndarray]:
-            return same if sign > 0 else lambda value: -value[::-1]
-
-        def scaled(sign: float) -> Callable[[np.ndarray], np.ndarray]:
-            return lambda value: sign * value
-
+    def _body_parameters(self) -> Iterator[PairedParameter]:
+        """Masses and inertias of each pair of bodies, and the contact parameters of their geoms."""
+        m = self.model.m
         for body, image in enumerate(self.body_partner):
             if image < body:
                 continue
             names = f"{self.model.body_label(body)} / {self.model.body_label(image)}"
-            yield f"{names} mass", m.body_mass, body, image, same
-            yield f"{names} principal inertia", m.body_inertia, body, image, same
+            yield f"{names} mass", m.body_mass, body, image, _same
+            yield f"{names} principal inertia", m.body_inertia, body, image, _same
             for g, h in zip(self.model.geoms(body), self.model.geoms(image), strict=True):
                 for field in ("friction", "contype", "conaffinity", "condim", "solref", "solimp", "margin", "gap", "priority"):
-                    yield f"{names} geom {m.geom(g).name or g} {field}", getattr(m, f"geom_{field}"), g, h, same
+                    yield f"{names} geom {m.geom(g).name or g} {field}", getattr(m, f"geom_{field}"), g, h, _same
+
+    def _joint_parameters(self) -> Iterator[PairedParameter]:
+        """Stiffness, the degrees of freedom's damping, armature and friction loss, ranges and spring positions."""
+        import mujoco
+
+        m = self.model.m
         for j, k in enumerate(self.joint_partner):
             if k < j:
                 continue
             names, sign = f"joint {self.model.joint_names[j]} / {self.model.joint_names[k]}", self.joint_sign[j]
-            yield f"{names} stiffness", m.jnt_stiffness, j, k, same
+            yield f"{names} stiffness", m.jnt_stiffness, j, k, _same
             kind = mujoco.mjtJoint(int(m.jnt_type[j]))
             n = {mujoco.mjtJoint.mjJNT_FREE: 6, mujoco.mjtJoint.mjJNT_BALL: 3}.get(kind, 1)  # degrees of freedom
             dofs, images = slice(m.jnt_dofadr[j], m.jnt_dofadr[j] + n), slice(m.jnt_dofadr[k], m.jnt_dofadr[k] + n)
             for field in ("damping", "armature", "frictionloss"):
-                yield f"{names} {field}", getattr(m, f"dof_{field}"), dofs, images, same
+                yield f"{names} {field}", getattr(m, f"dof_{field}"), dofs, images, _same
             if kind in (mujoco.mjtJoint.mjJNT_SLIDE, mujoco.mjtJoint.mjJNT_HINGE):  # ranges and spring positions mirror
                 if m.jnt_limited[j] or m.jnt_limited[k]:
-                    yield f"{names} range (mirrored)", m.jnt_range, j, k, mirrored(sign)
-                yield f"{names} spring position (mirrored)", m.qpos_spring, m.jnt_qposadr[j], m.jnt_qposadr[k], scaled(sign)
+                    yield f"{names} range (mirrored)", m.jnt_range, j, k, _mirrored(sign)
+                yield f"{names} spring position (mirrored)", m.qpos_spring, m.jnt_qposadr[j], m.jnt_qposadr[k], _scaled(sign)
+
+    def _actuator_parameters(self) -> Iterator[PairedParameter]:
+        """The control range of each pair of actuators."""
+        m = self.model.m
         for i in range(m.nu):
             image = int(np.flatnonzero(self.action[:, i])[0])
             if image < i:
                 continue
             names = f"actuator {m.actuator(i).name or i} / {m.actuator(image).name or image}"
-            yield f"{names} control range (mirrored)", m.actuator_ctrlrange, i, image, mirrored(self.action[image, i])
+            yield f"{names} control range (mirrored)", m.actuator_ctrlrange, i, image, _mirrored(self.action[image, i])
 
     def asymmetries(self) -> list[str]:
         """
