@@ -8,6 +8,7 @@ import math
 import time
 import warnings
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -164,41 +165,70 @@ class DTAgent:
         obs = np.stack([env.reset(seed=seed + i)[0] for i, env in enumerate(envs)])
         spec = envs[0].spec
         limit = max_steps or (spec.max_episode_steps if spec is not None else None) or 1000
-        discrete = self.scaler.discrete
-        act_shape = () if discrete else (self.model.action_dim,)
-        states = np.zeros((episodes, limit, obs.shape[1]), np.float32)
-        actions = np.zeros((episodes, limit, *act_shape), np.int64 if discrete else np.float32)
-        rtg = np.zeros((episodes, limit, 1), np.float32)
-        returns, alive = np.zeros(episodes), np.ones(episodes, dtype=bool)
-        rtg[:, 0, 0] = target_return / self.return_scale
+        act_shape = () if self.scaler.discrete else (self.model.action_dim,)
+        run = _Rollouts.start(obs, limit, act_shape, self.scaler.discrete, target_return / self.return_scale)
         for t in range(limit):
-            states[:, t] = self.normalizer(obs)
-            lo = max(0, t + 1 - self.context)
-            idx = np.flatnonzero(alive)
-            steps = {
-                "states": states[idx, lo : t + 1],
-                "actions": actions[idx, lo : t + 1],
-                "returns_to_go": rtg[idx, lo : t + 1],
-                "timesteps": np.broadcast_to(np.arange(lo, t + 1), (len(idx), t + 1 - lo)),
-            }
-            batch = {k: th.as_tensor(v) for k, v in left_pad(steps, self.context, axis=1).items()}
-            prediction = self.model(**batch)
-            last = prediction[:, -1].numpy()
-            chosen = last.argmax(-1) if discrete else last
+            run.states[:, t] = self.normalizer(run.obs)
+            idx = np.flatnonzero(run.alive)
+            chosen = self._next_actions(run, idx, t)
             for j, i in enumerate(idx):
-                actions[i, t] = chosen[j]
-                obs_i, reward, terminated, truncated, _ = envs[i].step(self.scaler.unscale(chosen[j]))
-                obs[i] = obs_i
-                returns[i] += float(reward)
-                if t + 1 < limit:
-                    rtg[i, t + 1, 0] = rtg[i, t, 0] - float(reward) / self.return_scale
-                if terminated or truncated:
-                    alive[i] = False
-            if not alive.any():
+                run.actions[i, t] = chosen[j]
+                run.record(i, t, envs[i].step(self.scaler.unscale(chosen[j])), self.return_scale)
+            if not run.alive.any():
                 break
         for env in envs:
             env.close()
-        return returns
+        return run.returns
+
+    def _next_actions(self, run: _Rollouts, idx: np.ndarray, t: int) -> np.ndarray:
+        """The model's actions at step ``t`` of the episodes ``idx``, from their last ``context`` steps."""
+        lo = max(0, t + 1 - self.context)
+        steps = {
+            "states": run.states[idx, lo : t + 1],
+            "actions": run.actions[idx, lo : t + 1],
+            "returns_to_go": run.rtg[idx, lo : t + 1],
+            "timesteps": np.broadcast_to(np.arange(lo, t + 1), (len(idx), t + 1 - lo)),
+        }
+        batch = {k: th.as_tensor(v) for k, v in left_pad(steps, self.context, axis=1).items()}
+        last = self.model(**batch)[:, -1].numpy()
+        return last.argmax(-1) if self.scaler.discrete else last
+
+
+@dataclass
+class _Rollouts:
+    """The episodes of an evaluation side by side: what the model has seen of each, its return, whether it runs on."""
+
+    obs: np.ndarray
+    states: np.ndarray
+    actions: np.ndarray
+    rtg: np.ndarray
+    returns: np.ndarray
+    alive: np.ndarray
+
+    @classmethod
+    def start(cls, obs: np.ndarray, limit: int, act_shape: tuple[int, ...], discrete: bool, rtg: float) -> _Rollouts:
+        """Episodes at their first observations ``obs``, conditioned on the (scaled) return-to-go ``rtg``."""
+        episodes = len(obs)
+        run = cls(
+            obs=obs,
+            states=np.zeros((episodes, limit, obs.shape[1]), np.float32),
+            actions=np.zeros((episodes, limit, *act_shape), np.int64 if discrete else np.float32),
+            rtg=np.zeros((episodes, limit, 1), np.float32),
+            returns=np.zeros(episodes),
+            alive=np.ones(episodes, dtype=bool),
+        )
+        run.rtg[:, 0, 0] = rtg
+        return run
+
+    def record(self, i: int | np.integer, t: int, transition: tuple, return_scale: float) -> None:
+        """Episode ``i``'s step ``t`` (what ``env.step`` returned): its observation, return and return-to-go."""
+        obs_i, reward, terminated, truncated, _ = transition
+        self.obs[i] = obs_i
+        self.returns[i] += float(reward)
+        if t + 1 < self.rtg.shape[1]:
+            self.rtg[i, t + 1, 0] = self.rtg[i, t, 0] - float(reward) / return_scale
+        if terminated or truncated:
+            self.alive[i] = False
 
 
 def equivariance_error(agent: DTAgent, group: GroupSpec, batch: dict[str, th.Tensor]) -> float:
