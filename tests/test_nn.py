@@ -256,7 +256,7 @@ def test_large_weights_are_gathered_with_small_indices():
     assert [layer.assembly for layer in net.layers] == ["shared", "own", "shared"]
     assert [layer.stacked for layer in net.layers] == [False, True, False]
     rows, cols = net.layers[1].shape
-    assert net.get_buffer("weight_index1").numel() == cols * spec.order  # 1024 x 8, for 1024 x 1024 weight entries
+    assert net.get_buffer("assemblies.1.weight_index").numel() == cols * spec.order  # 1024 x 8, for 1024 x 1024 weight entries
     assert net.shared_index.numel() < rows * cols
     for fast, dense in zip(net.assemble(), net.assemble_dense()):
         for a, b in zip(fast, dense):

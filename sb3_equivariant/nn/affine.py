@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Literal, cast, overload
 
@@ -170,26 +170,242 @@ def _size(basis: SparseBasis | np.ndarray | None) -> int:
     return 0 if basis is None else basis.size if isinstance(basis, SparseBasis) else len(basis)
 
 
-def _assembly(bases: tuple[SparseBasis | np.ndarray, ...], entries: int) -> tuple[str, list[SparseBasis]]:
-    """
-    How a map whose weight (and bias) have these bases is assembled (see ``_Affine``), and the bases when all of them
-    have disjoint supports (else none).
-
-    :param bases: The weight's basis, and the bias's if the map has a bias
-    :param entries: Entries of the map's weight
-    """
-    sparse = [basis for basis in bases if isinstance(basis, SparseBasis) and basis.size]
-    if len(sparse) < len(bases):
-        return "dense", []
-    if all((basis.value == 1).all() and basis.value.size == 1 for basis in sparse):
-        return "view", sparse
-    return ("shared" if entries < LARGE_WEIGHT else "own"), sparse
+def _dense(basis: SparseBasis | np.ndarray) -> np.ndarray:
+    """A basis given as disjoint supports or as an array, as the array (K, d_out, d_in)."""
+    return basis.dense() if isinstance(basis, SparseBasis) else basis
 
 
 def _dense_product(coefficients: th.Tensor, basis: SparseBasis | np.ndarray) -> th.Tensor:
     """``_combine`` of coefficients with a basis given as disjoint supports or as an array."""
-    dense = basis.dense() if isinstance(basis, SparseBasis) else basis
-    return _combine(coefficients, th.tensor(dense, dtype=coefficients.dtype, device=coefficients.device))
+    return _combine(coefficients, th.tensor(_dense(basis), dtype=coefficients.dtype, device=coefficients.device))
+
+
+def _gather_value(support: SparseBasis) -> th.Tensor | None:
+    """The values (d_out, 1, d_in) a gather multiplies with, ``None`` when all are 1."""
+    return None if (support.value == 1).all() else th.tensor(support.value, dtype=th.float32)[:, None, :]
+
+
+class _Assembly(nn.Module):
+    """
+    How one map's weight and bias come from its coefficients (``_Affine.assembly`` names it); its buffers (gather
+    indices, bases) move with the network and are not part of its ``state_dict``.
+    """
+
+    name = ""
+
+    def assemble(
+        self, layer: _Affine, parts: Sequence[th.Tensor], shared: Iterator[th.Tensor]
+    ) -> tuple[th.Tensor, th.Tensor | None]:
+        """
+        The map's weight (rows, cols) and bias (rows,) or ``None``.
+
+        :param layer: The map
+        :param parts: Its weight and bias coefficients, flat (empty for a shared gather)
+        :param shared: The network's one gather, split into each shared map's weight and bias, in order
+        """
+        raise NotImplementedError
+
+
+class _View(_Assembly):
+    """The coefficients are the weight and the bias, in order (the trivial group)."""
+
+    name = "view"
+
+    def assemble(
+        self, layer: _Affine, parts: Sequence[th.Tensor], shared: Iterator[th.Tensor]
+    ) -> tuple[th.Tensor, th.Tensor | None]:
+        rows, cols = layer.shape
+        weight, bias = parts
+        return weight.view(rows, cols), bias.view(rows) if layer.n_bias_basis else None
+
+
+class _Shared(_Assembly):
+    """
+    The weight and the bias are parts of the network's one gather (``_gather_plan``).
+
+    :param supports: The weight's basis, and the bias's if the map has a bias, as disjoint supports
+    """
+
+    name = "shared"
+
+    def __init__(self, supports: list[SparseBasis]) -> None:
+        super().__init__()
+        self.supports = supports
+
+    def gather_plans(self, layer: _Affine) -> list[tuple[th.Tensor, th.Tensor]]:
+        """The indices into the flat coefficients and the values of the weight's gather, and of the bias's."""
+        starts = (layer.weight_offset, layer.bias_offset)
+        return [
+            _gather_plan(support, layer.out_channels, channels, start)
+            for support, channels, start in zip(self.supports, (layer.in_channels, 1), starts)
+        ]
+
+    def assemble(
+        self, layer: _Affine, parts: Sequence[th.Tensor], shared: Iterator[th.Tensor]
+    ) -> tuple[th.Tensor, th.Tensor | None]:
+        rows, cols = layer.shape
+        return next(shared).view(rows, cols), next(shared) if layer.n_bias_basis else None
+
+
+def _gathered(coefficients: th.Tensor, index: th.Tensor, value: th.Tensor | None, rows: int, cols: int) -> th.Tensor:
+    """A weight or bias from its coefficients (out, in, basis) by a gather of each output channel's rows."""
+    o = coefficients.shape[0]
+    assembled = th.index_select(coefficients.reshape(o, -1), 1, index)
+    if value is not None:
+        assembled = assembled.view(o, value.shape[0], -1, value.shape[2]).mul_(value)
+    return assembled.view(rows, cols)
+
+
+class _OwnGather(_Assembly):
+    """
+    A gather of the map's own, with an index the size of one output channel's rows (``_gather_index``).
+
+    :param supports: The weight's basis, and the bias's if the map has a bias, as disjoint supports
+    :param in_channels: The map's input channels
+    """
+
+    name = "own"
+    weight_index: th.Tensor
+    weight_value: th.Tensor | None
+    bias_index: th.Tensor | None
+    bias_value: th.Tensor | None
+
+    def __init__(self, supports: list[SparseBasis], in_channels: int) -> None:
+        super().__init__()
+        weight, bias = supports[0], supports[1] if len(supports) > 1 else None
+        self.register_buffer("weight_index", _gather_index(weight, in_channels), persistent=False)
+        self.register_buffer("weight_value", _gather_value(weight), persistent=False)
+        self.register_buffer("bias_index", None if bias is None else _gather_index(bias, 1), persistent=False)
+        self.register_buffer("bias_value", None if bias is None else _gather_value(bias), persistent=False)
+
+    def assemble(
+        self, layer: _Affine, parts: Sequence[th.Tensor], shared: Iterator[th.Tensor]
+    ) -> tuple[th.Tensor, th.Tensor | None]:
+        rows, cols = layer.shape
+        o, c_in = layer.out_channels, layer.in_channels
+        weight = _gathered(parts[0].view(o, c_in, layer.n_basis), self.weight_index, self.weight_value, rows, cols)
+        if not layer.n_bias_basis:
+            return weight, None
+        bias = parts[1].view(o, 1, layer.n_bias_basis)
+        return weight, _gathered(bias, cast(th.Tensor, self.bias_index), self.bias_value, rows, 1).view(rows)
+
+
+class _Stacked(_OwnGather):
+    """
+    A gather of its own, and in a pass with gradients no weight at all: one product of the coefficients with a gather
+    of the input (``_stack_plan``).
+
+    :param supports: The weight's basis, and the bias's if the map has a bias, as disjoint supports
+    :param in_channels: The map's input channels
+    :param plan: The input gather's indices and values (``_stack_plan``)
+    """
+
+    stack_index: th.Tensor
+    stack_value: th.Tensor | None
+
+    def __init__(self, supports: list[SparseBasis], in_channels: int, plan: tuple[th.Tensor, th.Tensor | None]) -> None:
+        super().__init__(supports, in_channels)
+        self.register_buffer("stack_index", plan[0], persistent=False)
+        self.register_buffer("stack_value", plan[1], persistent=False)
+
+    def product(self, layer: _Affine, x: th.Tensor, weight: th.Tensor, bias: th.Tensor) -> th.Tensor:
+        """The map of ``x`` (..., cols) from its flat weight and bias coefficients."""
+        rows, cols = layer.shape
+        d_out, o = layer.rep_out.dim, layer.out_channels
+        lead = x.shape[:-1]
+        x = x.reshape(-1, cols)
+        n = x.shape[0]
+        gathered = th.index_select(x, 1, self.stack_index)
+        value = self.stack_value
+        if value is not None:
+            gathered = gathered.view(n, d_out, layer.in_channels, -1).mul_(value)
+        y = F.linear(gathered.view(n * d_out, -1), weight.view(o, -1), bias if layer.n_bias_basis else None)
+        return y.view(n, d_out, o).transpose(1, 2).reshape(*lead, rows)
+
+
+class _DenseProduct(_Assembly):
+    """
+    One product of the coefficients with the dense basis (bases without disjoint supports).
+
+    :param bases: The weight's basis, and the bias's if the map has a bias
+    """
+
+    name = "dense"
+    weight_basis: th.Tensor
+    bias_basis: th.Tensor | None
+
+    def __init__(self, bases: tuple[SparseBasis | np.ndarray, ...]) -> None:
+        super().__init__()
+        self.register_buffer("weight_basis", th.tensor(_dense(bases[0]), dtype=th.float32), persistent=False)
+        bias = th.tensor(_dense(bases[1]), dtype=th.float32) if len(bases) > 1 else None
+        self.register_buffer("bias_basis", bias, persistent=False)
+
+    def assemble(
+        self, layer: _Affine, parts: Sequence[th.Tensor], shared: Iterator[th.Tensor]
+    ) -> tuple[th.Tensor, th.Tensor | None]:
+        rows, cols = layer.shape
+        o, c_in = layer.out_channels, layer.in_channels
+        weight = _combine(parts[0].view(o, c_in, layer.n_basis), self.weight_basis).reshape(rows, cols)
+        if not layer.n_bias_basis:
+            return weight, None
+        bias = _combine(parts[1].view(o, 1, layer.n_bias_basis), cast(th.Tensor, self.bias_basis))
+        return weight, bias.reshape(rows, 1).view(rows)
+
+
+def _choose_assembly(bases: tuple[SparseBasis | np.ndarray, ...], entries: int, in_channels: int) -> _Assembly:
+    """
+    How a map whose weight (and bias) have these bases is assembled: views of the coefficients (the trivial group),
+    the network's one gather or one of its own (bases with disjoint supports, below or from ``LARGE_WEIGHT`` weight
+    entries; stacked where its output allows, ``_stack_plan``) or a product with the dense basis.
+
+    :param bases: The weight's basis, and the bias's if the map has a bias
+    :param entries: Entries of the map's weight
+    :param in_channels: The map's input channels
+    """
+    sparse = [basis for basis in bases if isinstance(basis, SparseBasis) and basis.size]
+    if len(sparse) < len(bases):
+        return _DenseProduct(bases)
+    if all((basis.value == 1).all() and basis.value.size == 1 for basis in sparse):
+        return _View()
+    if entries < LARGE_WEIGHT:
+        return _Shared(sparse)
+    plan = _stack_plan(sparse[0], in_channels)
+    plain_bias = len(sparse) == 1 or (sparse[1].size == 1 and bool((sparse[1].value == 1).all()))
+    return _Stacked(sparse, in_channels, plan) if plan is not None and plain_bias else _OwnGather(sparse, in_channels)
+
+
+def _plan_layer(
+    spec: AffineSpec, offset: int
+) -> tuple[_Affine, _Assembly, tuple[SparseBasis | np.ndarray, SparseBasis | np.ndarray | None]]:
+    """
+    One map whose coefficients start at ``offset``: where they sit, how it is assembled, and its weight and bias bases.
+
+    :param spec: The map
+    :param offset: Its first coefficient in the flat vector
+    """
+    r_in, r_out, c_in, c_out = spec.rep_in, spec.rep_out, spec.in_channels, spec.out_channels
+    if r_in.order == 1:  # the trivial group: one channel per feature lays the coefficients out as the weights
+        r_in, r_out, c_in, c_out = r_in.trivial(), r_out.trivial(), c_in * r_in.dim, c_out * r_out.dim
+    weight_basis = _layer_basis(r_in, r_out)
+    bias_basis = _layer_basis(r_out.trivial(), r_out) if spec.bias else None
+    n_basis, n_bias = _size(weight_basis), _size(bias_basis)
+    bases = (weight_basis, bias_basis) if n_bias and bias_basis is not None else (weight_basis,)
+    assembly = _choose_assembly(bases, c_out * r_out.dim * c_in * r_in.dim, c_in)
+    layer = _Affine(
+        r_in,
+        r_out,
+        c_in,
+        c_out,
+        spec.gain,
+        spec.bias,
+        weight_offset=offset,
+        n_basis=n_basis,
+        bias_offset=offset + c_out * c_in * n_basis,
+        n_bias_basis=n_bias,
+        assembly=assembly.name,
+        stacked=isinstance(assembly, _Stacked),
+    )
+    return layer, assembly, (weight_basis, bias_basis)
 
 
 class EquivariantMaps(nn.Module):
@@ -228,80 +444,37 @@ class EquivariantMaps(nn.Module):
         self._bases: list[tuple[SparseBasis | np.ndarray, SparseBasis | np.ndarray | None]] = []
         self._part_sizes: list[int] = []  # the weight and bias coefficients of each layer, in order
         layers: list[_Affine] = []
-        shared_index: list[th.Tensor] = []
-        shared_values: list[th.Tensor] = []
-        self._shared_sizes: list[int] = []
+        assemblies: list[_Assembly] = []
         offset = 0
-        for i, spec in enumerate(specs):
-            r_in, r_out, c_in, c_out = spec.rep_in, spec.rep_out, spec.in_channels, spec.out_channels
-            if r_in.order == 1:  # the trivial group: one channel per feature lays the coefficients out as the weights
-                r_in, r_out, c_in, c_out = r_in.trivial(), r_out.trivial(), c_in * r_in.dim, c_out * r_out.dim
-            weight_basis = _layer_basis(r_in, r_out)
-            bias_basis = _layer_basis(r_out.trivial(), r_out) if spec.bias else None
-            n_basis, n_bias = _size(weight_basis), _size(bias_basis)
-            bases = (weight_basis, bias_basis) if n_bias and bias_basis is not None else (weight_basis,)
-            assembly, sparse = _assembly(bases, c_out * r_out.dim * c_in * r_in.dim)
-            plan = _stack_plan(sparse[0], c_in) if assembly == "own" else None
-            stacked = plan is not None and (not n_bias or (sparse[1].size == 1 and bool((sparse[1].value == 1).all())))
-            if stacked and plan is not None:
-                self.register_buffer(f"stack_index{i}", plan[0], persistent=False)
-                self.register_buffer(f"stack_value{i}", plan[1], persistent=False)
-            layer = _Affine(
-                r_in,
-                r_out,
-                c_in,
-                c_out,
-                spec.gain,
-                spec.bias,
-                weight_offset=offset,
-                n_basis=n_basis,
-                bias_offset=offset + c_out * c_in * n_basis,
-                n_bias_basis=n_bias,
-                assembly=assembly,
-                stacked=stacked,
-            )
-            if assembly == "shared":
-                for basis, channels, start in zip(sparse, (c_in, 1), (offset, layer.bias_offset)):
-                    index, values = _gather_plan(basis, c_out, channels, start)
-                    shared_index.append(index)
-                    shared_values.append(values)
-                    self._shared_sizes.append(len(index))
-            else:
-                self._keep_bases(i, assembly, bases, sparse, c_in)
-            offset = layer.bias_offset + c_out * n_bias
-            self._part_sizes += [c_out * c_in * n_basis, c_out * n_bias]
+        for spec in specs:
+            layer, assembly, bases = _plan_layer(spec, offset)
+            offset = layer.bias_offset + layer.out_channels * layer.n_bias_basis
+            self._part_sizes += [
+                layer.out_channels * layer.in_channels * layer.n_basis,
+                layer.out_channels * layer.n_bias_basis,
+            ]
             layers.append(layer)
-            self._bases.append((weight_basis, bias_basis))
+            assemblies.append(assembly)
+            self._bases.append(bases)
         self.layers = layers
+        self.assemblies = nn.ModuleList(assemblies)  # each layer's own buffers, as its assembly reads them
         self.coefficients = nn.Parameter(th.empty(offset))
-        values = th.cat(shared_values) if shared_values else th.ones(0)
-        self.register_buffer("shared_index", th.cat(shared_index) if shared_index else None, persistent=False)
-        self.register_buffer("shared_values", None if bool((values == 1).all()) else values, persistent=False)
+        self._register_shared_gather(layers, assemblies)
         self._split = any(layer.assembly != "shared" for layer in layers)  # some layer reads its own coefficient parts
         self.reset_parameters()
 
-    def _keep_bases(
-        self, i: int, assembly: str, bases: tuple[SparseBasis | np.ndarray, ...], sparse: list[SparseBasis], in_channels: int
-    ) -> None:
-        """
-        The buffers layer i's own assembly reads: its gather indices and values (``"own"``) or its dense bases
-        (``"dense"``), of the weight and the bias.
-
-        :param i: The layer
-        :param assembly: How it is assembled (see ``_Affine``)
-        :param bases: The weight's basis, and the bias's if the map has a bias
-        :param sparse: The same bases, if they have disjoint supports
-        :param in_channels: The layer's input channels (one for the bias)
-        """
-        if assembly == "own":
-            for part, support, channels in zip(("weight", "bias"), sparse, (in_channels, 1)):
-                self.register_buffer(f"{part}_index{i}", _gather_index(support, channels), persistent=False)
-                value = None if (support.value == 1).all() else th.tensor(support.value, dtype=th.float32)[:, None, :]
-                self.register_buffer(f"{part}_value{i}", value, persistent=False)
-        elif assembly == "dense":
-            for part, basis in zip(("weight", "bias"), bases):
-                dense = basis.dense() if isinstance(basis, SparseBasis) else basis
-                self.register_buffer(f"{part}_basis{i}", th.tensor(dense, dtype=th.float32), persistent=False)
+    def _register_shared_gather(self, layers: list[_Affine], assemblies: list[_Assembly]) -> None:
+        """The network's one gather of every shared map's weight and bias: ``shared_index`` and ``shared_values``."""
+        plans = [
+            plan
+            for layer, assembly in zip(layers, assemblies)
+            if isinstance(assembly, _Shared)
+            for plan in assembly.gather_plans(layer)
+        ]
+        self._shared_sizes = [len(index) for index, _ in plans]
+        values = th.cat([v for _, v in plans]) if plans else th.ones(0)
+        self.register_buffer("shared_index", th.cat([index for index, _ in plans]) if plans else None, persistent=False)
+        self.register_buffer("shared_values", None if bool((values == 1).all()) else values, persistent=False)
 
     @property
     def plain(self) -> bool:
@@ -381,37 +554,12 @@ class EquivariantMaps(nn.Module):
         if self._split:
             parts = self.coefficients.split(self._part_sizes)
         out: list[tuple[th.Tensor, th.Tensor | None] | None] = []
-        for i, layer in enumerate(self.layers):
-            rows, cols = layer.shape
-            if layer.assembly == "shared":
-                out.append((next(shared).view(rows, cols), next(shared) if layer.n_bias_basis else None))
-                continue
+        for i, (layer, assembly) in enumerate(zip(self.layers, self.assemblies)):
             if skip_stacked and layer.stacked:
                 out.append(None)
-                continue
-            weight, bias = parts[2 * i], parts[2 * i + 1]
-            o, c_in = layer.out_channels, layer.in_channels
-            if layer.assembly == "view":
-                out.append((weight.view(rows, cols), bias.view(rows) if layer.n_bias_basis else None))
-                continue
-            w = self._assembled(i, "weight", weight.view(o, c_in, layer.n_basis), rows, cols)
-            if layer.n_bias_basis:
-                out.append((w, self._assembled(i, "bias", bias.view(o, 1, layer.n_bias_basis), rows, 1).view(rows)))
             else:
-                out.append((w, None))
+                out.append(cast(_Assembly, assembly).assemble(layer, parts[2 * i : 2 * i + 2], shared))
         return out, parts
-
-    def _assembled(self, i: int, part: str, coefficients: th.Tensor, rows: int, cols: int) -> th.Tensor:
-        """A weight or bias of layer i from its coefficients (out, in, basis): its own gather, or a product with the basis."""
-        index = self._buffers.get(f"{part}_index{i}")
-        if index is None:
-            return _combine(coefficients, self.get_buffer(f"{part}_basis{i}")).reshape(rows, cols)
-        o = coefficients.shape[0]
-        assembled = th.index_select(coefficients.reshape(o, -1), 1, index)
-        value = self._buffers[f"{part}_value{i}"]
-        if value is not None:
-            assembled = assembled.view(o, value.shape[0], -1, value.shape[2]).mul_(value)
-        return assembled.view(rows, cols)
 
     def assemble_dense(self) -> list[tuple[th.Tensor, th.Tensor | None]]:
         """Every layer as the sum over its dense basis (``_combine``), whatever the fast path (a reference for tests)."""
@@ -456,18 +604,7 @@ class EquivariantMaps(nn.Module):
 
     def _stacked(self, i: int, x: th.Tensor, weight: th.Tensor, bias: th.Tensor) -> th.Tensor:
         """Layer i as one product of its coefficients with its gathered input (see ``_stack_plan``)."""
-        layer = self.layers[i]
-        rows, cols = layer.shape
-        d_out, o = layer.rep_out.dim, layer.out_channels
-        lead = x.shape[:-1]
-        x = x.reshape(-1, cols)
-        n = x.shape[0]
-        gathered = th.index_select(x, 1, cast(th.Tensor, self._buffers[f"stack_index{i}"]))  # registered as a tensor
-        value = self._buffers[f"stack_value{i}"]
-        if value is not None:
-            gathered = gathered.view(n, d_out, layer.in_channels, -1).mul_(value)
-        y = F.linear(gathered.view(n * d_out, -1), weight.view(o, -1), bias if layer.n_bias_basis else None)
-        return y.view(n, d_out, o).transpose(1, 2).reshape(*lead, rows)
+        return cast(_Stacked, self.assemblies[i]).product(self.layers[i], x, weight, bias)
 
     def _caching(self) -> bool:
         """Whether this call may use the cached weights: the cache is on and no gradient of the coefficients is needed."""
