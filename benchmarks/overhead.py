@@ -22,8 +22,7 @@ from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.env_util import make_vec_env
 
 import sb3_equivariant  # noqa: F401
-from sb3_equivariant.groups import GroupSpec, get_group
-from sb3_equivariant.nn import symmetrizer
+from sb3_equivariant.groups import GroupSpec, get_group, symmetrizer
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results" / "overhead.md"

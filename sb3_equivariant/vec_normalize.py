@@ -11,7 +11,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from sb3_equivariant.construction import vec_env_group_name
 from sb3_equivariant.groups import GroupSpec, Representation, group_for
-from sb3_equivariant.nn.symmetrizer import invariant_basis
+from sb3_equivariant.groups.symmetrizer import invariant_basis
 
 
 class NonFiniteObservation(ValueError):

@@ -10,8 +10,8 @@ import pytest
 from groups_zoo import zoo
 
 from sb3_equivariant.groups import Representation, get_group
+from sb3_equivariant.groups.symmetrizer import sparse_basis
 from sb3_equivariant.nn import equivariant_basis, invariant_basis
-from sb3_equivariant.nn.symmetrizer import sparse_basis
 
 GROUPS = zoo()
 

@@ -1,11 +1,11 @@
 """Equivariant torch layers (no SB3 here)."""
 
+from sb3_equivariant.groups.symmetrizer import equivariant_basis, invariant_basis
 from sb3_equivariant.nn.affine import AffineSpec, EquivariantMaps, set_weight_cache
 from sb3_equivariant.nn.frame import CanonicalFrame, FramedHead, FramedNetwork, PairTurn
 from sb3_equivariant.nn.linear import EquivariantLinear
 from sb3_equivariant.nn.mlp import EquivariantMLP, hidden_channels
 from sb3_equivariant.nn.relaxed import ResidualPathway
-from sb3_equivariant.nn.symmetrizer import equivariant_basis, invariant_basis
 
 __all__ = [
     "AffineSpec",

@@ -13,7 +13,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from sb3_equivariant.groups import Representation
-from sb3_equivariant.nn.symmetrizer import SparseBasis, equivariant_basis, sparse_basis
+from sb3_equivariant.groups.symmetrizer import SparseBasis, equivariant_basis, sparse_basis
 
 
 def _layer_basis(rep_in: Representation, rep_out: Representation) -> SparseBasis | np.ndarray:

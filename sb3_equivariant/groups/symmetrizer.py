@@ -16,7 +16,7 @@ from typing import cast
 
 import numpy as np
 
-from sb3_equivariant.groups import Representation
+from sb3_equivariant.groups.representation import Representation
 
 # Columns whose residual norm falls below this (relative to the largest column) are linearly dependent.
 _RANK_TOL = 1e-9
