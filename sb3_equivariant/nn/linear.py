@@ -5,13 +5,14 @@ from __future__ import annotations
 import torch as th
 
 from sb3_equivariant.groups import Representation
-from sb3_equivariant.nn.mlp import EquivariantMLP
+from sb3_equivariant.nn.affine import AffineSpec, EquivariantMaps
 
 
-class EquivariantLinear(EquivariantMLP):
+class EquivariantLinear(EquivariantMaps):
     """
     Linear map from ``in_channels`` copies of ``rep_in`` to ``out_channels`` copies of ``rep_out`` that satisfies
-    ``W (I (x) F_g) = (I (x) G_g) W`` for every weight setting: an ``EquivariantMLP`` without hidden layers.
+    ``W (I (x) F_g) = (I (x) G_g) W`` for every weight setting: one of ``EquivariantMaps``, as an ``EquivariantMLP``
+    without hidden layers would be.
 
     :param rep_in: Representation of one input channel
     :param rep_out: Representation of one output channel, of the same group
@@ -33,16 +34,13 @@ class EquivariantLinear(EquivariantMLP):
         gain: float | None = None,
         cache_weight: bool = True,
     ) -> None:
-        super().__init__(
-            rep_in,
-            [],
-            rep_out,
-            in_channels=in_channels,
-            out_channels=out_channels,
-            output_gain=gain,
-            bias=bias,
-            cache_weight=cache_weight,
-        )
+        super().__init__([AffineSpec(rep_in, rep_out, in_channels, out_channels, gain, bias)], cache_weight)
+        self.rep_in, self.in_channels = rep_in, in_channels
+        self.out_rep, self.out_channels = rep_out, out_channels
+        self.in_features, self.out_features = rep_in.dim * in_channels, rep_out.dim * out_channels
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        return self.apply_maps(x)
 
     def weight_and_bias(self) -> tuple[th.Tensor, th.Tensor | None]:
         """The assembled weight (out_features, in_features) and bias (out_features,) or ``None``."""
