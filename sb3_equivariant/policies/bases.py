@@ -41,6 +41,13 @@ if TYPE_CHECKING:
 
         def __init__(self, *args: Any, net_arch: list[int], activation_fn: type[nn.Module], **kwargs: Any) -> None: ...
 
+    class ScheduledPolicyBase(BasePolicy):
+        """A policy built with a learning-rate schedule: ``ActorCriticPolicy``, ``SACPolicy``, ..."""
+
+        def __init__(
+            self, observation_space: spaces.Space, action_space: spaces.Space, lr_schedule: Schedule, *args: Any, **kwargs: Any
+        ) -> None: ...
+
     class OffPolicyBase(BasePolicy):
         """``TD3Policy``, ``SACPolicy`` and TQC's ``TQCPolicy``."""
 
@@ -54,4 +61,4 @@ if TYPE_CHECKING:
         def _build(self, lr_schedule: Schedule) -> None: ...
 
 else:
-    PolicyBase = SquashedGaussianActorBase = ActorBase = CriticBase = OffPolicyBase = object
+    PolicyBase = SquashedGaussianActorBase = ActorBase = CriticBase = ScheduledPolicyBase = OffPolicyBase = object

@@ -23,7 +23,7 @@ from sb3_equivariant.groups import GroupSpec, group_for
 from sb3_equivariant.groups.registry import AnyGroup
 from sb3_equivariant.groups.spec import check_flat_box
 from sb3_equivariant.nn.mirror import mirror_loss, with_loss_gradient
-from sb3_equivariant.policies.bases import PolicyBase
+from sb3_equivariant.policies.bases import PolicyBase, ScheduledPolicyBase
 
 #: Yu, Turk & Liu (2018) weigh their mean-squared mirror loss by 4
 DEFAULT_MIRROR_LOSS_WEIGHT = 4.0
@@ -95,7 +95,7 @@ class _MirrorLoss(PolicyBase):
 
     mirror_loss_weight: float
     group_spec: GroupSpec
-    last_mirror_loss: float
+    last_mirror_loss: float = float("nan")  # before the first gradient step
 
     def _add_mirror_loss(self, carrier: th.Tensor, obs: PyTorchObs) -> th.Tensor:
         if self.mirror_loss_weight == 0 or self.group_spec.order == 1 or not th.is_grad_enabled():
@@ -106,7 +106,37 @@ class _MirrorLoss(PolicyBase):
         return with_loss_gradient(carrier, self.mirror_loss_weight * loss)
 
 
-class MirrorLossActorCriticPolicy(_MirrorLoss, ActorCriticPolicy):
+class _MirrorLossPolicy(ScheduledPolicyBase):
+    """
+    The arguments a mirror-loss policy adds to its SB3 class's: the weight, validated, and the group, resolved once
+    and kept in its save file.
+    """
+
+    group: str | AnyGroup | dict
+    group_spec: GroupSpec
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        lr_schedule: Schedule,
+        *args: Any,
+        mirror_loss_weight: float = DEFAULT_MIRROR_LOSS_WEIGHT,
+        group: str | GroupSpec | None = None,
+        **kwargs: Any,
+    ) -> None:
+        self.mirror_loss_weight = check_mirror_loss_weight(mirror_loss_weight)
+        self.group, self.group_spec = _resolve_group(group, observation_space, action_space)
+        super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
+        keep_group_record(self, self.group, self.group_spec)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(mirror_loss_weight=self.mirror_loss_weight, group=record_of(self.group, self.group_spec))
+        return data
+
+
+class MirrorLossActorCriticPolicy(_MirrorLossPolicy, _MirrorLoss, ActorCriticPolicy):
     """
     PPO/A2C's ``MlpPolicy`` (same networks, same arguments) trained with the mirror loss of Yu, Turk & Liu
     ("Learning Symmetric and Low-Energy Locomotion", SIGGRAPH 2018): ``w * mean (mu(F_g s) - G_g mu(s))^2`` over the
@@ -123,27 +153,6 @@ class MirrorLossActorCriticPolicy(_MirrorLoss, ActorCriticPolicy):
     :param group: Registry name or ``GroupSpec``; default: the group registered for the algorithm's env id
     :param kwargs: Every other ``ActorCriticPolicy`` argument
     """
-
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Space,
-        lr_schedule: Schedule,
-        *args: Any,
-        mirror_loss_weight: float = DEFAULT_MIRROR_LOSS_WEIGHT,
-        group: str | GroupSpec | None = None,
-        **kwargs: Any,
-    ) -> None:
-        self.mirror_loss_weight = check_mirror_loss_weight(mirror_loss_weight)
-        self.group, self.group_spec = _resolve_group(group, observation_space, action_space)
-        self.last_mirror_loss = float("nan")
-        super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
-        keep_group_record(self, self.group, self.group_spec)
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data.update(mirror_loss_weight=self.mirror_loss_weight, group=record_of(self.group, self.group_spec))
-        return data
 
     def evaluate_actions(self, obs: PyTorchObs, actions: th.Tensor) -> tuple[th.Tensor, th.Tensor, th.Tensor | None]:
         """
@@ -173,7 +182,6 @@ class MirrorLossSACActor(_MirrorLoss, sac_policies.Actor):
         super().__init__(*args, **kwargs)
         self.mirror_loss_weight = check_mirror_loss_weight(mirror_loss_weight)
         self.group_spec = group_for(group, None, "MirrorLossMlpPolicy")
-        self.last_mirror_loss = float("nan")
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -185,7 +193,7 @@ class MirrorLossSACActor(_MirrorLoss, sac_policies.Actor):
         return actions, self._add_mirror_loss(log_prob, obs)
 
 
-class MirrorLossSACPolicy(sac_policies.SACPolicy):
+class MirrorLossSACPolicy(_MirrorLossPolicy, sac_policies.SACPolicy):
     """
     SAC's ``MlpPolicy`` (same networks, same arguments) whose actor is trained with the mirror loss (see
     ``MirrorLossActorCriticPolicy``; default ``w = 4`` as in Yu, Turk & Liu 2018). The critics are unchanged.
@@ -200,30 +208,10 @@ class MirrorLossSACPolicy(sac_policies.SACPolicy):
 
     actor: MirrorLossSACActor
 
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Box,
-        lr_schedule: Schedule,
-        *args: Any,
-        mirror_loss_weight: float = DEFAULT_MIRROR_LOSS_WEIGHT,
-        group: str | GroupSpec | None = None,
-        **kwargs: Any,
-    ) -> None:
-        self.mirror_loss_weight = check_mirror_loss_weight(mirror_loss_weight)
-        self.group, self.group_spec = _resolve_group(group, observation_space, action_space)
-        super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
-        keep_group_record(self, self.group, self.group_spec)
-
     @property
     def last_mirror_loss(self) -> float:
         """The actor's last (unweighted) mirror loss, NaN before the first gradient step."""
         return self.actor.last_mirror_loss
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data.update(mirror_loss_weight=self.mirror_loss_weight, group=record_of(self.group, self.group_spec))
-        return data
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> MirrorLossSACActor:
         kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)

@@ -32,9 +32,20 @@ class _Relaxed(PolicyBase):
     rotations = False
     alias = "RelaxedEquivMlpPolicy"
 
-    def _set_relaxed(self, relaxed_weight: float, relaxed_net_arch: list[int] | None) -> None:
+    def __init__(
+        self,
+        *args: Any,
+        relaxed_weight: float = DEFAULT_RELAXED_WEIGHT,
+        relaxed_net_arch: list[int] | None = None,
+        **kwargs: Any,
+    ) -> None:
         self.relaxed_weight = check_relaxed_weight(relaxed_weight)
         self.relaxed_net_arch = None if relaxed_net_arch is None else list(relaxed_net_arch)
+        super().__init__(*args, **kwargs)
+        self._relax_network()
+
+    def _relax_network(self) -> None:
+        """An actor gives its equivariant network the free pathway here, once built; a policy builds it with it."""
 
     def _relaxed_options(self) -> dict[str, Any]:
         return {"relaxed_weight": self.relaxed_weight, "relaxed_net_arch": self.relaxed_net_arch}
@@ -53,16 +64,6 @@ class RelaxedEquivActorCriticPolicy(_Relaxed, EquivActorCriticPolicy):
     :param relaxed_net_arch: Hidden units of the free pathway (default: the actor's)
     :param kwargs: Every ``EquivMlpPolicy`` argument
     """
-
-    def __init__(
-        self,
-        *args: Any,
-        relaxed_weight: float = DEFAULT_RELAXED_WEIGHT,
-        relaxed_net_arch: list[int] | None = None,
-        **kwargs: Any,
-    ) -> None:
-        self._set_relaxed(relaxed_weight, relaxed_net_arch)
-        super().__init__(*args, **kwargs)
 
     def _actor_units(self) -> tuple[list[int], list[int]]:
         arch = self.net_arch
@@ -103,8 +104,7 @@ class RelaxedEquivActorCriticPolicy(_Relaxed, EquivActorCriticPolicy):
 class _RelaxedActor(_Relaxed, ActorBase):
     """An off-policy actor whose equivariant network ``attribute`` (in ``net_arch`` units) gets a free pathway."""
 
-    def _relax(self, exact: nn.Module, relaxed_weight: float, relaxed_net_arch: list[int] | None) -> ResidualPathway:
-        self._set_relaxed(relaxed_weight, relaxed_net_arch)
+    def _relax(self, exact: nn.Module) -> ResidualPathway:
         units = self.net_arch if self.relaxed_net_arch is None else self.relaxed_net_arch
         return ResidualPathway(
             exact,
@@ -119,41 +119,19 @@ class _RelaxedActor(_Relaxed, ActorBase):
 class RelaxedEquivTD3Actor(_RelaxedActor, EquivTD3Actor):
     """TD3's actor ``tanh(exact(s) + free(s))``. :param relaxed_weight: see ``ResidualPathway``"""
 
-    def __init__(
-        self,
-        *args: Any,
-        relaxed_weight: float = DEFAULT_RELAXED_WEIGHT,
-        relaxed_net_arch: list[int] | None = None,
-        **kwargs: Any,
-    ) -> None:
-        super().__init__(*args, **kwargs)
-        self.mu[0] = self._relax(self.mu[0], relaxed_weight, relaxed_net_arch)
+    def _relax_network(self) -> None:
+        self.mu[0] = self._relax(self.mu[0])
 
 
 class RelaxedEquivSACActor(_RelaxedActor, EquivSACActor):
     """SAC's actor with mean ``exact(s) + free(s)`` (the log-std stays exact). :param relaxed_weight: see above"""
 
-    def __init__(
-        self,
-        *args: Any,
-        relaxed_weight: float = DEFAULT_RELAXED_WEIGHT,
-        relaxed_net_arch: list[int] | None = None,
-        **kwargs: Any,
-    ) -> None:
-        super().__init__(*args, **kwargs)
-        self.net = self._relax(self.net, relaxed_weight, relaxed_net_arch)
+    def _relax_network(self) -> None:
+        self.net = self._relax(self.net)
 
 
 class _RelaxedOffPolicy(_Relaxed):
-    def __init__(
-        self,
-        *args: Any,
-        relaxed_weight: float = DEFAULT_RELAXED_WEIGHT,
-        relaxed_net_arch: list[int] | None = None,
-        **kwargs: Any,
-    ) -> None:
-        self._set_relaxed(relaxed_weight, relaxed_net_arch)
-        super().__init__(*args, **kwargs)
+    """An off-policy policy that passes its relaxed options on to its actor."""
 
     def _actor_options(self) -> dict[str, Any]:
         return self._relaxed_options()
