@@ -21,6 +21,11 @@ def cli(*args: str, cwd: Path, timeout: float = 300, **kwargs) -> subprocess.Com
     return subprocess.run([*CLI, *args], cwd=cwd, capture_output=True, text=True, timeout=timeout, **kwargs)
 
 
+def one_line_exit_2(done: subprocess.CompletedProcess) -> bool:
+    """Whether a command ended as a user error should: exit code 2, one line on stderr, no traceback."""
+    return done.returncode == 2 and done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
+
+
 def zoo_train(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     """rl_zoo3's train with the package's YAML keys (``sb3-equivariant train``'s module), one thread, seed 0."""
     command = [sys.executable, "-m", "sb3_equivariant.experiments.zoo_train", "--gym-packages", "sb3_equivariant",

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch as th
-from processes import cli
+from processes import cli, one_line_exit_2
 from stable_baselines3 import PPO
 
 import sb3_equivariant  # noqa: F401
@@ -21,10 +21,6 @@ from sb3_equivariant.metrics import policy_equivariance_error
 from sb3_equivariant.nn import ResidualPathway
 
 OBS = np.random.default_rng(3).normal(size=(32, 3)).astype(np.float32)
-
-
-def one_line_exit_2(done: subprocess.CompletedProcess) -> bool:
-    return done.returncode == 2 and done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
 
 
 @pytest.fixture(scope="module")

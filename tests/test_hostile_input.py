@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from processes import cli
+from processes import cli, one_line_exit_2
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.env_util import make_vec_env
 
@@ -30,10 +30,6 @@ from sb3_equivariant.vec_normalize import NonFiniteObservation, SymmetricVecNorm
 
 TINY = ["compare", "--policies", "MlpPolicy", "--seeds", "1", "--timesteps", "256", "--eval-freq", "128",
         "--eval-episodes", "1", "--jobs", "1", "-params", "n_steps:128", "batch_size:64", "n_epochs:1"]  # fmt: skip
-
-
-def one_line_exit_2(done: subprocess.CompletedProcess) -> bool:
-    return done.returncode == 2 and done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
 
 
 #: The settings of the folder the hand-made records are checked against

@@ -14,7 +14,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from processes import CLI, cli, records
+from processes import CLI, cli, one_line_exit_2, records
 
 from sb3_equivariant.experiments.folder import setting_differences
 from sb3_equivariant.experiments.runs import Run, RunKind, finished_result, made_with
@@ -29,10 +29,6 @@ TINY = ["compare", "--policies", "MlpPolicy", "--seeds", "1", "--timesteps", "25
 OURS = ["cumulative_returns.csv", "equivariance.csv", "equivariance.pdf", "equivariance.png", "eval_returns.csv",
         "learning_curves.pdf", "learning_curves.png", "manifest.json", "runs", "settings.json", "summary.md",
         "threshold.csv"]  # fmt: skip
-
-
-def one_line_exit_2(done: subprocess.CompletedProcess) -> bool:
-    return done.returncode == 2 and done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
 
 
 def tree(folder: Path) -> dict[str, bytes]:

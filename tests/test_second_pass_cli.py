@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from processes import ROOT, cli
+from processes import ROOT, cli, one_line_exit_2
 
 from sb3_equivariant.experiments.report import aggregate
 
@@ -24,10 +24,6 @@ NO_BUDGET = "CartPole-v1:\n  policy: 'MlpPolicy'\n  n_steps: 64\n"
 SLOW = pytest.mark.slow
 
 
-def one_line_exit_2(done: subprocess.CompletedProcess) -> bool:
-    return done.returncode == 2 and done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
-
-
 def yaml_files(folder: Path) -> None:
     (folder / "typo.yml").write_text(TYPO)
     (folder / "no_budget.yml").write_text(NO_BUDGET)
@@ -36,6 +32,14 @@ def yaml_files(folder: Path) -> None:
 
 
 # ------------------------------------------------------------------------------------- compare checks first
+def refused(tmp_path: Path, *args: str) -> tuple[Path, subprocess.CompletedProcess]:
+    """The command, its ``CONF`` standing for the folder of ``yaml_files``, run in an empty working folder."""
+    yaml_files(tmp_path)
+    work = tmp_path / "work"
+    work.mkdir()
+    return work, cli(*(a.replace("CONF", str(tmp_path)) for a in args), cwd=work)
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
@@ -52,11 +56,7 @@ def yaml_files(folder: Path) -> None:
     ],
 )
 def test_compare_refuses_what_would_fail_in_every_run_before_anything_is_created(tmp_path, args, message):
-    yaml_files(tmp_path)
-    work = tmp_path / "work"
-    work.mkdir()
-    args = [a.replace("CONF", str(tmp_path)) for a in args]
-    done = cli(*TINY, *args, "--out", "out", cwd=work)
+    work, done = refused(tmp_path, *TINY, *args, "--out", "out")
     assert one_line_exit_2(done) and message in done.stderr, done.stderr
     assert not (work / "out").exists() and list(work.iterdir()) == []
 
@@ -88,11 +88,7 @@ def test_the_relaxed_weight_is_bounded_in_the_network_too():
     ],
 )
 def test_train_says_a_user_error_in_one_line_and_creates_nothing(tmp_path, args, message):
-    yaml_files(tmp_path)
-    work = tmp_path / "work"
-    work.mkdir()
-    args = [a.replace("CONF", str(tmp_path)) for a in args]
-    done = cli("train", "--algo", "ppo", *args, "-f", "logs", cwd=work)
+    work, done = refused(tmp_path, "train", "--algo", "ppo", *args, "-f", "logs")
     assert one_line_exit_2(done) and message in done.stderr, done.stderr
     assert list(work.iterdir()) == []
 

@@ -8,14 +8,13 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from processes import cli
+from processes import cli, one_line_exit_2
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import sb3_equivariant  # noqa: F401
@@ -23,10 +22,6 @@ from sb3_equivariant.errors import UserError
 from sb3_equivariant.groups import GroupSpec
 from sb3_equivariant.vec_normalize import NonFiniteObservation, SymmetricVecNormalize
 from sb3_equivariant.wrappers import GaitClock
-
-
-def one_line_exit_2(done: subprocess.CompletedProcess) -> bool:
-    return done.returncode == 2 and done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
 
 
 # ------------------------------------------------------------------------------------------------ the gait clock
