@@ -2,7 +2,7 @@
 
 from sb3_equivariant import registration
 from sb3_equivariant.extras import name_env_extras
-from sb3_equivariant.groups import GroupSpec, RotationSpec, get_group, list_groups, register_group
+from sb3_equivariant.groups import GroupSpec, RotationSpec, find_group, get_group, list_groups, register_group
 
 __version__ = "0.1.0"
 
@@ -18,4 +18,13 @@ def __getattr__(name: str):
 registration.install()
 name_env_extras()  # LunarLander without Box2D names the package's extra
 
-__all__ = ["EquivActorCriticPolicy", "GroupSpec", "RotationSpec", "__version__", "get_group", "list_groups", "register_group"]
+__all__ = [
+    "EquivActorCriticPolicy",
+    "GroupSpec",
+    "RotationSpec",
+    "__version__",
+    "find_group",
+    "get_group",
+    "list_groups",
+    "register_group",
+]

@@ -21,8 +21,13 @@ _DERIVED: dict[str, Callable[[], GroupSpec]] = {}
 _CLOCKED: dict[str, tuple[GroupSpec, GroupSpec]] = {}
 
 
-def _registered(name: str) -> AnyGroup | None:
-    """The group registered under a name, derived now if it is derived on first use."""
+def find_group(name: str) -> AnyGroup | None:
+    """
+    The group registered under a name (derived now if it is derived on first use; ``NAME+clock``: the group ``NAME``
+    with a gait clock), or ``None``.
+
+    :param name: Registry name (usually a Gymnasium env id)
+    """
     if name in _DERIVED:
         _REGISTRY[name] = _DERIVED.pop(name)()
     if name not in _REGISTRY and name.endswith(CLOCK_SUFFIX):
@@ -32,7 +37,7 @@ def _registered(name: str) -> AnyGroup | None:
 
 def _clocked(base_name: str) -> GroupSpec | None:
     """``NAME+clock``: the registered group ``NAME`` with a gait clock (kept while ``NAME`` stays the same group)."""
-    base = _registered(base_name)
+    base = find_group(base_name)
     if not isinstance(base, GroupSpec) or base.rotation_generator is not None or base.order > 2:
         return None
     cached = _CLOCKED.get(base_name)
@@ -84,7 +89,7 @@ def get_group(env_id: str) -> AnyGroup:
 
     :param env_id: Registry name (usually a Gymnasium env id)
     """
-    spec = _registered(env_id)
+    spec = find_group(env_id)
     if spec is None:
         raise KeyError(
             f"no symmetry group is registered for '{env_id}'. Registered: {', '.join(list_groups())} (and the mirror "
@@ -111,7 +116,7 @@ def resolve_group(group: str | AnyGroup | dict) -> AnyGroup:
         return get_group(group)
     if isinstance(group, dict):
         recorded = (RotationSpec if group.get("kind") == "rotation" else GroupSpec).from_record(group)
-        registered = _registered(recorded.name)
+        registered = find_group(recorded.name)
         if registered is not None and registered.same_matrices(recorded):
             return registered
         if registered is not None:
@@ -167,7 +172,7 @@ def _group_for(group: str | AnyGroup | dict | None, env_id: str | None, who: str
         return resolve_group(group)
     if env_id is None:
         raise ValueError(f"{who} needs a symmetry group and cannot tell the env id. {fix}")
-    spec = _registered(env_id)
+    spec = find_group(env_id)
     if spec is None:
         raise ValueError(
             f"{who} needs a symmetry group, and no group is registered for '{env_id}'. Registered: "
