@@ -22,10 +22,8 @@ name.
 """
 
 import argparse
-import io
 import json
 import sys
-import tempfile
 import warnings
 import zipfile
 from pathlib import Path
@@ -37,7 +35,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 import sb3_equivariant  # noqa: F401
-from sb3_equivariant.construction import GROUP_RECORD, record_of, record_tensor
+from sb3_equivariant.construction import GROUP_RECORDS, legacy_records, record_of
 from sb3_equivariant.experiments.arms import measured_group, parse_arm
 from sb3_equivariant.experiments.runs import Run
 from sb3_equivariant.experiments.stats import iqm
@@ -115,23 +113,18 @@ def phase_lag(obs: np.ndarray, mirror: np.ndarray) -> float:
 
 def load_model(path: Path, group_name: str | None) -> PPO:
     """
-    A run's final model. Models of equivariant and mirror-loss policies saved before policies kept their group's record
-    in their state lack it; for those the record of the arm's group (the one they were trained with) is added to a
-    copy of the file first. ``group_name`` is ``None`` for plain policies.
+    A run's final model. Models of equivariant and mirror-loss policies saved before model files kept their group's
+    record lack it; for those the record of the arm's group (the one they were trained with) is given to ``load``.
+    ``group_name`` is ``None`` for plain policies.
     """
+    if group_name is None or legacy_records(path) is not None or GROUP_RECORDS in json.loads(_data(path)):
+        return PPO.load(path, device="cpu")
+    return PPO.load(path, device="cpu", **{GROUP_RECORDS: {"policy_kwargs": record_of(group_name, get_group(group_name))}})
+
+
+def _data(path: Path) -> bytes:
     with zipfile.ZipFile(path) as archive:
-        state = th.load(io.BytesIO(archive.read("policy.pth")), map_location="cpu", weights_only=True)
-        if group_name is None or GROUP_RECORD in state:
-            return PPO.load(path, device="cpu")
-        state[GROUP_RECORD] = record_tensor(record_of(group_name, get_group(group_name)))
-        buffer = io.BytesIO()
-        th.save(state, buffer)
-        with tempfile.TemporaryDirectory() as scratch:
-            copy = Path(scratch) / path.name
-            with zipfile.ZipFile(copy, "w") as out:
-                for item in archive.infolist():
-                    out.writestr(item, buffer.getvalue() if item.filename == "policy.pth" else archive.read(item))
-            return PPO.load(copy, device="cpu")
+        return archive.read("data")
 
 
 def walk(

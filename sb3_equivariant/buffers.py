@@ -5,44 +5,61 @@ images, ``SymmetricRolloutBuffer`` (PPO, A2C) extends every minibatch with them.
 
 from __future__ import annotations
 
+import weakref
 from typing import Any
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.buffers import ReplayBuffer, RolloutBuffer
 from stable_baselines3.common.type_aliases import RolloutBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
-from sb3_equivariant.construction import algorithm_group, constructing_algorithm
-from sb3_equivariant.groups import GroupSpec
-from sb3_equivariant.groups.registry import AnyGroup
+from sb3_equivariant.construction import GROUP_RECORDS, component_group, constructing_algorithm
+from sb3_equivariant.groups import GroupLike, GroupSpec
 
 
 class _BufferGroup:
     """
-    The group of a buffer: the one given, or the env's. A buffer built without either (a model loaded without an env,
-    whose training gets one with ``set_env``) finds the env's group when it is first used, from the algorithm using it.
+    The group of a buffer: the one its model file restored, the one given, or the env's (see ``component_group``). A
+    buffer built without any (a model of an earlier version loaded without an env, whose training gets one with
+    ``set_env``) finds the env's group when it is first used, from the algorithm using it.
     """
 
     _kwargs_attribute: str
     _group_spec: GroupSpec | None
-    group: str | AnyGroup | dict | None
+    #: The algorithm that built the buffer, whose env gives the group of a buffer built without one
+    _algorithm: weakref.ReferenceType[BaseAlgorithm] | None
+    #: The group as given, or the name it was found by
+    group: GroupLike | None
 
-    def _find_group(self, group: str | GroupSpec | None, observation_space: spaces.Space, action_space: spaces.Space) -> None:
+    def _find_group(self, group: GroupLike | None, observation_space: spaces.Space, action_space: spaces.Space) -> None:
         self._group_given, self._spaces = group, (observation_space, action_space)
         self.group, self._group_spec = None, None
         algorithm = constructing_algorithm()
-        if group is None and algorithm is not None and algorithm.env is None:
+        self._algorithm = None if algorithm is None else weakref.ref(algorithm)
+        restored = self._kwargs_attribute in (getattr(algorithm, GROUP_RECORDS, None) or {})
+        if group is None and algorithm is not None and algorithm.env is None and not restored:
             return
         _ = self.group_spec
+
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "_algorithm": None}  # a saved buffer does not carry its algorithm
 
     @property
     def group_spec(self) -> GroupSpec:
         """The buffer's group."""
         if self._group_spec is None:
-            self.group, self._group_spec = algorithm_group(self._group_given, self._kwargs_attribute, type(self).__name__)
-            self._group_spec.check_spaces(*self._spaces)
+            who = type(self).__name__
+            algorithm = None if self._algorithm is None else self._algorithm()
+            record, spec = component_group(
+                self._group_given, who=who, algorithm=algorithm, kwargs_attribute=self._kwargs_attribute, rotations=False
+            )
+            assert isinstance(spec, GroupSpec)  # rotations=False refuses the others
+            spec.check_spaces(*self._spaces)
+            self.group = self._group_given if self._group_given is not None else record["name"]
+            self._group_spec = spec
         return self._group_spec
 
 
@@ -74,7 +91,7 @@ class SymmetricReplayBuffer(_BufferGroup, ReplayBuffer):
         n_envs: int = 1,
         optimize_memory_usage: bool = False,
         handle_timeout_termination: bool = True,
-        group: str | GroupSpec | None = None,
+        group: GroupLike | None = None,
     ) -> None:
         if optimize_memory_usage:
             raise ValueError(
@@ -140,7 +157,7 @@ class SymmetricRolloutBuffer(_BufferGroup, RolloutBuffer):
         gae_lambda: float = 1,
         gamma: float = 0.99,
         n_envs: int = 1,
-        group: str | GroupSpec | None = None,
+        group: GroupLike | None = None,
     ) -> None:
         if isinstance(observation_space, spaces.Dict):
             raise ValueError(

@@ -20,8 +20,7 @@ from torch import nn
 from sb3_equivariant.errors import UserError
 from sb3_equivariant.extras import require_extras
 from sb3_equivariant.files import atomic_path
-from sb3_equivariant.groups import resolve_group
-from sb3_equivariant.groups.registry import AnyGroup
+from sb3_equivariant.groups import Symmetry, resolve_group
 from sb3_equivariant.metrics import measured_elements
 from sb3_equivariant.nn import ResidualPathway, set_weight_cache
 
@@ -95,7 +94,7 @@ def _loaded(path: Path, kind: str) -> Callable[[np.ndarray], np.ndarray]:
     return lambda obs: session.run(None, {"observation": obs})[0]
 
 
-def _group_errors(group: AnyGroup, obs: np.ndarray, act, discrete: bool) -> float:
+def _group_errors(group: Symmetry, obs: np.ndarray, act, discrete: bool) -> float:
     """
     Largest ``|a(F_g s) - G_g a(s)|`` over the group (a continuous one's at random angles, see
     ``measured_elements``), relative to the largest action.
@@ -115,7 +114,7 @@ def _relaxed(model: BaseAlgorithm) -> bool:
     return any(isinstance(m, ResidualPathway) for m in model.policy.modules())
 
 
-def _measure(model: BaseAlgorithm, path: Path, kind: str, *, n: int, seed: int, group: AnyGroup | None) -> dict[str, float]:
+def _measure(model: BaseAlgorithm, path: Path, kind: str, *, n: int, seed: int, group: Symmetry | None) -> dict[str, float]:
     """``verify``'s errors of an exported file, unchecked."""
     obs = _observations(model, n, seed)
     expected = model.predict(obs, deterministic=True)[0]
@@ -134,7 +133,7 @@ def _measure(model: BaseAlgorithm, path: Path, kind: str, *, n: int, seed: int, 
     return errors
 
 
-def _off(model: BaseAlgorithm, errors: dict[str, float], tolerance: float, group: AnyGroup | None) -> dict[str, float]:
+def _off(model: BaseAlgorithm, errors: dict[str, float], tolerance: float, group: Symmetry | None) -> dict[str, float]:
     """The errors over ``tolerance`` that count: a relaxed policy's own equivariance error is measured, not checked."""
     checked = {k: v for k, v in errors.items() if not (k == "equivariance_error" and group is None and _relaxed(model))}
     return {k: v for k, v in checked.items() if v > tolerance}
@@ -147,7 +146,7 @@ def verify(
     *,
     n: int = 256,
     seed: int = 0,
-    group: AnyGroup | None = None,
+    group: Symmetry | None = None,
     tolerance: float = TOLERANCE,
 ) -> dict[str, float]:
     """

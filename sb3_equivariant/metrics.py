@@ -16,15 +16,14 @@ from stable_baselines3.common.distributions import CategoricalDistribution, Diag
 from stable_baselines3.common.policies import ActorCriticPolicy
 from torch import nn
 
-from sb3_equivariant.construction import vec_env_group_name
-from sb3_equivariant.groups import GroupSpec, RotationSpec, group_for
-from sb3_equivariant.groups.registry import AnyGroup
+from sb3_equivariant.construction import component_group
+from sb3_equivariant.groups import GroupLike, GroupSpec, RotationSpec, Symmetry
 
 #: Random angles a continuous rotation group is measured at (seeded: the same every call), in [0, 2 pi)
 ROTATION_ANGLES = 8
 
 
-def measured_elements(spec: AnyGroup) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+def measured_elements(spec: Symmetry) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """
     The elements a model is measured against, as (observation, action, standard-deviation) matrices: every element
     of a finite group; ``ROTATION_ANGLES`` random rotations of a continuous one (for O(2), every other one
@@ -32,10 +31,11 @@ def measured_elements(spec: AnyGroup) -> list[tuple[np.ndarray, np.ndarray, np.n
     """
     if isinstance(spec, GroupSpec):
         return [(spec.obs.matrices[g], spec.action.matrices[g], spec.abs_action.matrices[g]) for g in range(spec.order)]
+    assert isinstance(spec, RotationSpec)
     return [(e["observation"], e["action"], e["std"]) for e in spec.sample_elements(ROTATION_ANGLES)]
 
 
-def model_group(model: BaseAlgorithm, group: str | AnyGroup | None = None) -> AnyGroup:
+def model_group(model: BaseAlgorithm, group: GroupLike | None = None) -> Symmetry:
     """
     The group to measure a model against: ``group`` if given, else the policy's own, else the env id's registered one.
 
@@ -45,7 +45,7 @@ def model_group(model: BaseAlgorithm, group: str | AnyGroup | None = None) -> An
     spec = getattr(model.policy, "group_spec", None)
     if group is None and spec is not None:
         return spec
-    return group_for(group, vec_env_group_name(model.env), "measuring equivariance", rotations=True)
+    return component_group(group, who="measuring equivariance", env=model.env)[1]
 
 
 def raw_space(model: BaseAlgorithm) -> tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray]]:
@@ -90,7 +90,7 @@ def _error(got: list[th.Tensor], expected: list[th.Tensor], reps: list[np.ndarra
     return errors
 
 
-def policy_equivariance_error(model: BaseAlgorithm, obs: np.ndarray, group: str | AnyGroup | None = None) -> float:
+def policy_equivariance_error(model: BaseAlgorithm, obs: np.ndarray, group: GroupLike | None = None) -> float:
     """
     Mean over group elements (a continuous group's at ``ROTATION_ANGLES`` random angles), states and entries of
     ``|pi(F_g s) - G_g pi(s)|``. Actor-critic
@@ -120,9 +120,7 @@ def _transformed_policy_error(model: BaseAlgorithm, obs: np.ndarray, transforms:
     return float(np.mean(errors))
 
 
-def q_invariance_error(
-    model: BaseAlgorithm, obs: np.ndarray, actions: np.ndarray, group: str | AnyGroup | None = None
-) -> float:
+def q_invariance_error(model: BaseAlgorithm, obs: np.ndarray, actions: np.ndarray, group: GroupLike | None = None) -> float:
     """
     Mean over group elements (see ``policy_equivariance_error``), states, critics (and quantiles) of
     ``|Q(F_g s, G_g a) - Q(s, a)|``.
@@ -154,7 +152,7 @@ def q_invariance_error(
     return float(np.mean(errors))
 
 
-def value_invariance_error(model: BaseAlgorithm, obs: np.ndarray, group: str | AnyGroup | None = None) -> float:
+def value_invariance_error(model: BaseAlgorithm, obs: np.ndarray, group: GroupLike | None = None) -> float:
     """
     Mean over group elements (see ``policy_equivariance_error``) and states of ``|V(F_g s) - V(s)|``.
 
@@ -189,7 +187,7 @@ def off_grid_angles(order: int, n: int = 8) -> np.ndarray:
 
 
 def off_grid_equivariance_error(
-    model: BaseAlgorithm, obs: np.ndarray, angles: np.ndarray | None = None, group: str | AnyGroup | None = None
+    model: BaseAlgorithm, obs: np.ndarray, angles: np.ndarray | None = None, group: GroupLike | None = None
 ) -> float:
     """
     How far a policy is from equivariance to the whole rotation group SO(2), not only its C_N grid: the mean over
@@ -210,6 +208,7 @@ def off_grid_equivariance_error(
         elements = [spec.element(float(theta)) for theta in chosen]
         transforms = [(e["observation"], [e["action"], e["std"]]) for e in elements]
         return _transformed_policy_error(model, obs, transforms)
+    assert isinstance(spec, GroupSpec)
     if spec.rotation_generator is None:
         raise ValueError(
             f"group '{spec.name}' is not a subgroup of a rotation group (no rotation_generator): the off-grid error "

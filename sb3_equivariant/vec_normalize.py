@@ -9,8 +9,8 @@ from gymnasium import spaces
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
-from sb3_equivariant.construction import vec_env_group_name
-from sb3_equivariant.groups import GroupSpec, Representation, group_for
+from sb3_equivariant.construction import component_group
+from sb3_equivariant.groups import GroupLike, GroupSpec, Representation
 from sb3_equivariant.groups.symmetrizer import invariant_basis
 
 
@@ -100,11 +100,11 @@ class SymmetricVecNormalize(VecNormalize):
     :param kwargs: ``VecNormalize``'s arguments (``norm_obs``, ``norm_reward``, ``clip_obs``, ``gamma``, ...)
     """
 
-    def __init__(self, venv: VecEnv, group: str | GroupSpec | None = None, **kwargs) -> None:
+    def __init__(self, venv: VecEnv, group: GroupLike | None = None, **kwargs) -> None:
         super().__init__(venv, **kwargs)
-        name = vec_env_group_name(venv) if group is None else None
-        spec = group_for(group, name, "SymmetricVecNormalize")
-        group = group if group is not None else name
+        record, spec = component_group(group, who="SymmetricVecNormalize", env=venv, rotations=False)
+        assert isinstance(spec, GroupSpec)  # rotations=False refuses the others
+        group = group if group is not None else record["name"]
         if not isinstance(self.observation_space, spaces.Box) or self.observation_space.shape != (spec.obs_dim,):
             raise ValueError(
                 f"SymmetricVecNormalize with group '{spec.name}' needs flat Box observations of size {spec.obs_dim}, "

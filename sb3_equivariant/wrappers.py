@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from sb3_equivariant.groups import GroupSpec, group_for
+from sb3_equivariant.groups import GroupLike, GroupSpec, resolve_group
 from sb3_equivariant.groups.registry import env_group_name
 from sb3_equivariant.groups.simulator import Simulator
 from sb3_equivariant.groups.spec import CLOCK_SUFFIX, check_flat_box
@@ -114,11 +114,12 @@ class OneSideReset(gym.Wrapper):
         env: gym.Env,
         side: int = 1,
         coordinate: int | None = None,
-        group: str | GroupSpec | None = None,
+        group: GroupLike | None = None,
         element: int = 1,
     ) -> None:
         super().__init__(env)
-        spec = group_for(group, env_group_name(env), "OneSideReset")
+        spec = resolve_group(group, env, who="OneSideReset", rotations=False)
+        assert isinstance(spec, GroupSpec)  # rotations=False refuses the others
         if spec.state is None or spec.simulator is None:
             raise ValueError(f"group '{spec.name}' has no simulator-state matrices: OneSideReset cannot mirror a state")
         if side not in (1, -1):

@@ -246,7 +246,7 @@ def test_mirror_loss_networks_are_mlp_policy_networks():
     for algo, env_id in ((PPO, "InvertedPendulum-v5"), (SAC, "InvertedPendulum-v5")):
         plain = algo("MlpPolicy", env_id, seed=0).policy.state_dict()
         mirror = algo("MirrorLossMlpPolicy", env_id, seed=0).policy.state_dict()
-        assert mirror.keys() - plain.keys() == {"group_record"}  # the group, which the model file keeps
+        assert mirror.keys() == plain.keys()  # the group is kept outside the state dict
         assert all(plain[k].shape == mirror[k].shape for k in plain)
 
 

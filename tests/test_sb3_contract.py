@@ -138,13 +138,16 @@ def test_frame_stacks_get_the_group_over_the_stack():
 
     env = VecFrameStack(make_vec_env("CartPole-v1", n_envs=1), 4)
     with pytest.raises(ValueError, match=r"shape \(16,\); if the env stacks 4 frames \(VecFrameStack\(4\)\).*stacked\(4\)"):
-        PPO("EquivMlpPolicy", env)
+        PPO("EquivMlpPolicy", env, policy_kwargs={"group": "CartPole-v1"})  # the group of one frame, given
     stacked = get_group("CartPole-v1").stacked(4)
-    model = PPO("EquivMlpPolicy", env, n_steps=64, policy_kwargs={"group": stacked, "net_arch": [16]}, seed=0)
-    model.learn(128)
-    obs = np.random.default_rng(0).normal(size=(100, 16)).astype(np.float32)
-    assert policy_equivariance_error(model, obs) < 1e-6
     assert stacked.obs.matrices.shape == (2, 16, 16) and np.array_equal(stacked.obs.matrices[1], -np.eye(16))
+    obs = np.random.default_rng(0).normal(size=(100, 16)).astype(np.float32)
+    for group in (stacked, None):  # given, or found for the stack: the env's group over 4 frames
+        model = PPO("EquivMlpPolicy", env, n_steps=64, policy_kwargs={"group": group, "net_arch": [16]}, seed=0)
+        model.learn(128)
+        assert model.policy.group_spec.same_matrices(stacked)
+        assert policy_equivariance_error(model, obs) < 1e-6
+    assert model.policy.group_record["name"] == "CartPole-v1x4"
 
 
 @pytest.mark.parametrize(

@@ -11,8 +11,7 @@ from dataclasses import dataclass
 import gymnasium as gym
 
 from sb3_equivariant.errors import UserError
-from sb3_equivariant.groups import RotationSpec, get_group
-from sb3_equivariant.groups.registry import AnyGroup
+from sb3_equivariant.groups import RotationSpec, Symmetry, get_group
 from sb3_equivariant.groups.spec import CLOCK_SUFFIX
 from sb3_equivariant.wrappers import DEFAULT_PERIOD, GaitClock
 
@@ -203,7 +202,7 @@ def arm_changes(arm: str, entry: dict, algo: str) -> dict[str, str]:
     return changes
 
 
-def arm_group(arm: str, env_id: str) -> AnyGroup | None:
+def arm_group(arm: str, env_id: str) -> Symmetry | None:
     """The group an arm's policy is equivariant to (``None`` for plain policies)."""
     parsed = parse_arm(arm)
     return get_group(_group_name(parsed, env_id)) if parsed.policy in EQUIVARIANT_ARMS else None
@@ -281,9 +280,9 @@ def _check_clock(arm: str, parsed: Arm, env_id: str) -> None:
         env.close()
 
 
-def _check_widths(arm: str, parsed: Arm, group: AnyGroup) -> None:
+def _check_widths(arm: str, parsed: Arm, group: Symmetry) -> None:
     """``UserError`` for ``@WIDTHS`` that are not multiples of the order of the group the networks are equivariant to."""
-    finite = group.inner if isinstance(group, RotationSpec) else group  # a rotation group's networks: canonical frame
+    finite = group.network_group  # a rotation group's networks: on the canonical frame
     order = finite.order
     wrong = [w for w in parsed.widths or () if w % order]
     if wrong:

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from typing import TypedDict
 
+from sb3_equivariant.groups.symmetry import GroupRecord
+
 
 class _Evaluations(TypedDict):
     arm: str
@@ -62,7 +64,7 @@ class ArmSettings(TypedDict, total=False):
     """
 
     changes: dict[str, str]
-    group: dict | None
+    group: GroupRecord | None
 
 
 class _SettingsBase(TypedDict):
@@ -101,7 +103,7 @@ class Settings(_SettingsBase, total=False):
     coordinate: int | None
     hyperparams: dict[str, str]
     yaml_entry: dict
-    group: dict | None
+    group: GroupRecord | None
     dataset: str
     dataset_size: dict[str, int]
     steps: int

@@ -32,20 +32,19 @@ from sb3_equivariant.experiments.entries import (
 )
 from sb3_equivariant.experiments.records import RunResult, Settings
 from sb3_equivariant.experiments.runs import Run, RunKind
-from sb3_equivariant.groups import RotationSpec, get_group, list_groups
-from sb3_equivariant.groups.registry import AnyGroup
+from sb3_equivariant.groups import GroupRecord, GroupSpec, RotationSpec, Symmetry, get_group, list_groups
 
 #: The models of a run that its result is not read from (the final model is: its timesteps, the generalisation test):
 #: rl_zoo3's best model, checkpoints and replay buffers
 MODELS = ("zoo/*/*/best_model.zip", "zoo/*/*/rl_model_*", "zoo/*/*/*replay_buffer*")
 
 
-def _rotates(group: AnyGroup) -> bool:
+def _rotates(group: Symmetry) -> bool:
     """Whether a group is SO(2), O(2) or a C_N subgroup of SO(2): its policies' error at other angles is measured."""
-    return isinstance(group, RotationSpec) or group.rotation_generator is not None
+    return isinstance(group, RotationSpec) or (isinstance(group, GroupSpec) and group.rotation_generator is not None)
 
 
-def _record(group: AnyGroup | None) -> dict | None:
+def _record(group: Symmetry | None) -> GroupRecord | None:
     return None if group is None else group.to_record()
 
 

@@ -30,10 +30,11 @@ from typing import Literal
 import gymnasium as gym
 import numpy as np
 
-from sb3_equivariant.groups.registry import AnyGroup, env_group_name, group_for
+from sb3_equivariant.groups.registry import resolve_group
 from sb3_equivariant.groups.rotation import RotationSpec
 from sb3_equivariant.groups.simulator import Simulator
 from sb3_equivariant.groups.spec import GroupSpec
+from sb3_equivariant.groups.symmetry import Symmetry
 
 Verdict = Literal["exact", "approximate", "broken", "unchecked"]
 
@@ -150,7 +151,7 @@ def _sample(env: gym.Env, sim: Simulator, n_states: int, seed: int) -> tuple[lis
 
 def check_symmetry(
     env: str | gym.Env,
-    spec: AnyGroup | str | None = None,
+    spec: Symmetry | str | None = None,
     n_states: int = 200,
     seed: int = 0,
 ) -> SymmetryReport:
@@ -170,8 +171,7 @@ def check_symmetry(
         raise ValueError(f"n_states must be at least 1, got {n_states}")
     owned = isinstance(env, str)
     env_id = env if isinstance(env, str) else (_env_id(env) or type(env.unwrapped).__name__)
-    group_name = env if isinstance(env, str) else env_group_name(env)
-    spec = group_for(spec, group_name, "check_symmetry", "Pass spec=... (a registry name or a GroupSpec)", rotations=True)
+    spec = resolve_group(spec, env, who="check_symmetry", fix="Pass spec=... (a registry name or a GroupSpec)")
     if spec.simulator is None:
         return SymmetryReport(
             env_id,
@@ -224,7 +224,7 @@ def _clock_failures(spec: GroupSpec) -> list[str]:
 Element = tuple[np.ndarray, np.ndarray, Callable[[np.ndarray], np.ndarray]]
 
 
-def _elements(spec: AnyGroup, seed: int) -> Callable[[int], list[Element]]:
+def _elements(spec: Symmetry, seed: int) -> Callable[[int], list[Element]]:
     """The non-identity elements compared at the i-th sampled state: all of a finite group's, or random rotations."""
     if isinstance(spec, GroupSpec):
         assert spec.state is not None
@@ -233,6 +233,7 @@ def _elements(spec: AnyGroup, seed: int) -> Callable[[int], list[Element]]:
             for g in range(1, spec.order)
         ]
         return lambda i: fixed
+    assert isinstance(spec, RotationSpec)
 
     def sampled(i: int) -> list[Element]:
         out: list[Element] = []
@@ -245,7 +246,7 @@ def _elements(spec: AnyGroup, seed: int) -> Callable[[int], list[Element]]:
     return sampled
 
 
-def _block_of(spec: AnyGroup, index: int) -> str:
+def _block_of(spec: Symmetry, index: int) -> str:
     """For a rotation group: the declared block an observation index is in, as the check's message names it."""
     if not isinstance(spec, RotationSpec):
         return ""
@@ -298,7 +299,7 @@ def _measure(
     return gaps
 
 
-def _summarised(env_id: str, spec: AnyGroup, gaps: _Gaps) -> SymmetryReport:
+def _summarised(env_id: str, spec: Symmetry, gaps: _Gaps) -> SymmetryReport:
     """The report's numbers, with the verdict still ``"broken"`` (``_judge`` decides it)."""
     n_states, n_other, obs_dim = gaps.next_gaps.shape
     max_abs_gap = float(gaps.next_gaps.max()) if n_other else 0.0
@@ -322,7 +323,7 @@ def _summarised(env_id: str, spec: AnyGroup, gaps: _Gaps) -> SymmetryReport:
     )
 
 
-def _judge(report: SymmetryReport, env_id: str, spec: AnyGroup, gaps: _Gaps) -> None:
+def _judge(report: SymmetryReport, env_id: str, spec: Symmetry, gaps: _Gaps) -> None:
     """Set the report's verdict and reason from its numbers and the tolerances above."""
     reward_scale = float(np.abs(gaps.rewards).mean())
     exact_tol = EXACT_ATOL * max(1.0, gaps.next_scale)
@@ -362,7 +363,7 @@ def _judge(report: SymmetryReport, env_id: str, spec: AnyGroup, gaps: _Gaps) -> 
     )
 
 
-def _check(env: gym.Env, env_id: str, spec: AnyGroup, n_states: int, seed: int) -> SymmetryReport:
+def _check(env: gym.Env, env_id: str, spec: Symmetry, n_states: int, seed: int) -> SymmetryReport:
     assert spec.simulator is not None
     sim = Simulator(env, spec.simulator, spec.state_angles)
     states, actions = _sample(env, sim, n_states, seed)
@@ -370,6 +371,7 @@ def _check(env: gym.Env, env_id: str, spec: AnyGroup, n_states: int, seed: int) 
         assert spec.state is not None  # a GroupSpec has simulator-state matrices exactly when it has a simulator
         state_dim: int | None = spec.state.dim
     else:
+        assert isinstance(spec, RotationSpec)
         state_dim = spec.state_dim
     if state_dim != len(states[0]):
         raise ValueError(

@@ -2,64 +2,83 @@
 
 from __future__ import annotations
 
+import re
 import warnings
 from collections.abc import Callable, Sequence
-from typing import Literal, overload
 
 import gymnasium as gym
 import numpy as np
 
 from sb3_equivariant.groups.rotation import RotationSpec
-from sb3_equivariant.groups.spec import CLOCK_SUFFIX, ActionType, GroupSpec, rotation_matrix
+from sb3_equivariant.groups.spec import CLOCK_SUFFIX, GroupSpec, rotation_matrix
+from sb3_equivariant.groups.symmetry import ActionType, GroupLike, GroupRecord, Symmetry
 
-#: A symmetry group of an env: finite (``GroupSpec``) or the continuous rotations (``RotationSpec``)
-AnyGroup = GroupSpec | RotationSpec
-_REGISTRY: dict[str, AnyGroup] = {}
+_REGISTRY: dict[str, Symmetry] = {}
 #: Groups derived on first use (from a MuJoCo model, which takes making the env)
 _DERIVED: dict[str, Callable[[], GroupSpec]] = {}
-#: Groups with a gait clock made so far, by the name of the group they extend (with that group)
-_CLOCKED: dict[str, tuple[GroupSpec, GroupSpec]] = {}
+#: Groups made from a registered one (``NAME+clock``, ``NAMExN``) so far, by their name (with the group they extend)
+_MADE: dict[str, tuple[Symmetry, GroupSpec]] = {}
+#: ``NAMExN``: the group ``NAME`` over ``N`` stacked frames (``GroupSpec.stacked``)
+_STACKED = re.compile(r"(?P<base>.+)x(?P<n_stack>[1-9][0-9]*)")
 
 
-def find_group(name: str) -> AnyGroup | None:
+def find_group(name: str) -> Symmetry | None:
     """
-    The group registered under a name (derived now if it is derived on first use; ``NAME+clock``: the group ``NAME``
-    with a gait clock), or ``None``.
+    The group registered under a name (derived now if it is derived on first use), or ``None``. Two forms name a
+    registered finite group ``NAME`` changed as a wrapper changes its env: ``NAME+clock``, with a gait clock
+    (``GaitClock``, mirror groups), and ``NAMExN``, over ``N`` stacked frames (``VecFrameStack``).
 
     :param name: Registry name (usually a Gymnasium env id)
     """
     if name in _DERIVED:
         _REGISTRY[name] = _DERIVED.pop(name)()
-    if name not in _REGISTRY and name.endswith(CLOCK_SUFFIX):
-        return _clocked(name[: -len(CLOCK_SUFFIX)])
-    return _REGISTRY.get(name)
+    if name in _REGISTRY:
+        return _REGISTRY[name]
+    stacked = _STACKED.fullmatch(name)
+    if name.endswith(CLOCK_SUFFIX):
+        return _made(name, name[: -len(CLOCK_SUFFIX)], _with_clock)
+    if stacked is not None:
+        n_stack = int(stacked["n_stack"])
+        return _made(name, stacked["base"], lambda base: base.stacked(n_stack))
+    return None
 
 
-def _clocked(base_name: str) -> GroupSpec | None:
-    """``NAME+clock``: the registered group ``NAME`` with a gait clock (kept while ``NAME`` stays the same group)."""
-    base = find_group(base_name)
-    if not isinstance(base, GroupSpec) or base.rotation_generator is not None or base.order > 2:
+def _with_clock(base: GroupSpec) -> GroupSpec | None:
+    if base.rotation_generator is not None or base.order > 2:
         return None
-    cached = _CLOCKED.get(base_name)
+    return base.with_clock()
+
+
+def _made(name: str, base_name: str, make: Callable[[GroupSpec], GroupSpec | None]) -> GroupSpec | None:
+    """A group made from the registered finite group ``base_name`` (kept while that stays the same group)."""
+    base = find_group(base_name)
+    if not isinstance(base, GroupSpec):
+        return None
+    cached = _MADE.get(name)
     if cached is None or cached[0] is not base:
-        cached = _CLOCKED[base_name] = (base, base.with_clock())
+        made = make(base)
+        if made is None:
+            return None
+        cached = _MADE[name] = (base, made)
     return cached[1]
 
 
-def env_group_name(env: gym.Env) -> str | None:
+def env_group_name(env: gym.Env | str | None) -> str | None:
     """
     The registry name of an env's group: what a wrapper declares as ``symmetry_group_name`` (``GaitClock``: the
     group of the env it wraps, with its clock), else the env id; ``None`` when neither is known.
 
-    :param env: The env, wrapped or not
+    :param env: The env, wrapped or not, or its id
     """
+    if env is None or isinstance(env, str):
+        return env
     try:
         return env.get_wrapper_attr("symmetry_group_name")
     except AttributeError:
         return None if env.spec is None else env.spec.id
 
 
-def register_group(env_id: str, spec: AnyGroup, overwrite: bool = False) -> None:
+def register_group(env_id: str, spec: Symmetry, overwrite: bool = False) -> None:
     """
     Register a group under an environment id (or any name), so that ``get_group`` and ``policy_kwargs`` find it.
 
@@ -70,7 +89,7 @@ def register_group(env_id: str, spec: AnyGroup, overwrite: bool = False) -> None
     """
     if not isinstance(env_id, str) or not env_id:
         raise TypeError(f"register_group needs a non-empty string as the name, got {env_id!r}")
-    if not isinstance(spec, (GroupSpec, RotationSpec)):
+    if not isinstance(spec, Symmetry):
         raise TypeError(f"register_group needs a GroupSpec or a RotationSpec, got {type(spec).__name__}")
     if (env_id in _REGISTRY or env_id in _DERIVED) and not overwrite:
         raise ValueError(f"a group is already registered as '{env_id}'; pass overwrite=True to replace it")
@@ -79,13 +98,13 @@ def register_group(env_id: str, spec: AnyGroup, overwrite: bool = False) -> None
 
 
 def list_groups() -> list[str]:
-    """Names of all registered groups, sorted."""
+    """Names of all registered groups, sorted (the forms ``NAME+clock`` and ``NAMExN`` aside: see ``find_group``)."""
     return sorted({*_REGISTRY, *_DERIVED})
 
 
-def get_group(env_id: str) -> AnyGroup:
+def get_group(env_id: str) -> Symmetry:
     """
-    The group registered under a name.
+    The group registered under a name; ``KeyError`` (listing the registered names) if there is none.
 
     :param env_id: Registry name (usually a Gymnasium env id)
     """
@@ -93,72 +112,58 @@ def get_group(env_id: str) -> AnyGroup:
     if spec is None:
         raise KeyError(
             f"no symmetry group is registered for '{env_id}'. Registered: {', '.join(list_groups())} (and the mirror "
-            f"groups with a gait clock, as NAME{CLOCK_SUFFIX}). "
+            f"groups with a gait clock, as NAME{CLOCK_SUFFIX}, and any finite group over N stacked frames, as NAMExN). "
             "Define one with GroupSpec(...) or GroupSpec.from_generators(...), then either "
             f"register_group('{env_id}', spec) or pass policy_kwargs=dict(group=spec)"
         )
     return spec
 
 
-def resolve_group(group: str | AnyGroup | dict) -> AnyGroup:
+def _from_record(record: GroupRecord) -> Symmetry:
     """
-    A group from a registry name, a spec, or a record (``to_record``, as model files keep it).
-
-    A record gives the registered group of its name when that has the same matrices (with everything else it
-    carries, such as its simulator matrices), and otherwise the recorded group: a model stays exact to the group it
-    was trained with, with a warning when its name now stands for another group.
-
-    :param group: Registry name, ``GroupSpec`` or record
+    The group of a record: the registered group of its name when that has the same matrices (with everything else it
+    carries, such as its simulator matrices), and otherwise the recorded group, with a warning when its name now
+    stands for another group (a model stays exact to the group it was trained with).
     """
-    if isinstance(group, (GroupSpec, RotationSpec)):
-        return group
-    if isinstance(group, str):
-        return get_group(group)
-    if isinstance(group, dict):
-        recorded = (RotationSpec if group.get("kind") == "rotation" else GroupSpec).from_record(group)
-        registered = find_group(recorded.name)
-        if registered is not None and registered.same_matrices(recorded):
-            return registered
-        if registered is not None:
-            warnings.warn(
-                f"the group '{recorded.name}' recorded in this model differs from the group registered as "
-                f"'{recorded.name}' now; using the recorded one, so the model stays exactly as trained",
-                stacklevel=2,
-            )
-        return recorded
-    raise TypeError(f"group must be a registry name, a GroupSpec or a group record, got {type(group).__name__}")
+    recorded: Symmetry = (RotationSpec if record.get("kind") == "rotation" else GroupSpec).from_record(record)
+    registered = find_group(recorded.name)
+    if registered is not None and registered.same_matrices(recorded):
+        return registered
+    if registered is not None:
+        warnings.warn(
+            f"the group '{recorded.name}' recorded in this model differs from the group registered as "
+            f"'{recorded.name}' now; using the recorded one, so the model stays exactly as trained",
+            stacklevel=3,
+        )
+    return recorded
 
 
 FIX = "Pass group=... (a registry name or a GroupSpec)"
 
 
-@overload
-def group_for(
-    group: str | AnyGroup | dict | None, env_id: str | None, who: str, fix: str = FIX, rotations: Literal[False] = False
-) -> GroupSpec: ...
-
-
-@overload
-def group_for(
-    group: str | AnyGroup | dict | None, env_id: str | None, who: str, fix: str = FIX, *, rotations: bool
-) -> AnyGroup: ...
-
-
-def group_for(
-    group: str | AnyGroup | dict | None, env_id: str | None, who: str, fix: str = FIX, rotations: bool = False
-) -> AnyGroup:
+def resolve_group(
+    group: GroupLike | None = None,
+    env: gym.Env | str | None = None,
+    *,
+    who: str = "resolve_group",
+    fix: str = FIX,
+    rotations: bool = True,
+) -> Symmetry:
     """
-    The one lookup of the group a component works with: ``group`` if given (a registry name, a spec or a record),
-    else the group registered under the env id; a ``ValueError`` that says how to give one otherwise.
+    The one lookup of the group a component works with: ``group`` if given (a registry name, a group, or the record
+    a model file keeps, see ``_from_record``), else the group registered for the env (its wrappers' group name, see
+    ``env_group_name``, or its id).
 
-    :param group: The group as given, or ``None``
-    :param env_id: The env id to fall back on (``None`` if unknown)
-    :param who: The component, for the message
-    :param fix: How the component takes a group, for the message
+    :param group: Registry name, group or record (``None``: the env's)
+    :param env: The env (wrapped or not) or its registry name, to fall back on
+    :param who: The component, for messages
+    :param fix: How the component takes a group, for messages
     :param rotations: Whether the component works with continuous rotation groups (``RotationSpec``); if not, one
         is refused with a ``ValueError``
+    :raises KeyError: for a registry name nothing is registered under
+    :raises ValueError: when neither a group nor an env's registered group is found
     """
-    spec = _group_for(group, env_id, who, fix)
+    spec = _resolve(group, env, who, fix)
     if isinstance(spec, RotationSpec) and not rotations:
         raise ValueError(
             f"{who} works with finite groups, and '{spec.name}' is the continuous rotation group {spec.group_name}: "
@@ -167,16 +172,23 @@ def group_for(
     return spec
 
 
-def _group_for(group: str | AnyGroup | dict | None, env_id: str | None, who: str, fix: str) -> AnyGroup:
+def _resolve(group: GroupLike | None, env: gym.Env | str | None, who: str, fix: str) -> Symmetry:
+    if isinstance(group, Symmetry):
+        return group
+    if isinstance(group, str):
+        return get_group(group)
+    if isinstance(group, dict):
+        return _from_record(group)
     if group is not None:
-        return resolve_group(group)
-    if env_id is None:
+        raise TypeError(f"group must be a registry name, a GroupSpec or a group record, got {type(group).__name__}")
+    name = env_group_name(env)
+    if name is None:
         raise ValueError(f"{who} needs a symmetry group and cannot tell the env id. {fix}")
-    spec = find_group(env_id)
+    spec = find_group(name)
     if spec is None:
         raise ValueError(
-            f"{who} needs a symmetry group, and no group is registered for '{env_id}'. Registered: "
-            f"{', '.join(list_groups())}. {fix}, or register one with register_group('{env_id}', spec)"
+            f"{who} needs a symmetry group, and no group is registered for '{name}'. Registered: "
+            f"{', '.join(list_groups())}. {fix}, or register one with register_group('{name}', spec)"
         )
     return spec
 

@@ -11,9 +11,8 @@ import numpy as np
 from gymnasium import spaces
 
 from sb3_equivariant.groups.representation import MATRIX_ATOL, is_signed_permutation
-from sb3_equivariant.groups.spec import SIMULATORS, ActionType, GroupSpec, check_flat_box
-
-Pair = tuple[int, int]
+from sb3_equivariant.groups.spec import SIMULATORS, GroupSpec, check_flat_box
+from sb3_equivariant.groups.symmetry import ActionType, GroupRecord, Pair, Symmetry, record_matrix
 
 
 def _pairs(pairs: Sequence[Sequence[int]], dim: int, what: str, name: str) -> list[Pair]:
@@ -52,7 +51,7 @@ def rotation_block_matrix(dim: int, pairs: Sequence[Pair], theta: float) -> np.n
     return m
 
 
-class RotationSpec:
+class RotationSpec(Symmetry):
     """
     The rotation group SO(2) acting on an environment: the rotation by any angle ``theta`` turns every declared
     2-vector of the observation counter-clockwise by ``theta`` (positions, velocities, and angle pairs
@@ -119,7 +118,7 @@ class RotationSpec:
             raise ValueError(f"group '{name}': give reflection_obs and reflection_action together (O(2)), or neither (SO(2))")
         self.name = name
         self.action_type: ActionType = action_type
-        self.obs_dim, self.action_dim = int(obs_dim), int(action_dim)
+        self._obs_dim, self._action_dim = int(obs_dim), int(action_dim)
         self.obs_angles = _pairs(obs_angles, self.obs_dim, "observation", name)
         self.obs_vectors = _pairs(obs_vectors, self.obs_dim, "observation", name)
         self.obs_pairs = _pairs([*self.obs_angles, *self.obs_vectors], self.obs_dim, "observation", name)
@@ -180,6 +179,21 @@ class RotationSpec:
         )
 
     # ----------------------------------------------------------------- the group's elements
+    @property
+    def obs_dim(self) -> int:
+        """Observation dimension."""
+        return self._obs_dim
+
+    @property
+    def action_dim(self) -> int:
+        """Action dimension (number of actions for ``Discrete``)."""
+        return self._action_dim
+
+    @property
+    def network_group(self) -> GroupSpec:
+        """The finite group of the networks on canonical observations (``inner``)."""
+        return self.inner
+
     @property
     def group_name(self) -> str:
         """``"O(2)"`` with a reflection, else ``"SO(2)"``."""
@@ -287,9 +301,9 @@ class RotationSpec:
                         f"{high[[x, y]]}]; a rotating pair needs equal bounds, symmetric about 0"
                     )
 
-    def to_record(self) -> dict:
+    def to_record(self) -> GroupRecord:
         """What a policy needs of the group, as JSON-friendly data (model files keep it)."""
-        record = {
+        record: GroupRecord = {
             "kind": "rotation",
             "name": self.name,
             "action_type": self.action_type,
@@ -306,7 +320,7 @@ class RotationSpec:
         return record
 
     @classmethod
-    def from_record(cls, record: dict) -> RotationSpec:
+    def from_record(cls, record: GroupRecord) -> RotationSpec:
         """
         The group of a ``to_record`` record (validated as any other).
 
@@ -319,14 +333,14 @@ class RotationSpec:
         return cls(
             record["obs_dim"],
             record["action_dim"],
-            tuple(record["frame"]),
-            obs_angles=record["obs_angles"],
-            obs_vectors=record["obs_vectors"],
-            action_vectors=record["action_vectors"],
+            (record["frame"][0], record["frame"][1]),
+            obs_angles=[(a, b) for a, b in record["obs_angles"]],
+            obs_vectors=[(a, b) for a, b in record["obs_vectors"]],
+            action_vectors=[(a, b) for a, b in record["action_vectors"]],
             action_type=record["action_type"],
             name=record["name"],
-            reflection_obs=record.get("reflection_obs"),
-            reflection_action=record.get("reflection_action"),
+            reflection_obs=record_matrix(record.get("reflection_obs")),
+            reflection_action=record_matrix(record.get("reflection_action")),
         )
 
     def same_matrices(self, other: object) -> bool:

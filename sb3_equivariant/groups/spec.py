@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Literal
 
 import numpy as np
 from gymnasium import spaces
 
 from sb3_equivariant.groups.elements import as_matrices, closure, multiplication_table, validate_matrices
 from sb3_equivariant.groups.representation import MATRIX_ATOL, Representation
+from sb3_equivariant.groups.symmetry import ActionType, GroupRecord, Symmetry, record_matrix
 
-ActionType = Literal["box", "discrete"]
 #: How a spec's simulator-state matrices reach the simulator: ``"classic"`` sets ``env.unwrapped.state``
 #: (CartPole, Acrobot, Pendulum), ``"mujoco"`` calls ``env.unwrapped.set_state(qpos, qvel)``.
 SIMULATORS = ("classic", "mujoco")
@@ -47,7 +46,7 @@ def check_flat_box(observation_space: spaces.Space, who: str) -> spaces.Box:
     )
 
 
-class GroupSpec:
+class GroupSpec(Symmetry):
     """
     A finite symmetry group of an environment: per element an observation matrix ``F_g`` and an action matrix ``G_g``.
 
@@ -276,12 +275,12 @@ class GroupSpec:
         )
 
     # ----------------------------------------------------------------- records (model files, settings)
-    def to_record(self) -> dict:
+    def to_record(self) -> GroupRecord:
         """
         What a policy needs of the group, as JSON-friendly data: its name, action type, observation and action
         matrices, and the rotation generator if it has one. Model files keep this, so they stay exact wherever loaded.
         """
-        record = {
+        record: GroupRecord = {
             "name": self.name,
             "action_type": self.action_type,
             "obs": self.obs.matrices.tolist(),
@@ -292,7 +291,7 @@ class GroupSpec:
         return record
 
     @classmethod
-    def from_record(cls, record: dict) -> GroupSpec:
+    def from_record(cls, record: GroupRecord) -> GroupSpec:
         """
         The group of a ``to_record`` record (validated as any other).
 
@@ -306,7 +305,7 @@ class GroupSpec:
             np.asarray(record["action"]),
             record["action_type"],
             record["name"],
-            rotation_generator=record.get("rotation_generator"),
+            rotation_generator=record_matrix(record.get("rotation_generator")),
         )
 
     def same_matrices(self, other: object) -> bool:
@@ -319,6 +318,11 @@ class GroupSpec:
         )
 
     # ----------------------------------------------------------------- properties and actions
+    @property
+    def network_group(self) -> GroupSpec:
+        """The group itself: a network's layers are equivariant to it."""
+        return self
+
     @property
     def order(self) -> int:
         """Number of group elements."""

@@ -5,7 +5,26 @@ extra loss to a tensor that an unchanged training loop backpropagates through (n
 
 from __future__ import annotations
 
+import math
+import numbers
+
 import torch as th
+
+
+def check_weight(weight: float, name: str, *, maximum: float = math.inf, meaning: str = "") -> float:
+    """
+    A loss weight as a float; ``ValueError`` naming it unless it is a finite number from 0 to ``maximum``.
+
+    :param weight: The weight as given
+    :param name: Its parameter's name, for the message
+    :param maximum: The largest weight taken
+    :param meaning: What the bounds mean, for the message
+    """
+    real = not isinstance(weight, bool) and isinstance(weight, numbers.Real)
+    if not real or not math.isfinite(weight) or not 0 <= weight <= maximum:
+        bound = "" if maximum == math.inf else f" and at most {maximum:g}"
+        raise ValueError(f"{name} must be a finite number >= 0{bound} ({meaning}), got {weight!r}")
+    return float(weight)
 
 
 def mirror_loss(outputs: th.Tensor, mirrored_outputs: th.Tensor, action_matrices: th.Tensor) -> th.Tensor:

@@ -5,15 +5,12 @@ it, zero at initialisation and held small by an L2 prior on its output (no SB3 h
 
 from __future__ import annotations
 
-import math
-import numbers
-
 import numpy as np
 import torch as th
 from torch import nn
 
 from sb3_equivariant.groups import Representation
-from sb3_equivariant.nn.mirror import with_loss_gradient
+from sb3_equivariant.nn.mirror import check_weight, with_loss_gradient
 from sb3_equivariant.nn.mlp import EquivariantMLP
 
 
@@ -29,17 +26,8 @@ MAX_RELAXED_WEIGHT = 1e6
 
 def check_relaxed_weight(weight: float) -> float:
     """``weight`` as a float; ``ValueError`` unless it is a finite number from 0 to ``MAX_RELAXED_WEIGHT``."""
-    if (
-        isinstance(weight, bool)
-        or not isinstance(weight, numbers.Real)
-        or not math.isfinite(weight)
-        or not 0 <= weight <= MAX_RELAXED_WEIGHT
-    ):
-        raise ValueError(
-            f"relaxed_weight must be a finite number >= 0 and at most {MAX_RELAXED_WEIGHT:g} (0: no prior on the free "
-            f"pathway; larger weights overflow float32 training), got {weight!r}"
-        )
-    return float(weight)
+    meaning = "0: no prior on the free pathway; larger weights overflow float32 training"
+    return check_weight(weight, "relaxed_weight", maximum=MAX_RELAXED_WEIGHT, meaning=meaning)
 
 
 class ResidualPathway(nn.Module):

@@ -20,7 +20,7 @@ from torch.nn import functional as F
 
 from sb3_equivariant.errors import UserError, require_finite, require_positive
 from sb3_equivariant.files import FolderBusyError, FolderLock, atomic_path, atomic_write
-from sb3_equivariant.groups import GroupSpec, get_group, group_for, list_groups
+from sb3_equivariant.groups import GroupSpec, get_group, list_groups, resolve_group
 from sb3_equivariant.manifest import Manifest
 from sb3_equivariant.offline.collect import load_episodes
 from sb3_equivariant.offline.config import MODELS, dt_settings
@@ -42,7 +42,8 @@ def dt_group(kind: str, env_id: str, observation_space: gym.Space, action_space:
         discrete = isinstance(action_space, gym.spaces.Discrete)
         dims = (gym.spaces.flatdim(observation_space), gym.spaces.flatdim(action_space))  # a Discrete's: its n
         return GroupSpec.trivial_group(*dims, "discrete" if discrete else "box")
-    group = group_for(None, env_id, "equiv-dt", "Train the standard model (--model dt) instead")
+    group = resolve_group(env=env_id, who="equiv-dt", fix="Train the standard model (--model dt) instead", rotations=False)
+    assert isinstance(group, GroupSpec)  # rotations=False refuses the others
     group.check_spaces(observation_space, action_space)
     return group
 

@@ -8,8 +8,11 @@ and DDPG, whose actor is called several times per gradient step.
 
 from stable_baselines3 import A2C, PPO, SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 
+from sb3_equivariant.construction import observe_load, observe_setup
 from sb3_equivariant.policies.actor_critic import EquivActorCriticPolicy, EquivMlpExtractor
 from sb3_equivariant.policies.mirror_loss import MirrorLossActorCriticPolicy, MirrorLossSACPolicy
 from sb3_equivariant.policies.off_policy import EquivSACPolicy, EquivTD3Policy
@@ -30,6 +33,10 @@ for _algo, _policy in (
     _algo.policy_aliases["RelaxedEquivMlpPolicy"] = _policy
 for _algo, _policy in ((PPO, MirrorLossActorCriticPolicy), (A2C, MirrorLossActorCriticPolicy), (SAC, MirrorLossSACPolicy)):
     _algo.policy_aliases["MirrorLossMlpPolicy"] = _policy
+# Every SB3 algorithm builds its policy and buffers in these classes' _setup_model (its own calls them first)
+observe_setup(OnPolicyAlgorithm)
+observe_setup(OffPolicyAlgorithm)
+observe_load(BaseAlgorithm)
 
 
 def __getattr__(name: str):

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -14,16 +14,9 @@ from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 
-from sb3_equivariant.construction import keep_group_record, record_of
-from sb3_equivariant.groups import GroupSpec
+from sb3_equivariant.groups import GroupLike, GroupSpec
 from sb3_equivariant.nn import CanonicalFrame, EquivariantLinear, EquivariantMLP, FramedHead
-from sb3_equivariant.policies.common import (
-    action_pairs,
-    canonical_frame,
-    network_group,
-    reject_unsupported,
-    resolve_policy_group,
-)
+from sb3_equivariant.policies.common import GroupPolicy, canonical_frame, policy_group, reject_unsupported
 
 
 class EquivMlpExtractor(nn.Module):
@@ -76,7 +69,7 @@ class EquivMlpExtractor(nn.Module):
         return self.value_net(features if self.frame is None else self.frame(features)[0])
 
 
-class EquivActorCriticPolicy(ActorCriticPolicy):
+class EquivActorCriticPolicy(GroupPolicy, ActorCriticPolicy):
     """
     Actor-critic policy for PPO and A2C that is exactly equivariant to a symmetry group of the env.
 
@@ -121,10 +114,11 @@ class EquivActorCriticPolicy(ActorCriticPolicy):
         normalize_images: bool = True,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
-        group: str | GroupSpec | None = None,
+        group: GroupLike | None = None,
     ) -> None:
         reject_unsupported(use_sde, features_extractor_class)
-        self.group, self.group_spec = resolve_policy_group(group, observation_space, action_space, self.rotations, self.alias)
+        record, spec = policy_group(group, observation_space, action_space, who=self.alias, rotations=self.rotations)
+        self.group_record, self.group_spec = record, spec  # the networks are built from them in super().__init__
         super().__init__(
             observation_space,
             action_space,
@@ -144,17 +138,12 @@ class EquivActorCriticPolicy(ActorCriticPolicy):
             optimizer_class=optimizer_class,
             optimizer_kwargs=optimizer_kwargs,
         )
-        keep_group_record(self, self.group, self.group_spec)
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data.update(group=record_of(self.group, self.group_spec))
-        return data
+        self._keep_group(record, spec)
 
     @property
     def network_group(self) -> GroupSpec:
         """The finite group the networks are equivariant to (a rotation group's on canonical observations)."""
-        return network_group(self.group_spec)
+        return self.group_spec.network_group
 
     def _build_mlp_extractor(self) -> None:
         self.mlp_extractor = EquivMlpExtractor(
@@ -180,7 +169,7 @@ class EquivActorCriticPolicy(ActorCriticPolicy):
             vf.out_rep, spec.trivial, vf.out_channels, 1, gain=1.0 if self.ortho_init else None
         )
         if isinstance(self.action_dist, DiagGaussianDistribution):
-            orbits = _joined(spec.action.orbits(), action_pairs(self.group_spec))
+            orbits = _joined(spec.action.orbits(), self.group_spec.action_pairs)
             self.log_std = nn.Parameter(th.full((int(orbits.max()) + 1,), float(self.log_std_init)))
             self.register_buffer("log_std_index", th.as_tensor(orbits, dtype=th.long), persistent=False)
         elif not isinstance(self.action_dist, CategoricalDistribution):
@@ -197,7 +186,7 @@ class EquivActorCriticPolicy(ActorCriticPolicy):
         )
         if self.mlp_extractor.frame is None:
             return head
-        return FramedHead(head, action_pairs(self.group_spec), self.network_group.action_dim)
+        return FramedHead(head, self.group_spec.action_pairs, self.network_group.action_dim)
 
     def _get_action_dist_from_latent(self, latent_pi: th.Tensor) -> Distribution:
         mean_actions = self.action_net(latent_pi)
@@ -206,7 +195,7 @@ class EquivActorCriticPolicy(ActorCriticPolicy):
         return self.action_dist.proba_distribution(action_logits=mean_actions)
 
 
-def _joined(orbits: np.ndarray, pairs: list[tuple[int, int]]) -> np.ndarray:
+def _joined(orbits: np.ndarray, pairs: Sequence[tuple[int, int]]) -> np.ndarray:
     """Orbit labels with the two entries of each pair in one orbit, numbered 0, 1, ... in order of first appearance."""
     label = orbits.copy()
     for x, y in pairs:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import warnings
+from typing import Any
 
 import gymnasium as gym
 from gymnasium import spaces
@@ -10,11 +11,11 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper, VecNormalize
 
-from sb3_equivariant.construction import algorithm_group, constructing_algorithm
-from sb3_equivariant.groups import GroupSpec, RotationSpec
-from sb3_equivariant.groups.registry import AnyGroup
+from sb3_equivariant.construction import check_legacy_record, component_group, constructing_algorithm
+from sb3_equivariant.groups import GroupLike, GroupRecord, RotationSpec, Symmetry
 from sb3_equivariant.groups.spec import check_flat_box
 from sb3_equivariant.nn import CanonicalFrame
+from sb3_equivariant.policies.bases import PolicyBase
 
 
 def symmetry_breaking_wrappers(algorithm: BaseAlgorithm) -> list[str]:
@@ -55,28 +56,33 @@ def warn_symmetry_breaking_wrappers(algorithm: BaseAlgorithm | None) -> None:
         )
 
 
-def resolve_policy_group(
-    group: str | AnyGroup | None,
+def policy_group(
+    group: GroupLike | None,
     observation_space: spaces.Space,
     action_space: spaces.Space,
-    rotations: bool = True,
+    *,
     who: str = "EquivMlpPolicy",
-) -> tuple[str | AnyGroup | dict, AnyGroup]:
+    rotations: bool = True,
+    exact: bool = True,
+) -> tuple[GroupRecord, Symmetry]:
     """
-    Find the group of a policy (see ``algorithm_group``) and check it against the policy's spaces. A rotation group
-    whose frame is a vector (undefined at the origin) is accepted with a warning that says so.
+    Find the group of a policy (see ``component_group``) and check it against the policy's spaces. An exact policy
+    warns of what in its env's stack may break its equivariance, and of a rotation group whose frame is a vector
+    (undefined at the origin).
 
-    :param group: Registry name, ``GroupSpec``, ``RotationSpec`` or ``None``
+    :param group: Registry name, group, record or ``None`` (the env's)
     :param observation_space: The policy's observation space
     :param action_space: The policy's action space
-    :param rotations: Whether the policy takes continuous rotation groups
     :param who: The policy's name, for messages
-    :return: The group as given (its registry name, or the record of the model file loaded) and the resolved spec
+    :param rotations: Whether the policy takes continuous rotation groups
+    :param exact: Whether the policy is exactly equivariant (the warnings are about that)
+    :return: The record its files keep and the group
     """
-    check_flat_box(observation_space, "EquivMlpPolicy")  # the actual space named, before any group lookup
-    found, spec = algorithm_group(group, "policy_kwargs", who, rotations=rotations)
+    check_flat_box(observation_space, who)  # the actual space named, before any group lookup
+    algorithm = constructing_algorithm()
+    record, spec = component_group(group, who=who, algorithm=algorithm, kwargs_attribute="policy_kwargs", rotations=rotations)
     spec.check_spaces(observation_space, action_space)
-    if isinstance(spec, RotationSpec) and spec.frame_can_vanish:
+    if exact and isinstance(spec, RotationSpec) and spec.frame_can_vanish:
         warnings.warn(
             f"group '{spec.name}': the frame pair {spec.frame} is a vector, which is zero at the origin. There the "
             "frame is undefined: the policy sees only the invariant entries (every rotating pair in the frame is "
@@ -84,31 +90,40 @@ def resolve_policy_group(
             "rotating pairs at that point; near it, a small move of the frame pair turns the frame by a large angle",
             stacklevel=2,
         )
-    warn_symmetry_breaking_wrappers(constructing_algorithm())
-    return found, spec
+    if exact:
+        warn_symmetry_breaking_wrappers(algorithm)
+    return record, spec
 
 
-def network_group(spec: AnyGroup) -> GroupSpec:
-    """The finite group a policy's networks are equivariant to: a rotation group's on canonical observations."""
-    return spec.inner if isinstance(spec, RotationSpec) else spec
+class GroupPolicy(PolicyBase):
+    """
+    What every policy with a group does with it: keeps its record in the policy's own files
+    (``_get_constructor_parameters``) and takes the state dicts of earlier files (``check_legacy_record``).
+    """
+
+    group_record: GroupRecord
+    group_spec: Symmetry
+
+    def _keep_group(self, record: GroupRecord, spec: Symmetry) -> None:
+        """Keep the group (call once the module is initialised)."""
+        self.group_record, self.group_spec = record, spec
+        check_legacy_record(self, spec)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        return {**super()._get_constructor_parameters(), "group": self.group_record}
 
 
-def canonical_frame(spec: AnyGroup, with_actions: bool = False) -> CanonicalFrame | None:
+def canonical_frame(spec: Symmetry, with_actions: bool = False) -> CanonicalFrame | None:
     """
     The canonical frame of a rotation group's observations, or with ``with_actions`` of a critic's input (the
     observation followed by the action); ``None`` for a finite group.
     """
-    if not isinstance(spec, RotationSpec):
+    if spec.frame is None:
         return None
     if not with_actions:
         return CanonicalFrame(spec.frame, spec.obs_pairs, spec.obs_dim)
     turned = [*spec.obs_pairs, *((x + spec.obs_dim, y + spec.obs_dim) for x, y in spec.action_pairs)]
     return CanonicalFrame(spec.frame, turned, spec.obs_dim + spec.action_dim)
-
-
-def action_pairs(spec: AnyGroup) -> list[tuple[int, int]]:
-    """The action pairs a rotation group turns (none for a finite group)."""
-    return list(spec.action_pairs) if isinstance(spec, RotationSpec) else []
 
 
 def reject_unsupported(use_sde: bool, features_extractor_class: type) -> None:

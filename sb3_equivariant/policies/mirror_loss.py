@@ -7,8 +7,6 @@ always depends on (the log-probabilities), once per gradient step, before SB3 cl
 
 from __future__ import annotations
 
-import math
-import numbers
 from typing import Any
 
 import torch as th
@@ -18,12 +16,10 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.sac import policies as sac_policies
 
-from sb3_equivariant.construction import algorithm_group, keep_group_record, record_of
-from sb3_equivariant.groups import GroupSpec, group_for
-from sb3_equivariant.groups.registry import AnyGroup
-from sb3_equivariant.groups.spec import check_flat_box
-from sb3_equivariant.nn.mirror import mirror_loss, with_loss_gradient
+from sb3_equivariant.groups import GroupLike, GroupSpec, resolve_group
+from sb3_equivariant.nn.mirror import check_weight, mirror_loss, with_loss_gradient
 from sb3_equivariant.policies.bases import PolicyBase, ScheduledPolicyBase
+from sb3_equivariant.policies.common import GroupPolicy, policy_group
 
 #: Yu, Turk & Liu (2018) weigh their mean-squared mirror loss by 4
 DEFAULT_MIRROR_LOSS_WEIGHT = 4.0
@@ -73,18 +69,7 @@ def policy_mirror_loss(policy: BasePolicy, obs: th.Tensor, group: GroupSpec) -> 
 
 def check_mirror_loss_weight(weight: float) -> float:
     """``weight`` as a float; ``ValueError`` unless it is a finite number >= 0."""
-    if isinstance(weight, bool) or not isinstance(weight, numbers.Real) or not math.isfinite(weight) or weight < 0:
-        raise ValueError(f"mirror_loss_weight must be a finite number >= 0 (0 turns the loss off), got {weight!r}")
-    return float(weight)
-
-
-def _resolve_group(
-    group: str | GroupSpec | None, observation_space: spaces.Space, action_space: spaces.Space
-) -> tuple[str | AnyGroup | dict, GroupSpec]:
-    check_flat_box(observation_space, "MirrorLossMlpPolicy")
-    found, spec = algorithm_group(group, "policy_kwargs", "MirrorLossMlpPolicy")
-    spec.check_spaces(observation_space, action_space)
-    return found, spec
+    return check_weight(weight, "mirror_loss_weight", meaning="0 turns the loss off")
 
 
 class _MirrorLoss(PolicyBase):
@@ -106,13 +91,12 @@ class _MirrorLoss(PolicyBase):
         return with_loss_gradient(carrier, self.mirror_loss_weight * loss)
 
 
-class _MirrorLossPolicy(ScheduledPolicyBase):
+class _MirrorLossPolicy(GroupPolicy, ScheduledPolicyBase):
     """
     The arguments a mirror-loss policy adds to its SB3 class's: the weight, validated, and the group, resolved once
     and kept in its save file.
     """
 
-    group: str | AnyGroup | dict
     group_spec: GroupSpec
 
     def __init__(
@@ -122,18 +106,20 @@ class _MirrorLossPolicy(ScheduledPolicyBase):
         lr_schedule: Schedule,
         *args: Any,
         mirror_loss_weight: float = DEFAULT_MIRROR_LOSS_WEIGHT,
-        group: str | GroupSpec | None = None,
+        group: GroupLike | None = None,
         **kwargs: Any,
     ) -> None:
         self.mirror_loss_weight = check_mirror_loss_weight(mirror_loss_weight)
-        self.group, self.group_spec = _resolve_group(group, observation_space, action_space)
+        record, spec = policy_group(
+            group, observation_space, action_space, who="MirrorLossMlpPolicy", rotations=False, exact=False
+        )
+        assert isinstance(spec, GroupSpec)  # rotations=False refuses the others
+        self.group_record, self.group_spec = record, spec  # the SAC actor is built from them in super().__init__
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
-        keep_group_record(self, self.group, self.group_spec)
+        self._keep_group(record, spec)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data.update(mirror_loss_weight=self.mirror_loss_weight, group=record_of(self.group, self.group_spec))
-        return data
+        return {**super()._get_constructor_parameters(), "mirror_loss_weight": self.mirror_loss_weight}
 
 
 class MirrorLossActorCriticPolicy(_MirrorLossPolicy, _MirrorLoss, ActorCriticPolicy):
@@ -177,11 +163,13 @@ class MirrorLossSACActor(_MirrorLoss, sac_policies.Actor):
     """
 
     def __init__(
-        self, *args: Any, mirror_loss_weight: float = DEFAULT_MIRROR_LOSS_WEIGHT, group: GroupSpec | dict, **kwargs: Any
+        self, *args: Any, mirror_loss_weight: float = DEFAULT_MIRROR_LOSS_WEIGHT, group: GroupLike, **kwargs: Any
     ) -> None:
         super().__init__(*args, **kwargs)
         self.mirror_loss_weight = check_mirror_loss_weight(mirror_loss_weight)
-        self.group_spec = group_for(group, None, "MirrorLossMlpPolicy")
+        spec = resolve_group(group, who="MirrorLossMlpPolicy", rotations=False)
+        assert isinstance(spec, GroupSpec)  # rotations=False: a rotation group is refused
+        self.group_spec = spec
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()

@@ -19,24 +19,16 @@ from stable_baselines3.sac import policies as sac_policies
 from stable_baselines3.td3 import policies as td3_policies
 from torch import nn
 
-from sb3_equivariant.construction import keep_group_record, record_of
-from sb3_equivariant.groups import resolve_group
-from sb3_equivariant.groups.registry import AnyGroup
+from sb3_equivariant.groups import GroupLike, Symmetry, resolve_group
 from sb3_equivariant.nn import EquivariantMLP, FramedNetwork, PairTurn, set_weight_cache
 from sb3_equivariant.policies.bases import CriticBase, OffPolicyBase, PolicyBase, SquashedGaussianActorBase
-from sb3_equivariant.policies.common import (
-    action_pairs,
-    canonical_frame,
-    network_group,
-    reject_unsupported,
-    resolve_policy_group,
-)
+from sb3_equivariant.policies.common import GroupPolicy, canonical_frame, policy_group, reject_unsupported
 
 
 class _GroupActor(PolicyBase):
     """An actor built for a group (a ``GroupSpec`` or its record), which its own save file keeps as a record."""
 
-    group_spec: AnyGroup
+    group_spec: Symmetry
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         return {**super()._get_constructor_parameters(), "group": self.group_spec.to_record()}
@@ -50,15 +42,15 @@ class EquivTD3Actor(_GroupActor, td3_policies.Actor):
     :param group: The symmetry group (or its record)
     """
 
-    def __init__(self, *args, group: AnyGroup | dict, **kwargs) -> None:
+    def __init__(self, *args, group: GroupLike, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.group_spec = resolve_group(group)
-        inner = network_group(self.group_spec)
+        inner = self.group_spec.network_group
         self.mu = nn.Sequential(EquivariantMLP(inner.obs, self.net_arch, inner.action, self.activation_fn), nn.Tanh())
         frame = canonical_frame(self.group_spec)
         if frame is not None:
             # SB3 infers the TD3 actor's mu as nn.Sequential from its own network; TD3 only calls it
-            self.mu = FramedNetwork(self.mu, frame, action_pairs(self.group_spec), inner.action_dim)  # type: ignore[assignment]
+            self.mu = FramedNetwork(self.mu, frame, self.group_spec.action_pairs, inner.action_dim)  # type: ignore[assignment]
 
 
 class _EquivSquashedGaussianActor(_GroupActor, SquashedGaussianActorBase):
@@ -73,15 +65,15 @@ class _EquivSquashedGaussianActor(_GroupActor, SquashedGaussianActorBase):
     distribution with the rotation and leaves the log-probability as it is (a rotation keeps volumes).
     """
 
-    def __init__(self, *args, group: AnyGroup | dict, **kwargs) -> None:
+    def __init__(self, *args, group: GroupLike, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.group_spec = resolve_group(group)
-        inner = network_group(self.group_spec)
+        inner = self.group_spec.network_group
         del self.latent_pi, self.mu, self.log_std
         heads = inner.action.direct_sum(inner.abs_action)
         self.net: nn.Module = EquivariantMLP(inner.obs, self.net_arch, heads, self.activation_fn)
         self.frame = canonical_frame(self.group_spec)
-        self.turn = PairTurn(action_pairs(self.group_spec), inner.action_dim)
+        self.turn = PairTurn(self.group_spec.action_pairs, inner.action_dim)
 
     def get_action_dist_params(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor, dict[str, th.Tensor]]:
         features = self.extract_features(obs, self.features_extractor)
@@ -116,11 +108,11 @@ class _EquivCritic(CriticBase):
     """
 
     def __init__(
-        self, *args, net_arch: list[int], activation_fn: type[nn.Module] = nn.ReLU, group: AnyGroup, **kwargs
+        self, *args, net_arch: list[int], activation_fn: type[nn.Module] = nn.ReLU, group: Symmetry, **kwargs
     ) -> None:
         super().__init__(*args, net_arch=net_arch, activation_fn=activation_fn, **kwargs)
         self.group_spec = group
-        inner = network_group(group)
+        inner = group.network_group
         n_outputs = getattr(self, "n_quantiles", 1)
         rep_in = inner.obs.direct_sum(inner.action)  # SB3 feeds cat([features, actions])
         self.frame = canonical_frame(group, with_actions=True)
@@ -149,7 +141,7 @@ class EquivContinuousCritic(_EquivCritic, ContinuousCritic):
         return self.q_networks[0](self._q_input(obs, actions))
 
 
-class _EquivOffPolicy(OffPolicyBase):
+class _EquivOffPolicy(GroupPolicy, OffPolicyBase):
     """
     Shared part of the off-policy ``EquivMlpPolicy`` classes: the group, the refused options, equivariant actor and
     critic classes, and target networks that never serve a cached weight (``polyak_update`` writes through ``.data``).
@@ -164,20 +156,16 @@ class _EquivOffPolicy(OffPolicyBase):
 
     def __init__(self, observation_space, action_space, lr_schedule: Schedule, *args, group=None, **kwargs) -> None:
         reject_unsupported(kwargs.get("use_sde", False), kwargs.get("features_extractor_class", FlattenExtractor))
-        self.group, self.group_spec = resolve_policy_group(group, observation_space, action_space, self.rotations, self.alias)
+        record, spec = policy_group(group, observation_space, action_space, who=self.alias, rotations=self.rotations)
+        self.group_record, self.group_spec = record, spec  # the actor and critics are built from them in super().__init__
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
-        keep_group_record(self, self.group, self.group_spec)
+        self._keep_group(record, spec)
 
     def _build(self, lr_schedule: Schedule) -> None:
         super()._build(lr_schedule)
         for target in ("actor_target", "critic_target"):
             if hasattr(self, target):
                 set_weight_cache(getattr(self, target), False)
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data.update(group=record_of(self.group, self.group_spec))
-        return data
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None):
         kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
