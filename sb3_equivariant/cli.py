@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 from typing import NoReturn
 
+from sb3_equivariant.algorithms import yaml_algorithms
 from sb3_equivariant.errors import IncompleteResults, Interrupted, UserError, interrupts_raise
 from sb3_equivariant.experiments.arms import ARMS, parse_arm
 from sb3_equivariant.experiments.entries import default_conf, parse_hyperparams
@@ -161,11 +162,6 @@ symmetric normalisation), EquivMlpPolicy, RelaxedEquivMlpPolicy and MirrorLossMl
 trusted input only."""
 
 
-def yaml_algorithms() -> list[str]:
-    """The algorithms the package has a YAML file for."""
-    return sorted(p.stem for p in default_conf("ppo").parent.glob("*.yml") if p.stem != "dt")
-
-
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
     """Every option that takes a value shows its default (unless its help says it); descriptions as written."""
 
@@ -231,7 +227,9 @@ def add_run_options(p: argparse.ArgumentParser, seeds: int, out: str) -> None:
 def add_zoo_options(p: argparse.ArgumentParser, eval_freq: str, eval_episodes: int, what: str) -> None:
     """The rl_zoo3 side of compare and generalize, with rl_zoo3's spellings."""
     p.add_argument(
-        "--algo", default="ppo", help="rl_zoo3 algorithm (a YAML file of the package has its name: ppo, a2c, td3, sac, tqc)"
+        "--algo",
+        default="ppo",
+        help=f"rl_zoo3 algorithm (the package has a YAML file for {', '.join(yaml_algorithms())}; any other needs --conf)",
     )
     p.add_argument("--env", default="CartPole-v1", help="Gymnasium env id with an entry in the YAML file")
     p.add_argument(
@@ -320,7 +318,7 @@ def build_parser() -> Parser:
 
 
 def _add_export_parser(command) -> None:
-    from sb3_equivariant.export import ALGORITHMS, FORMATS
+    from sb3_equivariant.export import FORMATS, exported_algorithms
 
     p = command(
         "export",
@@ -329,7 +327,7 @@ def _add_export_parser(command) -> None:
     )
     p.set_defaults(func=run_export)
     p.add_argument("model", metavar="MODEL", type=Path, help="the saved model (.zip)")
-    p.add_argument("--algo", required=True, choices=ALGORITHMS, help="the algorithm it was trained with")
+    p.add_argument("--algo", required=True, choices=exported_algorithms(), help="the algorithm it was trained with")
     p.add_argument("--format", required=True, choices=FORMATS, help="onnx (needs the export extra) or torchscript")
     p.add_argument(
         "--out",
@@ -514,8 +512,8 @@ def run_collect(args: argparse.Namespace) -> None:
 def run_export(args: argparse.Namespace) -> None:
     from sb3_equivariant.export import describe, export_model
 
-    path, errors = export_model(args.model, args.algo, args.format, args.out, overwrite=args.overwrite)
-    print(describe(path, args.format, errors))
+    path, errors = export_model(args.model, args.algo, export_format=args.format, out=args.out, overwrite=args.overwrite)
+    print(describe(path, export_format=args.format, errors=errors))
 
 
 def run_dt_eval(args: argparse.Namespace) -> None:

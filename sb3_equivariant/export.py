@@ -14,9 +14,9 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.policies import ActorCriticPolicy
 from torch import nn
 
+from sb3_equivariant.algorithms import ALGORITHMS, algorithm_of, get_algorithm
 from sb3_equivariant.errors import UserError
 from sb3_equivariant.extras import require_extras
 from sb3_equivariant.files import atomic_path
@@ -44,13 +44,15 @@ class DeterministicActor(nn.Module):
 
     def __init__(self, model: BaseAlgorithm) -> None:
         super().__init__()
+        algorithm = algorithm_of(model)
+        algorithm.require_export()
         # a policy of its own, rebuilt from the model's constructor parameters and weights: the model is left as it is
         self.policy = type(model.policy)(**model.policy._get_constructor_parameters())
         self.policy.load_state_dict(model.policy.state_dict())
         self.policy.to("cpu").set_training_mode(False)
         self.policy.requires_grad_(False)  # an exported graph's outputs carry no autograd history
         set_weight_cache(self.policy, False)  # the graph assembles the weights from the coefficients (folded in ONNX)
-        self.on_policy = isinstance(model.policy, ActorCriticPolicy)
+        self.on_policy = algorithm.on_policy
         space = model.action_space
         self.discrete = isinstance(space, spaces.Discrete)
         if not self.discrete:
@@ -78,9 +80,9 @@ def _observations(model: BaseAlgorithm, n: int, seed: int) -> np.ndarray:
     return obs.astype(np.float32)
 
 
-def _loaded(path: Path, kind: str) -> Callable[[np.ndarray], np.ndarray]:
+def _loaded(path: Path, export_format: str) -> Callable[[np.ndarray], np.ndarray]:
     """The exported graph, loaded once, as a function of a batch of observations."""
-    if kind == "torchscript":
+    if export_format == "torchscript":
         graph = th.jit.load(str(path))
 
         def run(obs: np.ndarray) -> np.ndarray:
@@ -115,11 +117,13 @@ def _relaxed(model: BaseAlgorithm) -> bool:
     return any(isinstance(m, ResidualPathway) for m in model.policy.modules())
 
 
-def _measure(model: BaseAlgorithm, path: Path, kind: str, *, n: int, seed: int, group: AnyGroup | None) -> dict[str, float]:
+def _measure(
+    model: BaseAlgorithm, path: Path, export_format: str, *, n: int, seed: int, group: AnyGroup | None
+) -> dict[str, float]:
     """``verify``'s errors of an exported file, unchecked."""
     obs = _observations(model, n, seed)
     expected = model.predict(obs, deterministic=True)[0]
-    act = _loaded(path, kind)
+    act = _loaded(path, export_format)
     got, one = act(obs), act(obs[:1])
     scale = max(float(np.abs(expected).max()), 1.0)
     errors = {
@@ -143,7 +147,7 @@ def _off(model: BaseAlgorithm, errors: dict[str, float], tolerance: float, group
 def verify(
     model: BaseAlgorithm,
     path: str | Path,
-    kind: str,
+    export_format: str,
     *,
     n: int = 256,
     seed: int = 0,
@@ -158,21 +162,23 @@ def verify(
 
     :param model: The model it was exported from
     :param path: The exported file
-    :param kind: ``torchscript`` or ``onnx``
+    :param export_format: ``torchscript`` or ``onnx``
     :param n: Observations
     :param seed: Seed of the observations
     :param group: The group to check (default: an equivariant policy's own; plain models are not checked)
     :param tolerance: Largest difference allowed, relative to the largest action
     :return: ``predict_error`` and ``equivariance_error`` (relative; ``nan`` when not measured)
     """
-    errors = _measure(model, Path(path), kind, n=n, seed=seed, group=group)
+    errors = _measure(model, Path(path), export_format, n=n, seed=seed, group=group)
     bad = _off(model, errors, tolerance, group)
     if bad:
-        raise ValueError(f"the exported {kind} actor at {path} is off by {bad} (tolerance {tolerance:g})")
+        raise ValueError(f"the exported {export_format} actor at {path} is off by {bad} (tolerance {tolerance:g})")
     return errors
 
 
-def export_actor(model: BaseAlgorithm, path: str | Path, kind: str = "onnx", opset: int = 17, check: bool = True) -> dict:
+def export_actor(
+    model: BaseAlgorithm, path: str | Path, export_format: str = "onnx", opset: int = 17, check: bool = True
+) -> dict:
     """
     Export the deterministic actor of a model to TorchScript (``torch.jit.trace``) or ONNX (the TorchScript-based
     exporter: the graphs of equivariant SAC/TQC actors split one fused mean / log-std output, which the
@@ -182,21 +188,21 @@ def export_actor(model: BaseAlgorithm, path: str | Path, kind: str = "onnx", ops
 
     :param model: An SB3 model
     :param path: Where to write (``.pt`` / ``.onnx``)
-    :param kind: ``torchscript`` or ``onnx``
+    :param export_format: ``torchscript`` or ``onnx``
     :param opset: ONNX opset
     :param check: Verify against ``predict`` and, for equivariant models, equivariance
     :return: The errors ``verify`` measured (empty without ``check``)
     """
-    if kind not in FORMATS:
-        raise ValueError(f"unknown export format {kind!r}; choose among {', '.join(FORMATS)}")
-    if kind == "onnx":
+    if export_format not in FORMATS:
+        raise ValueError(f"unknown export format {export_format!r}; choose among {', '.join(FORMATS)}")
+    if export_format == "onnx":
         require_extras("ONNX export", "export")
     actor = DeterministicActor(model)
     example = th.as_tensor(_observations(model, 4, seed=1))
     errors: dict[str, float] = {}
     with atomic_path(path) as partial, th.no_grad(), warnings.catch_warnings():
         warnings.simplefilter("ignore", category=th.jit.TracerWarning)
-        if kind == "torchscript":
+        if export_format == "torchscript":
             th.jit.trace(actor, example).save(str(partial))
         else:
             th.onnx.export(
@@ -210,18 +216,23 @@ def export_actor(model: BaseAlgorithm, path: str | Path, kind: str = "onnx", ops
                 dynamo=False,
             )
         if check:
-            errors = _measure(model, partial, kind, n=256, seed=0, group=None)
+            errors = _measure(model, partial, export_format, n=256, seed=0, group=None)
             bad = _off(model, errors, TOLERANCE, None)
             if bad:
                 kept = f"{path} was left as it was" if Path(path).exists() else "nothing was written"
-                raise ValueError(f"the {kind} actor exported for {path} is off by {bad} (tolerance {TOLERANCE:g}): {kept}")
+                raise ValueError(
+                    f"the {export_format} actor exported for {path} is off by {bad} (tolerance {TOLERANCE:g}): {kept}"
+                )
     return errors
 
 
-#: The algorithms whose saved models ``export_model`` reads, by rl_zoo3's names
-ALGORITHMS = ("ppo", "a2c", "sac", "td3", "ddpg", "tqc")
 #: The suffix of an exported file, by format
 SUFFIXES = {"torchscript": ".pt", "onnx": ".onnx"}
+
+
+def exported_algorithms() -> list[str]:
+    """The registered algorithms whose actors ``export_model`` writes (``sb3_equivariant.algorithms``), by rl_zoo3's name."""
+    return [a.name for a in ALGORITHMS.values() if a.exports == "actor"]
 
 
 def load_model(path: Path, algo: str) -> BaseAlgorithm:
@@ -230,26 +241,18 @@ def load_model(path: Path, algo: str) -> BaseAlgorithm:
     SB3's ``load`` unpickles parts of the file: give trusted files only.
 
     :param path: The ``.zip`` file
-    :param algo: One of ``ALGORITHMS``
+    :param algo: One of ``exported_algorithms()``
     """
-    if algo not in ALGORITHMS:
-        raise UserError(f"unknown algorithm {algo!r}; choose among {', '.join(ALGORITHMS)}")
+    algorithm = get_algorithm(algo)
+    algorithm.require_export()
     if not path.is_file():
         raise UserError(f"no model file {path}")
-    cls: type[BaseAlgorithm]
-    if algo == "tqc":
-        from sb3_contrib import TQC
-
-        cls = TQC
-    else:
-        import stable_baselines3
-
-        cls = getattr(stable_baselines3, algo.upper())
+    cls = algorithm.algorithm_class()
     try:
         model = cls.load(path, device="cpu")
     except Exception as error:  # a file of another algorithm, or not a model: whatever SB3 raises, it is one message
         raise UserError(
-            f"{path} is not a {algo.upper()} model ({type(error).__name__}: {' '.join(str(error).split())[:200]}); "
+            f"{path} is not a {algorithm.class_name} model ({type(error).__name__}: {' '.join(str(error).split())[:200]}); "
             "pass the --algo it was trained with"
         ) from None
     exported = isinstance(model.action_space, (spaces.Box, spaces.Discrete))
@@ -261,46 +264,48 @@ def load_model(path: Path, algo: str) -> BaseAlgorithm:
     return model
 
 
-def _check_output(model_path: Path, out: Path, kind: str, overwrite: bool) -> None:
+def _check_output(model_path: Path, out: Path, export_format: str, overwrite: bool) -> None:
     """``UserError`` if the export may not write ``out``: the model itself, a folder, or a file without ``overwrite``."""
     if out.resolve() == model_path.resolve():
         raise UserError(f"the output {out} is the model file: choose another --out")
     if out.is_dir():
-        raise UserError(f"{out} is a folder: --out names the file to write (e.g. {out / model_path.stem}{SUFFIXES[kind]})")
+        raise UserError(
+            f"{out} is a folder: --out names the file to write (e.g. {out / model_path.stem}{SUFFIXES[export_format]})"
+        )
     if out.exists() and not overwrite:
         raise UserError(f"{out} exists: nothing was changed; --overwrite replaces it, or choose another --out")
 
 
 def export_model(
-    model_path: str | Path, algo: str, kind: str, out: str | Path | None = None, *, overwrite: bool = False
+    model_path: str | Path, algo: str, export_format: str, out: str | Path | None = None, *, overwrite: bool = False
 ) -> tuple[Path, dict[str, float]]:
     """
     Export the deterministic actor of a saved model (``export_actor``), by default beside it with the format's suffix
     (``model.zip`` to ``model.onnx`` or ``model.pt``). An existing file is replaced only with ``overwrite``.
 
     :param model_path: The saved model (trusted: SB3's ``load`` unpickles parts of it)
-    :param algo: Its algorithm, one of ``ALGORITHMS``
-    :param kind: ``torchscript`` or ``onnx``
+    :param algo: Its algorithm, one of ``exported_algorithms()``
+    :param export_format: ``torchscript`` or ``onnx``
     :param out: Where to write (default: beside the model)
     :param overwrite: Replace an existing file at ``out``
     :return: The file written and the errors ``verify`` measured
     """
-    if kind not in FORMATS:
-        raise UserError(f"unknown export format {kind!r}; choose among {', '.join(FORMATS)}")
+    if export_format not in FORMATS:
+        raise UserError(f"unknown export format {export_format!r}; choose among {', '.join(FORMATS)}")
     model_path = Path(model_path)
-    target = Path(out) if out is not None else model_path.with_suffix(SUFFIXES[kind])
+    target = Path(out) if out is not None else model_path.with_suffix(SUFFIXES[export_format])
     if not model_path.is_file():
         raise UserError(f"no model file {model_path}")
-    _check_output(model_path, target, kind, overwrite)
-    if kind == "onnx":
+    _check_output(model_path, target, export_format, overwrite)
+    if export_format == "onnx":
         require_extras("ONNX export", "export")
-    return target, export_actor(load_model(model_path, algo), target, kind)
+    return target, export_actor(load_model(model_path, algo), target, export_format)
 
 
-def describe(path: Path, kind: str, errors: dict[str, float]) -> str:
+def describe(path: Path, export_format: str, errors: dict[str, float]) -> str:
     """One line on an export: the file, and the errors ``verify`` measured."""
     equivariance = errors.get("equivariance_error", float("nan"))
-    line = f"wrote the {kind} actor to {path}: predict error {errors.get('predict_error', float('nan')):.1e}"
+    line = f"wrote the {export_format} actor to {path}: predict error {errors.get('predict_error', float('nan')):.1e}"
     if np.isnan(equivariance):
         return line + " (a plain policy: equivariance not measured)"
     # an exact policy's export is refused beyond the tolerance: what is beyond it is a relaxed policy's

@@ -16,6 +16,7 @@ from stable_baselines3.common.distributions import CategoricalDistribution, Diag
 from stable_baselines3.common.policies import ActorCriticPolicy
 from torch import nn
 
+from sb3_equivariant.algorithms import algorithm_of
 from sb3_equivariant.construction import vec_env_group_name
 from sb3_equivariant.groups import GroupSpec, RotationSpec, group_for
 from sb3_equivariant.groups.registry import AnyGroup
@@ -65,16 +66,30 @@ def raw_space(model: BaseAlgorithm) -> tuple[Callable[[np.ndarray], np.ndarray],
     )
 
 
-def _policy_outputs(model: BaseAlgorithm, obs: np.ndarray) -> list[th.Tensor]:
-    """What the policy gives for a state: tensors that transform with ``G`` (first) and ``abs(G)`` (second, if any)."""
+def _policy_outputs(model: BaseAlgorithm) -> Callable[[np.ndarray], list[th.Tensor]]:
+    """
+    What the policy gives for a state, as its algorithm's entry says it is read: tensors that transform with ``G``
+    (first) and ``abs(G)`` (second, if any).
+    """
+    algorithm = algorithm_of(model)
+    algorithm.require("actions")
+    return (lambda obs: _distribution_outputs(model, obs)) if algorithm.on_policy else (lambda obs: _actor_outputs(model, obs))
+
+
+def _actor_outputs(model: BaseAlgorithm, obs: np.ndarray) -> list[th.Tensor]:
+    """An off-policy actor's deterministic action, and its standard deviation if it is stochastic."""
     obs_tensor, _ = model.policy.obs_to_tensor(obs)
-    if not isinstance(model.policy, ActorCriticPolicy):  # off-policy: deterministic action, and the std if stochastic
-        dist_params = getattr(model.policy.actor, "get_action_dist_params", None)
-        outputs = [model.policy._predict(obs_tensor, deterministic=True)]
-        if dist_params is not None:
-            outputs.append(dist_params(obs_tensor)[1].exp())
-        return outputs
-    distribution = model.policy.get_distribution(obs_tensor)
+    dist_params = getattr(model.policy.actor, "get_action_dist_params", None)
+    outputs = [model.policy._predict(obs_tensor, deterministic=True)]
+    if dist_params is not None:
+        outputs.append(dist_params(obs_tensor)[1].exp())
+    return outputs
+
+
+def _distribution_outputs(model: BaseAlgorithm, obs: np.ndarray) -> list[th.Tensor]:
+    """An actor-critic policy's distribution parameters: action probabilities, or the Gaussian mean and std."""
+    obs_tensor, _ = model.policy.obs_to_tensor(obs)
+    distribution = cast(ActorCriticPolicy, model.policy).get_distribution(obs_tensor)
     if isinstance(distribution, CategoricalDistribution):
         return [distribution.distribution.probs]
     if isinstance(distribution, DiagGaussianDistribution):
@@ -109,14 +124,15 @@ def policy_equivariance_error(model: BaseAlgorithm, obs: np.ndarray, group: str 
 
 def _transformed_policy_error(model: BaseAlgorithm, obs: np.ndarray, transforms: list[tuple[np.ndarray, list]]) -> float:
     """Mean ``|pi(F s) - R pi(s)|`` over ``(F, [R for each policy output])`` pairs, states and entries."""
+    outputs = _policy_outputs(model)
     to_raw, to_policy = raw_space(model)
     raw = to_raw(obs)
     errors = []
     with th.no_grad():
-        reference = _policy_outputs(model, to_policy(raw))
+        reference = outputs(to_policy(raw))
         for obs_matrix, reps in transforms:
             transformed = to_policy((raw @ obs_matrix.T).astype(np.float32))
-            errors += _error(_policy_outputs(model, transformed), reference, reps)
+            errors += _error(outputs(transformed), reference, reps)
     return float(np.mean(errors))
 
 
@@ -133,6 +149,7 @@ def q_invariance_error(
         replay buffer), shape (n, action_dim)
     :param group: Group to measure against (default: see ``model_group``)
     """
+    algorithm_of(model).require("q_values", "quantiles")
     spec = model_group(model, group)
     obs = np.asarray(obs, dtype=np.float32).reshape(-1, spec.obs_dim)
     actions = np.asarray(actions, dtype=np.float32).reshape(-1, spec.action_dim)
@@ -162,6 +179,7 @@ def value_invariance_error(model: BaseAlgorithm, obs: np.ndarray, group: str | A
     :param obs: Observations as the policy receives them, shape (n, obs_dim)
     :param group: Group to measure against (default: see ``model_group``)
     """
+    algorithm_of(model).require("values")
     spec = model_group(model, group)
     obs = np.asarray(obs, dtype=np.float32).reshape(-1, spec.obs_dim)
     policy = cast(ActorCriticPolicy, model.policy)

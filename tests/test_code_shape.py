@@ -41,6 +41,7 @@ LIBRARY = (
     "wrappers",
     "construction",
     "registration",
+    "algorithms",
     "errors",
     "files",
     "extras",

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 import gymnasium as gym
 import yaml
 
+from sb3_equivariant.algorithms import ALGORITHMS, yaml_algorithms
 from sb3_equivariant.errors import UserError
 from sb3_equivariant.extras import MissingExtra
 from sb3_equivariant.files import package_file
@@ -31,12 +32,15 @@ ZOO_ARGUMENTS = frozenset({"env", "tensorboard_log", "seed", "verbose", "device"
 
 
 def default_conf(algo: str) -> Path:
-    """The package's YAML file for an algorithm (``UserError`` naming those there are if it has none)."""
-    conf = package_file(f"{algo}.yml")
-    if not conf.is_file():
-        known = sorted(p.stem for p in conf.parent.glob("*.yml") if p.stem != "dt")
-        raise UserError(f"the package has no YAML file for {algo!r} (it has {', '.join(known)}); pass one with --conf")
-    return conf
+    """
+    The package's YAML file for an algorithm, as its entry in ``sb3_equivariant.algorithms`` names it (``UserError``
+    naming those there are if it has none: an algorithm rl_zoo3 has and the package does not register needs a file).
+    """
+    algorithm = ALGORITHMS.get(algo)
+    if algorithm is None or algorithm.yaml is None:
+        known = ", ".join(yaml_algorithms())
+        raise UserError(f"the package has no YAML file for {algo!r} (it has {known}); pass one with --conf")
+    return package_file(algorithm.yaml)
 
 
 def check_env(env_id: str) -> None:

@@ -1,35 +1,19 @@
 """
-SB3 policies built from equivariant networks. Importing this registers ``"EquivMlpPolicy"`` for PPO, A2C, TD3, DDPG
-and SAC (importing ``sb3_equivariant.policies.tqc`` does it for sb3-contrib's TQC), and ``"RelaxedEquivMlpPolicy"``
-(the same with a residual pathway prior on the actor) for PPO, A2C, TD3, DDPG and SAC. It also registers the
-mirror-loss baseline ``"MirrorLossMlpPolicy"`` (plain networks, soft symmetry loss) for PPO, A2C and SAC; not for TD3
-and DDPG, whose actor is called several times per gradient step.
+SB3 policies built from equivariant networks: ``"EquivMlpPolicy"`` for PPO, A2C, TD3, DDPG, SAC and sb3-contrib's TQC
+(``sb3_equivariant.policies.tqc``), ``"RelaxedEquivMlpPolicy"`` (the same with a residual pathway prior on the actor)
+for PPO, A2C, TD3, DDPG and SAC, and the mirror-loss baseline ``"MirrorLossMlpPolicy"`` (plain networks, soft symmetry
+loss) for PPO, A2C and SAC; not for TD3 and DDPG, whose actor is called several times per gradient step. Which name is
+which class for which algorithm is the algorithm's entry in ``sb3_equivariant.algorithms``, and importing the package
+adds those names to the algorithms' ``policy_aliases`` (``sb3_equivariant.registration``).
 """
 
-from stable_baselines3 import A2C, PPO, SAC, TD3
-from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.policies import BasePolicy
-
+from sb3_equivariant.algorithms import register_policies
 from sb3_equivariant.policies.actor_critic import EquivActorCriticPolicy, EquivMlpExtractor
 from sb3_equivariant.policies.mirror_loss import MirrorLossActorCriticPolicy, MirrorLossSACPolicy
 from sb3_equivariant.policies.off_policy import EquivSACPolicy, EquivTD3Policy
 from sb3_equivariant.policies.relaxed import RelaxedEquivActorCriticPolicy, RelaxedEquivSACPolicy, RelaxedEquivTD3Policy
 
-_algo: type[BaseAlgorithm]
-_policy: type[BasePolicy]
-# DDPG inherits TD3's alias dict
-for _algo, _policy in ((PPO, EquivActorCriticPolicy), (A2C, EquivActorCriticPolicy), (TD3, EquivTD3Policy)):
-    _algo.policy_aliases["EquivMlpPolicy"] = _policy
-SAC.policy_aliases["EquivMlpPolicy"] = EquivSACPolicy
-for _algo, _policy in (
-    (PPO, RelaxedEquivActorCriticPolicy),
-    (A2C, RelaxedEquivActorCriticPolicy),
-    (TD3, RelaxedEquivTD3Policy),
-    (SAC, RelaxedEquivSACPolicy),
-):
-    _algo.policy_aliases["RelaxedEquivMlpPolicy"] = _policy
-for _algo, _policy in ((PPO, MirrorLossActorCriticPolicy), (A2C, MirrorLossActorCriticPolicy), (SAC, MirrorLossSACPolicy)):
-    _algo.policy_aliases["MirrorLossMlpPolicy"] = _policy
+register_policies("stable_baselines3")  # when this package's import is what imported SB3, the names are added here
 
 
 def __getattr__(name: str):

@@ -1,16 +1,17 @@
 """
 The equivariant policy of sb3-contrib's TQC, from the parts of ``off_policy.py``: an equivariant squashed Gaussian
-actor and critics whose every quantile is invariant. Importing it registers ``"EquivMlpPolicy"`` for TQC.
+actor and critics whose every quantile is invariant: ``"EquivMlpPolicy"`` of TQC (its entry in
+``sb3_equivariant.algorithms``).
 """
 
 from __future__ import annotations
 
 import torch as th
-from sb3_contrib import TQC
 from sb3_contrib.tqc import policies as tqc_policies
 from stable_baselines3.common.type_aliases import PyTorchObs
 from torch import nn
 
+from sb3_equivariant.algorithms import register_policies
 from sb3_equivariant.policies.off_policy import _EquivCritic, _EquivOffPolicy, _EquivSquashedGaussianActor
 
 
@@ -39,4 +40,4 @@ class EquivTQCPolicy(_EquivOffPolicy, tqc_policies.TQCPolicy):
     critic_class = EquivTQCCritic
 
 
-TQC.policy_aliases["EquivMlpPolicy"] = EquivTQCPolicy
+register_policies("sb3_contrib")  # when this module's import is what imported sb3-contrib, TQC's names are added here
