@@ -214,8 +214,8 @@ def main() -> None:
             seed_dir = record.parent
             folder = zoo_folder(Run(arm, int(seed_dir.name.removeprefix("seed")), args.results), settings["algo"], env_id)
             parsed = parse_arm(arm)
-            plain = parsed.policy in ("MlpPolicy", "augmented")  # plain policies keep no group
-            clock, group_name = parsed.clock, None if plain else measured_group(arm, env_id)
+            plain = parsed.kind.policy == "MlpPolicy"  # plain policies (MlpPolicy, augmented) keep no group
+            clock, group_name = parsed.clock, None if plain else measured_group(parsed, env_id)
             model = folder / f"{env_id}.zip"
             if not model.exists():  # the runs' models are not committed: only where the comparison ran
                 print(f"{arm} {seed_dir.name}: no model at {model}, skipped", file=sys.stderr)

@@ -14,7 +14,7 @@ from typing import NoReturn
 
 from sb3_equivariant.algorithms import yaml_algorithms
 from sb3_equivariant.errors import IncompleteResults, Interrupted, UserError, interrupts_raise
-from sb3_equivariant.experiments.arms import ARMS, parse_arm
+from sb3_equivariant.experiments.arms import ARMS, Arm, arms_help, parse_arm
 from sb3_equivariant.experiments.entries import default_conf, parse_hyperparams
 from sb3_equivariant.extras import COMMANDS, require_extras
 
@@ -72,18 +72,17 @@ def existing_file(text: str) -> Path:
     return path
 
 
-def arm_list(text: str) -> list[str]:
-    arms = [a.strip() for a in text.split(",") if a.strip()]
-    if not arms:
+def arm_list(text: str) -> list[Arm]:
+    names = [a.strip() for a in text.split(",") if a.strip()]
+    if not names:
         raise argparse.ArgumentTypeError(
             f"{text!r} names no arm; give a comma-separated list such as EquivMlpPolicy,MlpPolicy"
         )
-    for arm in arms:
-        try:
-            parse_arm(arm)
-        except ValueError as error:
-            raise argparse.ArgumentTypeError(str(error)) from None
-    if len(set(arms)) != len(arms):
+    try:
+        arms = [parse_arm(name) for name in names]
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+    if len(set(names)) != len(names):
         raise argparse.ArgumentTypeError(f"{text!r} names an arm twice")
     return arms
 
@@ -275,7 +274,7 @@ def build_parser() -> Parser:
         "rl_zoo3's train with the plugin imported, the package's YAML file and its YAML keys (symmetric normalize, "
         "rollout_buffer_class; takes rl_zoo3's options)",
     )
-    p = command("compare", "train arms (equivariant, plain, augmented, mirror loss) over seeds with rl_zoo3 and compare them")
+    p = command("compare", f"train arms ({', '.join(ARMS)}) over seeds with rl_zoo3 and compare them")
     p.set_defaults(func=run_compare)
     p.epilog = TRUSTED
     add_zoo_options(p, "timesteps / 20", 10, "episodes per evaluation")
@@ -284,13 +283,9 @@ def build_parser() -> Parser:
         "--policies",
         type=arm_list,
         default=["EquivMlpPolicy", "MlpPolicy"],
-        help=f"comma-separated arms among {', '.join(ARMS)}, or EquivMlpPolicy:GROUP (relaxed:GROUP) for a registered "
-        "group (e.g. EquivMlpPolicy:Reacher-v5/C8), any arm with +clock[=PERIOD] for a gait clock on the env (e.g. "
-        "MlpPolicy+clock) and @WIDTHS for other hidden units than the YAML entry's (e.g. EquivMlpPolicy@96x96); "
-        "augmented is MlpPolicy trained on every transition and its group images (SymmetricRolloutBuffer for ppo and "
-        "a2c, SymmetricReplayBuffer off-policy), mirror-loss is MirrorLossMlpPolicy (ppo, a2c, sac), relaxed[=WEIGHT] "
-        "is RelaxedEquivMlpPolicy (ppo, a2c, sac, td3, ddpg); the first arm's timesteps to threshold are divided by "
-        "each other's",
+        help=f"comma-separated arms: {arms_help()}; any arm with +clock[=PERIOD] for a gait clock on the env (e.g. "
+        "MlpPolicy+clock) and @WIDTHS for other hidden units than the YAML entry's (e.g. EquivMlpPolicy@96x96); the "
+        "first arm's timesteps to threshold are divided by each other's",
     )
     p.add_argument(
         "--threshold",

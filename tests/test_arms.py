@@ -41,7 +41,7 @@ def test_arms_per_algorithm(tmp_path):
         arm_changes("augmented", {}, "trpo")
     entry = {"policy_kwargs": "dict(net_arch=[64, 64])"}
     for algo in ("ppo", "sac"):  # every arm keeps the entry's hidden units
-        forms = [arm for arm in ARMS if algo in ARMS[arm] or None in ARMS[arm]]
+        forms = [arm for arm, kind in ARMS.items() if kind.form(algo) is not None]
         assert all("policy_kwargs" not in arm_changes(arm, entry, algo) for arm in forms)
     kwargs = arm_changes("EquivMlpPolicy:Reacher-v5/C8", entry, "sac")["policy_kwargs"]
     assert eval(kwargs) == {"net_arch": [64, 64], "group": "Reacher-v5/C8"}
@@ -51,6 +51,7 @@ def test_arms_per_algorithm(tmp_path):
         conf=tmp_path / "c.yml",
         entry={},
         overrides={},
+        arms={"augmented": parse_arm("augmented")},
         changes={"augmented": arm_changes("augmented", {}, "ppo")},
         timesteps=1000,
         eval_freq=500,
@@ -73,7 +74,7 @@ def test_compare_refuses_an_arm_the_algorithm_lacks_in_one_line(tmp_path):
 
 def test_arm_options_for_the_clock_and_the_relaxed_weight():
     assert parse_arm("relaxed=0.1+clock=1.2@96x96").__dict__ == dict(
-        policy="relaxed", group="", widths=(96, 96), clock=1.2, weight=0.1
+        name="relaxed=0.1+clock=1.2@96x96", kind=ARMS["relaxed"], group="", widths=(96, 96), clock=1.2, weight=0.1
     )
     changes = arm_changes("augmented+clock", {}, "ppo")
     assert eval(changes["env_wrapper"]) == [{"sb3_equivariant.wrappers.GaitClock": {"period": DEFAULT_PERIOD}}]

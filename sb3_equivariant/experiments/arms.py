@@ -1,64 +1,172 @@
 """
-The arms of a comparison: their names (``POLICY[=WEIGHT][:GROUP][+clock[=PERIOD]][@WIDTHS]``), what each changes in an
-rl_zoo3 YAML entry per algorithm, and the group each is equivariant to or measured against.
+The arms of a comparison. Each kind of arm is one registered ``ArmKind`` (``ARMS``): its name, the policy it trains
+(and whether through the algorithm's symmetric buffer), the options its name takes, whether it needs a group, and the
+one line that describes it in ``compare --help``, in ``compare``'s docstring and on the Comparing agents page. An arm's
+name (``KIND[=WEIGHT][:GROUP][+clock[=PERIOD]][@WIDTHS]``) is parsed once into an ``Arm``, which gives what it changes
+in an rl_zoo3 YAML entry per algorithm (``arm_changes``, from the algorithm's entry in ``sb3_equivariant.algorithms``)
+and the group it is equivariant to or measured against.
 """
 
 from __future__ import annotations
 
+import difflib
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import gymnasium as gym
 
+from sb3_equivariant.algorithms import ALGORITHMS, PLAIN_POLICY, Algorithm
 from sb3_equivariant.errors import UserError
-from sb3_equivariant.groups import RotationSpec, get_group
+from sb3_equivariant.groups import RotationSpec, find_group, list_groups
 from sb3_equivariant.groups.registry import AnyGroup
 from sb3_equivariant.groups.spec import CLOCK_SUFFIX
 from sb3_equivariant.wrappers import DEFAULT_PERIOD, GaitClock
 
-OFF_POLICY = {"td3", "ddpg", "sac", "tqc", "dqn", "qrdqn"}
-#: Dotted class paths as strings, which ``zoo_train`` imports (the saved config.yml keeps the string: rl_zoo3.enjoy
-#: looks for ``HerReplayBuffer`` in it)
-REPLAY_BUFFER = "'sb3_equivariant.buffers.SymmetricReplayBuffer'"
-ROLLOUT_BUFFER = "'sb3_equivariant.buffers.SymmetricRolloutBuffer'"
-PLAIN = {"policy": "'MlpPolicy'"}
-#: What each arm changes in the YAML entry, per algorithm (``None``: every algorithm), as rl_zoo3 ``--hyperparams``
-#: values (evaluated by rl_zoo3). No arm changes the entry's ``policy_kwargs``: every arm has the same hidden units
-#: unless its name asks for others (``parse_arm``).
-ARMS: dict[str, dict[str | None, dict[str, str]]] = {
-    "EquivMlpPolicy": {None: {"policy": "'EquivMlpPolicy'"}},
-    "MlpPolicy": {None: PLAIN},
-    "augmented": {
-        **{algo: {**PLAIN, "rollout_buffer_class": ROLLOUT_BUFFER} for algo in ("ppo", "a2c")},
-        **{algo: {**PLAIN, "replay_buffer_class": REPLAY_BUFFER} for algo in sorted(OFF_POLICY)},
-    },
-    "mirror-loss": {algo: {"policy": "'MirrorLossMlpPolicy'"} for algo in ("ppo", "a2c", "sac")},
-    "relaxed": {algo: {"policy": "'RelaxedEquivMlpPolicy'"} for algo in ("ppo", "a2c", "sac", "td3", "ddpg")},
+#: The symmetric buffer an augmented arm trains through, on-policy and off-policy, as dotted class paths (strings,
+#: which ``zoo_train`` imports: the saved config.yml keeps the string, as rl_zoo3.enjoy looks for ``HerReplayBuffer``)
+SYMMETRIC_BUFFERS = {
+    True: "sb3_equivariant.buffers.SymmetricRolloutBuffer",
+    False: "sb3_equivariant.buffers.SymmetricReplayBuffer",
 }
-#: The arms whose policy is equivariant to a group (``:GROUP`` chooses it)
-EQUIVARIANT_ARMS = ("EquivMlpPolicy", "relaxed")
 #: What an arm's ``+clock`` adds to the env (rl_zoo3's ``env_wrapper``)
 GAIT_CLOCK = "sb3_equivariant.wrappers.GaitClock"
+
+
+def _relaxed_weight(weight: float) -> float:
+    """A relaxed policy's ``relaxed_weight``, within the bounds the network takes (``ValueError`` otherwise)."""
+    from sb3_equivariant.nn.relaxed import check_relaxed_weight
+
+    return check_relaxed_weight(weight)
+
+
+@dataclass(frozen=True)
+class ArmKind:
+    """
+    One kind of arm of a comparison, as ``ARMS`` registers it.
+
+    :param name: Its name, the first part of an arm's name (``relaxed``)
+    :param description: One line on what it trains, for the help, the docstring and the docs
+    :param policy: The policy name it trains with (``MlpPolicy``: the algorithm's own, which every algorithm has); an
+        algorithm whose entry in ``sb3_equivariant.algorithms`` has no such policy has no form of the arm
+    :param augmented: Trained on every transition and its group images, through the algorithm's symmetric buffer
+        (``SymmetricRolloutBuffer`` on-policy, ``SymmetricReplayBuffer`` off-policy)
+    :param equivariant: Its policy is equivariant to a group: it takes ``:GROUP``, and its ``@WIDTHS`` are multiples of
+        the group's order
+    :param rotations: It takes a continuous rotation group (SO(2), O(2))
+    :param weight: The ``policy_kwargs`` key its ``=WEIGHT`` sets (``None``: it takes no weight)
+    :param check_weight: The weight as the policy takes it (``ValueError`` for one it does not)
+    :param needs_group: It trains with a group or is measured against one, so that the env must have one
+    """
+
+    name: str
+    description: str
+    policy: str
+    augmented: bool = False
+    equivariant: bool = False
+    rotations: bool = False
+    weight: str | None = None
+    check_weight: Callable[[float], float] | None = None
+    needs_group: bool = True
+
+    def form(self, algo: str) -> dict[str, str] | None:
+        """
+        What the arm sets in a YAML entry for an algorithm, as rl_zoo3 ``--hyperparams`` values (its policy, its
+        buffer class); ``None`` if the algorithm has no form of it. The plain policy is every algorithm's.
+
+        :param algo: rl_zoo3 algorithm name
+        """
+        algorithm = ALGORITHMS.get(algo)
+        if algorithm is None:
+            return {"policy": repr(PLAIN_POLICY)} if self.policy == PLAIN_POLICY and not self.augmented else None
+        return self._form(algorithm)
+
+    def _form(self, algorithm: Algorithm) -> dict[str, str] | None:
+        if not algorithm.takes(self.policy):
+            return None
+        changes = {"policy": repr(self.policy)}
+        if self.augmented:
+            changes[algorithm.buffer_option] = repr(SYMMETRIC_BUFFERS[algorithm.on_policy])
+        return changes
+
+    def algorithms(self) -> list[str]:
+        """The registered algorithms that have a form of the arm, in the registry's order."""
+        return [name for name, algorithm in ALGORITHMS.items() if self._form(algorithm) is not None]
+
+    def spellings(self) -> list[str]:
+        """How its name is written with the options it takes (``relaxed``, ``relaxed=WEIGHT``, ``relaxed:GROUP``)."""
+        return (
+            [self.name] + [f"{self.name}={o}" for o in ("WEIGHT",) if self.weight] + [f"{self.name}:GROUP"] * self.equivariant
+        )
+
+    def summary(self) -> str:
+        """Its description and the algorithms it is for (all registered ones: none named)."""
+        algorithms = self.algorithms()
+        return self.description + ("" if len(algorithms) == len(ALGORITHMS) else f" ({', '.join(algorithms)} only)")
+
+
+def _arms(*kinds: ArmKind) -> dict[str, ArmKind]:
+    return {kind.name: kind for kind in kinds}
+
+
+#: The kinds of arm by name, in the order the help and the docs list them. No arm changes the entry's
+#: ``policy_kwargs``: every arm has the same hidden units unless its name asks for others (``@WIDTHS``).
+ARMS: dict[str, ArmKind] = _arms(
+    ArmKind("EquivMlpPolicy", "the exactly equivariant policy, with the env's group or the registered group GROUP",
+            "EquivMlpPolicy", equivariant=True, rotations=True),
+    ArmKind("MlpPolicy", "the plain policy", PLAIN_POLICY, needs_group=False),
+    ArmKind("augmented", "MlpPolicy trained on every transition and its group images, through SymmetricRolloutBuffer "
+            "on-policy and SymmetricReplayBuffer off-policy", PLAIN_POLICY, augmented=True),
+    ArmKind("mirror-loss", "MirrorLossMlpPolicy, plain networks with a mirror loss", "MirrorLossMlpPolicy"),
+    ArmKind("relaxed", "RelaxedEquivMlpPolicy, the equivariant policy with a free residual pathway, relaxed_weight=WEIGHT",
+            "RelaxedEquivMlpPolicy", equivariant=True, weight="relaxed_weight", check_weight=_relaxed_weight),
+)  # fmt: skip
+
+
+def register_arm(kind: ArmKind, overwrite: bool = False) -> None:
+    """
+    Register a kind of arm, so that comparisons take it by its name (listed after the built-in ones).
+
+    :param kind: The kind
+    :param overwrite: Replace a kind of the same name instead of raising
+    :raises ValueError: for a name taken (without ``overwrite``), or one the arm grammar cannot parse back
+    """
+    if kind.name in ARMS and not overwrite:
+        raise ValueError(f"an arm is already registered as {kind.name!r}; pass overwrite=True to replace it")
+    if not kind.name or any(c in kind.name for c in "=:+@,"):
+        raise ValueError(f"arm name {kind.name!r}: write it without = : + @ or , (they start the options of an arm)")
+    ARMS[kind.name] = kind
+
+
+def _takers(what: Callable[[ArmKind], object]) -> list[str]:
+    """The names of the kinds of arm that take an option."""
+    return [kind.name for kind in ARMS.values() if what(kind)]
 
 
 @dataclass(frozen=True)
 class Arm:
     """
-    One arm of a comparison, from its name ``POLICY[=WEIGHT][:GROUP][+clock[=PERIOD]][@WIDTHS]``, e.g.
+    One arm of a comparison, from its name ``KIND[=WEIGHT][:GROUP][+clock[=PERIOD]][@WIDTHS]``, e.g.
     ``EquivMlpPolicy:Reacher-v5/C8``, ``EquivMlpPolicy@96x96``, ``MlpPolicy+clock``, ``relaxed=0.1+clock=1.2``.
 
-    :param policy: One of ``ARMS``
+    :param name: The arm's name as given (its runs' folder, its row in the summary)
+    :param kind: Its kind, one of ``ARMS``
     :param group: The group name (``""``: the env's); equivariant arms only
     :param widths: Hidden layer widths (``None``: the YAML entry's)
     :param clock: The ``GaitClock`` period in seconds, ``0`` for the default one, ``None`` for no clock
-    :param weight: The relaxed arm's ``relaxed_weight`` (``None``: the default)
+    :param weight: The weight of a kind that takes one (``None``: the default)
     """
 
-    policy: str
+    name: str
+    kind: ArmKind
     group: str = ""
     widths: tuple[int, ...] | None = None
     clock: float | None = None
     weight: float | None = None
+
+    def group_name(self, env_id: str = "") -> str:
+        """The registry name of the group the arm works with: its own (its ``:GROUP``) or the env's, with its clock."""
+        return (self.group or env_id) + (CLOCK_SUFFIX if self.clock is not None else "")
 
 
 def _number(arm: str, text: str, what: str) -> float:
@@ -71,65 +179,74 @@ def _number(arm: str, text: str, what: str) -> float:
     return value
 
 
-def _check_policy(arm: str, policy: str, group: str, weighted: bool) -> None:
-    """An arm's policy is one of ``ARMS``, and takes the group and weight the arm gives it."""
-    if policy not in ARMS:
+def _kind(arm: str, name: str, group: str, weighted: bool) -> ArmKind:
+    """An arm's kind, one of ``ARMS``, that takes the group and weight the arm gives it."""
+    kind = ARMS.get(name)
+    if kind is None:
         raise UserError(
-            f"unknown arm {arm!r}; choose among {', '.join(ARMS)}, with :GROUP ({', '.join(EQUIVARIANT_ARMS)}), "
-            "+clock[=PERIOD] or @WIDTHS"
+            f"unknown arm {arm!r}; choose among {', '.join(ARMS)}, with :GROUP ({', '.join(_takers(lambda k: k.equivariant))}"
+            "), +clock[=PERIOD] or @WIDTHS"
         )
-    if group and policy not in EQUIVARIANT_ARMS:
-        raise UserError(f"arm {arm!r}: only {' and '.join(EQUIVARIANT_ARMS)} arms take a group")
-    if weighted and policy != "relaxed":
-        raise UserError(f"arm {arm!r}: only the relaxed arm takes a weight (relaxed=WEIGHT)")
+    if group and not kind.equivariant:
+        raise UserError(f"arm {arm!r}: only {' and '.join(_takers(lambda k: k.equivariant))} arms take a group")
+    if weighted and not kind.weight:
+        weighted_kinds = _takers(lambda k: k.weight)
+        takes = "arm takes" if len(weighted_kinds) == 1 else "arms take"
+        spelt = ", ".join(f"{k}=WEIGHT" for k in weighted_kinds)
+        raise UserError(f"arm {arm!r}: only the {' and '.join(weighted_kinds)} {takes} a weight ({spelt})")
+    return kind
 
 
-def _clock(arm: str, policy: str, text: str) -> float:
+def _clock(arm: str, kind: str, text: str) -> float:
     """The period of an arm's ``+clock`` (the text after it): ``0`` for the default one."""
     if text and not text.startswith("="):
-        raise UserError(f"arm {arm!r}: write +clock or +clock=PERIOD (seconds), e.g. {policy}+clock=0.8")
+        raise UserError(f"arm {arm!r}: write +clock or +clock=PERIOD (seconds), e.g. {kind}+clock=0.8")
     clock = _number(arm, text[1:], "the clock period") if text else 0.0
     if text and clock == 0:
         raise UserError(f"arm {arm!r}: the clock period must be positive")
     return clock
 
 
-def _widths(arm: str, policy: str, text: str) -> tuple[int, ...]:
+def _widths(arm: str, kind: str, text: str) -> tuple[int, ...]:
     """An arm's ``@WIDTHS``: hidden layer units joined by ``x``."""
     parts = text.split("x")
     if not all(w.isascii() and w.isdigit() and int(w) > 0 for w in parts):
-        raise UserError(f"arm {arm!r}: @WIDTHS are the hidden layers' units joined by x, e.g. {policy}@96x96")
+        raise UserError(f"arm {arm!r}: @WIDTHS are the hidden layers' units joined by x, e.g. {kind}@96x96")
     return tuple(int(w) for w in parts)
+
+
+def _weight(arm: str, kind: ArmKind, text: str) -> float:
+    """An arm's ``=WEIGHT``, within the bounds its policy takes."""
+    weight = _number(arm, text, "the weight")
+    try:
+        return kind.check_weight(weight) if kind.check_weight is not None else weight
+    except UserError:
+        raise
+    except ValueError as error:
+        raise UserError(f"arm {arm!r}: {error}") from None
 
 
 def parse_arm(arm: str) -> Arm:
     """
     An arm's parts (see ``Arm``).
 
-    :param arm: The arm
-    :raises UserError: for an unknown policy, a group or weight on an arm that takes none, or malformed numbers
+    :param arm: The arm's name
+    :raises UserError: for an unknown kind, a group or weight on an arm that takes none, or malformed numbers
     """
     name, at, widths_text = arm.partition("@")
     name, plus, clock_text = name.partition("+clock")
-    policy, _, group = name.partition(":")
-    policy, equals, weight_text = policy.partition("=")
-    _check_policy(arm, policy, group, bool(equals))
-    clock = _clock(arm, policy, clock_text) if plus else None
-    widths = _widths(arm, policy, widths_text) if at else None
-    weight = _weight(arm, weight_text) if equals else None
-    return Arm(policy, group, widths, clock, weight)
+    kind_name, _, group = name.partition(":")
+    kind_name, equals, weight_text = kind_name.partition("=")
+    kind = _kind(arm, kind_name, group, bool(equals))
+    clock = _clock(arm, kind_name, clock_text) if plus else None
+    widths = _widths(arm, kind_name, widths_text) if at else None
+    weight = _weight(arm, kind, weight_text) if equals else None
+    return Arm(arm, kind, group, widths, clock, weight)
 
 
-def _weight(arm: str, text: str) -> float:
-    """The relaxed arm's weight, within the bounds the network takes."""
-    from sb3_equivariant.nn.relaxed import check_relaxed_weight
-
-    try:
-        return check_relaxed_weight(_number(arm, text, "the weight"))
-    except UserError:
-        raise
-    except ValueError as error:
-        raise UserError(f"arm {arm!r}: {error}") from None
+def as_arm(arm: str | Arm) -> Arm:
+    """An arm as parsed: an ``Arm`` as it is, a name parsed (``parse_arm``)."""
+    return arm if isinstance(arm, Arm) else parse_arm(arm)
 
 
 def _wrappers(entry: dict) -> list:
@@ -140,62 +257,56 @@ def _wrappers(entry: dict) -> list:
     return list(wrappers) if isinstance(wrappers, list) else [wrappers]
 
 
-def _group_name(arm: Arm, env_id: str = "") -> str:
-    """The registry name of the group an arm works with: its own (its ``:GROUP``) or the env's, with its clock."""
-    return (arm.group or env_id) + (CLOCK_SUFFIX if arm.clock is not None else "")
-
-
-def check_arm(arm: str, algo: str) -> tuple[Arm, dict[str, str]]:
+def arm_form(arm: str | Arm, algo: str) -> dict[str, str]:
     """
-    An arm's parts and the changes of its policy's form for an algorithm (before the arm's own group, widths, weight
-    and clock are added).
+    What an arm's kind sets in a YAML entry for an algorithm (before the arm's own group, widths, weight and clock
+    are added), once its ``:GROUP`` is known to be registered.
 
-    :param arm: The arm (see ``parse_arm``)
+    :param arm: The arm (an ``Arm``, or its name for ``parse_arm``)
     :param algo: rl_zoo3 algorithm name
     :raises UserError: for an unknown or malformed arm, a ``:GROUP`` not registered, or an arm the algorithm has no
         form of
     """
-    parsed = parse_arm(arm)
-    forms = ARMS[parsed.policy]
-    form = forms.get(algo, forms.get(None))
+    arm = as_arm(arm)
+    form = arm.kind.form(algo)
     if form is None:
-        raise UserError(f"the {parsed.policy} arm is for {', '.join(f for f in forms if f)} only, not {algo}")
-    if parsed.group:
-        try:
-            get_group(_group_name(parsed))
-        except KeyError as error:
-            raise UserError(f"arm {arm}: {error.args[0]}") from None
-    return parsed, form
+        raise UserError(f"the {arm.kind.name} arm is for {', '.join(arm.kind.algorithms())} only, not {algo}")
+    if arm.group and find_group(arm.group_name()) is None:
+        close = difflib.get_close_matches(arm.group_name(), list_groups(), n=3)
+        hint = f" (did you mean {', '.join(repr(c) for c in close)}?)" if close else ""
+        raise UserError(
+            f"arm {arm.name}: no symmetry group is registered for '{arm.group_name()}'{hint}; see "
+            "sb3_equivariant.list_groups(), or register one with register_group"
+        )
+    return form
 
 
-def arm_changes(arm: str, entry: dict, algo: str) -> dict[str, str]:
+def arm_changes(arm: str | Arm, entry: dict, algo: str) -> dict[str, str]:
     """
-    What an arm changes in a YAML entry for an algorithm. An arm is one of ``ARMS``: ``EquivMlpPolicy``,
-    ``MlpPolicy``, ``augmented`` (``MlpPolicy`` trained on every transition and its group images: through
-    ``SymmetricRolloutBuffer`` for PPO and A2C, ``SymmetricReplayBuffer`` off-policy), ``mirror-loss``
-    (``MirrorLossMlpPolicy``: PPO, A2C, SAC), ``relaxed`` (``RelaxedEquivMlpPolicy``: PPO, A2C, SAC, TD3, DDPG;
-    ``relaxed=W`` for ``relaxed_weight=W``); with ``:GROUP`` for an equivariant policy with the registered group
-    GROUP (e.g. ``EquivMlpPolicy:Reacher-v5/C8``), ``+clock`` for a ``GaitClock`` on the env (``+clock=PERIOD`` for
-    another period; every arm's group is then the env's with the clock) and ``@WIDTHS`` for other hidden units than
-    the entry's, the same for every network (e.g. ``EquivMlpPolicy@96x96``: about the parameters of a 64 x 64 plain
-    network for a mirror), added to the entry's ``policy_kwargs``.
+    What an arm changes in a YAML entry for an algorithm: its kind's form (``ArmKind.form``: the policy, and for
+    ``augmented`` the algorithm's symmetric buffer), with ``:GROUP`` an equivariant policy's registered group GROUP
+    (e.g. ``EquivMlpPolicy:Reacher-v5/C8``), ``=WEIGHT`` the kind's weight (``relaxed=W``: ``relaxed_weight=W``),
+    ``+clock`` a ``GaitClock`` on the env (``+clock=PERIOD`` for another period; every arm's group is then the env's
+    with the clock) and ``@WIDTHS`` other hidden units than the entry's, the same for every network (e.g.
+    ``EquivMlpPolicy@96x96``: about the parameters of a 64 x 64 plain network for a mirror), added to the entry's
+    ``policy_kwargs``.
 
-    :param arm: The arm (see ``parse_arm``)
+    :param arm: The arm (an ``Arm``, or its name for ``parse_arm``)
     :param entry: The env's YAML entry
     :param algo: rl_zoo3 algorithm name
-    :raises UserError: as ``check_arm``
+    :raises UserError: as ``arm_form``
     """
-    parsed, form = check_arm(arm, algo)
-    changes = dict(form)
+    arm = as_arm(arm)
+    changes = dict(arm_form(arm, algo))
     added: dict[str, object] = {}
-    if parsed.group:
-        added["group"] = _group_name(parsed)
-    if parsed.widths:
-        added["net_arch"] = list(parsed.widths)
-    if parsed.weight is not None:
-        added["relaxed_weight"] = parsed.weight
-    if parsed.clock is not None:
-        clock = {GAIT_CLOCK: {"period": parsed.clock or DEFAULT_PERIOD}}  # the default kept: it may change
+    if arm.group:
+        added["group"] = arm.group_name()
+    if arm.widths:
+        added["net_arch"] = list(arm.widths)
+    if arm.weight is not None and arm.kind.weight:
+        added[arm.kind.weight] = arm.weight
+    if arm.clock is not None:
+        clock = {GAIT_CLOCK: {"period": arm.clock or DEFAULT_PERIOD}}  # the default kept: it may change
         changes["env_wrapper"] = repr([*_wrappers(entry), clock])
     if added:
         kwargs = entry.get("policy_kwargs") or "dict()"
@@ -203,70 +314,70 @@ def arm_changes(arm: str, entry: dict, algo: str) -> dict[str, str]:
     return changes
 
 
-def arm_group(arm: str, env_id: str) -> AnyGroup | None:
+def arm_group(arm: str | Arm, env_id: str) -> AnyGroup | None:
     """The group an arm's policy is equivariant to (``None`` for plain policies)."""
-    parsed = parse_arm(arm)
-    return get_group(_group_name(parsed, env_id)) if parsed.policy in EQUIVARIANT_ARMS else None
+    arm = as_arm(arm)
+    return find_group(arm.group_name(env_id)) if arm.kind.equivariant else None
 
 
-def measured_group(arm: str, env_id: str) -> str | None:
+def measured_group(arm: str | Arm, env_id: str) -> str | None:
     """
     The name of the group an arm's training uses or is measured against (its policy's or its buffer's, else the
-    env's); ``None`` for a plain arm on an env without a group, which has nothing to be measured against.
+    env's); ``None`` for an arm that needs no group (``MlpPolicy``) on an env without one: it has nothing to be
+    measured against.
     """
-    parsed = parse_arm(arm)
-    name = _group_name(parsed, env_id)
-    if parsed.policy != "MlpPolicy":
-        return name
-    try:
-        get_group(name)
-    except KeyError:
-        return None
-    return name
+    arm = as_arm(arm)
+    name = arm.group_name(env_id)
+    return name if arm.kind.needs_group or find_group(name) is not None else None
 
 
-def check_arm_groups(arms: list[str], env_id: str) -> None:
+def check_arm_groups(arms: list[Arm] | list[str], env_id: str) -> None:
     """
     ``UserError`` for an arm whose group is unknown or does not fit the env's spaces (with the arm's clock), whose
     hidden units are not multiples of its group's order, or whose clock the env cannot drive (no ``dt``), so that it is
-    refused before anything is created. Plain arms need no group.
+    refused before anything is created. Arms that need no group (``MlpPolicy``) are not checked for one.
 
-    :param arms: The arms
+    :param arms: The arms (``Arm``, or names for ``parse_arm``)
     :param env_id: The env id
     """
-    for arm in arms:
-        parsed = parse_arm(arm)
-        if parsed.clock is not None:
-            _check_clock(arm, parsed, env_id)
-        if parsed.policy == "MlpPolicy":
+    for arm in map(as_arm, arms):
+        if arm.clock is not None:
+            _check_clock(arm, env_id)
+        if not arm.kind.needs_group:
             continue
-        name = _group_name(parsed, env_id)
-        try:
-            group = get_group(name)
-        except KeyError:
+        name = arm.group_name(env_id)
+        group = find_group(name)
+        if group is None:
             raise UserError(
-                f"arm {arm} needs a symmetry group, and none is registered as '{name}' (see "
+                f"arm {arm.name} needs a symmetry group, and none is registered as '{name}' (see "
                 "sb3_equivariant.list_groups()): use a plain arm (MlpPolicy) or register one"
-            ) from None
-        if isinstance(group, RotationSpec) and parsed.policy != "EquivMlpPolicy":
-            raise UserError(
-                f"arm {arm}: '{name}' is the continuous rotation group {group.group_name}, which only EquivMlpPolicy "
-                "arms take; use a finite group (such as 'Reacher-v5/C4') for this arm"
             )
-        env = gym.make(env_id)
-        try:
-            env = GaitClock(env) if parsed.clock is not None else env
-            group.check_spaces(env.observation_space, env.action_space)
-        except ValueError as error:
-            raise UserError(f"arm {arm}: {error}") from None
-        finally:
-            env.close()
-        if parsed.policy in EQUIVARIANT_ARMS:
-            _check_widths(arm, parsed, group)
+        if isinstance(group, RotationSpec) and not arm.kind.rotations:
+            raise UserError(
+                f"arm {arm.name}: '{name}' is the continuous rotation group {group.group_name}, which only "
+                f"{' and '.join(_takers(lambda k: k.rotations))} arms take; use a finite group (such as 'Reacher-v5/C4') "
+                "for this arm"
+            )
+        _check_spaces(arm, group, env_id)
+        if arm.kind.equivariant:
+            _check_widths(arm.name, arm, group)
 
 
-def _check_clock(arm: str, parsed: Arm, env_id: str) -> None:
+def _check_spaces(arm: Arm, group: AnyGroup, env_id: str) -> None:
+    """``UserError`` for a group that does not fit the env's spaces (with the arm's clock)."""
+    env = gym.make(env_id)
+    try:
+        env = GaitClock(env) if arm.clock is not None else env
+        group.check_spaces(env.observation_space, env.action_space)
+    except ValueError as error:
+        raise UserError(f"arm {arm.name}: {error}") from None
+    finally:
+        env.close()
+
+
+def _check_clock(parsed: Arm, env_id: str) -> None:
     """``UserError`` for a clock the env cannot drive: a gait clock advances by the env's ``dt`` every step."""
+    arm = parsed.name
     env = gym.make(env_id)
     try:
         if getattr(env.unwrapped, "dt", None) is None:
@@ -293,3 +404,27 @@ def _check_widths(arm: str, parsed: Arm, group: AnyGroup) -> None:
             f"an equivariant network are channels of the group's regular representation ({order} units each); use e.g. "
             f"{arm.partition('@')[0]}@{fixed}"
         )
+
+
+#: The options every arm takes, after those of its kind, as the docs table lists them
+COMMON_OPTIONS = (
+    ("`ARM+clock`, `ARM+clock=PERIOD`", "any arm on a `GaitClock` (default period 0.8 s), e.g. `MlpPolicy+clock`, "
+     "`augmented+clock=0.4`"),
+    ("`ARM@WIDTHS`", "any arm with other hidden units for every network, e.g. `EquivMlpPolicy@96x96`"),
+)  # fmt: skip
+
+
+def arms_help() -> str:
+    """The kinds of arm for ``compare --help``: how each is written, what it is and the algorithms it is for."""
+    return "; ".join(f"{' or '.join(kind.spellings())}: {kind.summary()}" for kind in ARMS.values())
+
+
+def arms_docstring() -> str:
+    """The kinds of arm for ``compare``'s docstring."""
+    return "; ".join(f"``{kind.name}``: {kind.summary()}" for kind in ARMS.values())
+
+
+def arms_table() -> str:
+    """The kinds of arm and the options of every arm as the Markdown table of the Comparing agents page."""
+    rows = [(", ".join(f"`{s}`" for s in kind.spellings()), kind.summary()) for kind in ARMS.values()]
+    return "\n".join(["| arm | is |", "|---|---|", *(f"| {arm} | {what} |" for arm, what in (*rows, *COMMON_OPTIONS))]) + "\n"

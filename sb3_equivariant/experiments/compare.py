@@ -1,13 +1,15 @@
 """
-``compare``: train several arms (equivariant, plain, augmented, mirror loss) over several seeds with rl_zoo3, one
-process per (arm, seed), then aggregate evaluation returns, cumulative average returns, equivariance errors and timesteps to a
+``compare``: train several arms (of the kinds ``arms.ARMS`` registers) over several seeds with rl_zoo3, one process per
+(arm, seed), then aggregate evaluation returns, cumulative average returns, equivariance errors and timesteps to a
 threshold with IQMs and bootstrap intervals, into CSVs, ``summary.md`` and figures.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
+from sb3_equivariant.experiments.arms import Arm, arms_docstring
 from sb3_equivariant.experiments.backends import Backend
 from sb3_equivariant.experiments.pipeline import run_comparison
 from sb3_equivariant.experiments.records import FinishedRun
@@ -22,7 +24,7 @@ def compare(
     seeds: int,
     timesteps: int,
     jobs: int,
-    arms: list[str],
+    arms: Sequence[str | Arm],
     out: Path,
     *,
     conf: Path | None = None,
@@ -43,10 +45,8 @@ def compare(
     :param seeds: Seeds per arm (``seed`` .. ``seed + seeds - 1``)
     :param timesteps: Training budget per run
     :param jobs: Runs at a time (one process each, one torch thread each)
-    :param arms: Among ``EquivMlpPolicy``, ``EquivMlpPolicy:GROUP``, ``MlpPolicy``, ``augmented`` (``MlpPolicy``
-        with ``SymmetricRolloutBuffer`` for PPO and A2C, ``SymmetricReplayBuffer`` off-policy), ``mirror-loss``
-        (``MirrorLossMlpPolicy``: PPO, A2C, SAC); see ``arms.arm_changes``. The first one's timesteps to threshold are
-        divided by each other's
+    :param arms: The arms (``Arm``, or their names, ``KIND[=WEIGHT][:GROUP][+clock[=PERIOD]][@WIDTHS]``), of the kinds
+        {arms}; see ``arms.arm_changes``. The first one's timesteps to threshold are divided by each other's
     :param out: Results folder
     :param conf: rl-zoo YAML file (default: the package's)
     :param eval_freq: Timesteps between deterministic evaluations (default: timesteps / 20)
@@ -76,12 +76,17 @@ def compare(
         threshold=threshold,
     )
     settings = zoo.settings("compare", eval_episodes=eval_episodes, threshold=zoo.threshold)
-    title = f"{algo.upper()} on {env_id}: {', '.join(arms)} ({plural(seeds, 'seed')}, {timesteps} steps)"
+    names = list(zoo.arms)
+    title = f"{algo.upper()} on {env_id}: {', '.join(names)} ({plural(seeds, 'seed')}, {timesteps} steps)"
 
     def summarize(results: list[FinishedRun], failures: list[str], folder: Path) -> str:
-        return aggregate(results, arms, folder, title=title, threshold=zoo.threshold, budget=timesteps, failures=failures)
+        return aggregate(results, names, folder, title=title, threshold=zoo.threshold, budget=timesteps, failures=failures)
 
     seeds_range = range(seed, seed + seeds)
     return run_comparison(
-        out, settings, zoo.kind(), arms, seeds_range, jobs=jobs, summarize=summarize, overwrite=overwrite, backend=backend
+        out, settings, zoo.kind(), names, seeds_range, jobs=jobs, summarize=summarize, overwrite=overwrite, backend=backend
     )
+
+
+if compare.__doc__:  # the arms' kinds as ARMS registers them (no docstrings under python -OO)
+    compare.__doc__ = compare.__doc__.replace("{arms}", arms_docstring())

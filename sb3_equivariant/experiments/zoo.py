@@ -10,7 +10,7 @@ import csv
 import json
 import sys
 import zipfile
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import cast
@@ -19,7 +19,7 @@ import numpy as np
 
 import sb3_equivariant
 from sb3_equivariant.errors import UserError, require_finite, require_non_negative, require_positive
-from sb3_equivariant.experiments.arms import arm_changes, arm_group, check_arm, check_arm_groups, measured_group
+from sb3_equivariant.experiments.arms import Arm, arm_changes, arm_form, arm_group, as_arm, check_arm_groups, measured_group
 from sb3_equivariant.experiments.entries import (
     changed_entry,
     check_env,
@@ -32,7 +32,7 @@ from sb3_equivariant.experiments.entries import (
 )
 from sb3_equivariant.experiments.records import RunResult, Settings
 from sb3_equivariant.experiments.runs import Run, RunKind
-from sb3_equivariant.groups import RotationSpec, get_group, list_groups
+from sb3_equivariant.groups import RotationSpec, find_group
 from sb3_equivariant.groups.registry import AnyGroup
 
 #: The models of a run that its result is not read from (the final model is: its timesteps, the generalisation test):
@@ -59,7 +59,8 @@ class ZooRuns:
     :param conf: The rl-zoo YAML file
     :param entry: The env's entry, with ``overrides``
     :param overrides: The user's ``--hyperparams`` (unevaluated values)
-    :param changes: Each arm's changes to the entry (``arms.arm_changes``)
+    :param arms: The arms by name, parsed, in the comparison's order
+    :param changes: Each arm's changes to the entry (``arms.arm_changes``), by name
     :param timesteps: Budget per run
     :param eval_freq: ``--eval-freq`` of each run
     :param eval_episodes: Episodes per evaluation during training
@@ -72,6 +73,7 @@ class ZooRuns:
     conf: Path
     entry: dict
     overrides: dict[str, str]
+    arms: dict[str, Arm]
     changes: dict[str, dict[str, str]]
     timesteps: int
     eval_freq: int
@@ -92,10 +94,10 @@ class ZooRuns:
             "eval_freq": self.eval_freq,
             "hyperparams": self.overrides,
             "yaml_entry": self.entry,
-            "group": _record(get_group(self.env_id)) if self.env_id in list_groups() else None,
+            "group": _record(find_group(self.env_id)),
             "version": sb3_equivariant.__version__,
             "arms": {
-                arm: {"changes": changes, "group": _record(arm_group(arm, self.env_id))}
+                arm: {"changes": changes, "group": _record(arm_group(self.arms[arm], self.env_id))}
                 for arm, changes in self.changes.items()
             },
         }
@@ -108,11 +110,14 @@ class ZooRuns:
         subgroup of SO(2) (Reacher), the equivariance callback also logs the off-grid error.
         """
         equivariance: dict[str, object] = {"eval_freq": self.eval_freq, "log_path": str(run.dir / "equivariance.csv")}
-        if self.env_id in list_groups() and _rotates(get_group(self.env_id)):
+        group = find_group(self.env_id)
+        if group is not None and _rotates(group):
             equivariance["off_grid"] = True
         returns = {"threshold": self.threshold, "log_path": str(run.dir / "episodes.csv")}
         callbacks: list[dict] = [{"sb3_equivariant.callbacks.CumulativeReturnCallback": returns}]
-        if measured_group(run.arm, self.env_id) is not None:  # a plain arm on an env without a group has nothing to measure
+        if (
+            measured_group(self.arms[run.arm], self.env_id) is not None
+        ):  # a plain arm on an env without a group has nothing to measure
             callbacks.insert(0, {"sb3_equivariant.callbacks.EquivarianceCallback": equivariance})
         changes = {**self.overrides, **self.changes[run.arm], **self.extra, "callback": repr(callbacks)}
         arguments = [f"{key}:{value}" for key, value in changes.items()]
@@ -150,7 +155,7 @@ class ZooRuns:
 def prepare(
     algo: str,
     env_id: str,
-    arms: list[str],
+    arms: Sequence[str | Arm],
     *,
     conf: Path | None,
     hyperparams: list[str] | None,
@@ -169,15 +174,19 @@ def prepare(
     algorithm or rl_zoo3 takes, values that parse, ``n_timesteps`` in the entry), the env and the arms' groups, widths
     and clocks; ``UserError`` naming what is wrong.
 
+    :param arms: The arms (``Arm``, or names: each is parsed here, once)
     :param threshold: Return for timesteps to threshold (default: the YAML's ``CumulativeReturnCallback`` threshold)
     :param extra: Further ``--hyperparams`` of every run
     :return: The runs' settings, each arm's changes computed once
     """
     require_finite(threshold=threshold)
-    if not arms or len(set(arms)) != len(arms):
-        raise UserError(f"arms must be distinct and at least one, not {arms}")
-    for arm in arms:  # an unknown arm, or one the algorithm has no form of, is refused before anything else
-        check_arm(arm, algo)
+    names = [arm.name if isinstance(arm, Arm) else arm for arm in arms]
+    if not names or len(set(names)) != len(names):
+        raise UserError(f"arms must be distinct and at least one, not {names}")
+    parsed: dict[str, Arm] = {}
+    for arm in map(as_arm, arms):  # an unknown arm, or one the algorithm has no form of, is refused before anything else
+        arm_form(arm, algo)
+        parsed[arm.name] = arm
     require_positive(seeds=seeds, timesteps=timesteps, jobs=jobs, eval_freq=eval_freq, eval_episodes=eval_episodes)
     require_non_negative(seed=seed)
     if seed + seeds > 2**32:
@@ -192,14 +201,15 @@ def prepare(
     entry = changed_entry(entry, overrides)
     require_budget(entry, f"{conf}'s entry for {env_id}", "--timesteps")
     check_env(env_id)
-    check_arm_groups(arms, env_id)
+    check_arm_groups(list(parsed.values()), env_id)
     return ZooRuns(
         algo=algo,
         env_id=env_id,
         conf=conf,
         entry=entry,
         overrides=overrides,
-        changes={arm: arm_changes(arm, entry, algo) for arm in arms},
+        arms=parsed,
+        changes={name: arm_changes(arm, entry, algo) for name, arm in parsed.items()},
         timesteps=timesteps,
         eval_freq=eval_freq,
         eval_episodes=eval_episodes,
