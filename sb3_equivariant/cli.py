@@ -12,8 +12,9 @@ import sys
 from pathlib import Path
 from typing import NoReturn
 
+from sb3_equivariant.algorithms import yaml_algorithms
 from sb3_equivariant.errors import IncompleteResults, Interrupted, UserError, interrupts_raise
-from sb3_equivariant.experiments.arms import ARMS, parse_arm
+from sb3_equivariant.experiments.arms import ARMS, Arm, arms_help, parse_arm
 from sb3_equivariant.experiments.entries import default_conf, parse_hyperparams
 from sb3_equivariant.extras import COMMANDS, require_extras
 
@@ -71,18 +72,17 @@ def existing_file(text: str) -> Path:
     return path
 
 
-def arm_list(text: str) -> list[str]:
-    arms = [a.strip() for a in text.split(",") if a.strip()]
-    if not arms:
+def arm_list(text: str) -> list[Arm]:
+    names = [a.strip() for a in text.split(",") if a.strip()]
+    if not names:
         raise argparse.ArgumentTypeError(
             f"{text!r} names no arm; give a comma-separated list such as EquivMlpPolicy,MlpPolicy"
         )
-    for arm in arms:
-        try:
-            parse_arm(arm)
-        except ValueError as error:
-            raise argparse.ArgumentTypeError(str(error)) from None
-    if len(set(arms)) != len(arms):
+    try:
+        arms = [parse_arm(name) for name in names]
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+    if len(set(names)) != len(names):
         raise argparse.ArgumentTypeError(f"{text!r} names an arm twice")
     return arms
 
@@ -161,11 +161,6 @@ symmetric normalisation), EquivMlpPolicy, RelaxedEquivMlpPolicy and MirrorLossMl
 trusted input only."""
 
 
-def yaml_algorithms() -> list[str]:
-    """The algorithms the package has a YAML file for."""
-    return sorted(p.stem for p in default_conf("ppo").parent.glob("*.yml") if p.stem != "dt")
-
-
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
     """Every option that takes a value shows its default (unless its help says it); descriptions as written."""
 
@@ -231,7 +226,9 @@ def add_run_options(p: argparse.ArgumentParser, seeds: int, out: str) -> None:
 def add_zoo_options(p: argparse.ArgumentParser, eval_freq: str, eval_episodes: int, what: str) -> None:
     """The rl_zoo3 side of compare and generalize, with rl_zoo3's spellings."""
     p.add_argument(
-        "--algo", default="ppo", help="rl_zoo3 algorithm (a YAML file of the package has its name: ppo, a2c, td3, sac, tqc)"
+        "--algo",
+        default="ppo",
+        help=f"rl_zoo3 algorithm (the package has a YAML file for {', '.join(yaml_algorithms())}; any other needs --conf)",
     )
     p.add_argument("--env", default="CartPole-v1", help="Gymnasium env id with an entry in the YAML file")
     p.add_argument(
@@ -277,7 +274,7 @@ def build_parser() -> Parser:
         "rl_zoo3's train with the plugin imported, the package's YAML file and its YAML keys (symmetric normalize, "
         "rollout_buffer_class; takes rl_zoo3's options)",
     )
-    p = command("compare", "train arms (equivariant, plain, augmented, mirror loss) over seeds with rl_zoo3 and compare them")
+    p = command("compare", f"train arms ({', '.join(ARMS)}) over seeds with rl_zoo3 and compare them")
     p.set_defaults(func=run_compare)
     p.epilog = TRUSTED
     add_zoo_options(p, "timesteps / 20", 10, "episodes per evaluation")
@@ -286,13 +283,9 @@ def build_parser() -> Parser:
         "--policies",
         type=arm_list,
         default=["EquivMlpPolicy", "MlpPolicy"],
-        help=f"comma-separated arms among {', '.join(ARMS)}, or EquivMlpPolicy:GROUP (relaxed:GROUP) for a registered "
-        "group (e.g. EquivMlpPolicy:Reacher-v5/C8), any arm with +clock[=PERIOD] for a gait clock on the env (e.g. "
-        "MlpPolicy+clock) and @WIDTHS for other hidden units than the YAML entry's (e.g. EquivMlpPolicy@96x96); "
-        "augmented is MlpPolicy trained on every transition and its group images (SymmetricRolloutBuffer for ppo and "
-        "a2c, SymmetricReplayBuffer off-policy), mirror-loss is MirrorLossMlpPolicy (ppo, a2c, sac), relaxed[=WEIGHT] "
-        "is RelaxedEquivMlpPolicy (ppo, a2c, sac, td3, ddpg); the first arm's timesteps to threshold are divided by "
-        "each other's",
+        help=f"comma-separated arms: {arms_help()}; any arm with +clock[=PERIOD] for a gait clock on the env (e.g. "
+        "MlpPolicy+clock) and @WIDTHS for other hidden units than the YAML entry's (e.g. EquivMlpPolicy@96x96); the "
+        "first arm's timesteps to threshold are divided by each other's",
     )
     p.add_argument(
         "--threshold",
@@ -320,7 +313,7 @@ def build_parser() -> Parser:
 
 
 def _add_export_parser(command) -> None:
-    from sb3_equivariant.export import ALGORITHMS, FORMATS
+    from sb3_equivariant.export import FORMATS, exported_algorithms
 
     p = command(
         "export",
@@ -329,7 +322,7 @@ def _add_export_parser(command) -> None:
     )
     p.set_defaults(func=run_export)
     p.add_argument("model", metavar="MODEL", type=Path, help="the saved model (.zip)")
-    p.add_argument("--algo", required=True, choices=ALGORITHMS, help="the algorithm it was trained with")
+    p.add_argument("--algo", required=True, choices=exported_algorithms(), help="the algorithm it was trained with")
     p.add_argument("--format", required=True, choices=FORMATS, help="onnx (needs the export extra) or torchscript")
     p.add_argument(
         "--out",
@@ -514,8 +507,8 @@ def run_collect(args: argparse.Namespace) -> None:
 def run_export(args: argparse.Namespace) -> None:
     from sb3_equivariant.export import describe, export_model
 
-    path, errors = export_model(args.model, args.algo, args.format, args.out, overwrite=args.overwrite)
-    print(describe(path, args.format, errors))
+    path, errors = export_model(args.model, args.algo, export_format=args.format, out=args.out, overwrite=args.overwrite)
+    print(describe(path, export_format=args.format, errors=errors))
 
 
 def run_dt_eval(args: argparse.Namespace) -> None:
