@@ -410,12 +410,20 @@ def dt_train(
     windows = TrajectoryWindows(episodes, group, made.action_space, settings["context"], float(settings["return_scale"]))
     target_return = float(settings["target_return"] or max(float(e.rewards.sum()) for e in episodes))
     agent = _new_agent(group, windows, settings, env_id=env_id, kind=kind, target_return=target_return, dataset=dataset)
-    # the env's group, if registered, also measures how far the standard DT is from equivariance
-    registered = get_group(env_id) if env_id in list_groups() else None
-    test_group = registered if isinstance(registered, GroupSpec) else None
-
+    test_group = measured_group(env_id)
     with _model_folder(out, overwrite):
         return _train(agent, windows, settings, data=data, steps=steps, seed=seed, test_group=test_group, out=out)
+
+
+def measured_group(env_id: str) -> GroupSpec | None:
+    """
+    The finite group registered for an env, if any: ``dt-train`` measures every model's equivariance error to it (how
+    far the standard DT is from equivariance, and that the equivariant one is exact).
+
+    :param env_id: Registry name (usually the env id)
+    """
+    registered = get_group(env_id) if env_id in list_groups() else None
+    return registered if isinstance(registered, GroupSpec) else None
 
 
 def _train(
