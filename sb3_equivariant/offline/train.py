@@ -20,7 +20,7 @@ from torch.nn import functional as F
 
 from sb3_equivariant.errors import UserError, require_finite, require_positive
 from sb3_equivariant.files import FolderBusyError, FolderLock, atomic_path, atomic_write
-from sb3_equivariant.groups import GroupSpec, get_group, group_for, list_groups
+from sb3_equivariant.groups import GroupSpec, find_group, group_for
 from sb3_equivariant.manifest import Manifest
 from sb3_equivariant.offline.collect import load_episodes
 from sb3_equivariant.offline.config import MODELS, dt_settings
@@ -417,12 +417,13 @@ def dt_train(
 
 def measured_group(env_id: str) -> GroupSpec | None:
     """
-    The finite group registered for an env, if any: ``dt-train`` measures every model's equivariance error to it (how
-    far the standard DT is from equivariance, and that the equivariant one is exact).
+    The finite group registered for an env, if any (``NAME+clock`` too: ``NAME``'s group with a gait clock):
+    ``dt-train`` measures every model's equivariance error to it (how far the standard DT is from equivariance, and
+    that the equivariant one is exact).
 
     :param env_id: Registry name (usually the env id)
     """
-    registered = get_group(env_id) if env_id in list_groups() else None
+    registered = find_group(env_id)
     return registered if isinstance(registered, GroupSpec) else None
 
 
