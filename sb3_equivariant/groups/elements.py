@@ -25,7 +25,7 @@ def as_matrices(matrices: Sequence[np.ndarray] | np.ndarray, what: str) -> list[
 
 
 def _check_orthogonal(stacks: dict[str, np.ndarray], name: str) -> None:
-    """Every matrix of every kind is orthogonal (signed permutations are, without a product)."""
+    """Every matrix of every space is orthogonal (signed permutations are, without a product)."""
     for what, stack in stacks.items():
         eye = np.eye(stack.shape[1])
         for i, m in enumerate(stack):
@@ -68,11 +68,11 @@ def _check_distinct(stacks: dict[str, np.ndarray], name: str, n: int) -> None:
 
 def validate_matrices(stacks: dict[str, np.ndarray], name: str, action_type: str) -> None:
     """
-    ``ValueError`` naming the element and the kind of matrix unless every matrix is orthogonal, ``Box`` action
+    ``ValueError`` naming the element and the space of the matrix unless every matrix is orthogonal, ``Box`` action
     matrices are signed permutations and ``Discrete`` ones permutations, element 0 is the identity and no two
     elements are equal.
 
-    :param stacks: The matrices of each kind (``"observation"``, ``"action"``, ``"simulator-state"``), (n, d, d) each
+    :param stacks: The matrices of each space (``"observation"``, ``"action"``, ``"simulator-state"``), (n, d, d) each
     :param name: The group, for messages
     :param action_type: ``"box"`` or ``"discrete"``
     """
@@ -85,10 +85,10 @@ def validate_matrices(stacks: dict[str, np.ndarray], name: str, action_type: str
 
 def multiplication_table(stacks: dict[str, np.ndarray], name: str) -> np.ndarray:
     """
-    The table ``table[i, j]`` (the index of ``g_i g_j``) that every kind of matrix agrees on; ``ValueError`` when the
-    elements are not closed or the kinds disagree.
+    The table ``table[i, j]`` (the index of ``g_i g_j``) that the matrices of every space agree on; ``ValueError`` when
+    the elements are not closed or the spaces disagree.
 
-    :param stacks: The matrices of each kind, (n, d, d) each
+    :param stacks: The matrices of each space, (n, d, d) each
     :param name: The group, for messages
     """
     n = len(stacks["observation"])
@@ -128,24 +128,24 @@ def multiplication_table(stacks: dict[str, np.ndarray], name: str) -> np.ndarray
 
 def closure(generators: list[list[np.ndarray]], name: str, max_order: int) -> list[tuple[np.ndarray, ...]]:
     """
-    Every product of the generators, the identity first, as one tuple of matrices (one per kind) per element;
+    Every product of the generators, the identity first, as one tuple of matrices (one per space) per element;
     ``ValueError`` for a generator that is not orthogonal or a group larger than ``max_order``.
 
-    :param generators: Per kind of matrix, the matrix of each generator
+    :param generators: Per space, the matrix of each generator
     :param name: The group, for messages
     :param max_order: Largest group accepted
     """
-    for kind in generators:
-        for i, m in enumerate(kind):
+    for matrices in generators:
+        for i, m in enumerate(matrices):
             if not np.allclose(m @ m.T, np.eye(len(m)), atol=MATRIX_ATOL):
                 raise ValueError(f"group '{name}': generator {i} is not orthogonal (M M^T != I)")
-    elements = [tuple(np.eye(len(kind[0])) for kind in generators)]
+    elements = [tuple(np.eye(len(matrices[0])) for matrices in generators)]
     frontier = list(elements)
     while frontier:
         new = []
         for element in frontier:
             for g in range(len(generators[0])):
-                product = tuple(generators[k][g] @ element[k] for k in range(len(generators)))
+                product = tuple(matrices[g] @ element[t] for t, matrices in enumerate(generators))
                 if not any(all(np.allclose(a, b, atol=MATRIX_ATOL) for a, b in zip(product, e)) for e in elements):
                     elements.append(product)
                     new.append(product)

@@ -257,22 +257,22 @@ class MujocoMirror:
 
         m, rule = self.model.m, self.reflection
         names = f"joint {self.model.joint_names[j]!r} and its mirror image {self.model.joint_names[k]!r}"
-        kind = int(m.jnt_type[j])
-        if kind != int(m.jnt_type[k]):
+        joint_type = int(m.jnt_type[j])
+        if joint_type != int(m.jnt_type[k]):
             raise MirrorError(f"{names} are of different types")
         if not np.allclose(m.jnt_pos[k], rule.vector * m.jnt_pos[j], atol=TOLERANCE):
             raise MirrorError(f"{names} are not at mirrored positions")
         qj, qk, vj, vk = m.jnt_qposadr[j], m.jnt_qposadr[k], m.jnt_dofadr[j], m.jnt_dofadr[k]
-        if kind == mujoco.mjtJoint.mjJNT_FREE:
+        if joint_type == mujoco.mjtJoint.mjJNT_FREE:
             self.qpos[qk : qk + 7, qj : qj + 7] = np.diag(np.concatenate([rule.vector, rule.quaternion]))
             self.qvel[vk : vk + 6, vj : vj + 6] = np.diag(np.concatenate([rule.vector, rule.pseudo_vector]))
             sign = 1.0
-        elif kind == mujoco.mjtJoint.mjJNT_BALL:
+        elif joint_type == mujoco.mjtJoint.mjJNT_BALL:
             self.qpos[qk : qk + 4, qj : qj + 4] = np.diag(rule.quaternion)
             self.qvel[vk : vk + 3, vj : vj + 3] = np.diag(rule.pseudo_vector)
             sign = 1.0
         else:
-            axis = (rule.pseudo_vector if kind == mujoco.mjtJoint.mjJNT_HINGE else rule.vector) * m.jnt_axis[j]
+            axis = (rule.pseudo_vector if joint_type == mujoco.mjtJoint.mjJNT_HINGE else rule.vector) * m.jnt_axis[j]
             sign = float(np.dot(axis, m.jnt_axis[k]))
             if not np.isclose(abs(sign), 1.0, atol=TOLERANCE):
                 raise MirrorError(
@@ -347,12 +347,12 @@ class MujocoMirror:
                 continue
             names, sign = f"joint {self.model.joint_names[j]} / {self.model.joint_names[k]}", self.joint_sign[j]
             yield f"{names} stiffness", m.jnt_stiffness, j, k, _same
-            kind = mujoco.mjtJoint(int(m.jnt_type[j]))
-            n = {mujoco.mjtJoint.mjJNT_FREE: 6, mujoco.mjtJoint.mjJNT_BALL: 3}.get(kind, 1)  # degrees of freedom
+            joint_type = mujoco.mjtJoint(int(m.jnt_type[j]))
+            n = {mujoco.mjtJoint.mjJNT_FREE: 6, mujoco.mjtJoint.mjJNT_BALL: 3}.get(joint_type, 1)  # degrees of freedom
             dofs, images = slice(m.jnt_dofadr[j], m.jnt_dofadr[j] + n), slice(m.jnt_dofadr[k], m.jnt_dofadr[k] + n)
             for field in ("damping", "armature", "frictionloss"):
                 yield f"{names} {field}", getattr(m, f"dof_{field}"), dofs, images, _same
-            if kind in (mujoco.mjtJoint.mjJNT_SLIDE, mujoco.mjtJoint.mjJNT_HINGE):  # ranges and spring positions mirror
+            if joint_type in (mujoco.mjtJoint.mjJNT_SLIDE, mujoco.mjtJoint.mjJNT_HINGE):  # ranges and spring positions mirror
                 if m.jnt_limited[j] or m.jnt_limited[k]:
                     yield f"{names} range (mirrored)", m.jnt_range, j, k, _mirrored(sign)
                 yield f"{names} spring position (mirrored)", m.qpos_spring, m.jnt_qposadr[j], m.jnt_qposadr[k], _scaled(sign)
@@ -479,11 +479,11 @@ def _derive(env_id: str, reflection: Sequence[float], env_kwargs: dict) -> tuple
     env = gym.make(env_id, **env_kwargs)
     try:
         unwrapped = cast("MujocoEnv", env.unwrapped)
-        kind = type(unwrapped).__name__
-        if kind not in OBSERVATIONS:
-            raise MirrorError(f"{env_id} ({kind}) has no known observation layout; known: {', '.join(OBSERVATIONS)}")
+        env_class = type(unwrapped).__name__
+        if env_class not in OBSERVATIONS:
+            raise MirrorError(f"{env_id} ({env_class}) has no known observation layout; known: {', '.join(OBSERVATIONS)}")
         mirror = MujocoMirror(unwrapped.model, Reflection(reflection))
-        obs = _block_diagonal(OBSERVATIONS[kind](unwrapped, mirror))
+        obs = _block_diagonal(OBSERVATIONS[env_class](unwrapped, mirror))
         shape = env.observation_space.shape
         assert shape is not None, "MuJoCo envs observe a Box"
         obs_dim = shape[0]

@@ -47,22 +47,23 @@ class Simulator:
     Access to the simulator state of an environment, bypassing its wrappers (time limit, order enforcing, checker).
 
     :param env: The environment (wrapped or not); its ``unwrapped`` env is driven directly
-    :param kind: ``"classic"`` or ``"mujoco"`` (see the module docstring)
+    :param simulator: ``"classic"`` or ``"mujoco"``, one of ``SIMULATORS`` (see the module docstring)
     :param angles: Raw state coordinates held as ``(cos, sin)`` pairs (see the module docstring)
     """
 
-    def __init__(self, env: gym.Env, kind: str, angles: tuple[int, ...] = ()) -> None:
-        if kind not in SIMULATORS:
-            raise ValueError(f"unknown simulator {kind!r}; expected one of {SIMULATORS}")
+    def __init__(self, env: gym.Env, simulator: str, angles: tuple[int, ...] = ()) -> None:
+        if simulator not in SIMULATORS:
+            raise ValueError(f"unknown simulator {simulator!r}; expected one of {SIMULATORS}")
         self.env = env
         unwrapped: Any = env.unwrapped  # a classic-control or MuJoCo env, read by its own attributes
         self.unwrapped = unwrapped
-        self.kind = kind
+        #: How the simulator state is read and set: ``"classic"`` or ``"mujoco"``
+        self.simulator = simulator
         self.angles = tuple(sorted(angles))
         name = type(self.unwrapped).__name__
-        if kind == "mujoco" and not (hasattr(self.unwrapped, "data") and hasattr(self.unwrapped, "set_state")):
+        if simulator == "mujoco" and not (hasattr(self.unwrapped, "data") and hasattr(self.unwrapped, "set_state")):
             raise ValueError(f"simulator 'mujoco' needs a MuJoCo env (with `data` and `set_state`), but {name} is not one")
-        if kind == "classic":
+        if simulator == "classic":
             self._obs_fn = getattr(self.unwrapped, "_get_obs", None) or getattr(self.unwrapped, "_get_ob", None)
         else:
             self._obs_fn = unwrapped._get_obs
@@ -96,7 +97,7 @@ class Simulator:
         return np.concatenate([*parts, state[start:]])
 
     def _raw_state(self) -> np.ndarray:
-        if self.kind == "classic":
+        if self.simulator == "classic":
             if getattr(self.unwrapped, "state", None) is None:
                 raise ValueError(
                     f"simulator 'classic' reads env.unwrapped.state, but {type(self.unwrapped).__name__} has none "
@@ -109,7 +110,7 @@ class Simulator:
     @property
     def state_dim(self) -> int:
         """Length of the simulator state vector."""
-        if self.kind == "classic":
+        if self.simulator == "classic":
             return len(self.get_state())
         return int(self.unwrapped.model.nq + self.unwrapped.model.nv) + len(self.angles) + len(self._clock())
 
@@ -126,7 +127,7 @@ class Simulator:
             self.clock.set_phase(np.arctan2(state[-1], state[-2]))
             state = state[:-2]
         state = self._decode(state)
-        if self.kind == "classic":
+        if self.simulator == "classic":
             self.unwrapped.state = state.copy()
             if hasattr(self.unwrapped, "steps_beyond_terminated"):
                 # CartPole counts steps after termination (reward 0 and a warning); a set state is a fresh one

@@ -363,22 +363,22 @@ def collect(
         settings["medium_timesteps"] = medium_timesteps
     threshold = float(settings["threshold"])
 
-    def trained(kind: str, path: Path | None, scratch: Path) -> BaseAlgorithm:
+    def trained(role: str, path: Path | None, scratch: Path) -> BaseAlgorithm:
         if path is not None:
             return loaded_agent(algo, path, env_id)
-        print(f"training the {kind} {algo.upper()} agent on {env_id} ...", flush=True)
+        print(f"training the {role} {algo.upper()} agent on {env_id} ...", flush=True)
         agent = train_agent(
             algo,
             env_id,
-            timesteps=int(settings[f"{kind}_timesteps"]),
+            timesteps=int(settings[f"{role}_timesteps"]),
             seed=seed,
-            log_dir=scratch / kind,
-            threshold=threshold if kind == "expert" else None,
+            log_dir=scratch / role,
+            threshold=threshold if role == "expert" else None,
             policy=policy,
         )
         if save_agents is not None:
             Path(save_agents).mkdir(parents=True, exist_ok=True)
-            agent.save(Path(save_agents) / f"{kind}.zip")
+            agent.save(Path(save_agents) / f"{role}.zip")
         return agent
 
     with tempfile.TemporaryDirectory(prefix="sb3-equivariant-collect-") as scratch:
@@ -396,10 +396,10 @@ def collect(
         parts, agents = _parts(quality, episodes, seed, expert, medium)
         buffers: list[EpisodeBuffer] = []
         summary = []
-        for i, (kind, act, n) in enumerate(parts):
+        for i, (role, act, n) in enumerate(parts):
             part = record(env_id, act, n, seed + 10_000 * (i + 1), start_id=len(buffers))
             buffers += part
-            summary.append(f"{n} {kind} episodes (mean return {mean_return(part):.1f})")
+            summary.append(f"{n} {role} episodes (mean return {mean_return(part):.1f})")
         path = write_dataset(
             name,
             buffers,

@@ -116,7 +116,7 @@ def dt_compare(
         "arms": {m: {"group": dt_group(m, env_id, made.observation_space, made.action_space).to_record()} for m in models},
     }
     made.close()
-    kind = RunKind(
+    run_kind = RunKind(
         command=lambda run: dt_command(run, dataset, steps, conf, overrides, env),
         read=lambda run: json.loads((dt_folder(run) / "result.json").read_text()),
         incomplete=lambda result: dt_incomplete(result, steps, int(settings["eval_freq"])),
@@ -143,5 +143,13 @@ def dt_compare(
 
     seeds_range = range(seed, seed + seeds)
     return run_comparison(
-        out, folder_settings, kind, models, seeds_range, jobs=jobs, summarize=summarize, overwrite=overwrite, backend=backend
+        out,
+        folder_settings,
+        run_kind,
+        models,
+        seeds_range,
+        jobs=jobs,
+        summarize=summarize,
+        overwrite=overwrite,
+        backend=backend,
     )

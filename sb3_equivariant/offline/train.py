@@ -34,11 +34,11 @@ if TYPE_CHECKING:
 MODEL_KEYS = ("hidden", "n_layers", "n_heads", "dropout")
 
 
-def dt_group(kind: str, env_id: str, observation_space: gym.Space, action_space: gym.Space) -> GroupSpec:
+def dt_group(model_type: str, env_id: str, observation_space: gym.Space, action_space: gym.Space) -> GroupSpec:
     """The trivial group (``dt``) or the env's registered group (``equiv-dt``)."""
-    if kind not in MODELS:
-        raise UserError(f"unknown model {kind!r}; expected one of {', '.join(MODELS)}")
-    if kind == "dt":
+    if model_type not in MODELS:
+        raise UserError(f"unknown model {model_type!r}; expected one of {', '.join(MODELS)}")
+    if model_type == "dt":
         discrete = isinstance(action_space, gym.spaces.Discrete)
         dims = (gym.spaces.flatdim(observation_space), gym.spaces.flatdim(action_space))  # a Discrete's: its n
         return GroupSpec.trivial_group(*dims, "discrete" if discrete else "box")
@@ -53,7 +53,7 @@ class DTAgent:
 
     :param model: The network
     :param env_id: Environment it acts in
-    :param kind: ``dt`` or ``equiv-dt``
+    :param model_type: ``dt`` or ``equiv-dt``
     :param normalizer: State normalisation
     :param scaler: Action scaling
     :param context: K
@@ -66,7 +66,7 @@ class DTAgent:
         self,
         model: DecisionTransformer,
         env_id: str,
-        kind: str,
+        model_type: str,
         *,
         normalizer: StateNormalizer,
         scaler: ActionScaler,
@@ -75,7 +75,7 @@ class DTAgent:
         target_return: float,
         dataset: str,
     ) -> None:
-        self.model, self.env_id, self.kind = model, env_id, kind
+        self.model, self.env_id, self.model_type = model, env_id, model_type
         self.normalizer, self.scaler = normalizer, scaler
         self.context, self.return_scale = context, return_scale
         self.target_return, self.dataset = target_return, dataset
@@ -87,7 +87,7 @@ class DTAgent:
         g = self.model.group
         checkpoint = {
             "env_id": self.env_id,
-            "kind": self.kind,
+            "kind": self.model_type,  # the key of the first checkpoints, kept so that they load
             # tensors and plain values only: checkpoints are read with torch.load(weights_only=True)
             "group": {
                 "obs": th.from_numpy(g.obs.matrices.copy()),
@@ -128,7 +128,7 @@ class DTAgent:
             model.load_state_dict(checkpoint["state_dict"])
             normalizer = StateNormalizer(**{key: value.numpy() for key, value in checkpoint["normalizer"].items()})
             env_id = checkpoint["env_id"]
-            kind = checkpoint["kind"]
+            model_type = checkpoint["kind"]
             fields = {key: checkpoint[key] for key in ("context", "return_scale", "target_return", "dataset")}
         except Exception as error:  # whatever a damaged or foreign file raises, it is one message
             detail = (
@@ -146,7 +146,7 @@ class DTAgent:
             raise UserError(f"{path} holds a model that cannot act in {env_id}: {error}") from None
         finally:
             made.close()
-        return cls(model.eval(), env_id, kind, normalizer=normalizer, scaler=ActionScaler(made.action_space), **fields)
+        return cls(model.eval(), env_id, model_type, normalizer=normalizer, scaler=ActionScaler(made.action_space), **fields)
 
     @th.no_grad()
     def evaluate(self, episodes: int, target_return: float, seed: int = 0, max_steps: int | None = None) -> np.ndarray:
@@ -313,14 +313,21 @@ def _log_evaluation(
 
 
 def _new_agent(
-    group: GroupSpec, windows: TrajectoryWindows, settings: dict, *, env_id: str, kind: str, target_return: float, dataset: str
+    group: GroupSpec,
+    windows: TrajectoryWindows,
+    settings: dict,
+    *,
+    env_id: str,
+    model_type: str,
+    target_return: float,
+    dataset: str,
 ) -> DTAgent:
     """A Decision Transformer of ``group`` with the settings' architecture, for the states and actions of ``windows``."""
     max_timestep = settings["max_episode_steps"] if settings["timestep_embedding"] else None
     return DTAgent(
         DecisionTransformer(group, **{k: settings[k] for k in MODEL_KEYS}, max_timestep=max_timestep),
         env_id,
-        kind,
+        model_type,
         normalizer=windows.normalizer,
         scaler=windows.scaler,
         context=settings["context"],
@@ -371,7 +378,7 @@ def _model_folder(out: Path, overwrite: bool) -> Iterator[Manifest]:
 
 def dt_train(
     dataset: str,
-    kind: str,
+    model_type: str,
     steps: int,
     seed: int,
     out: Path,
@@ -387,7 +394,7 @@ def dt_train(
     in the format ``compare`` aggregates) to ``out``.
 
     :param dataset: Minari dataset id
-    :param kind: ``dt`` or ``equiv-dt``
+    :param model_type: ``dt`` or ``equiv-dt``
     :param steps: Gradient steps
     :param seed: Seed (initialisation, batches, evaluation resets)
     :param out: Output folder: missing, empty, or one that dt-train made (``overwrite`` to replace its model)
@@ -404,12 +411,14 @@ def dt_train(
     made = dataset_env(data, dataset, env)
     env_id = spec_id(made)
     settings = dt_settings(env_id, conf, **overrides)
-    group = dt_group(kind, env_id, made.observation_space, made.action_space)
+    group = dt_group(model_type, env_id, made.observation_space, made.action_space)
     made.close()
     th.manual_seed(seed)
     windows = TrajectoryWindows(episodes, group, made.action_space, settings["context"], float(settings["return_scale"]))
     target_return = float(settings["target_return"] or max(float(e.rewards.sum()) for e in episodes))
-    agent = _new_agent(group, windows, settings, env_id=env_id, kind=kind, target_return=target_return, dataset=dataset)
+    agent = _new_agent(
+        group, windows, settings, env_id=env_id, model_type=model_type, target_return=target_return, dataset=dataset
+    )
     test_group = measured_group(env_id)
     with _model_folder(out, overwrite):
         return _train(agent, windows, settings, data=data, steps=steps, seed=seed, test_group=test_group, out=out)
@@ -448,7 +457,7 @@ def _train(
     scheduler = th.optim.lr_scheduler.LambdaLR(optimizer, lambda step: min((step + 1) / warmup, 1.0))
     writer = SummaryWriter(str(out / "tb"))
     result = {
-        "arm": agent.kind,
+        "arm": agent.model_type,
         "seed": seed,
         "dataset": agent.dataset,
         "settings": settings,
@@ -498,7 +507,8 @@ def dt_eval(
     agent = DTAgent.load(checkpoint, env)
     target = agent.target_return if target_return is None else target_return
     returns = agent.evaluate(episodes, target, seed)
-    line = f"{agent.kind} on {agent.env_id}, target return {target:g}: mean return {returns.mean():.1f} +- {returns.std():.1f}"
+    line = f"{agent.model_type} on {agent.env_id}, target return {target:g}: "
+    line += f"mean return {returns.mean():.1f} +- {returns.std():.1f}"
     try:
         data = minari.load_dataset(agent.dataset)
         line += f", normalised score {float(np.mean(minari.get_normalized_score(data, returns))):.3f}"
