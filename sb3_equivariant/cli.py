@@ -10,12 +10,15 @@ import math
 import signal
 import sys
 from pathlib import Path
-from typing import NoReturn
+from typing import TYPE_CHECKING, NoReturn
 
 from sb3_equivariant.errors import IncompleteResults, Interrupted, UserError, interrupts_raise
 from sb3_equivariant.experiments.arms import ARMS, parse_arm
 from sb3_equivariant.experiments.entries import default_conf, parse_hyperparams
 from sb3_equivariant.extras import COMMANDS, require_extras
+
+if TYPE_CHECKING:
+    from sb3_equivariant.offline.config import DTChanges
 
 
 class Parser(argparse.ArgumentParser):
@@ -404,7 +407,7 @@ def _add_dt_parsers(command) -> None:
         p.add_argument("--env", default=None, help=ENV_HELP.format(source="the dataset's"))
         p.add_argument("--steps", type=positive_int, default=10_000, help="gradient steps per run")
         add_conf(p, "DT YAML file (default: the package's dt.yml)")
-        p.add_argument("--timestep-embedding", action="store_true", default=None, help="add an (invariant) timestep embedding")
+        p.add_argument("--timestep-embedding", action="store_true", default=None, help=HELP["timestep_embedding"])
         for key, kind in _dt_options().items():
             default = "the env's dt.yml entry, else " + ("none" if DEFAULTS[key] is None else str(DEFAULTS[key]))
             p.add_argument(
@@ -524,9 +527,11 @@ def run_dt_eval(args: argparse.Namespace) -> None:
     dt_eval(args.checkpoint, episodes=args.eval_episodes, target_return=args.target_return, seed=args.seed, env=args.env)
 
 
-def _dt_overrides(args: argparse.Namespace) -> dict:
-    """The Decision Transformer settings given on the command line (``None``: the dt.yml entry's)."""
-    return {key: getattr(args, key) for key in [*_dt_options(), "timestep_embedding"]}
+def _dt_changes(args: argparse.Namespace) -> DTChanges:
+    """The Decision Transformer settings given on the command line, as ``DTChanges`` (the others: the dt.yml entry's)."""
+    from sb3_equivariant.offline.config import DTChanges
+
+    return DTChanges({key: getattr(args, key) for key in [*_dt_options(), "timestep_embedding"]})
 
 
 def run_dt_train(args: argparse.Namespace) -> None:
@@ -546,7 +551,7 @@ def run_dt_train(args: argparse.Namespace) -> None:
         conf=args.conf,
         overwrite=args.overwrite,
         env=args.env,
-        **_dt_overrides(args),
+        changes=_dt_changes(args),
     )
     print(f"results in {out}")
 
@@ -568,7 +573,7 @@ def run_dt_compare(args: argparse.Namespace) -> None:
         seed=args.seed,
         backend=backend(args),
         env=args.env,
-        **_dt_overrides(args),
+        changes=_dt_changes(args),
     )
     print(f"results in {out}")
 

@@ -5,8 +5,86 @@ and the group ``dt-train`` measures a model's equivariance error to.
 
 from __future__ import annotations
 
+import dataclasses
+from pathlib import Path
+
+import pytest
+
+from sb3_equivariant.cli import _dt_changes, build_parser
+from sb3_equivariant.errors import UserError
+from sb3_equivariant.experiments.runs import Run
 from sb3_equivariant.groups import GroupSpec, get_group
+from sb3_equivariant.offline.compare import dt_command
+from sb3_equivariant.offline.config import DEFAULTS, HELP, LIMITS, DTChanges, DTSettings, as_changes
 from sb3_equivariant.offline.train import measured_group
+
+
+# ------------------------------------------------------------------------------------------------ DT settings
+def test_dt_settings_are_the_defaults_then_the_yaml_entry_then_the_users_changes(tmp_path):
+    conf = tmp_path / "dt.yml"
+    conf.write_text("CartPole-v1:\n  hidden: 64\n  batch_size: 32\n  threshold: 475\n  collect:\n    threshold: 40\n")
+    settings = DTSettings.for_env("CartPole-v1", conf, DTChanges({"batch_size": 8.0, "eval_freq": None}))
+    assert settings.to_dict() == {**DEFAULTS, "hidden": 64, "batch_size": 8, "threshold": 475}
+    assert list(settings.to_dict()) == list(DEFAULTS)  # the order of result.json's settings
+    assert type(settings.batch_size) is int  # an integer setting given as 8.0
+    assert DTSettings.for_env("CartPole-v1", conf) == DTSettings(hidden=64, batch_size=32, threshold=475)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        settings.hidden = 32  # type: ignore[misc]
+    assert settings.max_timestep is None and DTSettings(timestep_embedding=True).max_timestep == DEFAULTS["max_episode_steps"]
+
+
+@pytest.mark.parametrize(
+    ("values", "message"),
+    [
+        ({"hidden": 0}, "hidden must be an integer > 0, not 0"),
+        ({"dropout": 1}, "dropout must be a finite number in [0, 1), not 1"),
+        ({"batch_size": 1.5}, "batch_size must be an integer > 0, not 1.5"),
+        ({"warmup_steps": -1}, "warmup_steps must be an integer >= 0, not -1"),
+        ({"learning_rate": float("nan")}, "learning_rate must be a finite number > 0, not nan"),
+        ({"hiden": 64}, "unknown DT settings ['hiden']; known: hidden, n_layers"),
+    ],
+)
+def test_dt_changes_are_checked_when_made(values, message):
+    with pytest.raises(UserError) as error:
+        DTChanges(values)
+    assert message in str(error.value)
+
+
+def test_dt_settings_are_checked_when_made_from_a_yaml_entry(tmp_path):
+    conf = tmp_path / "dt.yml"
+    conf.write_text("CartPole-v1:\n  context: 0\n")
+    with pytest.raises(UserError, match=r"context must be an integer > 0, not 0"):
+        DTSettings.for_env("CartPole-v1", conf)
+    conf.write_text("CartPole-v1:\n  hidden:\n")  # a setting without a value
+    with pytest.raises(UserError, match=r"hidden must be an integer > 0, not None"):
+        DTSettings.for_env("CartPole-v1", conf)
+    conf.write_text("CartPole-v1:\n  hiden: 64\n")
+    with pytest.raises(UserError, match=r"unknown DT settings \['hiden'\] for CartPole-v1"):
+        DTSettings.for_env("CartPole-v1", conf)
+    assert DTSettings(target_return=None).target_return is None  # a setting whose default is None
+
+
+def test_dt_changes_come_from_the_command_line_or_keyword_arguments_not_both():
+    args = build_parser().parse_args(["dt-train", "--dataset", "d", "--hidden", "32", "--timestep-embedding"])
+    changes = _dt_changes(args)
+    assert dict(changes.values) == {"hidden": 32, "timestep_embedding": True}  # the options not given are left out
+    assert as_changes(None, {"hidden": 32.0, "timestep_embedding": True, "eval_freq": None}) == changes
+    assert as_changes(changes, {}) is changes
+    with pytest.raises(TypeError, match="given twice"):
+        as_changes(changes, {"hidden": 16})
+
+
+def test_dt_compare_passes_the_users_changes_to_each_run():
+    changes = DTChanges({"hidden": 16, "learning_rate": 1e-3, "timestep_embedding": True, "threshold": None})
+    command = dt_command(Run("dt", 3, Path("out")), "test/x-v0", 40, None, changes)
+    assert command[command.index("--threads") + 2 :] == ["--hidden", "16", "--learning-rate", "0.001", "--timestep-embedding"]
+    assert DTChanges({"timestep_embedding": False}).options() == []  # the flag's absence
+
+
+def test_every_dt_setting_has_a_limit_or_is_a_flag_and_help():
+    for name, default in DEFAULTS.items():
+        assert HELP[name] and (name in LIMITS or isinstance(default, bool)), name
+        assert f":param {name}: " in (DTSettings.__doc__ or ""), name
 
 
 # ------------------------------------------------------------------------------------------------ the measured group

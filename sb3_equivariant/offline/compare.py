@@ -6,6 +6,7 @@ import json
 import re
 import sys
 from pathlib import Path
+from typing import Any
 
 import sb3_equivariant
 from sb3_equivariant.errors import UserError, require_non_negative, require_positive
@@ -14,7 +15,7 @@ from sb3_equivariant.experiments.pipeline import run_comparison
 from sb3_equivariant.experiments.records import FinishedRun, RunResult, Settings
 from sb3_equivariant.experiments.report import aggregate
 from sb3_equivariant.experiments.runs import Run, RunKind, plural
-from sb3_equivariant.offline.config import MODELS
+from sb3_equivariant.offline.config import MODELS, DTChanges, DTSettings, as_changes
 
 
 def dt_folder(run: Run) -> Path:
@@ -22,8 +23,11 @@ def dt_folder(run: Run) -> Path:
     return run.dir / "dt"
 
 
-def dt_command(run: Run, dataset: str, steps: int, conf: Path | None, overrides: dict, env: str | None = None) -> list[str]:
-    """The ``sb3-equivariant dt-train`` command line of one run (one torch thread; ``env``: the user's ``--env``)."""
+def dt_command(run: Run, dataset: str, steps: int, conf: Path | None, changes: DTChanges, env: str | None = None) -> list[str]:
+    """
+    The ``sb3-equivariant dt-train`` command line of one run (one torch thread), with the user's ``changes`` as options
+    (the run reads the other settings from the YAML file) and the user's ``env``.
+    """
     command = [
         sys.executable, "-m", "sb3_equivariant.cli", "dt-train", "--dataset", dataset, "--model", run.arm,
         "--steps", str(steps), "--seed", str(run.seed), "--out", str(dt_folder(run)), "--threads", "1",
@@ -32,12 +36,7 @@ def dt_command(run: Run, dataset: str, steps: int, conf: Path | None, overrides:
         command += ["--conf", str(conf)]
     if env is not None:
         command += ["--env", env]
-    for key, value in overrides.items():
-        if value is True:
-            command.append(f"--{key.replace('_', '-')}")
-        elif value is not None and value is not False:
-            command += [f"--{key.replace('_', '-')}", str(value)]
-    return command
+    return command + changes.options()
 
 
 def dt_incomplete(result: RunResult, steps: int, eval_freq: int) -> str | None:
@@ -68,7 +67,8 @@ def dt_compare(
     seed: int = 0,
     backend: Backend | None = None,
     env: str | None = None,
-    **overrides,
+    changes: DTChanges | None = None,
+    **values: Any,
 ) -> str:
     """
     Train each model over seeds ``seed .. seed + seeds - 1`` (one process per run, ``jobs`` at a time, finished runs kept) and
@@ -86,15 +86,17 @@ def dt_compare(
     :param seed: The first seed
     :param backend: Where the runs execute (default: local child processes; ``RayBackend`` for a Ray cluster)
     :param env: The env to evaluate in, named by the user (default: the dataset's, if registered; see ``offline.envs``)
-    :param overrides: ``dt-train`` settings (``eval_freq``, ``eval_episodes``, ``hidden``, ...)
+    :param changes: ``dt-train`` settings replacing the YAML entry's (``eval_freq``, ``eval_episodes``, ``hidden``, ...; the
+        command line's ``DTChanges``)
+    :param values: Or the same as keyword arguments (``hidden=32``)
     :return: The summary (also in ``out/summary.md``)
     :raises IncompleteResults: if a run failed or a model has no finished run (after writing the summary)
     """
     from sb3_equivariant.offline.collect import load_episodes
-    from sb3_equivariant.offline.config import dt_settings
     from sb3_equivariant.offline.envs import dataset_env, spec_id
     from sb3_equivariant.offline.train import dt_group
 
+    changes = as_changes(changes, values)
     require_positive(seeds=seeds, steps=steps, jobs=jobs)
     require_non_negative(seed=seed)
     models = list(models or MODELS)
@@ -104,22 +106,22 @@ def dt_compare(
     data, _ = load_episodes(dataset)  # a clear error now rather than in every run
     made = dataset_env(data, dataset, env)
     env_id = spec_id(made)
-    settings = dt_settings(env_id, conf, **overrides)
+    settings = DTSettings.for_env(env_id, conf, changes)
     folder_settings: Settings = {
         "command": "dt-compare",
         "dataset": dataset,
         "dataset_size": {"episodes": data.total_episodes, "steps": data.total_steps},
         "env": env_id,
         "steps": steps,
-        "dt_settings": settings,
+        "dt_settings": settings.to_dict(),
         "version": sb3_equivariant.__version__,
         "arms": {m: {"group": dt_group(m, env_id, made.observation_space, made.action_space).to_record()} for m in models},
     }
     made.close()
     run_kind = RunKind(
-        command=lambda run: dt_command(run, dataset, steps, conf, overrides, env),
+        command=lambda run: dt_command(run, dataset, steps, conf, changes, env),
         read=lambda run: json.loads((dt_folder(run) / "result.json").read_text()),
-        incomplete=lambda result: dt_incomplete(result, steps, int(settings["eval_freq"])),
+        incomplete=lambda result: dt_incomplete(result, steps, settings.eval_freq),
         progress=dt_progress,
         budget=steps,
         unit="gradient steps",
@@ -134,7 +136,7 @@ def dt_compare(
             models,
             folder,
             title=title,
-            threshold=settings["threshold"],
+            threshold=settings.threshold,
             budget=steps,
             failures=failures,
             reference=reference,

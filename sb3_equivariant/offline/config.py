@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
+from typing import Any
 
 import yaml
 
@@ -15,67 +20,91 @@ QUALITIES = ("expert", "medium", "random", "medium-expert")
 #: The Decision Transformers: the standard one (trivial group) and the equivariant one (the env's group)
 MODELS = ("dt", "equiv-dt")
 
-#: Training defaults after the original Decision Transformer (Chen et al., 2021)
-DEFAULTS = {
-    "hidden": 128,
-    "n_layers": 3,
-    "n_heads": 1,
-    "dropout": 0.1,
-    "timestep_embedding": False,
-    "context": 20,
-    "batch_size": 64,
-    "learning_rate": 1e-4,
-    "weight_decay": 1e-4,
-    "warmup_steps": 10_000,
-    "grad_clip": 0.25,
-    "return_scale": 1000.0,
-    "target_return": None,  # default: the dataset's best episode return
-    "max_episode_steps": 1000,
-    "eval_freq": 1000,
-    "eval_episodes": 10,
-    "threshold": None,  # evaluation return whose first reach is reported (gradient steps to threshold)
-}
+
+def _setting(default: Any, limit: str | None, help_text: str) -> Any:
+    """
+    A field of ``DTSettings``.
+
+    :param default: Its value unless dt.yml or the user gives one
+    :param limit: What it must be: ``positive``, ``non-negative``, ``fraction`` (0 <= x < 1) or ``finite`` (an integer
+        where the default is one); ``None``: unchecked
+    :param help_text: What it is (its command-line help)
+    """
+    return field(default=default, metadata={"limit": limit, "help": help_text})
 
 
+@dataclass(frozen=True)
+class DTSettings:
+    """
+    How a Decision Transformer is trained and evaluated (``dt-train``, each run of ``dt-compare``), checked when made:
+    a setting outside its limits is a ``UserError`` naming it and what it must be. The defaults are the original
+    Decision Transformer's (Chen et al., 2021); ``for_env`` updates them by an env's ``hyperparams/dt.yml`` entry, then
+    by the user's ``DTChanges``. The fields (``to_dict``) are the ``settings`` of ``result.json``.
+    """
+
+    hidden: int = _setting(128, "positive", "width of the model (a multiple of the group order for equiv-dt)")
+    n_layers: int = _setting(3, "positive", "transformer blocks")
+    n_heads: int = _setting(1, "positive", "attention heads")
+    dropout: float = _setting(0.1, "fraction", "dropout probability")
+    timestep_embedding: bool = _setting(False, None, "add an (invariant) timestep embedding")
+    context: int = _setting(20, "positive", "K: timesteps of (return-to-go, state, action) the model attends to")
+    batch_size: int = _setting(64, "positive", "windows per gradient step")
+    learning_rate: float = _setting(1e-4, "positive", "AdamW learning rate")
+    weight_decay: float = _setting(1e-4, "non-negative", "AdamW weight decay")
+    warmup_steps: int = _setting(10_000, "non-negative", "gradient steps of linear learning-rate warm-up")
+    grad_clip: float = _setting(0.25, "positive", "gradient-norm clipping")
+    return_scale: float = _setting(1000.0, "positive", "returns-to-go are divided by this")
+    target_return: float | None = _setting(
+        None, "finite", "return the rollouts are conditioned on (none: the dataset's best episode return)"
+    )
+    max_episode_steps: int = _setting(1000, "positive", "longest episode (size of the timestep embedding)")
+    eval_freq: int = _setting(1000, "positive", "gradient steps between evaluations (and one at the end)")
+    eval_episodes: int = _setting(10, "positive", "rollouts per evaluation")
+    threshold: float | None = _setting(
+        None, "finite", "evaluation return whose first reach is reported (gradient steps to threshold)"
+    )
+
+    def __post_init__(self) -> None:
+        for key, value in vars(self).items():
+            object.__setattr__(self, key, check_setting(key, value))
+
+    @classmethod
+    def for_env(cls, env_id: str, conf: Path | None = None, changes: DTChanges | None = None) -> DTSettings:
+        """
+        The defaults, updated by the env's entry of the DT YAML file, updated by ``changes``.
+
+        :param env_id: Environment id
+        :param conf: YAML file (default: the package's ``hyperparams/dt.yml``)
+        :param changes: Settings given by the user
+        """
+        entry = dt_entry(env_id, conf)
+        entry.pop("collect", None)
+        unknown = set(entry) - set(DEFAULTS)
+        if unknown:
+            raise UserError(f"unknown DT settings {sorted(unknown)} for {env_id}; known: {', '.join(DEFAULTS)}")
+        return cls(**{**entry, **(changes.values if changes is not None else {})})
+
+    def to_dict(self) -> dict[str, Any]:
+        """Every setting, in the order of the fields."""
+        return dataclasses.asdict(self)
+
+    @property
+    def max_timestep(self) -> int | None:
+        """The size of the timestep embedding (``max_episode_steps``), or ``None`` without one."""
+        return self.max_episode_steps if self.timestep_embedding else None
+
+
+_FIELDS = dataclasses.fields(DTSettings)
+DTSettings.__doc__ = (DTSettings.__doc__ or "") + "".join(
+    f"\n    :param {f.name}: {f.metadata['help'][0].upper()}{f.metadata['help'][1:]}" for f in _FIELDS
+)
+#: Every setting's default (``DTSettings``' field defaults)
+DEFAULTS: dict[str, Any] = {f.name: f.default for f in _FIELDS}
 #: What each setting is, for the command line's help
-HELP = {
-    "hidden": "width of the model (a multiple of the group order for equiv-dt)",
-    "n_layers": "transformer blocks",
-    "n_heads": "attention heads",
-    "dropout": "dropout probability",
-    "context": "K: timesteps of (return-to-go, state, action) the model attends to",
-    "batch_size": "windows per gradient step",
-    "learning_rate": "AdamW learning rate",
-    "weight_decay": "AdamW weight decay",
-    "warmup_steps": "gradient steps of linear learning-rate warm-up",
-    "grad_clip": "gradient-norm clipping",
-    "return_scale": "returns-to-go are divided by this",
-    "target_return": "return the rollouts are conditioned on (none: the dataset's best episode return)",
-    "max_episode_steps": "longest episode (size of the timestep embedding)",
-    "eval_freq": "gradient steps between evaluations (and one at the end)",
-    "eval_episodes": "rollouts per evaluation",
-    "threshold": "evaluation return whose first reach is reported (gradient steps to threshold)",
-}
-#: What each setting must be: ``positive``, ``non-negative``, ``fraction`` (0 <= x < 1) or ``finite``; integers where
-#: the default is one
-LIMITS = {
-    "hidden": "positive",
-    "n_layers": "positive",
-    "n_heads": "positive",
-    "dropout": "fraction",
-    "context": "positive",
-    "batch_size": "positive",
-    "learning_rate": "positive",
-    "weight_decay": "non-negative",
-    "warmup_steps": "non-negative",
-    "grad_clip": "positive",
-    "return_scale": "positive",
-    "target_return": "finite",
-    "max_episode_steps": "positive",
-    "eval_freq": "positive",
-    "eval_episodes": "positive",
-    "threshold": "finite",
-}
+HELP: dict[str, str] = {f.name: f.metadata["help"] for f in _FIELDS}
+#: What each checked setting must be: ``positive``, ``non-negative``, ``fraction`` (0 <= x < 1) or ``finite``; integers
+#: where the default is one
+LIMITS: dict[str, str] = {f.name: f.metadata["limit"] for f in _FIELDS if f.metadata["limit"] is not None}
 _TESTS = {
     "positive": (lambda v: v > 0, " > 0"),
     "non-negative": (lambda v: v >= 0, " >= 0"),
@@ -84,15 +113,15 @@ _TESTS = {
 }
 
 
-def check_setting(key: str, value):
+def check_setting(key: str, value: Any) -> Any:
     """
     A DT setting, checked against ``LIMITS``; ``UserError`` naming the setting and what it must be.
 
     :param key: The setting
-    :param value: Its value (``None`` keeps the default)
-    :return: The value
+    :param value: Its value (``None`` only where the default is ``None``)
+    :return: The value (an ``int`` where the default is one)
     """
-    if value is None or key not in LIMITS:
+    if key not in LIMITS or (value is None and DEFAULTS[key] is None):
         return value
     test, what = _TESTS[LIMITS[key]]
     integer = isinstance(DEFAULTS[key], int) and not isinstance(DEFAULTS[key], bool)
@@ -100,6 +129,49 @@ def check_setting(key: str, value):
     if not number or not math.isfinite(value) or not test(value) or (integer and value != int(value)):
         raise UserError(f"{key} must be {'an integer' if integer else 'a finite number'}{what}, not {value!r}")
     return int(value) if integer else value
+
+
+@dataclass(frozen=True)
+class DTChanges:
+    """
+    The ``DTSettings`` a user gives (the options of ``dt-train`` and ``dt-compare``, or keyword arguments of
+    ``dt_train`` and ``dt_compare``), checked when made: known settings, values within their limits.
+    ``DTSettings.for_env`` takes the others from the env's dt.yml entry, then the defaults.
+
+    :param values: Setting to value; a ``None`` (an option not given) is left out
+    """
+
+    values: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        given = {key: value for key, value in self.values.items() if value is not None}
+        unknown = sorted(set(given) - set(DEFAULTS))
+        if unknown:
+            raise UserError(f"unknown DT settings {unknown}; known: {', '.join(DEFAULTS)}")
+        object.__setattr__(self, "values", MappingProxyType({key: check_setting(key, value) for key, value in given.items()}))
+
+    def options(self) -> list[str]:
+        """The ``dt-train`` options that give these settings (a flag for a true ``timestep_embedding``)."""
+        options = []
+        for key, value in self.values.items():
+            option = f"--{key.replace('_', '-')}"
+            if value is True:
+                options.append(option)
+            elif value is not False:
+                options += [option, str(value)]
+        return options
+
+
+def as_changes(changes: DTChanges | None, values: Mapping[str, Any]) -> DTChanges:
+    """
+    The settings a user gave to ``dt_train`` or ``dt_compare``: ``changes``, or keyword arguments; not both.
+
+    :param changes: The ``DTChanges`` (the command line's)
+    :param values: Settings given as keyword arguments
+    """
+    if changes is not None and values:
+        raise TypeError(f"DT settings given twice: as changes and as keyword arguments ({', '.join(values)}); give one")
+    return changes if changes is not None else DTChanges(values)
 
 
 def dt_entry(env_id: str, conf: Path | None = None) -> dict:
@@ -123,21 +195,3 @@ def dt_entry(env_id: str, conf: Path | None = None) -> dict:
     if not isinstance(entries[env_id], dict):
         raise UserError(f"{conf}'s entry for {env_id} is not a mapping of settings to values")
     return dict(entries[env_id])
-
-
-def dt_settings(env_id: str, conf: Path | None = None, **overrides) -> dict:
-    """
-    Training settings: ``DEFAULTS``, updated by the env's entry, updated by the non-``None`` ``overrides``.
-
-    :param env_id: Environment id
-    :param conf: YAML file
-    :param overrides: Settings given on the command line
-    """
-    entry = dt_entry(env_id, conf)
-    entry.pop("collect", None)
-    unknown = set(entry) - set(DEFAULTS)
-    if unknown:
-        raise UserError(f"unknown DT settings {sorted(unknown)} for {env_id}; known: {', '.join(DEFAULTS)}")
-    settings = {**DEFAULTS, **entry}
-    settings.update({k: v for k, v in overrides.items() if v is not None})
-    return {key: check_setting(key, value) for key, value in settings.items()}

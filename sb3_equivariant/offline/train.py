@@ -10,7 +10,7 @@ import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import minari
@@ -23,15 +23,13 @@ from sb3_equivariant.files import FolderBusyError, FolderLock, atomic_path, atom
 from sb3_equivariant.groups import GroupSpec, find_group, group_for
 from sb3_equivariant.manifest import Manifest
 from sb3_equivariant.offline.collect import load_episodes
-from sb3_equivariant.offline.config import MODELS, dt_settings
+from sb3_equivariant.offline.config import MODELS, DTChanges, DTSettings, as_changes
 from sb3_equivariant.offline.envs import dataset_env, registered_env_id, spec_id, user_env
 from sb3_equivariant.offline.model import DecisionTransformer
 from sb3_equivariant.offline.windows import ActionScaler, StateNormalizer, TrajectoryWindows, left_pad
 
 if TYPE_CHECKING:
     from torch.utils.tensorboard import SummaryWriter
-
-MODEL_KEYS = ("hidden", "n_layers", "n_heads", "dropout")
 
 
 def dt_group(model_type: str, env_id: str, observation_space: gym.Space, action_space: gym.Space) -> GroupSpec:
@@ -274,7 +272,7 @@ def _loss(prediction: th.Tensor, actions: th.Tensor, mask: th.Tensor, discrete: 
 def _train_step(
     model: DecisionTransformer,
     windows: TrajectoryWindows,
-    settings: dict,
+    settings: DTSettings,
     *,
     optimizer: th.optim.Optimizer,
     scheduler: th.optim.lr_scheduler.LRScheduler,
@@ -282,12 +280,12 @@ def _train_step(
 ) -> float:
     """One gradient step on a batch of windows (clipped gradients); the loss."""
     model.train()
-    batch = windows.sample(int(settings["batch_size"]), rng)
+    batch = windows.sample(settings.batch_size, rng)
     prediction = model(batch["states"], batch["actions"], batch["returns_to_go"], batch["timesteps"], batch["mask"])
     loss = _loss(prediction, batch["actions"], batch["mask"], windows.scaler.discrete)
     optimizer.zero_grad()
     loss.backward()
-    th.nn.utils.clip_grad_norm_(model.parameters(), settings["grad_clip"])
+    th.nn.utils.clip_grad_norm_(model.parameters(), settings.grad_clip)
     optimizer.step()
     scheduler.step()
     return loss.item()
@@ -315,7 +313,7 @@ def _log_evaluation(
 def _new_agent(
     group: GroupSpec,
     windows: TrajectoryWindows,
-    settings: dict,
+    settings: DTSettings,
     *,
     env_id: str,
     model_type: str,
@@ -323,15 +321,15 @@ def _new_agent(
     dataset: str,
 ) -> DTAgent:
     """A Decision Transformer of ``group`` with the settings' architecture, for the states and actions of ``windows``."""
-    max_timestep = settings["max_episode_steps"] if settings["timestep_embedding"] else None
+    architecture = {"hidden": settings.hidden, "n_layers": settings.n_layers, "n_heads": settings.n_heads}
     return DTAgent(
-        DecisionTransformer(group, **{k: settings[k] for k in MODEL_KEYS}, max_timestep=max_timestep),
+        DecisionTransformer(group, **architecture, dropout=settings.dropout, max_timestep=settings.max_timestep),
         env_id,
         model_type,
         normalizer=windows.normalizer,
         scaler=windows.scaler,
-        context=settings["context"],
-        return_scale=float(settings["return_scale"]),
+        context=settings.context,
+        return_scale=float(settings.return_scale),
         target_return=target_return,
         dataset=dataset,
     )
@@ -386,7 +384,8 @@ def dt_train(
     conf: Path | None = None,
     overwrite: bool = False,
     env: str | None = None,
-    **overrides,
+    changes: DTChanges | None = None,
+    **values: Any,
 ) -> dict:
     """
     Train a Decision Transformer on a local Minari dataset, evaluating every ``eval_freq`` gradient steps; writes
@@ -401,21 +400,23 @@ def dt_train(
     :param conf: DT YAML file (default: the package's ``hyperparams/dt.yml``)
     :param overwrite: Delete what dt-train wrote into ``out`` before (never anything else)
     :param env: The env to evaluate in, named by the user (default: the dataset's, if registered; see ``offline.envs``)
-    :param overrides: Settings replacing the YAML's (``None`` keeps it)
+    :param changes: Settings replacing the YAML entry's (the command line's ``DTChanges``)
+    :param values: Or the same as keyword arguments (``hidden=32``; ``None`` keeps the YAML entry's)
     :return: The result
     """
+    changes = as_changes(changes, values)
     require_positive(steps=steps)
     out = Path(out)
     _check_model_folder(out, overwrite)
     data, episodes = load_episodes(dataset)
     made = dataset_env(data, dataset, env)
     env_id = spec_id(made)
-    settings = dt_settings(env_id, conf, **overrides)
+    settings = DTSettings.for_env(env_id, conf, changes)
     group = dt_group(model_type, env_id, made.observation_space, made.action_space)
     made.close()
     th.manual_seed(seed)
-    windows = TrajectoryWindows(episodes, group, made.action_space, settings["context"], float(settings["return_scale"]))
-    target_return = float(settings["target_return"] or max(float(e.rewards.sum()) for e in episodes))
+    windows = TrajectoryWindows(episodes, group, made.action_space, settings.context, float(settings.return_scale))
+    target_return = float(settings.target_return or max(float(e.rewards.sum()) for e in episodes))
     agent = _new_agent(
         group, windows, settings, env_id=env_id, model_type=model_type, target_return=target_return, dataset=dataset
     )
@@ -439,7 +440,7 @@ def measured_group(env_id: str) -> GroupSpec | None:
 def _train(
     agent: DTAgent,
     windows: TrajectoryWindows,
-    settings: dict,
+    settings: DTSettings,
     *,
     data,
     steps: int,
@@ -452,15 +453,15 @@ def _train(
 
     model, rng = agent.model, np.random.default_rng(seed)
     probe = windows.sample(64, np.random.default_rng(seed + 1))
-    optimizer = th.optim.AdamW(model.parameters(), lr=settings["learning_rate"], weight_decay=settings["weight_decay"])
-    warmup = max(int(settings["warmup_steps"]), 1)
+    optimizer = th.optim.AdamW(model.parameters(), lr=settings.learning_rate, weight_decay=settings.weight_decay)
+    warmup = max(settings.warmup_steps, 1)
     scheduler = th.optim.lr_scheduler.LambdaLR(optimizer, lambda step: min((step + 1) / warmup, 1.0))
     writer = SummaryWriter(str(out / "tb"))
     result = {
         "arm": agent.model_type,
         "seed": seed,
         "dataset": agent.dataset,
-        "settings": settings,
+        "settings": settings.to_dict(),
         "target_return": agent.target_return,
         "eval_timesteps": [],
         "eval_returns": [],
@@ -471,13 +472,13 @@ def _train(
     }
     start = time.perf_counter()
     losses = []
-    eval_freq = int(settings["eval_freq"])
+    eval_freq = settings.eval_freq
     for step in range(1, steps + 1):
         losses.append(_train_step(model, windows, settings, optimizer=optimizer, scheduler=scheduler, rng=rng))
         if not math.isfinite(losses[-1]):
             raise FloatingPointError(f"the training loss became {losses[-1]} at step {step}; lower learning_rate")
         if step % eval_freq == 0 or step == steps:
-            returns = agent.evaluate(int(settings["eval_episodes"]), agent.target_return, seed=seed * 1000 + step)
+            returns = agent.evaluate(settings.eval_episodes, agent.target_return, seed=seed * 1000 + step)
             score = float(np.mean(minari.get_normalized_score(data, returns)))
             error = None if test_group is None else equivariance_error(agent, test_group, probe)
             mean_loss = float(np.mean(losses[-eval_freq:]))
