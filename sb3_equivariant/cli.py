@@ -493,10 +493,10 @@ def run_generalize(args: argparse.Namespace) -> None:
 def run_collect(args: argparse.Namespace) -> None:
     import torch as th
 
-    from sb3_equivariant.offline.collect import collect
+    from sb3_equivariant.offline.collect import CollectSettings, collect_dataset
 
     th.set_num_threads(args.threads)
-    collect(
+    settings = CollectSettings(
         args.env,
         args.algo,
         args.quality,
@@ -512,6 +512,7 @@ def run_collect(args: argparse.Namespace) -> None:
         medium_timesteps=args.medium_timesteps,
         allow_below_threshold=args.allow_below_threshold,
     )
+    collect_dataset(settings)
 
 
 def run_export(args: argparse.Namespace) -> None:

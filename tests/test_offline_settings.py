@@ -10,13 +10,49 @@ from pathlib import Path
 
 import pytest
 
-from sb3_equivariant.cli import _dt_changes, build_parser
+from sb3_equivariant.cli import _dt_changes, build_parser, main
 from sb3_equivariant.errors import UserError
 from sb3_equivariant.experiments.runs import Run
 from sb3_equivariant.groups import GroupSpec, get_group
+from sb3_equivariant.offline import collect as collect_module
+from sb3_equivariant.offline.collect import CollectSettings, collect
 from sb3_equivariant.offline.compare import dt_command
 from sb3_equivariant.offline.config import DEFAULTS, HELP, LIMITS, DTChanges, DTSettings, as_changes
 from sb3_equivariant.offline.train import measured_group
+
+
+# ------------------------------------------------------------------------------------------------ collect settings
+@pytest.mark.parametrize(
+    ("quality", "episodes", "options", "message"),
+    [
+        ("best", 2, {}, "unknown quality 'best'; expected one of expert, medium, random, medium-expert"),
+        ("expert", 0, {}, "episodes must be a positive integer, not 0"),
+        ("expert", 2, {"ref_episodes": 0}, "ref_episodes must be a positive integer, not 0"),
+        ("medium", 2, {"medium_timesteps": 0}, "medium_timesteps must be a positive integer, not 0"),
+        ("medium-expert", 1, {}, "a medium-expert dataset needs at least 2 (half medium, half expert)"),
+        ("expert", 2, {"name": "x"}, "'x' is not a Minari dataset id: write (namespace/)name-vN"),
+    ],
+)
+def test_collect_settings_are_checked_when_made(quality, episodes, options, message):
+    options = {"name": "test/x-v0", **options}
+    with pytest.raises(UserError) as error:
+        CollectSettings("CartPole-v1", "ppo", quality, episodes, **options)
+    assert message in str(error.value)
+
+
+def test_collect_takes_keyword_arguments_and_the_cli_builds_the_same_settings(monkeypatch, tmp_path):
+    made = []
+    monkeypatch.setattr(collect_module, "collect_dataset", lambda settings: made.append(settings) or tmp_path)
+    assert collect("CartPole-v1", "ppo", "medium", 4, "test/x-v0", seed=3, medium_timesteps=512) == tmp_path
+    main(["collect", "--env", "CartPole-v1", "--algo", "ppo", "--quality", "medium", "--episodes", "4", "--name",
+          "test/x-v0", "--seed", "3", "--medium-timesteps", "512"])  # fmt: skip
+    assert made[0] == made[1] == CollectSettings("CartPole-v1", "ppo", "medium", 4, "test/x-v0", seed=3, medium_timesteps=512)
+    defaults = made[0].ref_episodes, made[0].policy, made[0].model, made[0].allow_below_threshold
+    assert defaults == (20, "MlpPolicy", None, False)
+    with pytest.raises(TypeError):
+        CollectSettings("CartPole-v1", "ppo", "medium", 4, "test/x-v0", None)  # type: ignore[misc]  # the options are keywords
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        made[0].episodes = 5  # type: ignore[misc]
 
 
 # ------------------------------------------------------------------------------------------------ DT settings

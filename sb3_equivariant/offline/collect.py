@@ -14,7 +14,9 @@ import shutil
 import tempfile
 import warnings
 from collections.abc import Callable, Iterator
+from dataclasses import KW_ONLY, dataclass
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import minari
@@ -35,9 +37,9 @@ from sb3_equivariant.offline.windows import Episode
 Policy = Callable[[np.ndarray], np.ndarray]
 
 
-def check_new_dataset(name: str) -> Path:
+def check_dataset_id(name: str) -> None:
     """
-    Fail early (before any training) if ``name`` is malformed or already taken; return where it will live.
+    ``UserError`` unless ``name`` is a Minari dataset id.
 
     :param name: Minari dataset id, ``(namespace/)name-vN``
     """
@@ -47,6 +49,15 @@ def check_new_dataset(name: str) -> Path:
         raise UserError(str(error)) from None
     except TypeError:  # a name without -vN
         raise UserError(f"{name!r} is not a Minari dataset id: write (namespace/)name-vN, e.g. test/cartpole-v0") from None
+
+
+def check_new_dataset(name: str) -> Path:
+    """
+    Fail early (before any training) if ``name`` is malformed or already taken; return where it will live.
+
+    :param name: Minari dataset id, ``(namespace/)name-vN``
+    """
+    check_dataset_id(name)
     target = get_dataset_path(name)
     if target.exists():
         raise FileExistsError(
@@ -279,26 +290,65 @@ def loaded_agent(algo: str, path: Path, env_id: str) -> BaseAlgorithm:
     return agent
 
 
-def collect_settings(env_id: str, conf: Path | None = None) -> dict:
+def collect_entry(env_id: str, conf: Path | None = None) -> dict:
     """The ``collect`` settings (threshold, budgets) of an env's entry in ``hyperparams/dt.yml`` (or ``conf``)."""
     from sb3_equivariant.offline.config import dt_entry
 
-    settings = dt_entry(env_id, conf).get("collect")
-    if not settings:
+    entry = dt_entry(env_id, conf).get("collect")
+    if not entry:
         raise UserError(f"the dt.yml entry of {env_id} has no `collect:` settings (threshold, medium_timesteps, ...)")
-    return settings
+    return entry
 
 
-def _check_request(quality: str, episodes: int, ref_episodes: int, medium_timesteps: int | None, name: str) -> None:
-    """``UserError`` for a request ``collect`` cannot serve, before anything is trained."""
-    if quality not in QUALITIES:
-        raise UserError(f"unknown quality {quality!r}; expected one of {', '.join(QUALITIES)}")
-    require_positive(episodes=episodes, ref_episodes=ref_episodes)
-    if medium_timesteps is not None:
-        require_positive(medium_timesteps=medium_timesteps)
-    if quality == "medium-expert" and episodes < 2:
-        raise UserError(f"episodes {episodes}: a medium-expert dataset needs at least 2 (half medium, half expert)")
-    check_new_dataset(name)
+@dataclass(frozen=True)
+class CollectSettings:
+    """
+    What ``collect_dataset`` records, checked when made: a request it cannot serve is a ``UserError`` before anything
+    is trained (a dataset name already taken is found when it starts).
+
+    :param env_id: Environment id
+    :param algo: SB3 algorithm (rl_zoo3 name) of the agents
+    :param quality: One of ``QUALITIES``
+    :param episodes: Episodes to record
+    :param name: Minari dataset id, ``(namespace/)name-vN``
+    :param model: The agent to record (the expert for ``expert``, the medium agent for ``medium`` and
+        ``medium-expert``) instead of training one
+    :param expert_model: The expert (for ``ref_max_score`` and medium-expert) instead of training one
+    :param seed: Seed of training and of the recorded resets
+    :param policy: Policy of trained agents
+    :param ref_episodes: Episodes for the reference scores
+    :param save_agents: Folder to save trained agents in (``expert.zip``, ``medium.zip``), for reuse with ``model``
+    :param conf: ``dt.yml`` file with the ``collect`` settings (default: the package's)
+    :param medium_timesteps: The medium agent's budget instead of the dt.yml entry's ``medium_timesteps``
+    :param allow_below_threshold: Write the dataset even if the expert misses the threshold of the dt.yml entry
+        (its reference score is then no expert's)
+    """
+
+    env_id: str
+    algo: str
+    quality: str
+    episodes: int
+    name: str
+    _: KW_ONLY
+    model: Path | None = None
+    expert_model: Path | None = None
+    seed: int = 0
+    policy: str = "MlpPolicy"
+    ref_episodes: int = 20
+    save_agents: Path | None = None
+    conf: Path | None = None
+    medium_timesteps: int | None = None
+    allow_below_threshold: bool = False
+
+    def __post_init__(self) -> None:
+        if self.quality not in QUALITIES:
+            raise UserError(f"unknown quality {self.quality!r}; expected one of {', '.join(QUALITIES)}")
+        require_positive(episodes=self.episodes, ref_episodes=self.ref_episodes)
+        if self.medium_timesteps is not None:
+            require_positive(medium_timesteps=self.medium_timesteps)
+        if self.quality == "medium-expert" and self.episodes < 2:
+            raise UserError(f"episodes {self.episodes}: a medium-expert dataset needs at least 2 (half medium, half expert)")
+        check_dataset_id(self.name)
 
 
 def _parts(
@@ -318,98 +368,86 @@ def _parts(
     return parts, agents
 
 
-def collect(
-    env_id: str,
-    algo: str,
-    quality: str,
-    episodes: int,
-    name: str,
-    *,
-    model: Path | None = None,
-    expert_model: Path | None = None,
-    seed: int = 0,
-    policy: str = "MlpPolicy",
-    ref_episodes: int = 20,
-    save_agents: Path | None = None,
-    conf: Path | None = None,
-    medium_timesteps: int | None = None,
-    allow_below_threshold: bool = False,
-) -> Path:
+def collect(env_id: str, algo: str, quality: str, episodes: int, name: str, **options: Any) -> Path:
     """
-    Train (or load) SB3 agents, record ``episodes`` episodes of the given quality and write them as Minari dataset
-    ``name``, with ``ref_min_score`` from a random policy and ``ref_max_score`` from the expert (``ref_episodes``
-    episodes each). ``medium-expert`` holds half medium and half expert episodes.
+    ``collect_dataset`` with the ``CollectSettings`` of these arguments: the keyword form, as in
+    ``collect("CartPole-v1", "ppo", "expert", 100, "cartpole/expert-v0", seed=1)``.
 
     :param env_id: Environment id
     :param algo: SB3 algorithm (rl_zoo3 name) of the agents
     :param quality: One of ``QUALITIES``
     :param episodes: Episodes to record
     :param name: Minari dataset id
-    :param model: The agent to record (the expert for ``expert``, the medium agent for ``medium`` and
-        ``medium-expert``) instead of training one
-    :param expert_model: The expert (for ``ref_max_score`` and medium-expert) instead of training one
-    :param seed: Seed of training and of the recorded resets
-    :param policy: Policy of trained agents
-    :param ref_episodes: Episodes for the reference scores
-    :param save_agents: Folder to save trained agents in (``expert.zip``, ``medium.zip``), for reuse with ``--model``
-    :param conf: ``dt.yml`` file with the ``collect`` settings
-    :param medium_timesteps: The medium agent's budget instead of the settings' ``medium_timesteps``
-    :param allow_below_threshold: Write the dataset even if the expert misses the threshold of the ``collect``
-        settings (its reference score is then no expert's)
+    :param options: The other fields of ``CollectSettings`` (``model``, ``seed``, ``ref_episodes``, ...)
+    :return: Where the dataset is
     """
-    _check_request(quality, episodes, ref_episodes, medium_timesteps, name)
-    settings = collect_settings(env_id, conf)
-    if medium_timesteps is not None:
-        settings["medium_timesteps"] = medium_timesteps
-    threshold = float(settings["threshold"])
+    return collect_dataset(CollectSettings(env_id, algo, quality, episodes, name, **options))
+
+
+def collect_dataset(settings: CollectSettings) -> Path:
+    """
+    Train (or load) SB3 agents, record ``settings.episodes`` episodes of the settings' quality and write them as
+    Minari dataset ``settings.name``, with ``ref_min_score`` from a random policy and ``ref_max_score`` from the expert
+    (``ref_episodes`` episodes each). ``medium-expert`` holds half medium and half expert episodes.
+
+    :param settings: What to record
+    :return: Where the dataset is
+    """
+    s = settings
+    check_new_dataset(s.name)
+    entry = collect_entry(s.env_id, s.conf)
+    if s.medium_timesteps is not None:
+        entry["medium_timesteps"] = s.medium_timesteps
+    threshold = float(entry["threshold"])
 
     def trained(role: str, path: Path | None, scratch: Path) -> BaseAlgorithm:
         if path is not None:
-            return loaded_agent(algo, path, env_id)
-        print(f"training the {role} {algo.upper()} agent on {env_id} ...", flush=True)
+            return loaded_agent(s.algo, path, s.env_id)
+        print(f"training the {role} {s.algo.upper()} agent on {s.env_id} ...", flush=True)
         agent = train_agent(
-            algo,
-            env_id,
-            timesteps=int(settings[f"{role}_timesteps"]),
-            seed=seed,
+            s.algo,
+            s.env_id,
+            timesteps=int(entry[f"{role}_timesteps"]),
+            seed=s.seed,
             log_dir=scratch / role,
             threshold=threshold if role == "expert" else None,
-            policy=policy,
+            policy=s.policy,
         )
-        if save_agents is not None:
-            Path(save_agents).mkdir(parents=True, exist_ok=True)
-            agent.save(Path(save_agents) / f"{role}.zip")
+        if s.save_agents is not None:
+            Path(s.save_agents).mkdir(parents=True, exist_ok=True)
+            agent.save(Path(s.save_agents) / f"{role}.zip")
         return agent
 
     with tempfile.TemporaryDirectory(prefix="sb3-equivariant-collect-") as scratch:
-        expert = trained("expert", expert_model or (model if quality == "expert" else None), Path(scratch))
-        expert_ref = record(env_id, agent_policy(expert, deterministic=True), ref_episodes, seed + 50_000)
+        expert = trained("expert", s.expert_model or (s.model if s.quality == "expert" else None), Path(scratch))
+        expert_ref = record(s.env_id, agent_policy(expert, deterministic=True), s.ref_episodes, s.seed + 50_000)
         ref_max = mean_return(expert_ref)
-        if ref_max < threshold and not allow_below_threshold:
+        if ref_max < threshold and not s.allow_below_threshold:
             raise RuntimeError(
-                f"the expert's mean return is {ref_max:.1f} over {ref_episodes} episodes, below the threshold "
+                f"the expert's mean return is {ref_max:.1f} over {s.ref_episodes} episodes, below the threshold "
                 f"{threshold:g}: raise `expert_timesteps` in dt.yml's collect settings, pass a better --expert-model, "
                 "or pass --allow-below-threshold to write the dataset anyway"
             )
-        ref_min = mean_return(record(env_id, random_policy(expert.action_space, seed + 60_000), ref_episodes, seed + 60_000))
-        medium = trained("medium", model, Path(scratch)) if quality in ("medium", "medium-expert") else None
-        parts, agents = _parts(quality, episodes, seed, expert, medium)
+        random_ref = record(s.env_id, random_policy(expert.action_space, s.seed + 60_000), s.ref_episodes, s.seed + 60_000)
+        ref_min = mean_return(random_ref)
+        medium = trained("medium", s.model, Path(scratch)) if s.quality in ("medium", "medium-expert") else None
+        parts, agents = _parts(s.quality, s.episodes, s.seed, expert, medium)
         buffers: list[EpisodeBuffer] = []
         summary = []
         for i, (role, act, n) in enumerate(parts):
-            part = record(env_id, act, n, seed + 10_000 * (i + 1), start_id=len(buffers))
+            part = record(s.env_id, act, n, s.seed + 10_000 * (i + 1), start_id=len(buffers))
             buffers += part
             summary.append(f"{n} {role} episodes (mean return {mean_return(part):.1f})")
         path = write_dataset(
-            name,
+            s.name,
             buffers,
-            env_id,
-            algorithm_name=f"{algo.upper()} ({', '.join(agents)})" if agents else "random",
+            s.env_id,
+            algorithm_name=f"{s.algo.upper()} ({', '.join(agents)})" if agents else "random",
             author="sb3-equivariant collect",
-            description=f"{quality} {env_id} dataset: " + ", ".join(summary),
+            description=f"{s.quality} {s.env_id} dataset: " + ", ".join(summary),
             ref_min_score=ref_min,
             ref_max_score=ref_max,
-            num_episodes_average_score=ref_episodes,
+            num_episodes_average_score=s.ref_episodes,
         )
-    print(f"wrote {name} ({', '.join(summary)}; ref scores {ref_min:.1f} / {ref_max:.1f}) to {path}")
+    print(f"wrote {s.name} ({', '.join(summary)}; ref scores {ref_min:.1f} / {ref_max:.1f}) to {path}")
     return path
