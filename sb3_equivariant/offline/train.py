@@ -10,7 +10,7 @@ import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import minari
@@ -20,10 +20,10 @@ from torch.nn import functional as F
 
 from sb3_equivariant.errors import UserError, require_finite, require_positive
 from sb3_equivariant.files import FolderBusyError, FolderLock, atomic_path, atomic_write
-from sb3_equivariant.groups import GroupSpec, get_group, list_groups, resolve_group
+from sb3_equivariant.groups import GroupSpec, find_group, resolve_group
 from sb3_equivariant.manifest import Manifest
 from sb3_equivariant.offline.collect import load_episodes
-from sb3_equivariant.offline.config import MODELS, dt_settings
+from sb3_equivariant.offline.config import MODELS, DTChanges, DTSettings, as_changes
 from sb3_equivariant.offline.envs import dataset_env, registered_env_id, spec_id, user_env
 from sb3_equivariant.offline.model import DecisionTransformer
 from sb3_equivariant.offline.windows import ActionScaler, StateNormalizer, TrajectoryWindows, left_pad
@@ -31,14 +31,12 @@ from sb3_equivariant.offline.windows import ActionScaler, StateNormalizer, Traje
 if TYPE_CHECKING:
     from torch.utils.tensorboard import SummaryWriter
 
-MODEL_KEYS = ("hidden", "n_layers", "n_heads", "dropout")
 
-
-def dt_group(kind: str, env_id: str, observation_space: gym.Space, action_space: gym.Space) -> GroupSpec:
+def dt_group(model_type: str, env_id: str, observation_space: gym.Space, action_space: gym.Space) -> GroupSpec:
     """The trivial group (``dt``) or the env's registered group (``equiv-dt``)."""
-    if kind not in MODELS:
-        raise UserError(f"unknown model {kind!r}; expected one of {', '.join(MODELS)}")
-    if kind == "dt":
+    if model_type not in MODELS:
+        raise UserError(f"unknown model {model_type!r}; expected one of {', '.join(MODELS)}")
+    if model_type == "dt":
         discrete = isinstance(action_space, gym.spaces.Discrete)
         dims = (gym.spaces.flatdim(observation_space), gym.spaces.flatdim(action_space))  # a Discrete's: its n
         return GroupSpec.trivial_group(*dims, "discrete" if discrete else "box")
@@ -54,7 +52,7 @@ class DTAgent:
 
     :param model: The network
     :param env_id: Environment it acts in
-    :param kind: ``dt`` or ``equiv-dt``
+    :param model_type: ``dt`` or ``equiv-dt``
     :param normalizer: State normalisation
     :param scaler: Action scaling
     :param context: K
@@ -67,7 +65,7 @@ class DTAgent:
         self,
         model: DecisionTransformer,
         env_id: str,
-        kind: str,
+        model_type: str,
         *,
         normalizer: StateNormalizer,
         scaler: ActionScaler,
@@ -76,7 +74,7 @@ class DTAgent:
         target_return: float,
         dataset: str,
     ) -> None:
-        self.model, self.env_id, self.kind = model, env_id, kind
+        self.model, self.env_id, self.model_type = model, env_id, model_type
         self.normalizer, self.scaler = normalizer, scaler
         self.context, self.return_scale = context, return_scale
         self.target_return, self.dataset = target_return, dataset
@@ -88,7 +86,7 @@ class DTAgent:
         g = self.model.group
         checkpoint = {
             "env_id": self.env_id,
-            "kind": self.kind,
+            "kind": self.model_type,  # the key of the first checkpoints, kept so that they load
             # tensors and plain values only: checkpoints are read with torch.load(weights_only=True)
             "group": {
                 "obs": th.from_numpy(g.obs.matrices.copy()),
@@ -129,7 +127,7 @@ class DTAgent:
             model.load_state_dict(checkpoint["state_dict"])
             normalizer = StateNormalizer(**{key: value.numpy() for key, value in checkpoint["normalizer"].items()})
             env_id = checkpoint["env_id"]
-            kind = checkpoint["kind"]
+            model_type = checkpoint["kind"]
             fields = {key: checkpoint[key] for key in ("context", "return_scale", "target_return", "dataset")}
         except Exception as error:  # whatever a damaged or foreign file raises, it is one message
             detail = (
@@ -147,7 +145,7 @@ class DTAgent:
             raise UserError(f"{path} holds a model that cannot act in {env_id}: {error}") from None
         finally:
             made.close()
-        return cls(model.eval(), env_id, kind, normalizer=normalizer, scaler=ActionScaler(made.action_space), **fields)
+        return cls(model.eval(), env_id, model_type, normalizer=normalizer, scaler=ActionScaler(made.action_space), **fields)
 
     @th.no_grad()
     def evaluate(self, episodes: int, target_return: float, seed: int = 0, max_steps: int | None = None) -> np.ndarray:
@@ -275,7 +273,7 @@ def _loss(prediction: th.Tensor, actions: th.Tensor, mask: th.Tensor, discrete: 
 def _train_step(
     model: DecisionTransformer,
     windows: TrajectoryWindows,
-    settings: dict,
+    settings: DTSettings,
     *,
     optimizer: th.optim.Optimizer,
     scheduler: th.optim.lr_scheduler.LRScheduler,
@@ -283,12 +281,12 @@ def _train_step(
 ) -> float:
     """One gradient step on a batch of windows (clipped gradients); the loss."""
     model.train()
-    batch = windows.sample(int(settings["batch_size"]), rng)
+    batch = windows.sample(settings.batch_size, rng)
     prediction = model(batch["states"], batch["actions"], batch["returns_to_go"], batch["timesteps"], batch["mask"])
     loss = _loss(prediction, batch["actions"], batch["mask"], windows.scaler.discrete)
     optimizer.zero_grad()
     loss.backward()
-    th.nn.utils.clip_grad_norm_(model.parameters(), settings["grad_clip"])
+    th.nn.utils.clip_grad_norm_(model.parameters(), settings.grad_clip)
     optimizer.step()
     scheduler.step()
     return loss.item()
@@ -314,18 +312,25 @@ def _log_evaluation(
 
 
 def _new_agent(
-    group: GroupSpec, windows: TrajectoryWindows, settings: dict, *, env_id: str, kind: str, target_return: float, dataset: str
+    group: GroupSpec,
+    windows: TrajectoryWindows,
+    settings: DTSettings,
+    *,
+    env_id: str,
+    model_type: str,
+    target_return: float,
+    dataset: str,
 ) -> DTAgent:
     """A Decision Transformer of ``group`` with the settings' architecture, for the states and actions of ``windows``."""
-    max_timestep = settings["max_episode_steps"] if settings["timestep_embedding"] else None
+    architecture = {"hidden": settings.hidden, "n_layers": settings.n_layers, "n_heads": settings.n_heads}
     return DTAgent(
-        DecisionTransformer(group, **{k: settings[k] for k in MODEL_KEYS}, max_timestep=max_timestep),
+        DecisionTransformer(group, **architecture, dropout=settings.dropout, max_timestep=settings.max_timestep),
         env_id,
-        kind,
+        model_type,
         normalizer=windows.normalizer,
         scaler=windows.scaler,
-        context=settings["context"],
-        return_scale=float(settings["return_scale"]),
+        context=settings.context,
+        return_scale=float(settings.return_scale),
         target_return=target_return,
         dataset=dataset,
     )
@@ -372,7 +377,7 @@ def _model_folder(out: Path, overwrite: bool) -> Iterator[Manifest]:
 
 def dt_train(
     dataset: str,
-    kind: str,
+    model_type: str,
     steps: int,
     seed: int,
     out: Path,
@@ -380,7 +385,8 @@ def dt_train(
     conf: Path | None = None,
     overwrite: bool = False,
     env: str | None = None,
-    **overrides,
+    changes: DTChanges | None = None,
+    **values: Any,
 ) -> dict:
     """
     Train a Decision Transformer on a local Minari dataset, evaluating every ``eval_freq`` gradient steps; writes
@@ -388,41 +394,54 @@ def dt_train(
     in the format ``compare`` aggregates) to ``out``.
 
     :param dataset: Minari dataset id
-    :param kind: ``dt`` or ``equiv-dt``
+    :param model_type: ``dt`` or ``equiv-dt``
     :param steps: Gradient steps
     :param seed: Seed (initialisation, batches, evaluation resets)
     :param out: Output folder: missing, empty, or one that dt-train made (``overwrite`` to replace its model)
     :param conf: DT YAML file (default: the package's ``hyperparams/dt.yml``)
     :param overwrite: Delete what dt-train wrote into ``out`` before (never anything else)
     :param env: The env to evaluate in, named by the user (default: the dataset's, if registered; see ``offline.envs``)
-    :param overrides: Settings replacing the YAML's (``None`` keeps it)
+    :param changes: Settings replacing the YAML entry's (the command line's ``DTChanges``)
+    :param values: Or the same as keyword arguments (``hidden=32``; ``None`` keeps the YAML entry's)
     :return: The result
     """
+    changes = as_changes(changes, values)
     require_positive(steps=steps)
     out = Path(out)
     _check_model_folder(out, overwrite)
     data, episodes = load_episodes(dataset)
     made = dataset_env(data, dataset, env)
     env_id = spec_id(made)
-    settings = dt_settings(env_id, conf, **overrides)
-    group = dt_group(kind, env_id, made.observation_space, made.action_space)
+    settings = DTSettings.for_env(env_id, conf, changes)
+    group = dt_group(model_type, env_id, made.observation_space, made.action_space)
     made.close()
     th.manual_seed(seed)
-    windows = TrajectoryWindows(episodes, group, made.action_space, settings["context"], float(settings["return_scale"]))
-    target_return = float(settings["target_return"] or max(float(e.rewards.sum()) for e in episodes))
-    agent = _new_agent(group, windows, settings, env_id=env_id, kind=kind, target_return=target_return, dataset=dataset)
-    # the env's group, if registered, also measures how far the standard DT is from equivariance
-    registered = get_group(env_id) if env_id in list_groups() else None
-    test_group = registered if isinstance(registered, GroupSpec) else None
-
+    windows = TrajectoryWindows(episodes, group, made.action_space, settings.context, float(settings.return_scale))
+    target_return = float(settings.target_return or max(float(e.rewards.sum()) for e in episodes))
+    agent = _new_agent(
+        group, windows, settings, env_id=env_id, model_type=model_type, target_return=target_return, dataset=dataset
+    )
+    test_group = measured_group(env_id)
     with _model_folder(out, overwrite):
         return _train(agent, windows, settings, data=data, steps=steps, seed=seed, test_group=test_group, out=out)
+
+
+def measured_group(env_id: str) -> GroupSpec | None:
+    """
+    The finite group registered for an env, if any (``NAME+clock`` too: ``NAME``'s group with a gait clock):
+    ``dt-train`` measures every model's equivariance error to it (how far the standard DT is from equivariance, and
+    that the equivariant one is exact).
+
+    :param env_id: Registry name (usually the env id)
+    """
+    registered = find_group(env_id)
+    return registered if isinstance(registered, GroupSpec) else None
 
 
 def _train(
     agent: DTAgent,
     windows: TrajectoryWindows,
-    settings: dict,
+    settings: DTSettings,
     *,
     data,
     steps: int,
@@ -435,15 +454,15 @@ def _train(
 
     model, rng = agent.model, np.random.default_rng(seed)
     probe = windows.sample(64, np.random.default_rng(seed + 1))
-    optimizer = th.optim.AdamW(model.parameters(), lr=settings["learning_rate"], weight_decay=settings["weight_decay"])
-    warmup = max(int(settings["warmup_steps"]), 1)
+    optimizer = th.optim.AdamW(model.parameters(), lr=settings.learning_rate, weight_decay=settings.weight_decay)
+    warmup = max(settings.warmup_steps, 1)
     scheduler = th.optim.lr_scheduler.LambdaLR(optimizer, lambda step: min((step + 1) / warmup, 1.0))
     writer = SummaryWriter(str(out / "tb"))
     result = {
-        "arm": agent.kind,
+        "arm": agent.model_type,
         "seed": seed,
         "dataset": agent.dataset,
-        "settings": settings,
+        "settings": settings.to_dict(),
         "target_return": agent.target_return,
         "eval_timesteps": [],
         "eval_returns": [],
@@ -454,13 +473,13 @@ def _train(
     }
     start = time.perf_counter()
     losses = []
-    eval_freq = int(settings["eval_freq"])
+    eval_freq = settings.eval_freq
     for step in range(1, steps + 1):
         losses.append(_train_step(model, windows, settings, optimizer=optimizer, scheduler=scheduler, rng=rng))
         if not math.isfinite(losses[-1]):
             raise FloatingPointError(f"the training loss became {losses[-1]} at step {step}; lower learning_rate")
         if step % eval_freq == 0 or step == steps:
-            returns = agent.evaluate(int(settings["eval_episodes"]), agent.target_return, seed=seed * 1000 + step)
+            returns = agent.evaluate(settings.eval_episodes, agent.target_return, seed=seed * 1000 + step)
             score = float(np.mean(minari.get_normalized_score(data, returns)))
             error = None if test_group is None else equivariance_error(agent, test_group, probe)
             mean_loss = float(np.mean(losses[-eval_freq:]))
@@ -490,7 +509,8 @@ def dt_eval(
     agent = DTAgent.load(checkpoint, env)
     target = agent.target_return if target_return is None else target_return
     returns = agent.evaluate(episodes, target, seed)
-    line = f"{agent.kind} on {agent.env_id}, target return {target:g}: mean return {returns.mean():.1f} +- {returns.std():.1f}"
+    line = f"{agent.model_type} on {agent.env_id}, target return {target:g}: "
+    line += f"mean return {returns.mean():.1f} +- {returns.std():.1f}"
     try:
         data = minari.load_dataset(agent.dataset)
         line += f", normalised score {float(np.mean(minari.get_normalized_score(data, returns))):.3f}"
