@@ -20,15 +20,16 @@ import json
 import zipfile
 from contextvars import ContextVar
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch as th
-from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.save_util import open_path
-from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecFrameStack
 
 from sb3_equivariant.groups import GroupLike, GroupRecord, Symmetry, resolve_group
 from sb3_equivariant.groups.registry import FIX
+
+if TYPE_CHECKING:  # SB3 is imported where it is used: its import registers the policies, which import this module
+    from stable_baselines3.common.base_class import BaseAlgorithm
+    from stable_baselines3.common.vec_env import VecEnv
 
 #: The algorithm attribute holding the groups of its components, by the attribute holding their keyword arguments
 #: (``"policy_kwargs"``): what ``save`` writes to a model file and ``load`` restores before building the policy
@@ -99,6 +100,8 @@ def legacy_records(path: str | Path | io.BufferedIOBase) -> dict[str, GroupRecor
 
     :param path: The model file, as ``load`` takes it
     """
+    from stable_baselines3.common.save_util import open_path
+
     try:
         file = open_path(path, "r", verbose=0, suffix="zip")
     except (OSError, ValueError):
@@ -129,6 +132,8 @@ def vec_env_group_name(venv: VecEnv | None) -> str | None:
 
     :param venv: The vectorised env (or ``None``)
     """
+    from stable_baselines3.common.vec_env import VecEnvWrapper, VecFrameStack
+
     if venv is None:
         return None
     stacks, inner = [], venv
