@@ -25,7 +25,7 @@ from sb3_equivariant.experiments.folder import output_folder
 from sb3_equivariant.experiments.ray_backend import RayBackend
 from sb3_equivariant.experiments.runner import Runner
 from sb3_equivariant.experiments.runs import Run
-from sb3_equivariant.experiments.zoo import prepare
+from sb3_equivariant.experiments.zoo import ZooSettings, prepare
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results" / "ray_scaling.md"
@@ -68,20 +68,16 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=2)
     args = parser.parse_args()
     os.environ.pop("RAY_ADDRESS", None)
-    algo, env_id, eval_freq = "ppo", "CartPole-v1", args.timesteps // 2
-    zoo = prepare(
-        algo,
-        env_id,
-        ["EquivMlpPolicy"],
-        conf=None,
-        hyperparams=None,
+    settings = ZooSettings(
+        algo="ppo",
+        env_id="CartPole-v1",
         seeds=1,
-        seed=0,
         timesteps=args.timesteps,
         jobs=args.cpus,
-        eval_freq=eval_freq,
+        eval_freq=args.timesteps // 2,
         eval_episodes=1,
     )
+    zoo = prepare(settings, ["EquivMlpPolicy"])
     spec = zoo.kind()
     local, on_ray, shipped = [], [], []
     start = time.monotonic()

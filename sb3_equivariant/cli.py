@@ -10,13 +10,16 @@ import math
 import signal
 import sys
 from pathlib import Path
-from typing import NoReturn
+from typing import TYPE_CHECKING, NoReturn
 
 from sb3_equivariant.algorithms import yaml_algorithms
 from sb3_equivariant.errors import IncompleteResults, Interrupted, UserError, interrupts_raise
 from sb3_equivariant.experiments.arms import ARMS, Arm, arms_help, parse_arm
 from sb3_equivariant.experiments.entries import default_conf, parse_hyperparams
 from sb3_equivariant.extras import COMMANDS, require_extras
+
+if TYPE_CHECKING:
+    from sb3_equivariant.experiments.zoo import ZooSettings
 
 
 class Parser(argparse.ArgumentParser):
@@ -437,16 +440,21 @@ def backend(args: argparse.Namespace):
     return RayBackend(args.ray, args.ray_keep_models)
 
 
-def _common(args: argparse.Namespace) -> dict:
-    """The options ``compare`` and ``generalize`` share, as their keyword arguments."""
-    return dict(
-        seed=args.seed,
-        hyperparams=args.hyperparams,
-        overwrite=args.overwrite,
-        conf=args.conf,
-        eval_freq=args.eval_freq,
+def zoo_settings(args: argparse.Namespace) -> ZooSettings:
+    """The settings ``compare`` and ``generalize`` share (``ZooSettings``), checked."""
+    from sb3_equivariant.experiments.zoo import ZooSettings
+
+    return ZooSettings(
+        algo=args.algo,
+        env_id=args.env,
+        seeds=args.seeds,
+        timesteps=args.timesteps,
+        jobs=args.jobs,
         eval_episodes=args.eval_episodes,
-        backend=backend(args),
+        seed=args.seed,
+        eval_freq=args.eval_freq,
+        conf=args.conf,
+        hyperparams=tuple(args.hyperparams or ()),
     )
 
 
@@ -455,28 +463,18 @@ def _out(args: argparse.Namespace, default: str) -> Path:
 
 
 def run_compare(args: argparse.Namespace) -> None:
-    from sb3_equivariant.experiments.compare import compare
+    from sb3_equivariant.experiments.compare import compare_runs
 
-    out = _out(args, f"compare-{args.algo}-{args.env}")
-    compare(
-        args.algo,
-        args.env,
-        args.seeds,
-        args.timesteps,
-        args.jobs,
-        args.policies,
-        out,
-        threshold=args.threshold,
-        **_common(args),
-    )
+    settings, out = zoo_settings(args), _out(args, f"compare-{args.algo}-{args.env}")
+    compare_runs(settings, args.policies, out, threshold=args.threshold, overwrite=args.overwrite, backend=backend(args))
     print(f"results in {out}")
 
 
 def run_generalize(args: argparse.Namespace) -> None:
-    from sb3_equivariant.experiments.generalize import generalize
+    from sb3_equivariant.experiments.generalize import generalize_runs
 
-    out = _out(args, f"generalize-{args.algo}-{args.env}")
-    generalize(args.algo, args.env, args.seeds, args.timesteps, args.jobs, out, coordinate=args.coordinate, **_common(args))
+    settings, out = zoo_settings(args), _out(args, f"generalize-{args.algo}-{args.env}")
+    generalize_runs(settings, out, coordinate=args.coordinate, overwrite=args.overwrite, backend=backend(args))
     print(f"results in {out}")
 
 

@@ -92,11 +92,11 @@ def test_a_comparison_parses_each_arm_once_and_passes_the_arms_on(monkeypatch, t
     calls = []
     parse = arms_module.parse_arm
     monkeypatch.setattr(arms_module, "parse_arm", lambda text: calls.append(text) or parse(text))
-    runs = zoo.prepare(
-        "ppo", "CartPole-v1", ["EquivMlpPolicy@8x8", "MlpPolicy"], conf=None, hyperparams=None, seeds=1, seed=0,
-        timesteps=1000, jobs=1, eval_freq=500, eval_episodes=1,
-    )  # fmt: skip
-    runs.settings("compare")
+    settings = zoo.ZooSettings(
+        algo="ppo", env_id="CartPole-v1", seeds=1, timesteps=1000, jobs=1, eval_freq=500, eval_episodes=1
+    )
+    runs = zoo.prepare(settings, ["EquivMlpPolicy@8x8", "MlpPolicy"])
+    runs.folder_settings("compare")
     runs.command(Run("MlpPolicy", 0, tmp_path))
     assert calls == ["EquivMlpPolicy@8x8", "MlpPolicy"]
     assert runs.arms["EquivMlpPolicy@8x8"].kind is ARMS["EquivMlpPolicy"]
@@ -105,12 +105,10 @@ def test_a_comparison_parses_each_arm_once_and_passes_the_arms_on(monkeypatch, t
 def test_groups_are_found_with_their_clock(tmp_path):
     """``find_group`` finds ``NAME+clock`` groups, which ``list_groups`` does not list."""
     clocked = "InvertedPendulum-v5+clock"
-    runs = zoo.ZooRuns(
-        algo="ppo", env_id=clocked, conf=tmp_path / "c.yml", entry={}, overrides={}, arms={}, changes={},
-        timesteps=1000, eval_freq=500, eval_episodes=1, threshold=None,
-    )  # fmt: skip
-    assert runs.settings("compare")["group"] == find_group(clocked).to_record()
-    assert runs.settings("compare")["group"]["name"] == get_group(clocked).name
+    settings = zoo.ZooSettings(algo="ppo", env_id=clocked, seeds=1, timesteps=1000, jobs=1, eval_freq=500, eval_episodes=1)
+    runs = zoo.ZooRuns(settings=settings, conf=tmp_path / "c.yml", entry={}, overrides={}, arms={}, changes={}, threshold=None)
+    assert runs.folder_settings("compare")["group"] == find_group(clocked).to_record()
+    assert runs.folder_settings("compare")["group"]["name"] == get_group(clocked).name
     assert measured_group("MlpPolicy+clock", "InvertedPendulum-v5") == clocked
     assert measured_group("MlpPolicy", "MountainCar-v0") is None  # a plain arm on an env without a group
     check_arm_groups([parse_arm("EquivMlpPolicy+clock")], "InvertedPendulum-v5")

@@ -12,7 +12,7 @@ from sb3_equivariant.errors import UserError
 from sb3_equivariant.experiments.arms import ARMS, arm_changes, parse_arm
 from sb3_equivariant.experiments.compare import compare
 from sb3_equivariant.experiments.runs import Run
-from sb3_equivariant.experiments.zoo import ZooRuns
+from sb3_equivariant.experiments.zoo import ZooRuns, ZooSettings
 from sb3_equivariant.wrappers import DEFAULT_PERIOD
 
 ENV = "InvertedPendulum-v5"
@@ -46,16 +46,14 @@ def test_arms_per_algorithm(tmp_path):
     kwargs = arm_changes("EquivMlpPolicy:Reacher-v5/C8", entry, "sac")["policy_kwargs"]
     assert eval(kwargs) == {"net_arch": [64, 64], "group": "Reacher-v5/C8"}
     runs = ZooRuns(
-        algo="ppo",
-        env_id="CartPole-v1",
+        settings=ZooSettings(
+            algo="ppo", env_id="CartPole-v1", seeds=1, timesteps=1000, jobs=1, eval_freq=500, eval_episodes=2
+        ),
         conf=tmp_path / "c.yml",
         entry={},
         overrides={},
         arms={"augmented": parse_arm("augmented")},
         changes={"augmented": arm_changes("augmented", {}, "ppo")},
-        timesteps=1000,
-        eval_freq=500,
-        eval_episodes=2,
         threshold=None,
     )
     line = runs.command(Run("augmented", 0, tmp_path))

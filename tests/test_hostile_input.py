@@ -221,7 +221,7 @@ def test_an_internal_error_is_exit_1_not_a_user_error(tmp_path):
     code = (
         "import sb3_equivariant.experiments.compare as c\n"
         "def broken(*args, **kwargs):\n    raise ValueError('an internal fault')\n"
-        "c.compare = broken\n"
+        "c.compare_runs = broken\n"
         "from sb3_equivariant.cli import main\n"
         "main(['compare', '--out', 'out'])\n"
     )

@@ -15,7 +15,57 @@ from sb3_equivariant.experiments.pipeline import run_comparison
 from sb3_equivariant.experiments.records import FinishedRun
 from sb3_equivariant.experiments.report import aggregate
 from sb3_equivariant.experiments.runs import plural
-from sb3_equivariant.experiments.zoo import prepare
+from sb3_equivariant.experiments.zoo import ZooSettings, prepare
+
+#: Deterministic evaluations during a run when ``eval_freq`` is not given (one every ``timesteps // 20``)
+EVALUATIONS = 20
+
+
+def compare_runs(
+    settings: ZooSettings,
+    arms: Sequence[str | Arm],
+    out: Path,
+    *,
+    threshold: float | None = None,
+    overwrite: bool = False,
+    backend: Backend | None = None,
+) -> str:
+    """
+    Run and aggregate a comparison; see the module docstring. Re-running the same command resumes: finished runs are
+    kept, anything else runs again from scratch. Other settings on the same ``out`` are refused.
+
+    :param settings: What the runs share; its ``eval_episodes`` are those of each evaluation, its ``eval_freq``
+        defaults to timesteps / 20
+    :param arms: The arms (``Arm``, or their names, ``KIND[=WEIGHT][:GROUP][+clock[=PERIOD]][@WIDTHS]``), of the kinds
+        {arms}; see ``arms.arm_changes``. The first one's timesteps to threshold are divided by each other's
+    :param out: Results folder
+    :param threshold: Return for timesteps-to-threshold (default: the YAML's ``CumulativeReturnCallback`` threshold)
+    :param overwrite: Delete what ``out`` holds first
+    :param backend: Where the runs execute (default: local child processes; ``RayBackend`` for a Ray cluster)
+    :return: The summary (also in ``out/summary.md``)
+    :raises IncompleteResults: if a run failed or an arm has no finished run (after writing the summary)
+    """
+    settings = settings.with_eval_freq(EVALUATIONS)
+    zoo = prepare(settings, arms, threshold=threshold)
+    folder_settings = zoo.folder_settings("compare", eval_episodes=settings.eval_episodes, threshold=zoo.threshold)
+    names = list(zoo.arms)
+    seeds, timesteps = settings.seeds, settings.timesteps
+    title = f"{settings.algo.upper()} on {settings.env_id}: {', '.join(names)} ({plural(seeds, 'seed')}, {timesteps} steps)"
+
+    def summarize(results: list[FinishedRun], failures: list[str], folder: Path) -> str:
+        return aggregate(results, names, folder, title=title, threshold=zoo.threshold, budget=timesteps, failures=failures)
+
+    return run_comparison(
+        out,
+        folder_settings,
+        zoo.kind(),
+        names,
+        settings.seed_range,
+        jobs=settings.jobs,
+        summarize=summarize,
+        overwrite=overwrite,
+        backend=backend,
+    )
 
 
 def compare(
@@ -37,8 +87,9 @@ def compare(
     backend: Backend | None = None,
 ) -> str:
     """
-    Run and aggregate a comparison; see the module docstring. Re-running the same command resumes: finished runs are
-    kept, anything else runs again from scratch. Other settings on the same ``out`` are refused.
+    ``compare_runs`` with its settings as keywords: run and aggregate a comparison; see the module docstring.
+    Re-running the same command resumes: finished runs are kept, anything else runs again from scratch. Other settings
+    on the same ``out`` are refused.
 
     :param algo: rl_zoo3 algorithm name (``ppo``, ``td3``, ...)
     :param env_id: Gymnasium id with an entry in the YAML file
@@ -60,33 +111,21 @@ def compare(
     :return: The summary (also in ``out/summary.md``)
     :raises IncompleteResults: if a run failed or an arm has no finished run (after writing the summary)
     """
-    eval_freq = eval_freq if eval_freq is not None else max(timesteps // 20, 1)
-    zoo = prepare(
-        algo,
-        env_id,
-        arms,
-        conf=conf,
-        hyperparams=hyperparams,
+    settings = ZooSettings(
+        algo=algo,
+        env_id=env_id,
         seeds=seeds,
-        seed=seed,
         timesteps=timesteps,
         jobs=jobs,
-        eval_freq=eval_freq,
         eval_episodes=eval_episodes,
-        threshold=threshold,
+        seed=seed,
+        eval_freq=eval_freq,
+        conf=conf,
+        hyperparams=tuple(hyperparams or ()),
     )
-    settings = zoo.settings("compare", eval_episodes=eval_episodes, threshold=zoo.threshold)
-    names = list(zoo.arms)
-    title = f"{algo.upper()} on {env_id}: {', '.join(names)} ({plural(seeds, 'seed')}, {timesteps} steps)"
-
-    def summarize(results: list[FinishedRun], failures: list[str], folder: Path) -> str:
-        return aggregate(results, names, folder, title=title, threshold=zoo.threshold, budget=timesteps, failures=failures)
-
-    seeds_range = range(seed, seed + seeds)
-    return run_comparison(
-        out, settings, zoo.kind(), names, seeds_range, jobs=jobs, summarize=summarize, overwrite=overwrite, backend=backend
-    )
+    return compare_runs(settings, arms, out, threshold=threshold, overwrite=overwrite, backend=backend)
 
 
-if compare.__doc__:  # the arms' kinds as ARMS registers them (no docstrings under python -OO)
-    compare.__doc__ = compare.__doc__.replace("{arms}", arms_docstring())
+for _documented in (compare_runs, compare):  # the arms' kinds as ARMS registers them (no docstrings under python -OO)
+    if _documented.__doc__:
+        _documented.__doc__ = _documented.__doc__.replace("{arms}", arms_docstring())

@@ -8,6 +8,7 @@ from __future__ import annotations
 import ast
 import difflib
 import inspect
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -150,7 +151,7 @@ def yaml_threshold(entry: dict) -> float | None:
     return None
 
 
-def parse_hyperparams(hyperparams: list[str] | None) -> dict[str, str]:
+def parse_hyperparams(hyperparams: Sequence[str] | None) -> dict[str, str]:
     """rl_zoo3's ``--hyperparams key:value ...`` as a dict of the (unevaluated) values."""
     pairs = [text.partition(":") for text in hyperparams or []]
     bad = [key + sep + value for key, sep, value in pairs if not sep or not key]

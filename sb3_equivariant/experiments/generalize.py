@@ -6,24 +6,27 @@ plain one has to have learnt the other side from what it saw. This tests the gen
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
-from sb3_equivariant.errors import UserError, require_positive
+from sb3_equivariant.errors import UserError
 from sb3_equivariant.experiments.backends import Backend
 from sb3_equivariant.experiments.pipeline import run_comparison
 from sb3_equivariant.experiments.records import FinishedRun, RunResult
 from sb3_equivariant.experiments.report import MIN_SEEDS_FOR_INTERVALS, cell
 from sb3_equivariant.experiments.runs import Run, plural
-from sb3_equivariant.experiments.zoo import prepare, zoo_folder, zoo_result
+from sb3_equivariant.experiments.zoo import ZooSettings, prepare, zoo_folder, zoo_result
 from sb3_equivariant.files import atomic_write
 from sb3_equivariant.wrappers import OneSideReset
 
 ARMS = ["EquivMlpPolicy", "MlpPolicy"]
 #: Episodes of the evaluations during training (the final one on each side has its own count)
 TRAINING_EVAL_EPISODES = 5
+#: Deterministic evaluations during a run when ``eval_freq`` is not given (one every ``timesteps // 10``)
+EVALUATIONS = 10
 
 
 def side_returns(model, env_id: str, side: int, coordinate: int | None, episodes: int) -> np.ndarray:
@@ -53,6 +56,68 @@ def generalize_result(run: Run, algo: str, env_id: str, coordinate: int | None, 
     return result
 
 
+def generalize_runs(
+    settings: ZooSettings,
+    out: Path,
+    *,
+    coordinate: int | None = None,
+    overwrite: bool = False,
+    backend: Backend | None = None,
+) -> str:
+    """
+    Train both arms on one side (``side=+1`` of ``coordinate``), evaluate on both sides, write ``generalize.csv``
+    and ``summary.md``.
+
+    :param settings: What the runs share (an env whose group carries simulator-state matrices); its ``eval_episodes``
+        are those of the final evaluation on each side, its ``eval_freq`` (of the 5-episode evaluations during
+        training) defaults to timesteps / 10
+    :param out: Results folder
+    :param coordinate: Observation coordinate that decides the side (default: the first one the mirror negates)
+    :param overwrite: Delete what ``out`` holds first
+    :param backend: Where the runs execute (default: local child processes; ``RayBackend`` for a Ray cluster)
+    :return: The summary
+    :raises IncompleteResults: if a run failed (after writing the summary)
+    """
+    settings = settings.with_eval_freq(EVALUATIONS)
+    wrapper = repr([{"sb3_equivariant.wrappers.OneSideReset": {"side": 1, "coordinate": coordinate}}])
+    training = replace(settings, eval_episodes=TRAINING_EVAL_EPISODES)  # the evaluations during training
+    zoo = prepare(training, ARMS, extra={"env_wrapper": wrapper})
+    algo, env_id, episodes = settings.algo, settings.env_id, settings.eval_episodes
+    try:  # the side's coordinate and the group's simulator matrices, checked before any run
+        OneSideReset(gym.make(env_id), side=1, coordinate=coordinate).close()
+    except ValueError as error:
+        raise UserError(str(error)) from None
+    folder_settings = zoo.folder_settings("generalize", coordinate=coordinate, eval_episodes=episodes)
+    kind = zoo.kind(
+        read=lambda run: generalize_result(run, algo, env_id, coordinate, episodes),
+        numbers=("trained_side", "mirrored_side"),
+    )
+
+    def summarize(results: list[FinishedRun], failures: list[str], folder: Path) -> str:
+        return generalize_summary(
+            results,
+            failures,
+            folder,
+            algo=algo,
+            env_id=env_id,
+            timesteps=settings.timesteps,
+            coordinate=coordinate,
+            episodes=episodes,
+        )
+
+    return run_comparison(
+        out,
+        folder_settings,
+        kind,
+        ARMS,
+        settings.seed_range,
+        jobs=settings.jobs,
+        summarize=summarize,
+        overwrite=overwrite,
+        backend=backend,
+    )
+
+
 def generalize(
     algo: str,
     env_id: str,
@@ -71,8 +136,8 @@ def generalize(
     backend: Backend | None = None,
 ) -> str:
     """
-    Train both arms on one side (``side=+1`` of ``coordinate``), evaluate on both sides, write ``generalize.csv``
-    and ``summary.md``.
+    ``generalize_runs`` with its settings as keywords: train both arms on one side (``side=+1`` of ``coordinate``),
+    evaluate on both sides, write ``generalize.csv`` and ``summary.md``.
 
     :param algo: rl_zoo3 algorithm name
     :param env_id: Gymnasium id whose group carries simulator-state matrices
@@ -91,49 +156,19 @@ def generalize(
     :return: The summary
     :raises IncompleteResults: if a run failed (after writing the summary)
     """
-    eval_freq = eval_freq if eval_freq is not None else max(timesteps // 10, 1)
-    require_positive(eval_episodes=eval_episodes)
-    wrapper = repr([{"sb3_equivariant.wrappers.OneSideReset": {"side": 1, "coordinate": coordinate}}])
-    zoo = prepare(
-        algo,
-        env_id,
-        ARMS,
-        conf=conf,
-        hyperparams=hyperparams,
+    settings = ZooSettings(
+        algo=algo,
+        env_id=env_id,
         seeds=seeds,
-        seed=seed,
         timesteps=timesteps,
         jobs=jobs,
+        eval_episodes=eval_episodes,
+        seed=seed,
         eval_freq=eval_freq,
-        eval_episodes=TRAINING_EVAL_EPISODES,
-        extra={"env_wrapper": wrapper},
+        conf=conf,
+        hyperparams=tuple(hyperparams or ()),
     )
-    try:  # the side's coordinate and the group's simulator matrices, checked before any run
-        OneSideReset(gym.make(env_id), side=1, coordinate=coordinate).close()
-    except ValueError as error:
-        raise UserError(str(error)) from None
-    settings = zoo.settings("generalize", coordinate=coordinate, eval_episodes=eval_episodes)
-    kind = zoo.kind(
-        read=lambda run: generalize_result(run, algo, env_id, coordinate, eval_episodes),
-        numbers=("trained_side", "mirrored_side"),
-    )
-
-    def summarize(results: list[FinishedRun], failures: list[str], folder: Path) -> str:
-        return generalize_summary(
-            results,
-            failures,
-            folder,
-            algo=algo,
-            env_id=env_id,
-            timesteps=timesteps,
-            coordinate=coordinate,
-            episodes=eval_episodes,
-        )
-
-    seeds_range = range(seed, seed + seeds)
-    return run_comparison(
-        out, settings, kind, ARMS, seeds_range, jobs=jobs, summarize=summarize, overwrite=overwrite, backend=backend
-    )
+    return generalize_runs(settings, out, coordinate=coordinate, overwrite=overwrite, backend=backend)
 
 
 def generalize_summary(

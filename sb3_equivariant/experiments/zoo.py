@@ -1,7 +1,7 @@
 """
-Comparisons through rl_zoo3: the checked settings of a comparison's runs (``prepare`` gives ``ZooRuns``), a run's
-training command (rl_zoo3's train through ``sb3_equivariant.experiments.zoo_train``, which reads the package's YAML
-keys), and reading what rl_zoo3 wrote into the run's own folder.
+Comparisons through rl_zoo3: the settings every comparison shares (``ZooSettings``), its checked runs (``prepare``
+gives ``ZooRuns``), a run's training command (rl_zoo3's train through ``sb3_equivariant.experiments.zoo_train``, which
+reads the package's YAML keys), and reading what rl_zoo3 wrote into the run's own folder.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import json
 import sys
 import zipfile
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import cast
 
@@ -49,59 +49,121 @@ def _record(group: AnyGroup | None) -> dict | None:
     return None if group is None else group.to_record()
 
 
+@dataclass(frozen=True, kw_only=True)
+class ZooSettings:
+    """
+    What every rl_zoo3 comparison (``compare``, ``generalize``) runs with, checked when made: positive numbers, seeds
+    that numpy takes, an ``eval_freq`` within the budget; ``UserError`` naming what is wrong.
+
+    :param algo: rl_zoo3 algorithm name (``ppo``, ``td3``, ...)
+    :param env_id: Gymnasium id with an entry in the YAML file
+    :param seeds: Seeds per arm (``seed`` .. ``seed + seeds - 1``)
+    :param timesteps: Training budget per run
+    :param jobs: Runs at a time (one process each, one torch thread each)
+    :param eval_episodes: Episodes per evaluation (each command says of which evaluations)
+    :param seed: The first seed
+    :param eval_freq: Timesteps between deterministic evaluations during training (``None``: the command's default,
+        set with ``with_eval_freq``)
+    :param conf: rl-zoo YAML file (``None``: the package's for ``algo``)
+    :param hyperparams: Changes to the YAML entry for every arm, as rl_zoo3's ``key:value``
+    """
+
+    algo: str
+    env_id: str
+    seeds: int
+    timesteps: int
+    jobs: int
+    eval_episodes: int
+    seed: int = 0
+    eval_freq: int | None = None
+    conf: Path | None = None
+    hyperparams: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        eval_freq = {} if self.eval_freq is None else {"eval_freq": self.eval_freq}
+        require_positive(
+            seeds=self.seeds, timesteps=self.timesteps, jobs=self.jobs, **eval_freq, eval_episodes=self.eval_episodes
+        )
+        require_non_negative(seed=self.seed)
+        if self.seed + self.seeds > 2**32:
+            last = self.seed + self.seeds - 1
+            raise UserError(f"seeds go up to {last}, but a seed must be below 2**32 = {2**32} (numpy's limit)")
+        if self.eval_freq is not None and self.eval_freq > self.timesteps:
+            raise UserError(
+                f"eval_freq {self.eval_freq} is larger than the budget of {self.timesteps} timesteps: no evaluation would run"
+            )
+
+    @property
+    def seed_range(self) -> range:
+        """The seeds of every arm."""
+        return range(self.seed, self.seed + self.seeds)
+
+    def with_eval_freq(self, evaluations: int) -> ZooSettings:
+        """
+        These settings with ``eval_freq`` set: the given one, or else ``timesteps // evaluations`` (at least 1).
+
+        :param evaluations: Evaluations per run of the command's default
+        """
+        if self.eval_freq is not None:
+            return self
+        return replace(self, eval_freq=max(self.timesteps // evaluations, 1))
+
+
 @dataclass(frozen=True)
 class ZooRuns:
     """
     The rl_zoo3 runs of one comparison, as ``prepare`` checked them: what every run's command line and result depend on.
 
-    :param algo: rl_zoo3 algorithm name
-    :param env_id: Gymnasium id
+    :param settings: The comparison's settings (with an ``eval_freq``)
     :param conf: The rl-zoo YAML file
     :param entry: The env's entry, with ``overrides``
     :param overrides: The user's ``--hyperparams`` (unevaluated values)
     :param arms: The arms by name, parsed, in the comparison's order
     :param changes: Each arm's changes to the entry (``arms.arm_changes``), by name
-    :param timesteps: Budget per run
-    :param eval_freq: ``--eval-freq`` of each run
-    :param eval_episodes: Episodes per evaluation during training
     :param threshold: Return for the cumulative-return callback's timesteps to threshold (``None``: none)
     :param extra: Further ``--hyperparams`` of every run, after the arm's changes (e.g. an ``env_wrapper``)
     """
 
-    algo: str
-    env_id: str
+    settings: ZooSettings
     conf: Path
     entry: dict
     overrides: dict[str, str]
     arms: dict[str, Arm]
     changes: dict[str, dict[str, str]]
-    timesteps: int
-    eval_freq: int
-    eval_episodes: int
     threshold: float | None
     extra: dict[str, str] = field(default_factory=dict)
 
-    def settings(self, command_name: str, **specific: int | float | None) -> Settings:
+    def __post_init__(self) -> None:
+        if self.settings.eval_freq is None:
+            raise ValueError("the settings of ZooRuns need an eval_freq: set the command's default with with_eval_freq")
+
+    @property
+    def eval_freq(self) -> int:
+        """``--eval-freq`` of each run."""
+        return cast(int, self.settings.eval_freq)  # never None: checked when made
+
+    def folder_settings(self, command_name: str, **specific: int | float | None) -> Settings:
         """
         The settings the comparison's folder keeps: what is shared, the command's ``specific`` settings, and per arm
         its changes and group.
         """
-        settings: Settings = {
+        env_id = self.settings.env_id
+        shared: Settings = {
             "command": command_name,
-            "algo": self.algo,
-            "env": self.env_id,
-            "timesteps": self.timesteps,
+            "algo": self.settings.algo,
+            "env": env_id,
+            "timesteps": self.settings.timesteps,
             "eval_freq": self.eval_freq,
             "hyperparams": self.overrides,
             "yaml_entry": self.entry,
-            "group": _record(find_group(self.env_id)),
+            "group": _record(find_group(env_id)),
             "version": sb3_equivariant.__version__,
             "arms": {
-                arm: {"changes": changes, "group": _record(arm_group(self.arms[arm], self.env_id))}
+                arm: {"changes": changes, "group": _record(arm_group(self.arms[arm], env_id))}
                 for arm, changes in self.changes.items()
             },
         }
-        return cast(Settings, {**settings, **specific})
+        return cast(Settings, {**shared, **specific})
 
     def command(self, run: Run) -> list[str]:
         """
@@ -109,23 +171,25 @@ class ZooRuns:
         the entry with the user's overrides, the arm's changes, ``extra`` and our callbacks. For an env whose group is a
         subgroup of SO(2) (Reacher), the equivariance callback also logs the off-grid error.
         """
+        settings = self.settings
         equivariance: dict[str, object] = {"eval_freq": self.eval_freq, "log_path": str(run.dir / "equivariance.csv")}
-        group = find_group(self.env_id)
+        group = find_group(settings.env_id)
         if group is not None and _rotates(group):
             equivariance["off_grid"] = True
         returns = {"threshold": self.threshold, "log_path": str(run.dir / "episodes.csv")}
         callbacks: list[dict] = [{"sb3_equivariant.callbacks.CumulativeReturnCallback": returns}]
         if (
-            measured_group(self.arms[run.arm], self.env_id) is not None
+            measured_group(self.arms[run.arm], settings.env_id) is not None
         ):  # a plain arm on an env without a group has nothing to measure
             callbacks.insert(0, {"sb3_equivariant.callbacks.EquivarianceCallback": equivariance})
         changes = {**self.overrides, **self.changes[run.arm], **self.extra, "callback": repr(callbacks)}
         arguments = [f"{key}:{value}" for key, value in changes.items()]
         return [
-            sys.executable, "-m", "sb3_equivariant.experiments.zoo_train", "--algo", self.algo, "--env", self.env_id,
-            "--gym-packages", "sb3_equivariant", "-conf", str(self.conf), "-n", str(self.timesteps), "--seed", str(run.seed),
-            "--eval-freq", str(self.eval_freq), "--eval-episodes", str(self.eval_episodes), "--n-eval-envs", "1",
-            "--num-threads", "1", "-f", str(run.dir / "zoo"), "--verbose", "0", "--hyperparams", *arguments,
+            sys.executable, "-m", "sb3_equivariant.experiments.zoo_train", "--algo", settings.algo, "--env", settings.env_id,
+            "--gym-packages", "sb3_equivariant", "-conf", str(self.conf), "-n", str(settings.timesteps), "--seed",
+            str(run.seed), "--eval-freq", str(self.eval_freq), "--eval-episodes", str(settings.eval_episodes),
+            "--n-eval-envs", "1", "--num-threads", "1", "-f", str(run.dir / "zoo"), "--verbose", "0", "--hyperparams",
+            *arguments,
         ]  # fmt: skip
 
     def kind(self, read: Callable[[Run], RunResult] | None = None, numbers: tuple[str, ...] = ()) -> RunKind:
@@ -135,51 +199,26 @@ class ZooRuns:
         :param read: Run to its result (default: ``zoo_result``)
         :param numbers: Keys of further numbers a result must hold
         """
+        algo, env_id, timesteps = self.settings.algo, self.settings.env_id, self.settings.timesteps
         step = evaluation_step(self.eval_freq, int(self.entry.get("n_envs", 1)))
 
         def incomplete(result: RunResult) -> str | None:
             values = [result.get(key) for key in numbers]
             damaged = [k for k, v in zip(numbers, values) if isinstance(v, bool) or not isinstance(v, float | int)]
-            return f"{damaged[0]} is missing or not a number" if damaged else zoo_incomplete(result, self.timesteps, step)
+            return f"{damaged[0]} is missing or not a number" if damaged else zoo_incomplete(result, timesteps, step)
 
         return RunKind(
             command=self.command,
-            read=read or (lambda run: zoo_result(run, self.algo, self.env_id)),
+            read=read or (lambda run: zoo_result(run, algo, env_id)),
             incomplete=incomplete,
             progress=lambda run: last_timestep(run.dir / "episodes.csv"),
-            budget=self.timesteps,
+            budget=timesteps,
             models=MODELS,
         )
 
 
-def prepare(
-    algo: str,
-    env_id: str,
-    arms: Sequence[str | Arm],
-    *,
-    conf: Path | None,
-    hyperparams: list[str] | None,
-    seeds: int,
-    seed: int,
-    timesteps: int,
-    jobs: int,
-    eval_freq: int,
-    eval_episodes: int,
-    threshold: float | None = None,
-    extra: dict[str, str] | None = None,
-) -> ZooRuns:
-    """
-    What every rl_zoo3 comparison checks before it creates anything, in this order: the arms (distinct, known, with a
-    form for ``algo``), its numbers, the YAML file and its entry, the user's ``--hyperparams`` overrides (keys the
-    algorithm or rl_zoo3 takes, values that parse, ``n_timesteps`` in the entry), the env and the arms' groups, widths
-    and clocks; ``UserError`` naming what is wrong.
-
-    :param arms: The arms (``Arm``, or names: each is parsed here, once)
-    :param threshold: Return for timesteps to threshold (default: the YAML's ``CumulativeReturnCallback`` threshold)
-    :param extra: Further ``--hyperparams`` of every run
-    :return: The runs' settings, each arm's changes computed once
-    """
-    require_finite(threshold=threshold)
+def _parsed_arms(arms: Sequence[str | Arm], algo: str) -> dict[str, Arm]:
+    """The arms by name, each parsed once: distinct, at least one, known, with a form for ``algo``."""
     names = [arm.name if isinstance(arm, Arm) else arm for arm in arms]
     if not names or len(set(names)) != len(names):
         raise UserError(f"arms must be distinct and at least one, not {names}")
@@ -187,14 +226,33 @@ def prepare(
     for arm in map(as_arm, arms):  # an unknown arm, or one the algorithm has no form of, is refused before anything else
         arm_form(arm, algo)
         parsed[arm.name] = arm
-    require_positive(seeds=seeds, timesteps=timesteps, jobs=jobs, eval_freq=eval_freq, eval_episodes=eval_episodes)
-    require_non_negative(seed=seed)
-    if seed + seeds > 2**32:
-        raise UserError(f"seeds go up to {seed + seeds - 1}, but a seed must be below 2**32 = {2**32} (numpy's limit)")
-    if eval_freq > timesteps:
-        raise UserError(f"eval_freq {eval_freq} is larger than the budget of {timesteps} timesteps: no evaluation would run")
-    conf = Path(conf) if conf is not None else default_conf(algo)
-    overrides = parse_hyperparams(hyperparams)
+    return parsed
+
+
+def prepare(
+    settings: ZooSettings,
+    arms: Sequence[str | Arm],
+    *,
+    threshold: float | None = None,
+    extra: dict[str, str] | None = None,
+) -> ZooRuns:
+    """
+    What every rl_zoo3 comparison checks before it creates anything, after its settings' numbers (checked when they
+    were made), in this order: ``threshold``, the arms (distinct, known, with a form for the algorithm), the YAML file
+    and its entry, the user's ``--hyperparams`` overrides (keys the algorithm or rl_zoo3 takes, values that parse,
+    ``n_timesteps`` in the entry), the env and the arms' groups, widths and clocks; ``UserError`` naming what is wrong.
+
+    :param settings: The comparison's settings (with an ``eval_freq``: ``ZooSettings.with_eval_freq``)
+    :param arms: The arms (``Arm``, or names: each is parsed here, once)
+    :param threshold: Return for timesteps to threshold (default: the YAML's ``CumulativeReturnCallback`` threshold)
+    :param extra: Further ``--hyperparams`` of every run
+    :return: The runs, each arm's changes computed once
+    """
+    require_finite(threshold=threshold)
+    algo, env_id = settings.algo, settings.env_id
+    parsed = _parsed_arms(arms, algo)
+    conf = Path(settings.conf) if settings.conf is not None else default_conf(algo)
+    overrides = parse_hyperparams(settings.hyperparams)
     entry = yaml_entry(conf, env_id)
     check_keys(algo, entry, f"{conf}'s entry for {env_id}")
     check_keys(algo, overrides, "--hyperparams")
@@ -203,16 +261,12 @@ def prepare(
     check_env(env_id)
     check_arm_groups(list(parsed.values()), env_id)
     return ZooRuns(
-        algo=algo,
-        env_id=env_id,
+        settings=settings,
         conf=conf,
         entry=entry,
         overrides=overrides,
         arms=parsed,
         changes={name: arm_changes(arm, entry, algo) for name, arm in parsed.items()},
-        timesteps=timesteps,
-        eval_freq=eval_freq,
-        eval_episodes=eval_episodes,
         threshold=threshold if threshold is not None else yaml_threshold(entry),
         extra=extra or {},
     )
