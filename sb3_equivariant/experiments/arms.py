@@ -197,21 +197,21 @@ def _kind(arm: str, name: str, group: str, weighted: bool) -> ArmKind:
     return kind
 
 
-def _clock(arm: str, kind: str, text: str) -> float:
+def _clock(arm: str, kind_name: str, text: str) -> float:
     """The period of an arm's ``+clock`` (the text after it): ``0`` for the default one."""
     if text and not text.startswith("="):
-        raise UserError(f"arm {arm!r}: write +clock or +clock=PERIOD (seconds), e.g. {kind}+clock=0.8")
+        raise UserError(f"arm {arm!r}: write +clock or +clock=PERIOD (seconds), e.g. {kind_name}+clock=0.8")
     clock = _number(arm, text[1:], "the clock period") if text else 0.0
     if text and clock == 0:
         raise UserError(f"arm {arm!r}: the clock period must be positive")
     return clock
 
 
-def _widths(arm: str, kind: str, text: str) -> tuple[int, ...]:
+def _widths(arm: str, kind_name: str, text: str) -> tuple[int, ...]:
     """An arm's ``@WIDTHS``: hidden layer units joined by ``x``."""
     parts = text.split("x")
     if not all(w.isascii() and w.isdigit() and int(w) > 0 for w in parts):
-        raise UserError(f"arm {arm!r}: @WIDTHS are the hidden layers' units joined by x, e.g. {kind}@96x96")
+        raise UserError(f"arm {arm!r}: @WIDTHS are the hidden layers' units joined by x, e.g. {kind_name}@96x96")
     return tuple(int(w) for w in parts)
 
 

@@ -96,12 +96,12 @@ class Backend(abc.ABC):
 J = TypeVar("J", bound=Job)
 
 
-def own_jobs(jobs: list[Job], kind: type[J]) -> list[J]:
-    """The jobs as the backend's own kind; ``TypeError`` for a job another backend started."""
-    own = [job for job in jobs if isinstance(job, kind)]
+def own_jobs(jobs: list[Job], job_type: type[J]) -> list[J]:
+    """The jobs as the backend's own type of job; ``TypeError`` for a job another backend started."""
+    own = [job for job in jobs if isinstance(job, job_type)]
     if len(own) != len(jobs):
-        foreign = ", ".join(job.run.name for job in jobs if not isinstance(job, kind))
-        raise TypeError(f"only {kind.__name__} jobs can be stopped by this backend, not those of {foreign}")
+        foreign = ", ".join(job.run.name for job in jobs if not isinstance(job, job_type))
+        raise TypeError(f"only {job_type.__name__} jobs can be stopped by this backend, not those of {foreign}")
     return own
 
 
