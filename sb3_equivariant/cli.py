@@ -465,16 +465,16 @@ def _out(args: argparse.Namespace, default: str) -> Path:
 def run_compare(args: argparse.Namespace) -> None:
     from sb3_equivariant.experiments.compare import compare_runs
 
-    settings, out = zoo_settings(args), _out(args, f"compare-{args.algo}-{args.env}")
-    compare_runs(settings, args.policies, out, threshold=args.threshold, overwrite=args.overwrite, backend=backend(args))
+    out, runs_on = _out(args, f"compare-{args.algo}-{args.env}"), backend(args)
+    compare_runs(zoo_settings(args), args.policies, out, threshold=args.threshold, overwrite=args.overwrite, backend=runs_on)
     print(f"results in {out}")
 
 
 def run_generalize(args: argparse.Namespace) -> None:
     from sb3_equivariant.experiments.generalize import generalize_runs
 
-    settings, out = zoo_settings(args), _out(args, f"generalize-{args.algo}-{args.env}")
-    generalize_runs(settings, out, coordinate=args.coordinate, overwrite=args.overwrite, backend=backend(args))
+    out, runs_on = _out(args, f"generalize-{args.algo}-{args.env}"), backend(args)
+    generalize_runs(zoo_settings(args), out, coordinate=args.coordinate, overwrite=args.overwrite, backend=runs_on)
     print(f"results in {out}")
 
 
