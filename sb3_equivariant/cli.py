@@ -19,6 +19,7 @@ from sb3_equivariant.experiments.entries import default_conf, parse_hyperparams
 from sb3_equivariant.extras import COMMANDS, require_extras
 
 if TYPE_CHECKING:
+    from sb3_equivariant.experiments.zoo import ZooSettings
     from sb3_equivariant.offline.config import DTChanges
 
 
@@ -440,16 +441,21 @@ def backend(args: argparse.Namespace):
     return RayBackend(args.ray, args.ray_keep_models)
 
 
-def _common(args: argparse.Namespace) -> dict:
-    """The options ``compare`` and ``generalize`` share, as their keyword arguments."""
-    return dict(
-        seed=args.seed,
-        hyperparams=args.hyperparams,
-        overwrite=args.overwrite,
-        conf=args.conf,
-        eval_freq=args.eval_freq,
+def zoo_settings(args: argparse.Namespace) -> ZooSettings:
+    """The settings ``compare`` and ``generalize`` share (``ZooSettings``), checked."""
+    from sb3_equivariant.experiments.zoo import ZooSettings
+
+    return ZooSettings(
+        algo=args.algo,
+        env_id=args.env,
+        seeds=args.seeds,
+        timesteps=args.timesteps,
+        jobs=args.jobs,
         eval_episodes=args.eval_episodes,
-        backend=backend(args),
+        seed=args.seed,
+        eval_freq=args.eval_freq,
+        conf=args.conf,
+        hyperparams=tuple(args.hyperparams or ()),
     )
 
 
@@ -458,28 +464,18 @@ def _out(args: argparse.Namespace, default: str) -> Path:
 
 
 def run_compare(args: argparse.Namespace) -> None:
-    from sb3_equivariant.experiments.compare import compare
+    from sb3_equivariant.experiments.compare import compare_runs
 
-    out = _out(args, f"compare-{args.algo}-{args.env}")
-    compare(
-        args.algo,
-        args.env,
-        args.seeds,
-        args.timesteps,
-        args.jobs,
-        args.policies,
-        out,
-        threshold=args.threshold,
-        **_common(args),
-    )
+    out, runs_on = _out(args, f"compare-{args.algo}-{args.env}"), backend(args)
+    compare_runs(zoo_settings(args), args.policies, out, threshold=args.threshold, overwrite=args.overwrite, backend=runs_on)
     print(f"results in {out}")
 
 
 def run_generalize(args: argparse.Namespace) -> None:
-    from sb3_equivariant.experiments.generalize import generalize
+    from sb3_equivariant.experiments.generalize import generalize_runs
 
-    out = _out(args, f"generalize-{args.algo}-{args.env}")
-    generalize(args.algo, args.env, args.seeds, args.timesteps, args.jobs, out, coordinate=args.coordinate, **_common(args))
+    out, runs_on = _out(args, f"generalize-{args.algo}-{args.env}"), backend(args)
+    generalize_runs(zoo_settings(args), out, coordinate=args.coordinate, overwrite=args.overwrite, backend=runs_on)
     print(f"results in {out}")
 
 
