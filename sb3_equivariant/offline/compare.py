@@ -54,6 +54,15 @@ def dt_progress(run: Run) -> int | None:
     return int(steps[-1]) if steps else None
 
 
+def _checked_models(models: list[str] | None) -> list[str]:
+    """The models to compare (default: every one), ``UserError`` unless they are distinct and known."""
+    models = list(models or MODELS)
+    unknown = [m for m in models if m not in MODELS]
+    if unknown or len(set(models)) != len(models):
+        raise UserError(f"models must be distinct, among {', '.join(MODELS)}; not {models}")
+    return models
+
+
 def dt_compare(
     dataset: str,
     seeds: int,
@@ -99,10 +108,7 @@ def dt_compare(
     changes = as_changes(changes, values)
     require_positive(seeds=seeds, steps=steps, jobs=jobs)
     require_non_negative(seed=seed)
-    models = list(models or MODELS)
-    unknown = [m for m in models if m not in MODELS]
-    if unknown or len(set(models)) != len(models):
-        raise UserError(f"models must be distinct, among {', '.join(MODELS)}; not {models}")
+    models = _checked_models(models)
     data, _ = load_episodes(dataset)  # a clear error now rather than in every run
     made = dataset_env(data, dataset, env)
     env_id = spec_id(made)
