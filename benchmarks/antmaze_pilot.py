@@ -5,7 +5,8 @@ the model and the replay buffer atomically into ``--out`` and appends a row to `
 success rate (``info["success"]`` at any step of the episode, and at its last step) and mean return over ``--eval-episodes``
 deterministic episodes of a separate evaluation env with fixed reset seeds, wall seconds (cumulative over resumes) and
 training steps/s of the chunk.
-Run again with the same arguments to resume from the last saved chunk up to ``--total`` steps.
+Run again with the same arguments to resume from the last saved chunk up to ``--total`` steps; ``--table`` prints
+``--out/progress.csv`` as the Markdown table of ``benchmarks/results/antmaze_pilot.md`` instead.
 
     python benchmarks/antmaze_pilot.py --env AntMaze_UMazeDense-v5 --her --net 128,128 --total 1000000 --chunk 10000 \
         --seed 0 --out /work/pilots/antmaze_umazedense_her_128_seed0
@@ -53,6 +54,18 @@ def save_atomic(model: SAC, out: Path) -> None:
     os.replace(out / "model.tmp.zip", out / "model.zip")
 
 
+def print_table(csv_path: Path) -> None:
+    """``progress.csv`` as a Markdown table (wall time in minutes)."""
+    print("| timesteps | success rate | final success rate | mean return | wall time (min) | steps/s of the chunk |")
+    print("|---|---|---|---|---|---|")
+    with open(csv_path, newline="") as f:
+        for row in csv.DictReader(f):
+            print(
+                f"| {int(row['timesteps']):,} | {float(row['success_rate']):.1f} | {float(row['final_success_rate']):.1f} | "
+                f"{float(row['mean_return']):.2f} | {float(row['wall_s']) / 60:.0f} | {float(row['chunk_steps_per_s']):.1f} |"
+            )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="AntMaze_UMazeDense-v5")
@@ -65,7 +78,11 @@ def main() -> None:
     parser.add_argument("--learning-starts", type=int, default=10_000)
     parser.add_argument("--buffer-size", type=int, default=1_000_000)
     parser.add_argument("--eval-episodes", type=int, default=10)
+    parser.add_argument("--table", action="store_true", help="print --out/progress.csv as a Markdown table and stop")
     args = parser.parse_args()
+    if args.table:
+        print_table(args.out / "progress.csv")
+        return
 
     th.set_num_threads(1)
     args.out.mkdir(parents=True, exist_ok=True)
