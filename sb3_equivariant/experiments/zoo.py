@@ -21,6 +21,7 @@ import sb3_equivariant
 from sb3_equivariant.errors import UserError, require_finite, require_non_negative, require_positive
 from sb3_equivariant.experiments.arms import Arm, arm_changes, arm_form, arm_group, as_arm, check_arm_groups, measured_group
 from sb3_equivariant.experiments.entries import (
+    algorithm_class,
     changed_entry,
     check_env,
     check_keys,
@@ -237,9 +238,10 @@ def prepare(
 ) -> ZooRuns:
     """
     What every rl_zoo3 comparison checks before it creates anything, after its settings' numbers (checked when they
-    were made), in this order: ``threshold``, the arms (distinct, known, with a form for the algorithm), the YAML file
-    and its entry, the user's ``--hyperparams`` overrides (keys the algorithm or rl_zoo3 takes, values that parse,
-    ``n_timesteps`` in the entry), the env and the arms' groups, widths and clocks; ``UserError`` naming what is wrong.
+    were made), in this order: ``threshold``, the algorithm (one rl_zoo3 has), the arms (distinct, known, with a form
+    for the algorithm), the YAML file and its entry, the user's ``--hyperparams`` overrides (keys the algorithm or
+    rl_zoo3 takes, values that parse, ``n_timesteps`` in the entry), the env and the arms' groups, widths and clocks;
+    ``UserError`` naming what is wrong.
 
     :param settings: The comparison's settings (with an ``eval_freq``: ``ZooSettings.with_eval_freq``)
     :param arms: The arms (``Arm``, or names: each is parsed here, once)
@@ -249,6 +251,7 @@ def prepare(
     """
     require_finite(threshold=threshold)
     algo, env_id = settings.algo, settings.env_id
+    algorithm_class(algo)  # an unknown algorithm is named as such, before its arms are refused for it
     parsed = _parsed_arms(arms, algo)
     conf = Path(settings.conf) if settings.conf is not None else default_conf(algo)
     overrides = parse_hyperparams(settings.hyperparams)
