@@ -24,6 +24,7 @@ MEASURES = {
     "values": "state values",
     "q_values": "Q-values",
     "quantiles": "Q-value quantiles",
+    "q_vector": "Q-values of every action (or their quantiles), permuted with the actions",
 }
 #: The policy name every SB3 algorithm has of its own
 PLAIN_POLICY = "MlpPolicy"
@@ -43,6 +44,8 @@ _SAC = {
     "MirrorLossMlpPolicy": "sb3_equivariant.policies.mirror_loss:MirrorLossSACPolicy",
 }
 _TQC = {"EquivMlpPolicy": "sb3_equivariant.policies.tqc:EquivTQCPolicy"}
+_DQN = {"EquivMlpPolicy": "sb3_equivariant.policies.q_learning:EquivDQNPolicy"}
+_QRDQN = {"EquivMlpPolicy": "sb3_equivariant.policies.qrdqn:EquivQRDQNPolicy"}
 _Q_NETWORK = "its policy is a Q-network, with no actor"
 
 
@@ -58,11 +61,12 @@ class Algorithm:
     :param policies: The package's policy names for it (added to the class's ``policy_aliases``), each with its
         class as ``module:Class``; ``MlpPolicy`` is the algorithm's own
     :param measures: What the metrics measure of its models, among ``MEASURES``: the policy's ``actions``, and
-        ``values`` (V), ``q_values`` (each critic's Q) or ``quantiles`` (each critic's quantiles of Q)
+        ``values`` (V), ``q_values`` (each critic's Q) or ``quantiles`` (each critic's quantiles of Q); for a
+        Q-learning algorithm, whose policy is the argmax of its Q-values, ``q_vector``
     :param exports: What ``export`` writes of its models: ``"actor"`` (the deterministic actor), ``""`` for nothing
         (yet)
     :param yaml: The package's rl-zoo YAML file for it (in ``sb3_equivariant/hyperparams``), if it has one
-    :param unsupported: Why it measures or exports nothing (yet), for the message
+    :param unsupported: Why it measures or exports nothing (yet), for the messages
     """
 
     name: str
@@ -140,8 +144,10 @@ ALGORITHMS: dict[str, Algorithm] = _entries(
     Algorithm("ddpg", _SB3, "DDPG", on_policy=False, policies=_TD3, measures=_Q, exports="actor"),
     Algorithm("tqc", _CONTRIB, "TQC", on_policy=False, policies=_TQC, measures=("actions", "quantiles"), exports="actor",
               yaml="tqc.yml"),
-    Algorithm("dqn", _SB3, "DQN", on_policy=False, unsupported=_Q_NETWORK),
-    Algorithm("qrdqn", _CONTRIB, "QRDQN", on_policy=False, unsupported=_Q_NETWORK),
+    Algorithm("dqn", _SB3, "DQN", on_policy=False, policies=_DQN, measures=("q_vector",), yaml="dqn.yml",
+              unsupported=_Q_NETWORK),
+    Algorithm("qrdqn", _CONTRIB, "QRDQN", on_policy=False, policies=_QRDQN, measures=("q_vector",),
+              yaml="qrdqn.yml", unsupported=_Q_NETWORK),
 )  # fmt: skip
 
 

@@ -13,6 +13,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 
+from sb3_equivariant.algorithms import algorithm_of
 from sb3_equivariant.groups import GroupSpec
 from sb3_equivariant.metrics import (
     model_group,
@@ -44,10 +45,12 @@ class _CsvLog:
 class EquivarianceCallback(BaseCallback):
     """
     Every ``eval_freq`` timesteps, log ``equivariance/policy`` and ``equivariance/value`` (on-policy) or
-    ``equivariance/q`` (off-policy) to SB3's logger, measured on up to ``n_states`` states from the rollout or
-    replay buffer (and actions, for Q). Works for plain and equivariant models alike: for a plain one it shows what
-    the network gets wrong. A relaxed policy (``RelaxedEquivMlpPolicy``) also gets ``equivariance/free_pathway``, the
-    mean squared output of its free pathway on those states: its drift from the exact network.
+    ``equivariance/q`` (off-policy with critics) to SB3's logger, measured on up to ``n_states`` states from the
+    rollout or replay buffer (and actions, for Q); for DQN and QR-DQN, ``equivariance/policy`` is the error of the
+    Q-values permuted with the actions (see ``policy_equivariance_error``), and there is no ``q``. Works for plain
+    and equivariant models alike: for a plain one it shows what the network gets wrong. A relaxed policy
+    (``RelaxedEquivMlpPolicy``) also gets ``equivariance/free_pathway``, the mean squared output of its free pathway
+    on those states: its drift from the exact network.
 
     :param eval_freq: Timesteps between measurements
     :param n_states: Number of buffer states to measure on
@@ -77,13 +80,16 @@ class EquivarianceCallback(BaseCallback):
         self._last = -eval_freq
         self.history: list[dict[str, float]] = []
         self._csv: _CsvLog | None = None
+        self._second: str | None = None  # what is measured beside the policy: "value", "q" or nothing
 
     def _init_callback(self) -> None:
-        second = "value" if isinstance(self.model, OnPolicyAlgorithm) else "q"
+        measures = algorithm_of(self.model).measures
+        self._second = "value" if "values" in measures else "q" if {"q_values", "quantiles"} & set(measures) else None
         if self.off_grid:
             model_group(self.model, self.group).rotation(0.0)  # a clear error now, not at the first measurement
         extra = (["policy_off_grid"] if self.off_grid else []) + (["free_pathway"] if self._pathway() is not None else [])
-        self._csv = _CsvLog(self.log_path, ["timestep", "policy", second, *extra])
+        second = [self._second] if self._second is not None else []  # DQN's policy error is its Q-values'
+        self._csv = _CsvLog(self.log_path, ["timestep", "policy", *second, *extra])
 
     def _pathway(self) -> ResidualPathway | None:
         """The free pathway of a relaxed policy's actor (the online one: built before any target), if it has one."""
@@ -118,9 +124,9 @@ class EquivarianceCallback(BaseCallback):
             return None
         obs, actions = states
         errors = {"timestep": float(self.num_timesteps), "policy": policy_equivariance_error(self.model, obs, self.group)}
-        if actions is None:
+        if self._second == "value":
             errors["value"] = value_invariance_error(self.model, obs, self.group)
-        else:
+        elif self._second == "q" and actions is not None:
             errors["q"] = q_invariance_error(self.model, obs, actions, self.group)
         if self.off_grid:
             errors["policy_off_grid"] = off_grid_equivariance_error(self.model, obs, group=self.group)

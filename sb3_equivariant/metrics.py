@@ -72,8 +72,17 @@ def _policy_outputs(model: BaseAlgorithm) -> Callable[[np.ndarray], list[th.Tens
     (first) and ``abs(G)`` (second, if any).
     """
     algorithm = algorithm_of(model)
-    algorithm.require("actions")
+    algorithm.require("actions", "q_vector")
+    if "q_vector" in algorithm.measures:
+        return lambda obs: [_q_vector(model, obs)]
     return (lambda obs: _distribution_outputs(model, obs)) if algorithm.on_policy else (lambda obs: _actor_outputs(model, obs))
+
+
+def _q_vector(model: BaseAlgorithm, obs: np.ndarray) -> th.Tensor:
+    """A Q-learning model's Q-values, one per action (DQN), or every quantile of each (QR-DQN: quantile, action)."""
+    obs_tensor, _ = model.policy.obs_to_tensor(obs)
+    network = cast(nn.Module, getattr(model.policy, "q_net", None) or model.policy.quantile_net)
+    return network(obs_tensor)
 
 
 def _actor_outputs(model: BaseAlgorithm, obs: np.ndarray) -> list[th.Tensor]:
@@ -111,7 +120,8 @@ def policy_equivariance_error(model: BaseAlgorithm, obs: np.ndarray, group: Grou
     ``|pi(F_g s) - G_g pi(s)|``. Actor-critic
     models (PPO, A2C): the distribution's parameters (action probabilities; Gaussian mean, and standard deviation
     transformed by ``abs(G)``). Off-policy models (TD3, DDPG, SAC, TQC): the deterministic action, and for SAC/TQC the
-    standard deviation too.
+    standard deviation too. Q-learning models (DQN, QR-DQN), whose policy is the argmax of their Q-values: the Q-values
+    permuted with the actions, ``|Q(F_g s) - P_g Q(s)|`` (every quantile of them for QR-DQN).
 
     :param model: An SB3 model, equivariant or plain
     :param obs: Observations as the policy receives them, shape (n, obs_dim)

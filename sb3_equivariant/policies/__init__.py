@@ -1,6 +1,7 @@
 """
-SB3 policies built from equivariant networks: ``"EquivMlpPolicy"`` for PPO, A2C, TD3, DDPG, SAC and sb3-contrib's TQC
-(``sb3_equivariant.policies.tqc``), ``"RelaxedEquivMlpPolicy"`` (the same with a residual pathway prior on the actor)
+SB3 policies built from equivariant networks: ``"EquivMlpPolicy"`` for PPO, A2C, TD3, DDPG, SAC, DQN
+(``sb3_equivariant.policies.q_learning``) and sb3-contrib's TQC (``sb3_equivariant.policies.tqc``) and QR-DQN
+(``sb3_equivariant.policies.qrdqn``), ``"RelaxedEquivMlpPolicy"`` (the same with a residual pathway prior on the actor)
 for PPO, A2C, TD3, DDPG and SAC, and the mirror-loss baseline ``"MirrorLossMlpPolicy"`` (plain networks, soft symmetry
 loss) for PPO, A2C and SAC; not for TD3 and DDPG, whose actor is called several times per gradient step. Which name is
 which class for which algorithm is the algorithm's entry in ``sb3_equivariant.algorithms``, and importing the package
@@ -16,6 +17,7 @@ from sb3_equivariant.construction import observe_load, observe_setup
 from sb3_equivariant.policies.actor_critic import EquivActorCriticPolicy, EquivMlpExtractor
 from sb3_equivariant.policies.mirror_loss import MirrorLossActorCriticPolicy, MirrorLossSACPolicy
 from sb3_equivariant.policies.off_policy import EquivSACPolicy, EquivTD3Policy
+from sb3_equivariant.policies.q_learning import EquivDQNPolicy
 from sb3_equivariant.policies.relaxed import RelaxedEquivActorCriticPolicy, RelaxedEquivSACPolicy, RelaxedEquivTD3Policy
 
 register_policies("stable_baselines3")  # when this package's import is what imported SB3, the names are added here
@@ -26,16 +28,22 @@ observe_load(BaseAlgorithm)
 
 
 def __getattr__(name: str):
-    if name == "EquivTQCPolicy":  # sb3-contrib is imported only when TQC's policy is asked for
+    if name == "EquivTQCPolicy":  # sb3-contrib is imported only when its algorithms' policies are asked for
         from sb3_equivariant.policies.tqc import EquivTQCPolicy
 
         return EquivTQCPolicy
+    if name == "EquivQRDQNPolicy":
+        from sb3_equivariant.policies.qrdqn import EquivQRDQNPolicy
+
+        return EquivQRDQNPolicy
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 __all__ = [
     "EquivActorCriticPolicy",
+    "EquivDQNPolicy",
     "EquivMlpExtractor",
+    "EquivQRDQNPolicy",
     "EquivSACPolicy",
     "EquivTD3Policy",
     "EquivTQCPolicy",

@@ -1,0 +1,96 @@
+"""
+Equivariant policies for Q-learning over discrete actions: SB3's DQN (``DQNPolicy``) here, sb3-contrib's QR-DQN in
+``qrdqn.py``. The Q-network maps the observation to one Q-value per action (for QR-DQN, every quantile of each), and
+the group permutes the actions: ``Q(F_g s) = P_g Q(s)``, exactly, for any weights. So the greedy action of a mirrored
+state is the mirrored greedy action, and epsilon-greedy exploration (uniform over the actions otherwise) is
+equivariant in distribution. The one exception is a tie: at a state the group fixes, two actions the group swaps have
+equal Q-values, and the greedy choice (``argmax``) takes the first of them, as SB3 does; a mirrored agent would take
+the other.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from gymnasium import spaces
+from stable_baselines3.common.torch_layers import FlattenExtractor
+from stable_baselines3.common.type_aliases import Schedule
+from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
+
+from sb3_equivariant.groups import GroupLike, GroupSpec, resolve_group
+from sb3_equivariant.nn import EquivariantMLP, set_weight_cache
+from sb3_equivariant.policies.bases import PolicyBase, ScheduledPolicyBase
+from sb3_equivariant.policies.common import GroupPolicy, policy_group, reject_unsupported
+
+
+class GroupQNetwork(PolicyBase):
+    """A Q-network built for a group (a ``GroupSpec`` or its record), which its own save file keeps as a record."""
+
+    group_spec: GroupSpec
+
+    def _find_group(self, group: GroupLike) -> GroupSpec:
+        spec = resolve_group(group, who="EquivMlpPolicy", rotations=False)
+        assert isinstance(spec, GroupSpec)  # rotations=False refuses the others
+        self.group_spec = spec
+        return spec
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        return {**super()._get_constructor_parameters(), "group": self.group_spec.to_record()}
+
+
+class EquivQNetwork(GroupQNetwork, QNetwork):
+    """
+    DQN's Q-network as one equivariant MLP from the observation (``F``) to the Q-values (``P``, the permutation of the
+    actions).
+
+    :param group: The symmetry group (or its record)
+    """
+
+    def __init__(self, *args: Any, group: GroupLike, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        spec = self._find_group(group)
+        # SB3 infers q_net as nn.Sequential from its own network; DQN only calls it
+        self.q_net = EquivariantMLP(spec.obs, self.net_arch, spec.action, self.activation_fn)  # type: ignore[assignment]
+
+
+class EquivQLearningPolicy(GroupPolicy, ScheduledPolicyBase):
+    """
+    What the Q-learning ``EquivMlpPolicy`` classes share: the group (a finite group permuting ``Discrete`` actions),
+    the refused options, and target networks that never serve a cached weight (``polyak_update`` writes through
+    ``.data``).
+    """
+
+    group_spec: GroupSpec
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        lr_schedule: Schedule,
+        *args: Any,
+        group: GroupLike | None = None,
+        **kwargs: Any,
+    ) -> None:
+        reject_unsupported(False, kwargs.get("features_extractor_class", FlattenExtractor))
+        record, spec = policy_group(group, observation_space, action_space, rotations=False)
+        assert isinstance(spec, GroupSpec)  # rotations=False refuses the others; the algorithms take Discrete actions only
+        self.group_record, self.group_spec = record, spec  # the Q-networks are built from them in super().__init__
+        super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
+        self._keep_group(record, spec)
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        super()._build(lr_schedule)  # type: ignore[misc]  # DQNPolicy._build and QRDQNPolicy._build
+        for target in ("q_net_target", "quantile_net_target"):
+            if hasattr(self, target):
+                set_weight_cache(getattr(self, target), False)
+
+
+class EquivDQNPolicy(EquivQLearningPolicy, DQNPolicy):
+    """
+    DQN policy whose Q-network and target are equivariant: ``Q(F_g s) = P_g Q(s)``. Takes ``MlpPolicy``'s arguments
+    plus ``group`` (registry name or ``GroupSpec``; default: the group registered for the algorithm's env id).
+    """
+
+    def make_q_net(self) -> QNetwork:
+        net_args = self._update_features_extractor(self.net_args, features_extractor=None)
+        return EquivQNetwork(**net_args, group=self.group_spec).to(self.device)

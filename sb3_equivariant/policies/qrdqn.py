@@ -1,0 +1,41 @@
+"""
+``"EquivMlpPolicy"`` for sb3-contrib's QR-DQN: every quantile of the Q-values permuted with the actions,
+``Z_k(F_g s) = P_g Z_k(s)`` for each quantile ``k`` (see ``q_learning``). Importing it needs sb3-contrib.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from sb3_contrib.qrdqn.policies import QRDQNPolicy, QuantileNetwork
+
+from sb3_equivariant.groups import GroupLike
+from sb3_equivariant.nn import EquivariantMLP
+from sb3_equivariant.policies.q_learning import EquivQLearningPolicy, GroupQNetwork
+
+
+class EquivQuantileNetwork(GroupQNetwork, QuantileNetwork):
+    """
+    QR-DQN's quantile network as one equivariant MLP from the observation to ``n_quantiles`` copies of the actions'
+    permutation representation, in QR-DQN's layout (quantile-major: ``view(-1, n_quantiles, n_actions)``).
+
+    :param group: The symmetry group (or its record)
+    """
+
+    def __init__(self, *args: Any, group: GroupLike, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        spec = self._find_group(group)
+        # sb3-contrib infers quantile_net as nn.Sequential from its own network; QR-DQN only calls it
+        self.quantile_net = EquivariantMLP(  # type: ignore[assignment]
+            spec.obs, self.net_arch, spec.action, self.activation_fn, out_channels=self.n_quantiles
+        )
+
+
+class EquivQRDQNPolicy(EquivQLearningPolicy, QRDQNPolicy):
+    """
+    QR-DQN policy whose quantile network and target are equivariant. Takes ``MlpPolicy``'s arguments plus ``group``.
+    """
+
+    def make_quantile_net(self) -> QuantileNetwork:
+        net_args = self._update_features_extractor(self.net_args, features_extractor=None)
+        return EquivQuantileNetwork(**net_args, group=self.group_spec).to(self.device)
