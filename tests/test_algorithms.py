@@ -49,10 +49,9 @@ def test_a_model_is_found_by_its_class():
     assert algorithm_of(DDPG("MlpPolicy", "InvertedPendulum-v5")).name == "ddpg"  # DDPG is a TD3 subclass
 
 
-def test_a_q_network_is_a_clear_error_not_a_crash(tmp_path):
+def test_a_q_network_is_measured_and_its_export_is_a_clear_error_not_a_crash(tmp_path):
     model = DQN("MlpPolicy", "CartPole-v1", learning_starts=0, policy_kwargs={"net_arch": [8]})
-    with pytest.raises(UserError, match=r"^algorithm dqn: measuring .* is not supported yet"):
-        policy_equivariance_error(model, OBS)
+    assert 0 < policy_equivariance_error(model, OBS) < float("inf")  # its Q-values, permuted with the actions
     with pytest.raises(UserError, match=r"^algorithm dqn: exporting .* is not supported yet"):
         export_actor(model, tmp_path / "actor.pt", "torchscript")
     model.save(tmp_path / "dqn.zip")

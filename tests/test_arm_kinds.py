@@ -83,8 +83,8 @@ def test_every_kind_is_in_the_help_the_docs_table_and_compares_docstring():
 
 
 def test_an_arm_the_algorithm_has_no_policy_for_is_refused_from_the_algorithm_entry():
-    with pytest.raises(UserError, match=r"^the EquivMlpPolicy arm is for ppo, a2c, sac, td3, ddpg, tqc only, not dqn$"):
-        arm_changes("EquivMlpPolicy", {}, "dqn")
+    with pytest.raises(UserError, match=r"^the relaxed arm is for ppo, a2c, sac, td3, ddpg only, not dqn$"):
+        arm_changes("relaxed", {}, "dqn")
     assert arm_changes("MlpPolicy", {}, "trpo") == {"policy": "'MlpPolicy'"}  # every algorithm has its own
 
 
