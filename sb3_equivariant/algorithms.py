@@ -47,6 +47,8 @@ _TQC = {"EquivMlpPolicy": "sb3_equivariant.policies.tqc:EquivTQCPolicy"}
 _DQN = {"EquivMlpPolicy": "sb3_equivariant.policies.q_learning:EquivDQNPolicy"}
 _QRDQN = {"EquivMlpPolicy": "sb3_equivariant.policies.qrdqn:EquivQRDQNPolicy"}
 _Q_NETWORK = "its policy is a Q-network, with no actor"
+_RECURRENT = {"EquivMlpLstmPolicy": "sb3_equivariant.policies.recurrent:EquivRecurrentActorCriticPolicy"}
+_LSTM_SPELLINGS = {PLAIN_POLICY: "MlpLstmPolicy", "EquivMlpPolicy": "EquivMlpLstmPolicy"}
 
 
 @dataclass(frozen=True)
@@ -67,6 +69,10 @@ class Algorithm:
         (yet)
     :param yaml: The package's rl-zoo YAML file for it (in ``sb3_equivariant/hyperparams``), if it has one
     :param unsupported: Why it measures or exports nothing (yet), for the messages
+    :param spellings: Its own names of the arms' policy names, where they differ (RecurrentPPO's plain policy is
+        ``MlpLstmPolicy``, and its equivariant one ``EquivMlpLstmPolicy``)
+    :param augments: Whether it takes the package's symmetric buffer (``buffer_option``), which the ``augmented`` arm
+        trains through
     """
 
     name: str
@@ -78,6 +84,8 @@ class Algorithm:
     exports: str = ""
     yaml: str | None = None
     unsupported: str = ""
+    spellings: dict[str, str] = field(default_factory=dict)
+    augments: bool = True
 
     def algorithm_class(self) -> type[BaseAlgorithm]:
         """The SB3 class, imported now (``UserError`` naming the package if it is not installed)."""
@@ -97,9 +105,14 @@ class Algorithm:
             classes[alias] = getattr(importlib.import_module(module), name)
         return classes
 
+    def spelt(self, policy: str) -> str:
+        """The algorithm's own name of a policy name (``MlpPolicy`` is RecurrentPPO's ``MlpLstmPolicy``)."""
+        return self.spellings.get(policy, policy)
+
     def takes(self, policy: str) -> bool:
         """Whether the algorithm has a policy of this name (its own ``MlpPolicy`` or one of ``policies``)."""
-        return policy == PLAIN_POLICY or policy in self.policies
+        spelt = self.spelt(policy)
+        return spelt == self.spelt(PLAIN_POLICY) or spelt in self.policies
 
     def require(self, *measures: str) -> None:
         """
@@ -148,6 +161,9 @@ ALGORITHMS: dict[str, Algorithm] = _entries(
               unsupported=_Q_NETWORK),
     Algorithm("qrdqn", _CONTRIB, "QRDQN", on_policy=False, policies=_QRDQN, measures=("q_vector",),
               yaml="qrdqn.yml", unsupported=_Q_NETWORK),
+    Algorithm("ppo_lstm", _CONTRIB, "RecurrentPPO", on_policy=True, policies=_RECURRENT, measures=_V, yaml="ppo_lstm.yml",
+              unsupported="its policy has a state", spellings=_LSTM_SPELLINGS,
+              augments=False),
 )  # fmt: skip
 
 

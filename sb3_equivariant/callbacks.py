@@ -109,6 +109,8 @@ class EquivarianceCallback(BaseCallback):
         if isinstance(self.model, OnPolicyAlgorithm):
             buffer = self.model.rollout_buffer
             n = buffer.buffer_size if buffer.full else buffer.pos
+            if hasattr(self.model.policy, "lstm_hidden_state_shape"):  # recurrent: the first env's steps, in order
+                return (buffer.observations[: min(n, self.n_states), 0], None) if n else None
             obs = buffer.observations[:n].reshape(-1, buffer.observations.shape[-1])
             return (obs[rng.choice(len(obs), min(self.n_states, len(obs)), replace=False)], None) if len(obs) else None
         replay = cast(OffPolicyAlgorithm, self.model).replay_buffer  # not on-policy: the states are in a replay buffer

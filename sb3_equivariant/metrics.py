@@ -7,7 +7,7 @@ model's env stack, the observations (as the policy receives them) are unnormalis
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import cast
+from typing import Any, cast
 
 import numpy as np
 import torch as th
@@ -95,10 +95,33 @@ def _actor_outputs(model: BaseAlgorithm, obs: np.ndarray) -> list[th.Tensor]:
     return outputs
 
 
+def _sequence(policy: nn.Module, n: int) -> tuple[tuple[th.Tensor, th.Tensor], th.Tensor] | None:
+    """
+    For a recurrent policy (sb3-contrib's, with ``lstm_hidden_state_shape``), the zero state and the episode starts
+    (the first step only) that make ``n`` observations one sequence; ``None`` for any other policy.
+    """
+    shape = getattr(policy, "lstm_hidden_state_shape", None)
+    if shape is None:
+        return None
+    device = next(policy.parameters()).device
+    zeros = th.zeros(shape, device=device)
+    starts = th.zeros(n, device=device)
+    starts[0] = 1.0
+    return (zeros, zeros), starts
+
+
 def _distribution_outputs(model: BaseAlgorithm, obs: np.ndarray) -> list[th.Tensor]:
-    """An actor-critic policy's distribution parameters: action probabilities, or the Gaussian mean and std."""
+    """
+    An actor-critic policy's distribution parameters: action probabilities, or the Gaussian mean and std (a recurrent
+    policy's at every step of the observations taken as one sequence from the zero state).
+    """
     obs_tensor, _ = model.policy.obs_to_tensor(obs)
-    distribution = cast(ActorCriticPolicy, model.policy).get_distribution(obs_tensor)
+    policy = cast(ActorCriticPolicy, model.policy)
+    sequence = _sequence(policy, len(obs))
+    recurrent: Any = policy  # sb3-contrib's RecurrentActorCriticPolicy, which takes the state and returns the next
+    distribution = (
+        policy.get_distribution(obs_tensor) if sequence is None else recurrent.get_distribution(obs_tensor, *sequence)[0]
+    )
     if isinstance(distribution, CategoricalDistribution):
         return [distribution.distribution.probs]
     if isinstance(distribution, DiagGaussianDistribution):
@@ -121,7 +144,8 @@ def policy_equivariance_error(model: BaseAlgorithm, obs: np.ndarray, group: Grou
     models (PPO, A2C): the distribution's parameters (action probabilities; Gaussian mean, and standard deviation
     transformed by ``abs(G)``). Off-policy models (TD3, DDPG, SAC, TQC): the deterministic action, and for SAC/TQC the
     standard deviation too. Q-learning models (DQN, QR-DQN), whose policy is the argmax of their Q-values: the Q-values
-    permuted with the actions, ``|Q(F_g s) - P_g Q(s)|`` (every quantile of them for QR-DQN).
+    permuted with the actions, ``|Q(F_g s) - P_g Q(s)|`` (every quantile of them for QR-DQN). Recurrent models
+    (RecurrentPPO): the observations are one sequence, in order, from the zero state, and the error is over every step.
 
     :param model: An SB3 model, equivariant or plain
     :param obs: Observations as the policy receives them, shape (n, obs_dim)
@@ -183,7 +207,8 @@ def value_invariance_error(model: BaseAlgorithm, obs: np.ndarray, group: GroupLi
     """
     Mean over group elements (see ``policy_equivariance_error``) and states of ``|V(F_g s) - V(s)|``.
 
-    :param model: An SB3 actor-critic model (PPO, A2C), equivariant or plain
+    :param model: An SB3 actor-critic model (PPO, A2C, RecurrentPPO: see ``policy_equivariance_error``), equivariant or
+        plain
     :param obs: Observations as the policy receives them, shape (n, obs_dim)
     :param group: Group to measure against (default: see ``model_group``)
     """
@@ -194,12 +219,17 @@ def value_invariance_error(model: BaseAlgorithm, obs: np.ndarray, group: GroupLi
     to_raw, to_policy = raw_space(model)
     raw = to_raw(obs)
     errors = []
+    sequence = _sequence(policy, len(obs))
+
+    def values_of(o: np.ndarray) -> th.Tensor:
+        obs_tensor = policy.obs_to_tensor(o)[0]
+        recurrent: Any = policy  # see _distribution_outputs
+        return policy.predict_values(obs_tensor) if sequence is None else recurrent.predict_values(obs_tensor, *sequence)
+
     with th.no_grad():
-        reference = policy.predict_values(policy.obs_to_tensor(to_policy(raw))[0])
+        reference = values_of(to_policy(raw))
         for obs_matrix, _, _ in measured_elements(spec):
-            moved = (raw @ obs_matrix.T).astype(np.float32)
-            values = policy.predict_values(policy.obs_to_tensor(to_policy(moved))[0])
-            errors.append((values - reference).abs().mean().item())
+            errors.append((values_of(to_policy((raw @ obs_matrix.T).astype(np.float32))) - reference).abs().mean().item())
     return float(np.mean(errors))
 
 

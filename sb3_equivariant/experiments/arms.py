@@ -81,9 +81,9 @@ class ArmKind:
         return self._form(algorithm)
 
     def _form(self, algorithm: Algorithm) -> dict[str, str] | None:
-        if not algorithm.takes(self.policy):
+        if not algorithm.takes(self.policy) or (self.augmented and not algorithm.augments):
             return None
-        changes = {"policy": repr(self.policy)}
+        changes = {"policy": repr(algorithm.spelt(self.policy))}
         if self.augmented:
             changes[algorithm.buffer_option] = repr(SYMMETRIC_BUFFERS[algorithm.on_policy])
         return changes

@@ -45,7 +45,12 @@ def default_conf(algo: str) -> Path:
 
 
 def check_env(env_id: str) -> None:
-    """``UserError`` for an env that gymnasium cannot make here: unknown, or a dependency missing (Box2D)."""
+    """
+    ``UserError`` for an env that gymnasium cannot make here: unknown, or a dependency missing (Box2D). The envs rl_zoo3
+    registers (its velocity-masked ``NoVel`` envs, ...) are known, as in its training.
+    """
+    import rl_zoo3.import_envs  # noqa: F401
+
     try:
         gym.make(env_id).close()
     except MissingExtra:  # an env of the package's extras: the message names it

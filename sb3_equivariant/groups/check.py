@@ -32,7 +32,7 @@ import numpy as np
 
 from sb3_equivariant.groups.registry import resolve_group
 from sb3_equivariant.groups.rotation import RotationSpec
-from sb3_equivariant.groups.simulator import Simulator
+from sb3_equivariant.groups.simulator import Simulator, _wrappers
 from sb3_equivariant.groups.spec import GroupSpec
 from sb3_equivariant.groups.symmetry import Symmetry
 
@@ -108,8 +108,8 @@ class SymmetryReport:
 
     def summary(self) -> str:
         """One line: the verdict first, then the numbers behind it."""
-        if self.verdict == "unchecked":
-            return f"unchecked: {self.reason}"
+        if self.verdict == "unchecked" or np.isnan(self.max_abs_gap):  # nothing stepped
+            return f"{self.verdict}: {self.reason}"
         text = (
             f"{self.verdict}: next-state gap up to {self.max_abs_gap:.1e} "
             f"({self.relative_gap:.2%} of one step's movement, {self.movement:.1e}), "
@@ -165,32 +165,36 @@ def check_symmetry(
         state), a registry name, or ``None`` for ``get_group(env_id)``
     :param n_states: Number of sampled states; every one is compared for every non-identity element
     :param seed: Seed of the env reset, the action sampling and the walk lengths
-    :return: The report; ``report.verdict`` is ``"unchecked"`` if the spec has no simulator-state matrices
+    :return: The report; ``report.verdict`` is ``"unchecked"`` if the spec has no simulator-state matrices, and
+        ``"broken"`` if an observation mask in the env's wrappers (``observation_mask``) does not commute with it
     """
     if n_states < 1:
         raise ValueError(f"n_states must be at least 1, got {n_states}")
     owned = isinstance(env, str)
     env_id = env if isinstance(env, str) else (_env_id(env) or type(env.unwrapped).__name__)
     spec = resolve_group(spec, env, who="check_symmetry", fix="Pass spec=... (a registry name or a GroupSpec)")
-    if spec.simulator is None:
-        return SymmetryReport(
-            env_id,
-            spec.name,
-            n_states,
-            "unchecked",
-            f"the symmetry of the dynamics was not checked: {spec.unchecked_reason}"
-            if spec.unchecked_reason
-            else f"group '{spec.name}' has no simulator-state matrices, so the symmetry of the dynamics could not be "
-            "checked; give GroupSpec state_matrices= and simulator= (RotationSpec: simulator=, state_dim= and "
-            "state_pairs=) to check it",
-        )
     env_instance: gym.Env = gym.make(env) if isinstance(env, str) else env
     try:
         spec.check_spaces(env_instance.observation_space, env_instance.action_space)
+        masks = [mask for mask in map(observation_mask, _wrappers(env_instance)) if mask is not None]
+        failures = [failure for mask in masks for failure in mask_failures(spec, mask)]
+        if failures:
+            return SymmetryReport(env_id, spec.name, n_states, "broken", "; ".join(failures))
+        if spec.simulator is None:
+            return SymmetryReport(env_id, spec.name, n_states, "unchecked", _unchecked_reason(spec))
         return _check(env_instance, env_id, spec, n_states, seed)
     finally:
         if owned:
             env_instance.close()
+
+
+def _unchecked_reason(spec: Symmetry) -> str:
+    if spec.unchecked_reason:
+        return f"the symmetry of the dynamics was not checked: {spec.unchecked_reason}"
+    return (
+        f"group '{spec.name}' has no simulator-state matrices, so the symmetry of the dynamics could not be checked; give "
+        "GroupSpec state_matrices= and simulator= (RotationSpec: simulator=, state_dim= and state_pairs=) to check it"
+    )
 
 
 def _clock_failures(spec: GroupSpec) -> list[str]:
@@ -222,6 +226,39 @@ def _clock_failures(spec: GroupSpec) -> list[str]:
 
 #: One element as the check applies it: observation matrix, simulator-state matrix, the action's transformation
 Element = tuple[np.ndarray, np.ndarray, Callable[[np.ndarray], np.ndarray]]
+
+
+def observation_mask(wrapper: gym.Env) -> np.ndarray | None:
+    """
+    The fixed mask an observation wrapper multiplies observations by (rl_zoo3's ``MaskVelocityWrapper``, whose
+    ``mask`` zeroes the velocities of its ``NoVel`` envs), or ``None`` for any other env or wrapper.
+
+    :param wrapper: One env or wrapper of a stack
+    """
+    mask = getattr(wrapper, "mask", None) if isinstance(wrapper, gym.ObservationWrapper) else None
+    return np.asarray(mask, dtype=np.float64).ravel() if isinstance(mask, np.ndarray) else None
+
+
+def mask_failures(spec: Symmetry, mask: np.ndarray) -> list[str]:
+    """
+    Why zeroing the observation coordinates where ``mask`` is 0 does not commute with the group (empty if it does):
+    each element's observation matrix must map masked coordinates to masked ones and kept ones to kept ones.
+
+    :param spec: The group
+    :param mask: The mask, one entry per observation coordinate (0: zeroed)
+    """
+    if not isinstance(spec, GroupSpec):
+        return [f"group '{spec.name}' is a continuous rotation group, whose commuting with an observation mask is not checked"]
+    if mask.shape != (spec.obs_dim,):
+        return [f"the observation mask has {mask.size} entries, and the observations of group '{spec.name}' {spec.obs_dim}"]
+    kept = mask != 0
+    for element, matrix in enumerate(spec.obs.matrices):
+        if np.abs(matrix[np.ix_(kept, ~kept)]).max(initial=0) > 0 or np.abs(matrix[np.ix_(~kept, kept)]).max(initial=0) > 0:
+            return [
+                f"the observation mask zeroes coordinates {np.flatnonzero(~kept).tolist()}, and element {element} of "
+                f"'{spec.name}' mixes them with unmasked ones: the masked env is not symmetric under it"
+            ]
+    return []
 
 
 def _elements(spec: Symmetry, seed: int) -> Callable[[int], list[Element]]:

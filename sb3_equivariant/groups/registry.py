@@ -20,13 +20,23 @@ _DERIVED: dict[str, Callable[[], GroupSpec]] = {}
 _MADE: dict[str, tuple[Symmetry, GroupSpec]] = {}
 #: ``NAMExN``: the group ``NAME`` over ``N`` stacked frames (``GroupSpec.stacked``)
 _STACKED = re.compile(r"(?P<base>.+)x(?P<n_stack>[1-9][0-9]*)")
+#: rl_zoo3's velocity-masked envs, ``NAMENoVel-vN``: the env ``NAME-vN`` with some coordinates zeroed
+_NO_VEL = re.compile(r"(?P<name>.+)NoVel(?P<version>-v[0-9]+)")
+
+
+def _no_vel_base(name: str) -> str | None:
+    """The env a velocity-masked env id masks (``CartPoleNoVel-v1``: ``CartPole-v1``), or ``None``."""
+    match = _NO_VEL.fullmatch(name)
+    return None if match is None else match["name"] + match["version"]
 
 
 def find_group(name: str) -> Symmetry | None:
     """
     The group registered under a name (derived now if it is derived on first use), or ``None``. Two forms name a
     registered finite group ``NAME`` changed as a wrapper changes its env: ``NAME+clock``, with a gait clock
-    (``GaitClock``, mirror groups), and ``NAMExN``, over ``N`` stacked frames (``VecFrameStack``).
+    (``GaitClock``, mirror groups), and ``NAMExN``, over ``N`` stacked frames (``VecFrameStack``). rl_zoo3's
+    velocity-masked env ``NAMENoVel-vN`` has the group of ``NAME-vN``: its mask zeroes coordinates, which leaves the
+    group a symmetry as long as it maps masked coordinates to masked ones (``check_symmetry`` checks it).
 
     :param name: Registry name (usually a Gymnasium env id)
     """
@@ -40,7 +50,8 @@ def find_group(name: str) -> Symmetry | None:
     if stacked is not None:
         n_stack = int(stacked["n_stack"])
         return _made(name, stacked["base"], lambda base: base.stacked(n_stack))
-    return None
+    base_name = _no_vel_base(name)
+    return None if base_name is None else find_group(base_name)
 
 
 def _with_clock(base: GroupSpec) -> GroupSpec | None:
@@ -185,6 +196,12 @@ def _resolve(group: GroupLike | None, env: gym.Env | str | None, who: str, fix: 
     if name is None:
         raise ValueError(f"{who} needs a symmetry group and cannot tell the env id. {fix}")
     spec = find_group(name)
+    base_name = _no_vel_base(name)
+    if spec is None and base_name is not None:
+        raise ValueError(
+            f"{who} needs a symmetry group, and '{name}' masks the velocities of '{base_name}', for which no group is "
+            f"registered. {fix}, or register one for the base env with register_group('{base_name}', spec)"
+        )
     if spec is None:
         raise ValueError(
             f"{who} needs a symmetry group, and no group is registered for '{name}'. Registered: "

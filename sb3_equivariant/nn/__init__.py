@@ -4,12 +4,14 @@ from sb3_equivariant.groups.symmetrizer import equivariant_basis, invariant_basi
 from sb3_equivariant.nn.affine import AffineSpec, EquivariantMaps, set_weight_cache
 from sb3_equivariant.nn.frame import CanonicalFrame, FramedHead, FramedNetwork, PairTurn
 from sb3_equivariant.nn.linear import EquivariantLinear
+from sb3_equivariant.nn.lstm import EquivariantLSTM
 from sb3_equivariant.nn.mlp import EquivariantMLP, hidden_channels
 from sb3_equivariant.nn.relaxed import ResidualPathway
 
 __all__ = [
     "AffineSpec",
     "CanonicalFrame",
+    "EquivariantLSTM",
     "EquivariantLinear",
     "EquivariantMLP",
     "EquivariantMaps",

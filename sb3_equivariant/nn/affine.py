@@ -491,8 +491,7 @@ class EquivariantMaps(nn.Module):
         with th.no_grad():
             for i, layer in enumerate(self.layers):
                 gain = layer.gain
-                fan_out, fan_in = layer.shape
-                variance = 1.0 / (3.0 * fan_in) if gain is None else gain**2 / max(fan_in, fan_out)
+                variance = self._init_variance(layer)
                 weight, bias = self._layer_coefficients(self.coefficients, i)
                 # E|W|^2 = std^2 * channels * sum_k |V_k|^2 must equal variance * (number of weight entries)
                 for coefficients, basis in zip((weight, bias), self._bases[i]):
@@ -503,6 +502,11 @@ class EquivariantMaps(nn.Module):
                         coefficients.zero_()
                     else:
                         coefficients.normal_(0.0, math.sqrt(variance * entries / norm))
+
+    def _init_variance(self, layer: AffineSpec) -> float:
+        """The variance ``reset_parameters`` gives a map's assembled weight entries (see there)."""
+        fan_out, fan_in = layer.shape
+        return 1.0 / (3.0 * fan_in) if layer.gain is None else layer.gain**2 / max(fan_in, fan_out)
 
     def _layer_coefficients(self, flat: th.Tensor, i: int) -> tuple[th.Tensor, th.Tensor | None]:
         """Views of layer i's weight coefficients (out, in, basis) and bias coefficients (out, 1, basis) in ``flat``."""

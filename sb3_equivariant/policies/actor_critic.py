@@ -14,7 +14,7 @@ from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 
-from sb3_equivariant.groups import GroupLike, GroupSpec
+from sb3_equivariant.groups import GroupLike, GroupSpec, Representation
 from sb3_equivariant.nn import CanonicalFrame, EquivariantLinear, EquivariantMLP, FramedHead
 from sb3_equivariant.policies.common import GroupPolicy, canonical_frame, policy_group, reject_unsupported
 
@@ -31,6 +31,7 @@ class EquivMlpExtractor(nn.Module):
     :param activation_fn: Point-wise activation class
     :param hidden_gain: Initialisation gain of the hidden layers (``None``: PyTorch's default init)
     :param frame: The canonical frame of a rotation group, or ``None``
+    :param inputs: The representation of the networks' input and its copies (default: the observation's, once)
     """
 
     def __init__(
@@ -40,14 +41,18 @@ class EquivMlpExtractor(nn.Module):
         activation_fn: type[nn.Module],
         hidden_gain: float | None,
         frame: CanonicalFrame | None = None,
+        inputs: tuple[Representation, int] | None = None,
     ) -> None:
         super().__init__()
         self.frame = frame
         pi_units, vf_units = (
             (net_arch.get("pi", []), net_arch.get("vf", [])) if isinstance(net_arch, dict) else (net_arch, net_arch)
         )
-        self.policy_net = EquivariantMLP(group.obs, list(pi_units), activation_fn=activation_fn, hidden_gain=hidden_gain)
-        self.value_net = EquivariantMLP(group.obs, list(vf_units), activation_fn=activation_fn, hidden_gain=hidden_gain)
+        rep_in, channels = inputs or (group.obs, 1)
+        self.policy_net, self.value_net = (
+            EquivariantMLP(rep_in, list(units), activation_fn=activation_fn, in_channels=channels, hidden_gain=hidden_gain)
+            for units in (pi_units, vf_units)
+        )
         self.latent_dim_pi = self.policy_net.out_features + (2 if frame is not None else 0)
         self.latent_dim_vf = self.value_net.out_features
 
@@ -83,6 +88,7 @@ class EquivActorCriticPolicy(GroupPolicy, ActorCriticPolicy):
 
     :param group: Registry name, ``GroupSpec`` or ``RotationSpec``; default: the group registered for the
         algorithm's env id
+    :param kwargs: Further arguments of the SB3 class the policy extends (a recurrent policy's LSTM options)
     """
 
     #: Whether the policy takes continuous rotation groups
@@ -115,6 +121,7 @@ class EquivActorCriticPolicy(GroupPolicy, ActorCriticPolicy):
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         group: GroupLike | None = None,
+        **kwargs: Any,
     ) -> None:
         reject_unsupported(use_sde, features_extractor_class)
         record, spec = policy_group(group, observation_space, action_space, who=self.alias, rotations=self.rotations)
@@ -137,6 +144,7 @@ class EquivActorCriticPolicy(GroupPolicy, ActorCriticPolicy):
             normalize_images=normalize_images,
             optimizer_class=optimizer_class,
             optimizer_kwargs=optimizer_kwargs,
+            **kwargs,
         )
         self._keep_group(record, spec)
 

@@ -13,18 +13,20 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper, VecNorm
 
 from sb3_equivariant.construction import check_legacy_record, component_group, constructing_algorithm
 from sb3_equivariant.groups import GroupLike, GroupRecord, RotationSpec, Symmetry
+from sb3_equivariant.groups.check import mask_failures, observation_mask
 from sb3_equivariant.groups.spec import check_flat_box
 from sb3_equivariant.nn import CanonicalFrame
 from sb3_equivariant.policies.bases import PolicyBase
 
 
-def symmetry_breaking_wrappers(algorithm: BaseAlgorithm) -> list[str]:
+def symmetry_breaking_wrappers(algorithm: BaseAlgorithm, spec: Symmetry | None = None) -> list[str]:
     """
     What in an algorithm's env stack changes the observations before the policy sees them in a way that may not
     commute with the group: a plain ``VecNormalize`` that normalises observations, and gymnasium observation wrappers
-    (seen through ``DummyVecEnv``).
+    (seen through ``DummyVecEnv``) other than a mask that commutes with the group (rl_zoo3's ``NoVel`` envs).
 
     :param algorithm: The SB3 algorithm
+    :param spec: The group (``None``: every observation wrapper is reported)
     """
     from sb3_equivariant.vec_normalize import SymmetricVecNormalize
 
@@ -35,17 +37,20 @@ def symmetry_breaking_wrappers(algorithm: BaseAlgorithm) -> list[str]:
         env = env.venv
     wrapper = env.envs[0] if isinstance(env, DummyVecEnv) and env.envs else None
     while isinstance(wrapper, gym.Wrapper):
-        if isinstance(wrapper, (gym.ObservationWrapper, gym.wrappers.TransformObservation)):
+        mask = observation_mask(wrapper)
+        if spec is not None and mask is not None and not mask_failures(spec, mask):
+            pass  # zeroing coordinates the group keeps apart from the others commutes with it
+        elif isinstance(wrapper, (gym.ObservationWrapper, gym.wrappers.TransformObservation)):
             found.append(f"{type(wrapper).__name__} (an observation wrapper: equivariant only if it commutes with the group)")
         wrapper = wrapper.env
     return found
 
 
-def warn_symmetry_breaking_wrappers(algorithm: BaseAlgorithm | None) -> None:
+def warn_symmetry_breaking_wrappers(algorithm: BaseAlgorithm | None, spec: Symmetry | None = None) -> None:
     """Warn if an algorithm's env stack may break the equivariance of its policy (see above)."""
     if algorithm is None or algorithm.env is None:
         return
-    found = symmetry_breaking_wrappers(algorithm)
+    found = symmetry_breaking_wrappers(algorithm, spec)
     if found:
         warnings.warn(
             "EquivMlpPolicy is exactly equivariant to the observations it receives, and these pass through "
@@ -91,7 +96,7 @@ def policy_group(
             stacklevel=2,
         )
     if exact:
-        warn_symmetry_breaking_wrappers(algorithm)
+        warn_symmetry_breaking_wrappers(algorithm, spec)
     return record, spec
 
 
