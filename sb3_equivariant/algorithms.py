@@ -46,7 +46,6 @@ _SAC = {
 _TQC = {"EquivMlpPolicy": "sb3_equivariant.policies.tqc:EquivTQCPolicy"}
 _DQN = {"EquivMlpPolicy": "sb3_equivariant.policies.q_learning:EquivDQNPolicy"}
 _QRDQN = {"EquivMlpPolicy": "sb3_equivariant.policies.qrdqn:EquivQRDQNPolicy"}
-_Q_NETWORK = "its policy is a Q-network, with no actor"
 _RECURRENT = {"EquivMlpLstmPolicy": "sb3_equivariant.policies.recurrent:EquivRecurrentActorCriticPolicy"}
 _LSTM_SPELLINGS = {PLAIN_POLICY: "MlpLstmPolicy", "EquivMlpPolicy": "EquivMlpLstmPolicy"}
 
@@ -65,8 +64,8 @@ class Algorithm:
     :param measures: What the metrics measure of its models, among ``MEASURES``: the policy's ``actions``, and
         ``values`` (V), ``q_values`` (each critic's Q) or ``quantiles`` (each critic's quantiles of Q); for a
         Q-learning algorithm, whose policy is the argmax of its Q-values, ``q_vector``
-    :param exports: What ``export`` writes of its models: ``"actor"`` (the deterministic actor), ``""`` for nothing
-        (yet)
+    :param exports: What ``export`` writes of its models: ``"actor"`` (the deterministic actor; a Q-learning
+        algorithm's greedy policy), ``""`` for nothing (yet)
     :param yaml: The package's rl-zoo YAML file for it (in ``sb3_equivariant/hyperparams``), if it has one
     :param unsupported: Why it measures or exports nothing (yet), for the messages
     :param spellings: Its own names of the arms' policy names, where they differ (RecurrentPPO's plain policy is
@@ -157,10 +156,10 @@ ALGORITHMS: dict[str, Algorithm] = _entries(
     Algorithm("ddpg", _SB3, "DDPG", on_policy=False, policies=_TD3, measures=_Q, exports="actor"),
     Algorithm("tqc", _CONTRIB, "TQC", on_policy=False, policies=_TQC, measures=("actions", "quantiles"), exports="actor",
               yaml="tqc.yml"),
-    Algorithm("dqn", _SB3, "DQN", on_policy=False, policies=_DQN, measures=("q_vector",), yaml="dqn.yml",
-              unsupported=_Q_NETWORK),
-    Algorithm("qrdqn", _CONTRIB, "QRDQN", on_policy=False, policies=_QRDQN, measures=("q_vector",),
-              yaml="qrdqn.yml", unsupported=_Q_NETWORK),
+    Algorithm("dqn", _SB3, "DQN", on_policy=False, policies=_DQN, measures=("q_vector",), exports="actor",
+              yaml="dqn.yml"),
+    Algorithm("qrdqn", _CONTRIB, "QRDQN", on_policy=False, policies=_QRDQN, measures=("q_vector",), exports="actor",
+              yaml="qrdqn.yml"),
     Algorithm("ppo_lstm", _CONTRIB, "RecurrentPPO", on_policy=True, policies=_RECURRENT, measures=_V, yaml="ppo_lstm.yml",
               unsupported="its policy has a state", spellings=_LSTM_SPELLINGS,
               augments=False),

@@ -1,7 +1,8 @@
 """
-Deployment: the deterministic actor of an SB3 model (equivariant or plain; PPO, A2C, TD3, DDPG, SAC, TQC) as a
-TorchScript or ONNX graph from observations to the actions ``model.predict(obs, deterministic=True)`` returns, with a
-dynamic batch axis, checked against ``predict`` and for equivariance before it is written.
+Deployment: the deterministic actor of an SB3 model (equivariant or plain; PPO, A2C, TD3, DDPG, SAC, TQC, and the
+greedy policy of DQN and QR-DQN) as a TorchScript or ONNX graph from observations to the actions
+``model.predict(obs, deterministic=True)`` returns, with a dynamic batch axis, checked against ``predict`` and for
+equivariance before it is written.
 """
 
 from __future__ import annotations
@@ -32,8 +33,9 @@ TOLERANCE = 1e-5
 class DeterministicActor(nn.Module):
     """
     Observations to the actions ``model.predict(obs, deterministic=True)`` returns: the most likely ``Discrete``
-    action, or the ``Box`` action (the Gaussian mean clipped to the bounds for PPO and A2C; the squashed action
-    rescaled to the bounds for TD3, DDPG, SAC and TQC).
+    action (for DQN and QR-DQN the greedy one: the first of the largest Q-values), or the ``Box`` action (the
+    Gaussian mean clipped to the bounds for PPO and A2C; the squashed action rescaled to the bounds for TD3, DDPG,
+    SAC and TQC).
 
     :param model: The SB3 model
     """
@@ -64,6 +66,8 @@ class DeterministicActor(nn.Module):
             actions = self.policy(observation, deterministic=True)[0]
             return actions if self.discrete else th.maximum(th.minimum(actions, self.high), self.low)
         scaled = self.policy._predict(observation, deterministic=True)
+        if self.discrete:  # a Q-learning policy's greedy action
+            return scaled
         return self.low + 0.5 * (scaled + 1.0) * (self.high - self.low)
 
 

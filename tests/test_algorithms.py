@@ -49,16 +49,28 @@ def test_a_model_is_found_by_its_class():
     assert algorithm_of(DDPG("MlpPolicy", "InvertedPendulum-v5")).name == "ddpg"  # DDPG is a TD3 subclass
 
 
-def test_a_q_network_is_measured_and_its_export_is_a_clear_error_not_a_crash(tmp_path):
+def test_a_q_network_is_measured_and_its_greedy_policy_exported(tmp_path):
     model = DQN("MlpPolicy", "CartPole-v1", learning_starts=0, policy_kwargs={"net_arch": [8]})
     assert 0 < policy_equivariance_error(model, OBS) < float("inf")  # its Q-values, permuted with the actions
-    with pytest.raises(UserError, match=r"^algorithm dqn: exporting .* is not supported yet"):
-        export_actor(model, tmp_path / "actor.pt", "torchscript")
-    model.save(tmp_path / "dqn.zip")
-    with pytest.raises(UserError, match=r"^algorithm dqn: exporting .* is not supported yet"):
-        load_model(tmp_path / "dqn.zip", "dqn")
-    assert not (tmp_path / "actor.pt").exists()
+    errors = export_actor(model, tmp_path / "actor.pt", "torchscript")
+    assert errors["predict_error"] == 0.0
     assert arm_changes("augmented", {}, "dqn")["replay_buffer_class"]  # training it is supported
+
+
+def test_a_recurrent_model_is_measured_and_its_export_is_a_clear_error_not_a_crash(tmp_path):
+    import rl_zoo3.import_envs  # noqa: F401
+    from sb3_contrib import RecurrentPPO
+
+    model = RecurrentPPO("MlpLstmPolicy", "CartPoleNoVel-v1", n_steps=8, policy_kwargs={"lstm_hidden_size": 8})
+    assert 0 < policy_equivariance_error(model, OBS) < float("inf")  # one sequence, from the zero state
+    with pytest.raises(UserError, match=r"^algorithm ppo_lstm: exporting .* is not supported yet \(its policy has a state"):
+        export_actor(model, tmp_path / "actor.pt", "torchscript")
+    model.save(tmp_path / "lstm.zip")
+    with pytest.raises(UserError, match=r"^algorithm ppo_lstm: exporting .* is not supported yet"):
+        load_model(tmp_path / "lstm.zip", "ppo_lstm")
+    assert not (tmp_path / "actor.pt").exists()
+    assert arm_changes("MlpPolicy", {}, "ppo_lstm") == {"policy": "'MlpLstmPolicy'"}
+    assert arm_changes("EquivMlpPolicy", {}, "ppo_lstm") == {"policy": "'EquivMlpLstmPolicy'"}
 
 
 def test_values_and_q_values_are_measured_where_the_algorithm_has_them():

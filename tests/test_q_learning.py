@@ -7,8 +7,9 @@ from sb3_contrib import QRDQN
 from stable_baselines3 import DQN
 
 import sb3_equivariant  # noqa: F401  (registers the policy names)
+from sb3_equivariant.export import export_actor
 from sb3_equivariant.groups import get_group
-from sb3_equivariant.nn import EquivariantMLP
+from sb3_equivariant.nn import set_weight_cache
 
 # tau < 1 and a target update every step, so that polyak_update's .data writes take part
 SMALL = {"learning_starts": 50, "tau": 0.5, "target_update_interval": 1, "train_freq": 1, "seed": 0}
@@ -44,7 +45,7 @@ def assert_exact(model) -> None:
         with th.no_grad():
             q = net(obs)
             for g in range(group.order):
-                obs_g = obs @ th.as_tensor(group.obs.matrices[g], dtype=th.float32).T
+                obs_g = obs @ th.tensor(np.array(group.obs.matrices[g]), dtype=th.float32).T
                 expected = q @ th.as_tensor(group.action.matrices[g], dtype=th.float32).T
                 error = (net(obs_g) - expected).abs().max().item()
                 assert error < 1e-5 * (1 + q.abs().max().item()), (name, g, error)
@@ -59,9 +60,13 @@ def test_exact_at_random_weights_after_learning_and_after_reload(case, tmp_path)
     changed = [k for k, v in model.policy.state_dict().items() if not th.equal(v, before[k])]
     assert any(k.startswith(("q_net_target", "quantile_net_target")) for k in changed)  # polyak updates took place
     assert_exact(model)
-    for net in networks(model)["target"].modules():  # written through .data: never served from a cache
-        if isinstance(net, EquivariantMLP):
-            assert not net.cache_weight
+    target, obs = networks(model)["target"], states(model)
+    with th.no_grad():  # polyak_update wrote the target through .data after its last call: the cache must see it
+        cached = target(obs)
+        set_weight_cache(target, False)
+        assembled = target(obs)
+        set_weight_cache(target, True)
+    assert th.equal(cached, assembled)
     model.save(tmp_path / "model.zip")
     loaded = type(model).load(tmp_path / "model.zip")
     assert loaded.policy.group_spec.to_record() == model.policy.group_spec.to_record()
@@ -139,3 +144,11 @@ def test_the_metrics_and_the_callback_measure_the_q_values_permuted_with_the_act
     assert callback.history and all(row["policy"] < 1e-5 for row in callback.history)
     assert set(callback.history[-1]) == {"timestep", "policy"}
     assert (tmp_path / "equivariance.csv").read_text().splitlines()[0] == "timestep,policy"
+
+
+@pytest.mark.parametrize("case", ["DQN-LunarLander", "QRDQN-Acrobot"])
+def test_the_greedy_policy_exports_and_stays_equivariant(case, tmp_path):
+    model = make(case)
+    model.learn(200)
+    errors = export_actor(model, tmp_path / "greedy.onnx", "onnx")
+    assert errors == {"predict_error": 0.0, "equivariance_error": 0.0}

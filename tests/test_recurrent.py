@@ -16,7 +16,9 @@ LSTM_OPTIONS = {
     "shared-lstm": {"shared_lstm": True, "enable_critic_lstm": False},
     "linear-critic": {"enable_critic_lstm": False},
 }
-ENVS = ["CartPoleNoVel-v1", "PendulumNoVel-v1", "LunarLanderNoVel-v3"]
+#: Each way of giving the critic its features, with Discrete and Box actions, permuted and signed
+CASES = [("CartPoleNoVel-v1", "critic-lstm"), ("PendulumNoVel-v1", "shared-lstm"), ("LunarLanderNoVel-v3", "linear-critic"),
+         ("LunarLanderContinuousNoVel-v3", "critic-lstm")]  # fmt: skip
 STEPS, N_SEQ = 200, 3
 
 
@@ -102,8 +104,7 @@ def assert_exact_on_sequences(policy) -> None:
             assert (x - y).abs().max() < 1e-4 * (1 + x.abs().max()), g
 
 
-@pytest.mark.parametrize("env_id", ENVS)
-@pytest.mark.parametrize("options", list(LSTM_OPTIONS))
+@pytest.mark.parametrize(("env_id", "options"), CASES)
 def test_a_mirrored_sequence_gives_mirrored_actions_and_the_same_values_at_random_weights(env_id, options):
     model = make(env_id, **LSTM_OPTIONS[options])
     assert_exact_step_by_step(model.policy)

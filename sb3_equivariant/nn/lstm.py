@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from typing import cast
 
 import torch as th
@@ -47,6 +49,7 @@ class EquivariantLSTM(EquivariantMaps):
         super().__init__(specs, cache_weight)
         self.rep_in, self.out_rep, self.out_channels = rep_in, regular, channels
         self.input_size, self.hidden_size, self.num_layers = rep_in.dim, hidden_size, num_layers
+        self._held: list[th.Tensor] | None = None  # the weights every call uses inside ``assembled``
 
     def _init_variance(self, layer: AffineSpec) -> float:
         return GATES / (3.0 * layer.shape[0])  # every map has GATES * hidden_size rows
@@ -62,9 +65,26 @@ class EquivariantLSTM(EquivariantMaps):
         if state is None:
             zeros = x.new_zeros(self.num_layers, x.shape[1], self.hidden_size)
             state = (zeros, zeros)
-        maps = self.weights()
-        flat: list[th.Tensor] = []
-        for (weight_ih, bias_ih), (weight_hh, bias_hh) in zip(maps[::2], maps[1::2]):  # PyTorch's order, layer by layer
-            flat += [weight_ih, weight_hh, cast(th.Tensor, bias_ih), cast(th.Tensor, bias_hh)]
+        flat = self._held if self._held is not None else self._flat_weights()
         output, hidden, cell = th.lstm(x, state, flat, True, self.num_layers, 0.0, self.training, False, False)
         return output, (hidden, cell)
+
+    def _flat_weights(self) -> list[th.Tensor]:
+        """The assembled weights and biases in PyTorch's order, layer by layer: ih and hh weights, then their biases."""
+        maps = self.weights()
+        flat: list[th.Tensor] = []
+        for (weight_ih, bias_ih), (weight_hh, bias_hh) in zip(maps[::2], maps[1::2]):
+            flat += [weight_ih, weight_hh, cast(th.Tensor, bias_ih), cast(th.Tensor, bias_hh)]
+        return flat
+
+    @contextlib.contextmanager
+    def assembled(self) -> Iterator[None]:
+        """
+        Within the block, every call uses the weights assembled on entering it: one assembly (and one backward
+        through it) for a sequence stepped one call at a time, as sb3-contrib steps through episode starts.
+        """
+        self._held = self._flat_weights()
+        try:
+            yield
+        finally:
+            self._held = None

@@ -1,7 +1,8 @@
 """
 SB3 policies built from equivariant networks: ``"EquivMlpPolicy"`` for PPO, A2C, TD3, DDPG, SAC, DQN
 (``sb3_equivariant.policies.q_learning``) and sb3-contrib's TQC (``sb3_equivariant.policies.tqc``) and QR-DQN
-(``sb3_equivariant.policies.qrdqn``), ``"RelaxedEquivMlpPolicy"`` (the same with a residual pathway prior on the actor)
+(``sb3_equivariant.policies.qrdqn``), ``"EquivMlpLstmPolicy"`` for sb3-contrib's RecurrentPPO
+(``sb3_equivariant.policies.recurrent``), ``"RelaxedEquivMlpPolicy"`` (the same with a residual pathway prior on the actor)
 for PPO, A2C, TD3, DDPG and SAC, and the mirror-loss baseline ``"MirrorLossMlpPolicy"`` (plain networks, soft symmetry
 loss) for PPO, A2C and SAC; not for TD3 and DDPG, whose actor is called several times per gradient step. Which name is
 which class for which algorithm is the algorithm's entry in ``sb3_equivariant.algorithms``, and importing the package
@@ -36,6 +37,10 @@ def __getattr__(name: str):
         from sb3_equivariant.policies.qrdqn import EquivQRDQNPolicy
 
         return EquivQRDQNPolicy
+    if name == "EquivRecurrentActorCriticPolicy":
+        from sb3_equivariant.policies.recurrent import EquivRecurrentActorCriticPolicy
+
+        return EquivRecurrentActorCriticPolicy
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
@@ -44,6 +49,7 @@ __all__ = [
     "EquivDQNPolicy",
     "EquivMlpExtractor",
     "EquivQRDQNPolicy",
+    "EquivRecurrentActorCriticPolicy",
     "EquivSACPolicy",
     "EquivTD3Policy",
     "EquivTQCPolicy",

@@ -18,7 +18,7 @@ from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
 
 from sb3_equivariant.groups import GroupLike, GroupSpec, resolve_group
-from sb3_equivariant.nn import EquivariantMLP, set_weight_cache
+from sb3_equivariant.nn import EquivariantMLP
 from sb3_equivariant.policies.bases import PolicyBase, ScheduledPolicyBase
 from sb3_equivariant.policies.common import GroupPolicy, policy_group, reject_unsupported
 
@@ -55,9 +55,10 @@ class EquivQNetwork(GroupQNetwork, QNetwork):
 
 class EquivQLearningPolicy(GroupPolicy, ScheduledPolicyBase):
     """
-    What the Q-learning ``EquivMlpPolicy`` classes share: the group (a finite group permuting ``Discrete`` actions),
-    the refused options, and target networks that never serve a cached weight (``polyak_update`` writes through
-    ``.data``).
+    What the Q-learning ``EquivMlpPolicy`` classes share: the group (a finite group permuting ``Discrete`` actions)
+    and the refused options. The target networks keep the weight cache: it sees ``polyak_update``'s ``.data`` writes,
+    and spares an assembly per gradient step between target updates (DQN's default ``tau=1`` copies every few
+    thousand steps).
     """
 
     group_spec: GroupSpec
@@ -77,12 +78,6 @@ class EquivQLearningPolicy(GroupPolicy, ScheduledPolicyBase):
         self.group_record, self.group_spec = record, spec  # the Q-networks are built from them in super().__init__
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
         self._keep_group(record, spec)
-
-    def _build(self, lr_schedule: Schedule) -> None:
-        super()._build(lr_schedule)  # type: ignore[misc]  # DQNPolicy._build and QRDQNPolicy._build
-        for target in ("q_net_target", "quantile_net_target"):
-            if hasattr(self, target):
-                set_weight_cache(getattr(self, target), False)
 
 
 class EquivDQNPolicy(EquivQLearningPolicy, DQNPolicy):

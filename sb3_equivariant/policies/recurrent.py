@@ -17,6 +17,7 @@ from gymnasium import spaces
 from sb3_contrib import RecurrentPPO
 from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
 from stable_baselines3.common.type_aliases import Schedule
+from torch import nn
 
 from sb3_equivariant.construction import observe_setup
 from sb3_equivariant.nn import EquivariantLinear, EquivariantLSTM, hidden_channels
@@ -69,6 +70,17 @@ class EquivRecurrentActorCriticPolicy(EquivActorCriticPolicy, RecurrentActorCrit
         self.to(self.device)
         optimizer_class: Callable[..., th.optim.Optimizer] = self.optimizer_class  # see EquivActorCriticPolicy._build
         self.optimizer = optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+
+    @staticmethod
+    def _process_sequence(
+        features: th.Tensor, lstm_states: tuple[th.Tensor, th.Tensor], episode_starts: th.Tensor, lstm: nn.LSTM
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """sb3-contrib's pass through a batch of sequences, with the LSTM's weights assembled once for all its steps."""
+        process = RecurrentActorCriticPolicy._process_sequence
+        if not isinstance(lstm, EquivariantLSTM):
+            return process(features, lstm_states, episode_starts, lstm)
+        with lstm.assembled():
+            return process(features, lstm_states, episode_starts, lstm)
 
     def _build_mlp_extractor(self) -> None:
         group = self.network_group
