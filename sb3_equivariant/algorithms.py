@@ -70,8 +70,8 @@ class Algorithm:
     :param unsupported: Why it measures or exports nothing (yet), for the messages
     :param spellings: Its own names of the arms' policy names, where they differ (RecurrentPPO's plain policy is
         ``MlpLstmPolicy``, and its equivariant one ``EquivMlpLstmPolicy``)
-    :param augments: Whether it takes the package's symmetric buffer (``buffer_option``), which the ``augmented`` arm
-        trains through
+    :param augmented_buffer: The symmetric buffer the ``augmented`` arm trains through, as a dotted class path (``None``:
+        ``SymmetricRolloutBuffer`` on-policy, ``SymmetricReplayBuffer`` off-policy; see ``symmetric_buffer``)
     """
 
     name: str
@@ -84,7 +84,7 @@ class Algorithm:
     yaml: str | None = None
     unsupported: str = ""
     spellings: dict[str, str] = field(default_factory=dict)
-    augments: bool = True
+    augmented_buffer: str | None = None
 
     def algorithm_class(self) -> type[BaseAlgorithm]:
         """The SB3 class, imported now (``UserError`` naming the package if it is not installed)."""
@@ -134,6 +134,13 @@ class Algorithm:
             raise UserError(f"algorithm {self.name}: exporting its actor is not supported yet ({self.unsupported})")
 
     @property
+    def symmetric_buffer(self) -> str:
+        """The dotted class path of the buffer the ``augmented`` arm trains through."""
+        if self.augmented_buffer is not None:
+            return self.augmented_buffer
+        return f"sb3_equivariant.buffers.{'SymmetricRolloutBuffer' if self.on_policy else 'SymmetricReplayBuffer'}"
+
+    @property
     def buffer_option(self) -> str:
         """The constructor argument that sets its buffer class: ``rollout_buffer_class`` or ``replay_buffer_class``."""
         return "rollout_buffer_class" if self.on_policy else "replay_buffer_class"
@@ -162,7 +169,7 @@ ALGORITHMS: dict[str, Algorithm] = _entries(
               yaml="qrdqn.yml"),
     Algorithm("ppo_lstm", _CONTRIB, "RecurrentPPO", on_policy=True, policies=_RECURRENT, measures=_V, yaml="ppo_lstm.yml",
               unsupported="its policy has a state", spellings=_LSTM_SPELLINGS,
-              augments=False),
+              augmented_buffer="sb3_equivariant.recurrent_buffer.SymmetricRecurrentRolloutBuffer"),
 )  # fmt: skip
 
 

@@ -14,10 +14,12 @@ pass it on as ``GROUP_RECORDS`` (a keyword argument of ``load`` sets a model att
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import io
 import json
 import zipfile
+from collections.abc import Iterator
 from contextvars import ContextVar
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -46,6 +48,21 @@ def constructing_algorithm() -> BaseAlgorithm | None:
     return _SETTING_UP.get()
 
 
+@contextlib.contextmanager
+def constructing(algorithm: BaseAlgorithm) -> Iterator[None]:
+    """
+    Within the block, ``constructing_algorithm()`` is ``algorithm``: for a component built for an algorithm outside its
+    ``_setup_model`` (a rollout buffer the algorithm has no option for, installed afterwards).
+
+    :param algorithm: The algorithm the components are built for
+    """
+    token = _SETTING_UP.set(algorithm)
+    try:
+        yield
+    finally:
+        _SETTING_UP.reset(token)
+
+
 def observe_setup(algorithm_class: Any) -> None:
     """
     Make ``_setup_model`` of an algorithm class (and of its subclasses that call it) run with the algorithm as
@@ -59,11 +76,8 @@ def observe_setup(algorithm_class: Any) -> None:
 
     @functools.wraps(setup)
     def observed(self: BaseAlgorithm) -> None:
-        token = _SETTING_UP.set(self)
-        try:
+        with constructing(self):
             setup(self)
-        finally:
-            _SETTING_UP.reset(token)
 
     _OBSERVED.add(observed)
     algorithm_class._setup_model = observed

@@ -6,10 +6,12 @@ import rl_zoo3.import_envs  # noqa: F401  (registers the NoVel envs)
 import torch as th
 from sb3_contrib import RecurrentPPO
 from sb3_contrib.common.recurrent.type_aliases import RNNStates
+from stable_baselines3.common.env_util import make_vec_env
 
 import sb3_equivariant  # noqa: F401  (registers the policy names)
 from sb3_equivariant.groups import GroupSpec, check_symmetry, find_group
 from sb3_equivariant.nn import EquivariantLSTM
+from sb3_equivariant.recurrent_buffer import install_rollout_buffer
 
 LSTM_OPTIONS = {
     "critic-lstm": {"enable_critic_lstm": True},
@@ -172,3 +174,58 @@ def test_bad_input_is_refused_before_training(env_id, kwargs, message):
     with pytest.raises(ValueError) as error:
         RecurrentPPO("EquivMlpLstmPolicy", env_id, n_steps=8, policy_kwargs=kwargs)
     assert message in str(error.value)
+
+
+def collected(policy: str, **kwargs) -> RecurrentPPO:
+    """A model with the symmetric recurrent buffer after one rollout of 2 envs (returns computed, not sampled yet)."""
+    env = make_vec_env("CartPoleNoVel-v1", n_envs=2, seed=0)
+    options = {"lstm_hidden_size": 16, "net_arch": {"pi": [8], "vf": [8]}, **kwargs}
+    model = RecurrentPPO(policy, env, n_steps=64, batch_size=32, n_epochs=1, policy_kwargs=options, seed=0)
+    install_rollout_buffer(model)
+    _, callback = model._setup_learn(128, None)
+    callback.on_training_start(locals(), globals())
+    model.collect_rollouts(model.env, callback, model.rollout_buffer, model.n_steps)
+    assert model.rollout_buffer.episode_starts[1:].any()  # episodes end inside the rollout
+    return model
+
+
+def test_the_augmented_buffer_recomputes_the_mirrored_states_exactly_for_an_equivariant_policy():
+    buffer = collected("EquivMlpLstmPolicy").rollout_buffer
+    _, _, p = matrices(buffer._algorithm().policy, 1)
+    for name, states in buffer._image_states[0].items():  # an equivariant LSTM's mirrored states are permuted ones
+        assert np.abs(states - getattr(buffer, name) @ p.numpy().T).max() < 1e-5, name
+    batch = next(buffer.get(32))
+    n = len(batch.observations) // 2
+    f = buffer.group_spec.obs.matrices[1]
+    assert th.allclose(batch.observations[n:], batch.observations[:n] @ th.tensor(np.array(f), dtype=th.float32).T)
+    real = batch.mask[:n] > 0  # the steps that are not padding
+    assert th.equal(batch.actions[n:][real], 1 - batch.actions[:n][real])  # CartPole's two pushes swap
+    for name in ("advantages", "returns", "old_log_prob", "mask", "episode_starts"):
+        assert th.equal(getattr(batch, name)[n:], getattr(batch, name)[:n]), name
+    n_seq = batch.lstm_states.pi[0].shape[1] // 2
+    assert th.allclose(batch.lstm_states.pi[0][:, n_seq:], batch.lstm_states.pi[0][:, :n_seq] @ p.T, atol=1e-5)
+
+
+def test_the_augmented_buffer_replays_a_plain_policy_over_the_mirrored_observations():
+    model = collected("MlpLstmPolicy", enable_critic_lstm=False)
+    buffer, policy = model.rollout_buffer, model.policy
+    f = th.tensor(np.array(buffer.group_spec.obs.matrices[1]), dtype=th.float32)
+    state = (th.zeros(1, 2, 16), th.zeros(1, 2, 16))
+    images = buffer._image_states[0]
+    with th.no_grad():
+        for t in range(buffer.buffer_size):
+            assert np.allclose(images["hidden_states_pi"][t], state[0].numpy(), atol=1e-6), t
+            obs = th.as_tensor(buffer.observations[t]) @ f.T
+            _, state = policy.get_distribution(obs, state, th.as_tensor(buffer.episode_starts[t]))
+    assert np.abs(images["hidden_states_pi"] - buffer.hidden_states_pi).max() > 1e-3  # not the stored states
+    model.learn(64, reset_num_timesteps=False)  # trains on the doubled minibatches
+
+
+def test_the_augmented_arm_of_recurrent_ppo_installs_its_buffer():
+    from sb3_equivariant.experiments.arms import arm_changes
+
+    changes = arm_changes("augmented", {}, "ppo_lstm")
+    assert changes == {
+        "policy": "'MlpLstmPolicy'",
+        "rollout_buffer_class": "'sb3_equivariant.recurrent_buffer.SymmetricRecurrentRolloutBuffer'",
+    }

@@ -117,12 +117,12 @@ def test_continuing_training_loads_the_symmetric_statistics(trained):
     assert second.obs_rms.count == pytest.approx(first.obs_rms.count + (512 + PENDULUM["n_envs"]) * get_group(ENV).order)
 
 
-def manager(tmp_path: Path, env_id: str, entry: dict, **kwargs) -> EquivariantExperimentManager:
+def manager(tmp_path: Path, env_id: str, entry: dict, algo: str = "ppo", **kwargs) -> EquivariantExperimentManager:
     tmp_path.mkdir(exist_ok=True)
     conf = write_conf(tmp_path / "conf.yml", env_id, entry)
-    args = argparse.Namespace(algo="ppo", env=env_id, seed=0)
+    args = argparse.Namespace(algo=algo, env=env_id, seed=0)
     return EquivariantExperimentManager(
-        args, "ppo", env_id, str(tmp_path / "logs"), seed=0, config=str(conf), verbose=0, log_interval=-1, **kwargs
+        args, algo, env_id, str(tmp_path / "logs"), seed=0, config=str(conf), verbose=0, log_interval=-1, **kwargs
     )
 
 
@@ -185,3 +185,15 @@ def test_rollout_buffer_expressions_and_kwargs_are_evaluated_and_bad_paths_named
     entry = {**CARTPOLE, "normalize": "dict(group='CartPole-v1')"}
     with pytest.raises(UserError, match=r"group=\.\.\. is for symmetric normalisation"):
         manager(tmp_path / "c", "CartPole-v1", entry, eval_freq=-1).setup_experiment()
+
+
+def test_recurrent_ppo_gets_the_yaml_rollout_buffer_class_installed(tmp_path):
+    from sb3_equivariant.recurrent_buffer import SymmetricRecurrentRolloutBuffer
+
+    entry = {**CARTPOLE, "policy": "MlpLstmPolicy", "policy_kwargs": "dict(lstm_hidden_size=8)",
+             "rollout_buffer_class": "sb3_equivariant.recurrent_buffer.SymmetricRecurrentRolloutBuffer"}  # fmt: skip
+    model, _ = manager(tmp_path, "CartPoleNoVel-v1", entry, algo="ppo_lstm", eval_freq=-1).setup_experiment()
+    buffer = model.rollout_buffer
+    assert type(buffer) is SymmetricRecurrentRolloutBuffer and buffer.group == "CartPoleNoVel-v1"
+    assert buffer.buffer_size == 64 and buffer.n_envs == 2 and buffer.hidden_state_shape == (64, 1, 2, 8)
+    model.learn(256)  # the images of every minibatch trained on

@@ -22,12 +22,6 @@ from sb3_equivariant.groups import RotationSpec, Symmetry, find_group, list_grou
 from sb3_equivariant.groups.spec import CLOCK_SUFFIX
 from sb3_equivariant.wrappers import DEFAULT_PERIOD, GaitClock
 
-#: The symmetric buffer an augmented arm trains through, on-policy and off-policy, as dotted class paths (strings,
-#: which ``zoo_train`` imports: the saved config.yml keeps the string, as rl_zoo3.enjoy looks for ``HerReplayBuffer``)
-SYMMETRIC_BUFFERS = {
-    True: "sb3_equivariant.buffers.SymmetricRolloutBuffer",
-    False: "sb3_equivariant.buffers.SymmetricReplayBuffer",
-}
 #: What an arm's ``+clock`` adds to the env (rl_zoo3's ``env_wrapper``)
 GAIT_CLOCK = "sb3_equivariant.wrappers.GaitClock"
 
@@ -49,7 +43,7 @@ class ArmKind:
     :param policy: The policy name it trains with (``MlpPolicy``: the algorithm's own, which every algorithm has); an
         algorithm whose entry in ``sb3_equivariant.algorithms`` has no such policy has no form of the arm
     :param augmented: Trained on every transition and its group images, through the algorithm's symmetric buffer
-        (``SymmetricRolloutBuffer`` on-policy, ``SymmetricReplayBuffer`` off-policy)
+        (``Algorithm.symmetric_buffer``)
     :param equivariant: Its policy is equivariant to a group: it takes ``:GROUP``, and its ``@WIDTHS`` are multiples of
         the group's order
     :param rotations: It takes a continuous rotation group (SO(2), O(2))
@@ -81,11 +75,12 @@ class ArmKind:
         return self._form(algorithm)
 
     def _form(self, algorithm: Algorithm) -> dict[str, str] | None:
-        if not algorithm.takes(self.policy) or (self.augmented and not algorithm.augments):
+        if not algorithm.takes(self.policy):
             return None
         changes = {"policy": repr(algorithm.spelt(self.policy))}
         if self.augmented:
-            changes[algorithm.buffer_option] = repr(SYMMETRIC_BUFFERS[algorithm.on_policy])
+            # a string, which zoo_train imports: the saved config.yml keeps the string (rl_zoo3.enjoy reads it back)
+            changes[algorithm.buffer_option] = repr(algorithm.symmetric_buffer)
         return changes
 
     def algorithms(self) -> list[str]:
@@ -115,7 +110,8 @@ ARMS: dict[str, ArmKind] = _arms(
             "EquivMlpPolicy", equivariant=True, rotations=True),
     ArmKind("MlpPolicy", "the plain policy", PLAIN_POLICY, needs_group=False),
     ArmKind("augmented", "MlpPolicy trained on every transition and its group images, through SymmetricRolloutBuffer "
-            "on-policy and SymmetricReplayBuffer off-policy", PLAIN_POLICY, augmented=True),
+            "on-policy, SymmetricReplayBuffer off-policy and SymmetricRecurrentRolloutBuffer for RecurrentPPO (its "
+            "sequences mirrored whole)", PLAIN_POLICY, augmented=True),
     ArmKind("mirror-loss", "MirrorLossMlpPolicy, plain networks with a mirror loss", "MirrorLossMlpPolicy"),
     ArmKind("relaxed", "RelaxedEquivMlpPolicy, the equivariant policy with a free residual pathway, relaxed_weight=WEIGHT",
             "RelaxedEquivMlpPolicy", equivariant=True, weight="relaxed_weight", check_weight=_relaxed_weight),

@@ -126,7 +126,7 @@ def check_keys(algo: str, settings: dict, where: str) -> None:
     parameters = inspect.signature(cls).parameters
     if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters.values()):
         return
-    known = sorted((set(parameters) - ZOO_ARGUMENTS) | ZOO_KEYS)
+    known = sorted((set(parameters) - ZOO_ARGUMENTS) | ZOO_KEYS | set(installed_buffer_keys(algo)))
     for key in settings:
         if key in ZOO_ARGUMENTS:
             raise UserError(f"{where}: {key} is set by rl_zoo3 from its own options (--seed, --device, ...), not a setting")
@@ -134,6 +134,21 @@ def check_keys(algo: str, settings: dict, where: str) -> None:
             close = difflib.get_close_matches(str(key), known, n=1)
             hint = f"; did you mean {close[0]}?" if close else f" (it takes {', '.join(known)})"
             raise UserError(f"{where}: {key} is not a setting of {cls.__name__}{hint}")
+
+
+def installed_buffer_keys(algo: str) -> tuple[str, ...]:
+    """
+    The buffer settings ``sb3-equivariant train`` takes for an on-policy algorithm whose constructor has none
+    (RecurrentPPO: it installs the buffer once the model is built, ``recurrent_buffer.install_rollout_buffer``).
+
+    :param algo: rl_zoo3 algorithm name
+    """
+    algorithm = ALGORITHMS.get(algo)
+    if algorithm is None or not algorithm.on_policy:
+        return ()
+    if "rollout_buffer_class" in inspect.signature(algorithm_class(algo)).parameters:
+        return ()
+    return ("rollout_buffer_class", "rollout_buffer_kwargs")
 
 
 def require_budget(entry: dict, where: str, option: str) -> None:

@@ -36,11 +36,18 @@ import rl_zoo3.exp_manager
 import rl_zoo3.train
 from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.utils import get_class_by_name
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_equivariant.errors import UserError
-from sb3_equivariant.experiments.entries import algorithm_class, check_keys, read_yaml, require_budget
+from sb3_equivariant.experiments.entries import (
+    algorithm_class,
+    check_keys,
+    installed_buffer_keys,
+    read_yaml,
+    require_budget,
+)
 from sb3_equivariant.vec_normalize import SymmetricVecNormalize
 
 #: Keys whose string value names a class: a dotted path, or an expression evaluated as rl_zoo3 does
@@ -90,6 +97,8 @@ class EquivariantExperimentManager(ExperimentManager):
     #: Whether ``normalize`` asks for ``SymmetricVecNormalize``, and its group (``None``: the env id's)
     symmetric_normalize: bool = False
     normalize_group: str | None = None
+    #: The buffer settings the algorithm's constructor does not take (``installed_buffer_keys``), installed after it
+    installed_buffer: dict[str, Any] = {}  # noqa: RUF012  (replaced, never changed in place)
 
     def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
         self._check_entry_exists()
@@ -146,10 +155,21 @@ class EquivariantExperimentManager(ExperimentManager):
         for key in KWARGS_KEYS:
             if isinstance(hyperparams.get(key), str):
                 hyperparams[key] = zoo_eval(key, hyperparams[key])
+        # a buffer the algorithm's constructor has no option for is installed once the model is built
+        self.installed_buffer = {key: hyperparams.pop(key) for key in installed_buffer_keys(self.algo) if key in hyperparams}
         processed = super()._preprocess_hyperparams(hyperparams)
         if self._eval_env_kwargs_args is None:  # rl_zoo3 gives the YAML's env_kwargs to the training env only
             self.eval_env_kwargs = self.env_kwargs
         return processed
+
+    def setup_experiment(self) -> tuple[BaseAlgorithm, dict[str, Any]] | None:
+        made = super().setup_experiment()
+        if made is not None and self.installed_buffer.get("rollout_buffer_class") is not None:
+            from sb3_equivariant.recurrent_buffer import install_rollout_buffer
+
+            buffer = self.installed_buffer
+            install_rollout_buffer(made[0], buffer["rollout_buffer_class"], **(buffer.get("rollout_buffer_kwargs") or {}))
+        return made
 
     def saved_statistics(self) -> str:
         """Where rl_zoo3 looks for the statistics of the agent training continues from (``-i``)."""
