@@ -65,7 +65,8 @@ class Algorithm:
         ``values`` (V), ``q_values`` (each critic's Q) or ``quantiles`` (each critic's quantiles of Q); for a
         Q-learning algorithm, whose policy is the argmax of its Q-values, ``q_vector``
     :param exports: What ``export`` writes of its models: ``"actor"`` (the deterministic actor; a Q-learning
-        algorithm's greedy policy), ``""`` for nothing (yet)
+        algorithm's greedy policy), ``"recurrent"`` (one step of it, with its LSTM state as input and output), ``""``
+        for nothing (yet)
     :param yaml: The package's rl-zoo YAML file for it (in ``sb3_equivariant/hyperparams``), if it has one
     :param unsupported: Why it measures or exports nothing (yet), for the messages
     :param spellings: Its own names of the arms' policy names, where they differ (RecurrentPPO's plain policy is
@@ -130,7 +131,7 @@ class Algorithm:
 
     def require_export(self) -> None:
         """``UserError`` unless ``export`` writes the algorithm's actor."""
-        if self.exports != "actor":
+        if not self.exports:
             raise UserError(f"algorithm {self.name}: exporting its actor is not supported yet ({self.unsupported})")
 
     @property
@@ -167,8 +168,8 @@ ALGORITHMS: dict[str, Algorithm] = _entries(
               yaml="dqn.yml"),
     Algorithm("qrdqn", _CONTRIB, "QRDQN", on_policy=False, policies=_QRDQN, measures=("q_vector",), exports="actor",
               yaml="qrdqn.yml"),
-    Algorithm("ppo_lstm", _CONTRIB, "RecurrentPPO", on_policy=True, policies=_RECURRENT, measures=_V, yaml="ppo_lstm.yml",
-              unsupported="its policy has a state", spellings=_LSTM_SPELLINGS,
+    Algorithm("ppo_lstm", _CONTRIB, "RecurrentPPO", on_policy=True, policies=_RECURRENT, measures=_V,
+              exports="recurrent", yaml="ppo_lstm.yml", spellings=_LSTM_SPELLINGS,
               augmented_buffer="sb3_equivariant.recurrent_buffer.SymmetricRecurrentRolloutBuffer"),
 )  # fmt: skip
 

@@ -2,7 +2,8 @@
 Deployment: the deterministic actor of an SB3 model (equivariant or plain; PPO, A2C, TD3, DDPG, SAC, TQC, and the
 greedy policy of DQN and QR-DQN) as a TorchScript or ONNX graph from observations to the actions
 ``model.predict(obs, deterministic=True)`` returns, with a dynamic batch axis, checked against ``predict`` and for
-equivariance before it is written.
+equivariance before it is written; a recurrent policy (RecurrentPPO) as one step, with its LSTM state as input and
+output (``sb3_equivariant.export_recurrent``).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.policies import BasePolicy
 from torch import nn
 
 from sb3_equivariant.algorithms import ALGORITHMS, algorithm_of, get_algorithm
@@ -47,9 +49,7 @@ class DeterministicActor(nn.Module):
         super().__init__()
         algorithm = algorithm_of(model)
         algorithm.require_export()
-        # a policy of its own, rebuilt from the model's constructor parameters and weights: the model is left as it is
-        self.policy = type(model.policy)(**model.policy._get_constructor_parameters())
-        self.policy.load_state_dict(model.policy.state_dict())
+        self.policy = self._own_policy(model)  # the model is left as it is
         self.policy.to("cpu").set_training_mode(False)
         self.policy.requires_grad_(False)  # an exported graph's outputs carry no autograd history
         set_weight_cache(self.policy, False)  # the graph assembles the weights from the coefficients (folded in ONNX)
@@ -60,6 +60,13 @@ class DeterministicActor(nn.Module):
             assert isinstance(space, spaces.Box), f"only Discrete and Box actions are exported, not {space}"
             self.register_buffer("low", th.as_tensor(space.low, dtype=th.float32))
             self.register_buffer("high", th.as_tensor(space.high, dtype=th.float32))
+
+    @staticmethod
+    def _own_policy(model: BaseAlgorithm) -> BasePolicy:
+        """A policy of the actor's own: rebuilt from the model's constructor parameters, with its weights."""
+        policy = type(model.policy)(**model.policy._get_constructor_parameters())
+        policy.load_state_dict(model.policy.state_dict())
+        return policy
 
     def forward(self, observation: th.Tensor) -> th.Tensor:
         if self.on_policy:
@@ -172,7 +179,12 @@ def verify(
     :param tolerance: Largest difference allowed, relative to the largest action
     :return: ``predict_error`` and ``equivariance_error`` (relative; ``nan`` when not measured)
     """
-    errors = _measure(model, Path(path), export_format, n=n, seed=seed, group=group)
+    from sb3_equivariant import export_recurrent
+
+    recurrent = algorithm_of(model).exports == "recurrent"
+    errors = (export_recurrent.measure if recurrent else _measure)(
+        model, Path(path), export_format, n=n, seed=seed, group=group
+    )
     bad = _off(model, errors, tolerance, group)
     if bad:
         raise ValueError(f"the exported {export_format} actor at {path} is off by {bad} (tolerance {tolerance:g})")
@@ -200,26 +212,34 @@ def export_actor(
         raise ValueError(f"unknown export format {export_format!r}; choose among {', '.join(FORMATS)}")
     if export_format == "onnx":
         require_extras("ONNX export", "export")
-    actor = DeterministicActor(model)
-    example = th.as_tensor(_observations(model, 4, seed=1))
+    from sb3_equivariant import export_recurrent
+
+    recurrent = algorithm_of(model).exports == "recurrent"
+    actor = export_recurrent.RecurrentActor(model) if recurrent else DeterministicActor(model)
+    example = export_recurrent.example_inputs(model) if recurrent else (th.as_tensor(_observations(model, 4, seed=1)),)
+    inputs, outputs = (export_recurrent.INPUTS, export_recurrent.OUTPUTS) if recurrent else (["observation"], ["action"])
+    axes = export_recurrent.BATCH_AXES if recurrent else {"observation": 0, "action": 0}
     errors: dict[str, float] = {}
     with atomic_path(path) as partial, th.no_grad(), warnings.catch_warnings():
         warnings.simplefilter("ignore", category=th.jit.TracerWarning)
+        # an LSTM's states are inputs of the recurrent graph, which is what this warning asks for
+        warnings.filterwarnings("ignore", message="Exporting a model to ONNX with a batch_size other than 1")
         if export_format == "torchscript":
             th.jit.trace(actor, example).save(str(partial))
         else:
             th.onnx.export(
                 actor,
-                (example,),
+                example,
                 str(partial),
-                input_names=["observation"],
-                output_names=["action"],
-                dynamic_axes={"observation": {0: "batch"}, "action": {0: "batch"}},
+                input_names=inputs,
+                output_names=outputs,
+                dynamic_axes={name: {axis: "batch"} for name, axis in axes.items()},
                 opset_version=opset,
                 dynamo=False,
             )
         if check:
-            errors = _measure(model, partial, export_format, n=256, seed=0, group=None)
+            measure = export_recurrent.measure if recurrent else _measure
+            errors = measure(model, partial, export_format, n=256, seed=0, group=None)
             bad = _off(model, errors, TOLERANCE, None)
             if bad:
                 kept = f"{path} was left as it was" if Path(path).exists() else "nothing was written"
@@ -235,7 +255,7 @@ SUFFIXES = {"torchscript": ".pt", "onnx": ".onnx"}
 
 def exported_algorithms() -> list[str]:
     """The registered algorithms whose actors ``export_model`` writes (``sb3_equivariant.algorithms``), by rl_zoo3's name."""
-    return [a.name for a in ALGORITHMS.values() if a.exports == "actor"]
+    return [a.name for a in ALGORITHMS.values() if a.exports]
 
 
 def load_model(path: Path, algo: str) -> BaseAlgorithm:

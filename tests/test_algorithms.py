@@ -10,10 +10,10 @@ import pytest
 from stable_baselines3 import DQN, PPO, SAC
 
 import sb3_equivariant  # noqa: F401
-from sb3_equivariant.algorithms import ALGORITHMS, algorithm_of, get_algorithm
+from sb3_equivariant.algorithms import ALGORITHMS, Algorithm, algorithm_of, get_algorithm, register_algorithm
 from sb3_equivariant.errors import UserError
 from sb3_equivariant.experiments.arms import arm_changes
-from sb3_equivariant.export import export_actor, load_model
+from sb3_equivariant.export import export_actor
 from sb3_equivariant.files import package_file
 from sb3_equivariant.metrics import policy_equivariance_error, q_invariance_error, value_invariance_error
 
@@ -57,20 +57,27 @@ def test_a_q_network_is_measured_and_its_greedy_policy_exported(tmp_path):
     assert arm_changes("augmented", {}, "dqn")["replay_buffer_class"]  # training it is supported
 
 
-def test_a_recurrent_model_is_measured_and_its_export_is_a_clear_error_not_a_crash(tmp_path):
+def test_a_recurrent_model_is_measured_through_time_and_its_arms_spelt_its_own_way():
     import rl_zoo3.import_envs  # noqa: F401
     from sb3_contrib import RecurrentPPO
 
     model = RecurrentPPO("MlpLstmPolicy", "CartPoleNoVel-v1", n_steps=8, policy_kwargs={"lstm_hidden_size": 8})
     assert 0 < policy_equivariance_error(model, OBS) < float("inf")  # one sequence, from the zero state
-    with pytest.raises(UserError, match=r"^algorithm ppo_lstm: exporting .* is not supported yet \(its policy has a state"):
-        export_actor(model, tmp_path / "actor.pt", "torchscript")
-    model.save(tmp_path / "lstm.zip")
-    with pytest.raises(UserError, match=r"^algorithm ppo_lstm: exporting .* is not supported yet"):
-        load_model(tmp_path / "lstm.zip", "ppo_lstm")
-    assert not (tmp_path / "actor.pt").exists()
     assert arm_changes("MlpPolicy", {}, "ppo_lstm") == {"policy": "'MlpLstmPolicy'"}
     assert arm_changes("EquivMlpPolicy", {}, "ppo_lstm") == {"policy": "'EquivMlpLstmPolicy'"}
+
+
+def test_an_algorithm_that_exports_nothing_is_refused_in_one_line(tmp_path):
+    register_algorithm(Algorithm("trpo", "sb3_contrib", "TRPO", on_policy=True, unsupported="not tried"), overwrite=True)
+    try:
+        from sb3_contrib import TRPO
+
+        model = TRPO("MlpPolicy", "CartPole-v1", n_steps=64, policy_kwargs={"net_arch": [8]})
+        with pytest.raises(UserError, match=r"^algorithm trpo: exporting its actor is not supported yet \(not tried\)"):
+            export_actor(model, tmp_path / "actor.pt", "torchscript")
+        assert not (tmp_path / "actor.pt").exists()
+    finally:
+        ALGORITHMS.pop("trpo")
 
 
 def test_values_and_q_values_are_measured_where_the_algorithm_has_them():

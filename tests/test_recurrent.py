@@ -9,6 +9,7 @@ from sb3_contrib.common.recurrent.type_aliases import RNNStates
 from stable_baselines3.common.env_util import make_vec_env
 
 import sb3_equivariant  # noqa: F401  (registers the policy names)
+from sb3_equivariant.export import export_actor
 from sb3_equivariant.groups import GroupSpec, check_symmetry, find_group
 from sb3_equivariant.nn import EquivariantLSTM
 from sb3_equivariant.recurrent_buffer import install_rollout_buffer
@@ -229,3 +230,20 @@ def test_the_augmented_arm_of_recurrent_ppo_installs_its_buffer():
         "policy": "'MlpLstmPolicy'",
         "rollout_buffer_class": "'sb3_equivariant.recurrent_buffer.SymmetricRecurrentRolloutBuffer'",
     }
+
+
+EXPORTS = [("PendulumNoVel-v1", "EquivMlpLstmPolicy", "onnx"), ("CartPoleNoVel-v1", "EquivMlpLstmPolicy", "torchscript"),
+           ("CartPoleNoVel-v1", "MlpLstmPolicy", "onnx")]  # fmt: skip
+
+
+@pytest.mark.parametrize(("env_id", "policy", "export_format"), EXPORTS)
+def test_a_recurrent_policy_exports_one_step_with_its_state(env_id, policy, export_format, tmp_path):
+    kwargs = {"policy_kwargs": {"lstm_hidden_size": 16}, "seed": 0}
+    model = RecurrentPPO(policy, env_id, n_steps=32, batch_size=32, n_epochs=1, **kwargs)
+    model.learn(64)
+    errors = export_actor(model, tmp_path / "actor", export_format)  # checked over sequences with episode starts inside
+    assert errors["predict_error"] < 1e-6
+    if policy == "EquivMlpLstmPolicy":
+        assert errors["equivariance_error"] < 1e-6
+    else:
+        assert np.isnan(errors["equivariance_error"])

@@ -71,6 +71,9 @@ class EquivRecurrentActorCriticPolicy(EquivActorCriticPolicy, RecurrentActorCrit
         optimizer_class: Callable[..., th.optim.Optimizer] = self.optimizer_class  # see EquivActorCriticPolicy._build
         self.optimizer = optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
 
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        return {**super()._get_constructor_parameters(), **lstm_options(self)}
+
     @staticmethod
     def _process_sequence(
         features: th.Tensor, lstm_states: tuple[th.Tensor, th.Tensor], episode_starts: th.Tensor, lstm: nn.LSTM
@@ -95,3 +98,19 @@ class EquivRecurrentActorCriticPolicy(EquivActorCriticPolicy, RecurrentActorCrit
             hidden_gain=np.sqrt(2) if self.ortho_init else None,
             inputs=(group.obs.regular(), channels),
         )
+
+
+def lstm_options(policy: RecurrentActorCriticPolicy) -> dict[str, Any]:
+    """
+    A recurrent policy's LSTM options, which sb3-contrib's policies leave out of their constructor parameters (a
+    policy rebuilt from those, or a policy file, would have other sizes).
+
+    :param policy: A recurrent policy of sb3-contrib's (``MlpLstmPolicy``, ``EquivMlpLstmPolicy``)
+    """
+    return {
+        "lstm_hidden_size": policy.lstm_output_dim,
+        "n_lstm_layers": policy.lstm_actor.num_layers,
+        "shared_lstm": policy.shared_lstm,
+        "enable_critic_lstm": policy.enable_critic_lstm,
+        "lstm_kwargs": policy.lstm_kwargs or None,
+    }
