@@ -7,7 +7,8 @@ DQN and QR-DQN: the Q-values' permutation error ``|Q(F_g s) - P_g Q(s)|`` (every
 replay buffer. RecurrentPPO: one rollout of ``--sequence`` steps of the env (its episodes end and restart inside it,
 each start zeroing the state), replayed step by step from the zero state with its mirror image; the largest error over
 every step of the action distribution (probabilities; Gaussian mean and std), the value, and the hidden and cell
-states of the actor's LSTM.
+states of the actor's LSTM, each relative to its largest magnitude (at least 1): values are returns of tens, whose
+float32 spacing is some 1e-6.
 
     python benchmarks/q_learning_and_memory.py [--train-steps 20000] [--cost-steps 8192] [--repeats 3] [--only TABLE]
 """
@@ -90,6 +91,11 @@ def _outputs(distribution) -> th.Tensor:
     return inner.probs if isinstance(inner, th.distributions.Categorical) else th.cat([inner.mean, inner.stddev], -1)
 
 
+def _relative(got: th.Tensor, reference: th.Tensor) -> float:
+    """The largest ``|got - reference|``, relative to the largest ``|reference|`` (at least 1)."""
+    return float((got - reference).abs().max()) / max(1.0, float(reference.abs().max()))
+
+
 def recurrent_error(model, steps: int) -> float:
     """The largest error over every step of a rollout replayed with its mirror image (see the module docstring)."""
     policy, spec = model.policy, find_group(model.env.envs[0].spec.id)
@@ -108,11 +114,11 @@ def recurrent_error(model, steps: int) -> float:
                 n = a.shape[0]
                 rep = a if expected.shape[-1] == n else th.block_diag(a, a.abs())
                 mirrored_distribution, mirrored_next = policy.get_distribution(obs @ f.T, mirrored, start)
-                errors = [(_outputs(mirrored_distribution) - expected @ rep.T).abs().max()]
+                pairs = [(_outputs(mirrored_distribution), expected @ rep.T)]
                 value = policy.predict_values(obs, state, start)
-                errors.append((policy.predict_values(obs @ f.T, mirrored, start) - value).abs().max())
-                errors += [(m - s @ p.T).abs().max() for m, s in zip(mirrored_next, next_state)]
-                worst = max(worst, max(float(e) for e in errors))
+                pairs.append((policy.predict_values(obs @ f.T, mirrored, start), value))
+                pairs += [(m, s @ p.T) for m, s in zip(mirrored_next, next_state)]
+                worst = max(worst, max(_relative(got, reference) for got, reference in pairs))
                 state, mirrored = next_state, mirrored_next
     return worst
 
@@ -123,7 +129,8 @@ def exactness(train_steps: int, sequence: int) -> list[str]:
         "",
         f"Seed 0; trained {train_steps} steps with the package's YAML entry (no normalisation). DQN/QR-DQN: the "
         "Q-values' permutation error, mean over elements, states and entries. RecurrentPPO: the largest error over "
-        f"every step of a {sequence}-step rollout with its episode starts inside (distribution, value, LSTM states).",
+        f"every step of a {sequence}-step rollout with its episode starts inside (distribution, value, LSTM states), "
+        "relative to the largest magnitude of each (at least 1).",
         "",
         "| algo | env | policy | error at init | error trained | episode starts in the sequence |",
         "|---|---|---|---|---|---|",
@@ -180,9 +187,10 @@ def main() -> None:
         tables["exactness"] = exactness(args.train_steps, args.sequence)
     if args.only != "exactness":
         tables["cost"] = cost(args.cost_steps, args.repeats)
-    sections = _kept_sections(args.out) | {name: "\n".join(lines) for name, lines in tables.items()}
     machine = f"1 torch thread, {platform.machine()}, Python {platform.python_version()}, torch {th.__version__}"
-    header = f"# Q-learning and memory\n\nLast command: `{command}` ({machine}).\n"
+    made = f"Made by `{command}` ({machine})."
+    sections = _kept_sections(args.out) | {name: "\n".join([lines[0], "", made, *lines[1:]]) for name, lines in tables.items()}
+    header = "# Q-learning and memory\n"
     args.out.write_text(header + "".join(f"\n{sections[name]}\n" for name in ("exactness", "cost") if name in sections))
 
 
