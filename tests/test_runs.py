@@ -211,8 +211,8 @@ BAD_OPTIONS = {
     "dt-eval a missing checkpoint": ["dt-eval", "--checkpoint", "missing.pt"],
     "collect --ref-episodes 0": [*COLLECT, "--episodes", "2", "--ref-episodes", "0"],
     "collect --episodes 0": [*COLLECT, "--episodes", "0"],
-    "train --algo dqn (no YAML file)": ["train", "--algo", "dqn", "--env", "CartPole-v1"],
-    "train --algo=dqn": ["train", "--algo=dqn", "--env", "CartPole-v1"],
+    "train --algo ddpg (no YAML file)": ["train", "--algo", "ddpg", "--env", "Pendulum-v1"],
+    "train --algo=ddpg": ["train", "--algo=ddpg", "--env", "Pendulum-v1"],
 }
 
 
