@@ -222,7 +222,7 @@ def test_the_augmented_buffer_replays_a_plain_policy_over_the_mirrored_observati
     model.learn(64, reset_num_timesteps=False)  # trains on the doubled minibatches
 
 
-def test_the_augmented_arm_of_recurrent_ppo_installs_its_buffer():
+def test_the_augmented_arm_of_recurrent_ppo_names_its_sequence_buffer():
     from sb3_equivariant.experiments.arms import arm_changes
 
     changes = arm_changes("augmented", {}, "ppo_lstm")

@@ -38,9 +38,9 @@ def symmetry_breaking_wrappers(algorithm: BaseAlgorithm, spec: Symmetry | None =
     wrapper = env.envs[0] if isinstance(env, DummyVecEnv) and env.envs else None
     while isinstance(wrapper, gym.Wrapper):
         mask = observation_mask(wrapper)
-        if spec is not None and mask is not None and not mask_failures(spec, mask):
-            pass  # zeroing coordinates the group keeps apart from the others commutes with it
-        elif isinstance(wrapper, (gym.ObservationWrapper, gym.wrappers.TransformObservation)):
+        # zeroing coordinates the group keeps apart from the others commutes with it
+        commuting_mask = spec is not None and mask is not None and not mask_failures(spec, mask)
+        if isinstance(wrapper, (gym.ObservationWrapper, gym.wrappers.TransformObservation)) and not commuting_mask:
             found.append(f"{type(wrapper).__name__} (an observation wrapper: equivariant only if it commutes with the group)")
         wrapper = wrapper.env
     return found
