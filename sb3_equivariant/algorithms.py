@@ -46,6 +46,11 @@ _SAC = {
 _TQC = {"EquivMlpPolicy": "sb3_equivariant.policies.tqc:EquivTQCPolicy"}
 _DQN = {"EquivMlpPolicy": "sb3_equivariant.policies.q_learning:EquivDQNPolicy"}
 _QRDQN = {"EquivMlpPolicy": "sb3_equivariant.policies.qrdqn:EquivQRDQNPolicy"}
+_TRPO = {"EquivMlpPolicy": _ACTOR_CRITIC["EquivMlpPolicy"], "RelaxedEquivMlpPolicy": _ACTOR_CRITIC["RelaxedEquivMlpPolicy"]}
+_ARS = {
+    "EquivMlpPolicy": "sb3_equivariant.policies.ars:EquivARSPolicy",
+    "EquivLinearPolicy": "sb3_equivariant.policies.ars:EquivARSLinearPolicy",
+}
 _RECURRENT = {"EquivMlpLstmPolicy": "sb3_equivariant.policies.recurrent:EquivRecurrentActorCriticPolicy"}
 _LSTM_SPELLINGS = {PLAIN_POLICY: "MlpLstmPolicy", "EquivMlpPolicy": "EquivMlpLstmPolicy"}
 
@@ -72,7 +77,8 @@ class Algorithm:
     :param spellings: Its own names of the arms' policy names, where they differ (RecurrentPPO's plain policy is
         ``MlpLstmPolicy``, and its equivariant one ``EquivMlpLstmPolicy``)
     :param augmented_buffer: The symmetric buffer the ``augmented`` arm trains through, as a dotted class path (``None``:
-        ``SymmetricRolloutBuffer`` on-policy, ``SymmetricReplayBuffer`` off-policy; see ``symmetric_buffer``)
+        ``SymmetricRolloutBuffer`` on-policy, ``SymmetricReplayBuffer`` off-policy; see ``symmetric_buffer``); ``""``
+        for an algorithm that learns from no buffer (ARS), which has no ``augmented`` arm
     """
 
     name: str
@@ -142,6 +148,11 @@ class Algorithm:
         return f"sb3_equivariant.buffers.{'SymmetricRolloutBuffer' if self.on_policy else 'SymmetricReplayBuffer'}"
 
     @property
+    def has_buffer(self) -> bool:
+        """Whether it learns from a rollout or replay buffer (ARS evaluates whole episodes and keeps none)."""
+        return self.augmented_buffer != ""
+
+    @property
     def buffer_option(self) -> str:
         """The constructor argument that sets its buffer class: ``rollout_buffer_class`` or ``replay_buffer_class``."""
         return "rollout_buffer_class" if self.on_policy else "replay_buffer_class"
@@ -168,6 +179,9 @@ ALGORITHMS: dict[str, Algorithm] = _entries(
               yaml="dqn.yml"),
     Algorithm("qrdqn", _CONTRIB, "QRDQN", on_policy=False, policies=_QRDQN, measures=("q_vector",), exports="actor",
               yaml="qrdqn.yml"),
+    Algorithm("trpo", _CONTRIB, "TRPO", on_policy=True, policies=_TRPO, measures=_V, exports="actor", yaml="trpo.yml"),
+    Algorithm("ars", _CONTRIB, "ARS", on_policy=False, policies=_ARS, measures=("actions",), exports="actor",
+              yaml="ars.yml", augmented_buffer=""),
     Algorithm("ppo_lstm", _CONTRIB, "RecurrentPPO", on_policy=True, policies=_RECURRENT, measures=_V,
               exports="recurrent", yaml="ppo_lstm.yml", spellings=_LSTM_SPELLINGS,
               augmented_buffer="sb3_equivariant.recurrent_buffer.SymmetricRecurrentRolloutBuffer"),

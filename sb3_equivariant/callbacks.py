@@ -3,15 +3,19 @@
 from __future__ import annotations
 
 import csv
+from collections import deque
 from pathlib import Path
 from typing import cast
 
 import numpy as np
 import torch as th
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
 from sb3_equivariant.algorithms import algorithm_of
 from sb3_equivariant.groups import GroupSpec
@@ -42,11 +46,55 @@ class _CsvLog:
                 csv.writer(f).writerow(row)
 
 
+class StepRecorder(VecEnvWrapper):
+    """
+    The last observations and infos of a VecEnv, for callbacks of an algorithm that keeps no buffer and calls them
+    without its ``locals`` (ARS, whose candidates run in ``evaluate_policy``): they see the env's steps through it.
+
+    :param venv: The algorithm's env
+    :param n_states: How many of the last observations it keeps
+    """
+
+    def __init__(self, venv: VecEnv, n_states: int) -> None:
+        super().__init__(venv)
+        self.states: deque[np.ndarray] = deque(maxlen=n_states)
+        self.infos: list[dict] = []  # the last step's
+
+    def reset(self) -> VecEnvObs:
+        obs = self.venv.reset()
+        self.states.extend(np.asarray(obs))
+        self.infos = []
+        return obs
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        self.states.extend(np.asarray(obs))
+        self.infos = infos
+        return obs, rewards, dones, infos
+
+
+def recorded_steps(model: BaseAlgorithm, n_states: int = 256) -> StepRecorder | None:
+    """
+    For a model whose algorithm keeps no buffer, its env wrapped once in a ``StepRecorder`` that keeps at least
+    ``n_states`` observations (``None`` for any other model, or one without an env). Candidates ARS evaluates in
+    worker processes (``async_eval``) are not seen.
+    """
+    if algorithm_of(model).has_buffer or model.env is None:
+        return None
+    if not isinstance(model.env, StepRecorder):
+        model.env = StepRecorder(model.env, n_states)
+    recorder = model.env
+    if (recorder.states.maxlen or 0) < n_states:
+        recorder.states = deque(recorder.states, maxlen=n_states)
+    return recorder
+
+
 class EquivarianceCallback(BaseCallback):
     """
     Every ``eval_freq`` timesteps, log ``equivariance/policy`` and ``equivariance/value`` (on-policy) or
     ``equivariance/q`` (off-policy with critics) to SB3's logger, measured on up to ``n_states`` states from the
-    rollout or replay buffer (and actions, for Q); for DQN and QR-DQN, ``equivariance/policy`` is the error of the
+    rollout or replay buffer (and actions, for Q), or for ARS, which keeps none, the last states of its env
+    (``StepRecorder``); for DQN and QR-DQN, ``equivariance/policy`` is the error of the
     Q-values permuted with the actions (see ``policy_equivariance_error``), and there is no ``q``. Works for plain
     and equivariant models alike: for a plain one it shows what the network gets wrong. A relaxed policy
     (``RelaxedEquivMlpPolicy``) also gets ``equivariance/free_pathway``, the mean squared output of its free pathway
@@ -81,6 +129,7 @@ class EquivarianceCallback(BaseCallback):
         self.history: list[dict[str, float]] = []
         self._csv: _CsvLog | None = None
         self._second: str | None = None  # what is measured beside the policy: "value", "q" or nothing
+        self._steps: StepRecorder | None = None
 
     def _init_callback(self) -> None:
         measures = algorithm_of(self.model).measures
@@ -90,6 +139,7 @@ class EquivarianceCallback(BaseCallback):
         extra = (["policy_off_grid"] if self.off_grid else []) + (["free_pathway"] if self._pathway() is not None else [])
         second = [self._second] if self._second is not None else []  # DQN's policy error is its Q-values'
         self._csv = _CsvLog(self.log_path, ["timestep", "policy", *second, *extra])
+        self._steps = recorded_steps(self.model, self.n_states)
 
     def _pathway(self) -> ResidualPathway | None:
         """The free pathway of a relaxed policy's actor (the online one: built before any target), if it has one."""
@@ -106,6 +156,8 @@ class EquivarianceCallback(BaseCallback):
 
     def _states(self) -> tuple[np.ndarray, np.ndarray | None] | None:
         rng = np.random.default_rng(self.num_timesteps)
+        if self._steps is not None:
+            return (np.array(self._steps.states), None) if self._steps.states else None
         if isinstance(self.model, OnPolicyAlgorithm):
             buffer = self.model.rollout_buffer
             n = buffer.buffer_size if buffer.full else buffer.pos
@@ -148,10 +200,10 @@ class EquivarianceCallback(BaseCallback):
 
 class CumulativeReturnCallback(BaseCallback):
     """
-    Log ``rollout/cumulative_return``, the mean return over all training episodes so far, and,
-    with a ``threshold``, ``rollout/threshold_timestep``: the timestep at which the mean of the last ``window``
-    training episodes first reaches it. Episodes are read from ``Monitor`` infos. Safe when ``on_training_end`` runs
-    more than once (rl_zoo3 does that).
+    Log ``rollout/cumulative_return``, the mean return over all training episodes so far, and, with a ``threshold``,
+    ``rollout/threshold_timestep``: the timestep at which the mean of the last ``window`` training episodes first
+    reaches it. Episodes are read from ``Monitor`` infos (ARS's through ``StepRecorder``). Safe when
+    ``on_training_end`` runs more than once (rl_zoo3 does that).
 
     :param threshold: Return to reach (optional)
     :param window: Episodes averaged for the threshold
@@ -168,9 +220,11 @@ class CumulativeReturnCallback(BaseCallback):
         self.threshold_timestep: int | None = None
         self._reported = False
         self._csv: _CsvLog | None = None
+        self._steps: StepRecorder | None = None
 
     def _init_callback(self) -> None:
         self._csv = _CsvLog(self.log_path, ["timestep", "return", "cumulative_return"])
+        self._steps = recorded_steps(self.model, n_states=0)  # its infos only
 
     @property
     def cumulative_return(self) -> float:
@@ -178,7 +232,7 @@ class CumulativeReturnCallback(BaseCallback):
         return float(np.mean(self.returns)) if self.returns else float("nan")
 
     def _on_step(self) -> bool:
-        for info in self.locals.get("infos", []):
+        for info in self.locals.get("infos", []) if self._steps is None else self._steps.infos:
             if "episode" not in info:
                 continue
             self.returns.append(float(info["episode"]["r"]))

@@ -1,6 +1,6 @@
 """
-Deployment: the deterministic actor of an SB3 model (equivariant or plain; PPO, A2C, TD3, DDPG, SAC, TQC, and the
-greedy policy of DQN and QR-DQN) as a TorchScript or ONNX graph from observations to the actions
+Deployment: the deterministic actor of an SB3 model (equivariant or plain; PPO, A2C, TRPO, TD3, DDPG, SAC, TQC, ARS,
+and the greedy policy of DQN and QR-DQN) as a TorchScript or ONNX graph from observations to the actions
 ``model.predict(obs, deterministic=True)`` returns, with a dynamic batch axis, checked against ``predict`` and for
 equivariance before it is written; a recurrent policy (RecurrentPPO) as one step, with its LSTM state as input and
 output (``sb3_equivariant.export_recurrent``).
@@ -71,11 +71,13 @@ class DeterministicActor(nn.Module):
     def forward(self, observation: th.Tensor) -> th.Tensor:
         if self.on_policy:
             actions = self.policy(observation, deterministic=True)[0]
-            return actions if self.discrete else th.maximum(th.minimum(actions, self.high), self.low)
-        scaled = self.policy._predict(observation, deterministic=True)
-        if self.discrete:  # a Q-learning policy's greedy action
-            return scaled
-        return self.low + 0.5 * (scaled + 1.0) * (self.high - self.low)
+        else:  # an actor's action (squashed into [-1, 1] or not), or a Q-learning policy's greedy action
+            actions = self.policy._predict(observation, deterministic=True)
+        if self.discrete:
+            return actions
+        if self.policy.squash_output:
+            return self.low + 0.5 * (actions + 1.0) * (self.high - self.low)
+        return th.maximum(th.minimum(actions, self.high), self.low)
 
 
 def _observations(model: BaseAlgorithm, n: int, seed: int) -> np.ndarray:

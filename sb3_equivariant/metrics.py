@@ -86,8 +86,14 @@ def _q_vector(model: BaseAlgorithm, obs: np.ndarray) -> th.Tensor:
 
 
 def _actor_outputs(model: BaseAlgorithm, obs: np.ndarray) -> list[th.Tensor]:
-    """An off-policy actor's deterministic action, and its standard deviation if it is stochastic."""
+    """
+    An off-policy actor's deterministic action, and its standard deviation if it is stochastic; for a policy that is
+    its own actor (ARS's), the output of its network: the action, or the logits of ``Discrete`` actions.
+    """
     obs_tensor, _ = model.policy.obs_to_tensor(obs)
+    if not hasattr(model.policy, "actor"):
+        policy: Any = model.policy  # sb3-contrib's ARSPolicy: features_extractor and action_net
+        return [policy.action_net(policy.extract_features(obs_tensor, policy.features_extractor))]
     dist_params = getattr(model.policy.actor, "get_action_dist_params", None)
     outputs = [model.policy._predict(obs_tensor, deterministic=True)]
     if dist_params is not None:

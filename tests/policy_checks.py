@@ -2,7 +2,7 @@
 
 import numpy as np
 import torch as th
-from sb3_contrib import TQC
+from sb3_contrib import TQC, TRPO
 from stable_baselines3 import A2C, DDPG, PPO, SAC, TD3
 from stable_baselines3.common.distributions import CategoricalDistribution
 
@@ -53,6 +53,7 @@ ALGOS = {
     "DDPG": (DDPG, "InvertedPendulum-v5", {"learning_starts": 0}),
     "SAC": (SAC, "InvertedPendulum-v5", {"learning_starts": 0}),
     "TQC": (TQC, "InvertedPendulum-v5", {"learning_starts": 0, "policy_kwargs": {"n_quantiles": 5}}),
+    "TRPO": (TRPO, "Pendulum-v1", {"n_steps": 64, "batch_size": 32}),
 }
 
 

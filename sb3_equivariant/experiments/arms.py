@@ -75,7 +75,7 @@ class ArmKind:
         return self._form(algorithm)
 
     def _form(self, algorithm: Algorithm) -> dict[str, str] | None:
-        if not algorithm.takes(self.policy):
+        if not algorithm.takes(self.policy) or (self.augmented and not algorithm.has_buffer):
             return None
         changes = {"policy": repr(algorithm.spelt(self.policy))}
         if self.augmented:

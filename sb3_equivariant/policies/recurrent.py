@@ -19,6 +19,7 @@ from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
 from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 
+from sb3_equivariant.algorithms import register_policies
 from sb3_equivariant.construction import observe_setup
 from sb3_equivariant.nn import EquivariantLinear, EquivariantLSTM, hidden_channels
 from sb3_equivariant.policies.actor_critic import EquivActorCriticPolicy, EquivMlpExtractor
@@ -114,3 +115,6 @@ def lstm_options(policy: RecurrentActorCriticPolicy) -> dict[str, Any]:
         "enable_critic_lstm": policy.enable_critic_lstm,
         "lstm_kwargs": policy.lstm_kwargs or None,
     }
+
+
+register_policies("sb3_contrib")  # when this module's import is what imported sb3-contrib, the names are added here
