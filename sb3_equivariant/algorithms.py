@@ -44,6 +44,7 @@ _SAC = {
     "MirrorLossMlpPolicy": "sb3_equivariant.policies.mirror_loss:MirrorLossSACPolicy",
 }
 _TQC = {"EquivMlpPolicy": "sb3_equivariant.policies.tqc:EquivTQCPolicy"}
+_CROSSQ = {"EquivMlpPolicy": "sb3_equivariant.policies.crossq:EquivCrossQPolicy"}
 _DQN = {"EquivMlpPolicy": "sb3_equivariant.policies.q_learning:EquivDQNPolicy"}
 _QRDQN = {"EquivMlpPolicy": "sb3_equivariant.policies.qrdqn:EquivQRDQNPolicy"}
 _RECURRENT = {"EquivMlpLstmPolicy": "sb3_equivariant.policies.recurrent:EquivRecurrentActorCriticPolicy"}
@@ -164,6 +165,8 @@ ALGORITHMS: dict[str, Algorithm] = _entries(
     Algorithm("ddpg", _SB3, "DDPG", on_policy=False, policies=_TD3, measures=_Q, exports="actor"),
     Algorithm("tqc", _CONTRIB, "TQC", on_policy=False, policies=_TQC, measures=("actions", "quantiles"), exports="actor",
               yaml="tqc.yml"),
+    Algorithm("crossq", _CONTRIB, "CrossQ", on_policy=False, policies=_CROSSQ, measures=_Q, exports="actor",
+              yaml="crossq.yml"),
     Algorithm("dqn", _SB3, "DQN", on_policy=False, policies=_DQN, measures=("q_vector",), exports="actor",
               yaml="dqn.yml"),
     Algorithm("qrdqn", _CONTRIB, "QRDQN", on_policy=False, policies=_QRDQN, measures=("q_vector",), exports="actor",
@@ -213,7 +216,7 @@ def policies_being_imported(library: str) -> bool:
     """
     Whether a module of the policies of an algorithm of ``library``, or a package of it below the top one, is being
     imported (and so imports the library): its classes are not all defined yet, and that module registers them when it
-    has run (``sb3_equivariant.policies`` and ``sb3_equivariant.policies.tqc`` call ``register_policies``).
+    has run (``sb3_equivariant.policies``, ``sb3_equivariant.policies.tqc``, ... call ``register_policies``).
 
     :param library: ``stable_baselines3``, ``sb3_contrib``, ...
     """

@@ -7,10 +7,12 @@ from sb3_equivariant.nn.linear import EquivariantLinear
 from sb3_equivariant.nn.lstm import EquivariantLSTM
 from sb3_equivariant.nn.mlp import EquivariantMLP, hidden_channels
 from sb3_equivariant.nn.relaxed import ResidualPathway
+from sb3_equivariant.nn.renorm import EquivariantBatchRenorm, RenormMLP, RenormSettings
 
 __all__ = [
     "AffineSpec",
     "CanonicalFrame",
+    "EquivariantBatchRenorm",
     "EquivariantLSTM",
     "EquivariantLinear",
     "EquivariantMLP",
@@ -18,6 +20,8 @@ __all__ = [
     "FramedHead",
     "FramedNetwork",
     "PairTurn",
+    "RenormMLP",
+    "RenormSettings",
     "ResidualPathway",
     "equivariant_basis",
     "hidden_channels",

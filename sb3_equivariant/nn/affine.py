@@ -579,7 +579,9 @@ class EquivariantMaps(nn.Module):
                 out.append((dense_weight, _dense_product(bias, bias_basis).reshape(rows, 1).view(-1)))
         return out
 
-    def apply_maps(self, x: th.Tensor, activation: nn.Module | None = None, n_activations: int = 0) -> th.Tensor:
+    def apply_maps(
+        self, x: th.Tensor, activation: nn.Module | None = None, n_activations: int = 0, before: Sequence[nn.Module] = ()
+    ) -> th.Tensor:
         """
         The maps one after the other, the first ``n_activations`` followed by ``activation``: with the cached weights
         when no gradient is needed, otherwise with the weights assembled now and stacked layers as one product with
@@ -588,6 +590,7 @@ class EquivariantMaps(nn.Module):
         :param x: Input features (..., in_features)
         :param activation: Point-wise activation
         :param n_activations: How many maps, from the first, are followed by the activation
+        :param before: Modules applied to the input of the first maps, one each (a normalisation)
         """
         weights: Sequence[tuple[th.Tensor, th.Tensor | None] | None]
         parts: tuple[th.Tensor, ...]
@@ -597,6 +600,8 @@ class EquivariantMaps(nn.Module):
             self._cache = None
             weights, parts = self._assemble(skip_stacked=True)
         for i, weight_and_bias in enumerate(weights):
+            if i < len(before):
+                x = before[i](x)
             if weight_and_bias is None:
                 x = self._stacked(i, x, parts[2 * i], parts[2 * i + 1])
             else:

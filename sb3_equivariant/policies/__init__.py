@@ -1,7 +1,7 @@
 """
 SB3 policies built from equivariant networks: ``"EquivMlpPolicy"`` for PPO, A2C, TD3, DDPG, SAC, DQN
-(``sb3_equivariant.policies.q_learning``) and sb3-contrib's TQC (``sb3_equivariant.policies.tqc``) and QR-DQN
-(``sb3_equivariant.policies.qrdqn``), ``"EquivMlpLstmPolicy"`` for sb3-contrib's RecurrentPPO
+(``sb3_equivariant.policies.q_learning``) and sb3-contrib's TQC (``sb3_equivariant.policies.tqc``), CrossQ
+(``sb3_equivariant.policies.crossq``) and QR-DQN (``sb3_equivariant.policies.qrdqn``), ``"EquivMlpLstmPolicy"`` for sb3-contrib's RecurrentPPO
 (``sb3_equivariant.policies.recurrent``), ``"RelaxedEquivMlpPolicy"`` (the same with a residual pathway prior on the actor)
 for PPO, A2C, TD3, DDPG and SAC, and the mirror-loss baseline ``"MirrorLossMlpPolicy"`` (plain networks, soft symmetry
 loss) for PPO, A2C and SAC; not for TD3 and DDPG, whose actor is called several times per gradient step. Which name is
@@ -33,6 +33,10 @@ def __getattr__(name: str):
         from sb3_equivariant.policies.tqc import EquivTQCPolicy
 
         return EquivTQCPolicy
+    if name == "EquivCrossQPolicy":
+        from sb3_equivariant.policies.crossq import EquivCrossQPolicy
+
+        return EquivCrossQPolicy
     if name == "EquivQRDQNPolicy":
         from sb3_equivariant.policies.qrdqn import EquivQRDQNPolicy
 
@@ -46,6 +50,7 @@ def __getattr__(name: str):
 
 __all__ = [
     "EquivActorCriticPolicy",
+    "EquivCrossQPolicy",
     "EquivDQNPolicy",
     "EquivMlpExtractor",
     "EquivQRDQNPolicy",

@@ -19,7 +19,7 @@ from stable_baselines3.sac import policies as sac_policies
 from stable_baselines3.td3 import policies as td3_policies
 from torch import nn
 
-from sb3_equivariant.groups import GroupLike, Symmetry, resolve_group
+from sb3_equivariant.groups import GroupLike, Representation, Symmetry, resolve_group
 from sb3_equivariant.nn import EquivariantMLP, FramedNetwork, PairTurn, set_weight_cache
 from sb3_equivariant.policies.bases import CriticBase, OffPolicyBase, PolicyBase, SquashedGaussianActorBase
 from sb3_equivariant.policies.common import GroupPolicy, canonical_frame, policy_group, reject_unsupported
@@ -71,9 +71,15 @@ class _EquivSquashedGaussianActor(_GroupActor, SquashedGaussianActorBase):
         inner = self.group_spec.network_group
         del self.latent_pi, self.mu, self.log_std
         heads = inner.action.direct_sum(inner.abs_action)
-        self.net: nn.Module = EquivariantMLP(inner.obs, self.net_arch, heads, self.activation_fn)
+        self.net: nn.Module = self._network(inner.obs, self.net_arch, heads, self.activation_fn)
         self.frame = canonical_frame(self.group_spec)
         self.turn = PairTurn(self.group_spec.action_pairs, inner.action_dim)
+
+    def _network(
+        self, rep_in: Representation, net_arch: list[int], rep_out: Representation, activation_fn: type[nn.Module]
+    ) -> nn.Module:
+        """The equivariant network from ``rep_in`` to ``rep_out`` the actor runs."""
+        return EquivariantMLP(rep_in, net_arch, rep_out, activation_fn)
 
     def get_action_dist_params(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor, dict[str, th.Tensor]]:
         features = self.extract_features(obs, self.features_extractor)
@@ -118,9 +124,20 @@ class _EquivCritic(CriticBase):
         self.frame = canonical_frame(group, with_actions=True)
         self.q_networks = []
         for i in range(self.n_critics):
-            q_net = EquivariantMLP(rep_in, net_arch, inner.trivial, activation_fn, out_channels=n_outputs)
+            q_net = self._q_network(rep_in, net_arch, inner.trivial, activation_fn, n_outputs)
             self.add_module(f"qf{i}", q_net)
             self.q_networks.append(q_net)
+
+    def _q_network(
+        self,
+        rep_in: Representation,
+        net_arch: list[int],
+        rep_out: Representation,
+        activation_fn: type[nn.Module],
+        n_outputs: int,
+    ) -> nn.Module:
+        """One invariant critic network, with ``n_outputs`` copies of the trivial representation ``rep_out``."""
+        return EquivariantMLP(rep_in, net_arch, rep_out, activation_fn, out_channels=n_outputs)
 
     def _q_input(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
         """What every critic network reads: SB3's ``cat([features, actions])``, in the observation's frame if any."""
@@ -129,13 +146,17 @@ class _EquivCritic(CriticBase):
         q_input = th.cat([features, actions], dim=1)
         return q_input if self.frame is None else self.frame(q_input)[0]
 
+    def _q_values(self, obs: PyTorchObs, actions: th.Tensor) -> tuple[th.Tensor, ...]:
+        """Every critic's output, from one ``_q_input``."""
+        q_input = self._q_input(obs, actions)
+        return tuple(q_net(q_input) for q_net in self.q_networks)
+
 
 class EquivContinuousCritic(_EquivCritic, ContinuousCritic):
     """TD3/DDPG/SAC twin critics, invariant. :param group: The symmetry group"""
 
     def forward(self, obs: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, ...]:
-        q_input = self._q_input(obs, actions)
-        return tuple(q_net(q_input) for q_net in self.q_networks)
+        return self._q_values(obs, actions)
 
     def q1_forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         return self.q_networks[0](self._q_input(obs, actions))
@@ -157,9 +178,13 @@ class _EquivOffPolicy(GroupPolicy, OffPolicyBase):
     def __init__(self, observation_space, action_space, lr_schedule: Schedule, *args, group=None, **kwargs) -> None:
         reject_unsupported(kwargs.get("use_sde", False), kwargs.get("features_extractor_class", FlattenExtractor))
         record, spec = policy_group(group, observation_space, action_space, who=self.alias, rotations=self.rotations)
+        self._check_group(spec)
         self.group_record, self.group_spec = record, spec  # the actor and critics are built from them in super().__init__
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
         self._keep_group(record, spec)
+
+    def _check_group(self, spec: Symmetry) -> None:
+        """Refuse a group the policy's networks cannot be exact to (all are taken here)."""
 
     def _build(self, lr_schedule: Schedule) -> None:
         super()._build(lr_schedule)
