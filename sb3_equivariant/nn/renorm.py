@@ -98,9 +98,11 @@ class EquivariantBatchRenorm(nn.Module):
         n_orbits = int(orbits.max()) + 1 if rep.dim else 0
         self.num_features, self.n_fields = rep.dim * channels, n_orbits * channels
         field = (np.arange(channels)[:, None] * n_orbits + orbits[None]).reshape(-1)
+        # how each feature reads its field's statistics and parameters: fixed by the group, so not in the state_dict
+        signs, counts = np.tile(invariant_signs(rep), channels), np.bincount(field, minlength=self.n_fields)
         self.register_buffer("field", th.as_tensor(field, dtype=th.long), persistent=False)
-        self.register_buffer("sign", th.as_tensor(np.tile(invariant_signs(rep), channels), dtype=th.float32), persistent=False)
-        self.register_buffer("counts", th.as_tensor(np.bincount(field, minlength=self.n_fields), dtype=th.float32), persistent=False)
+        self.register_buffer("sign", th.as_tensor(signs, dtype=th.float32), persistent=False)
+        self.register_buffer("counts", th.as_tensor(counts, dtype=th.float32), persistent=False)
         self.register_buffer("ra_mean", th.zeros(self.n_fields))
         self.register_buffer("ra_var", th.ones(self.n_fields))
         self.register_buffer("steps", th.tensor(0, dtype=th.long))
@@ -170,4 +172,4 @@ class RenormMLP(EquivariantMLP):
         self.norms = nn.ModuleList(EquivariantBatchRenorm(layer.rep_in, layer.in_channels, settings) for layer in self.layers)
 
     def forward(self, x: th.Tensor) -> th.Tensor:
-        return self.apply_maps(x, self.activation, self.n_activations, before=self.norms)
+        return self.apply_maps(x, self.activation, self.n_activations, before=list(self.norms))
