@@ -31,7 +31,7 @@ def test_arms_per_algorithm(tmp_path):
     replay = "'sb3_equivariant.buffers.SymmetricReplayBuffer'"
     for algo in ("ppo", "a2c"):
         assert arm_changes("augmented", {}, algo) == {"policy": "'MlpPolicy'", "rollout_buffer_class": rollout}
-    for algo in ("sac", "td3", "tqc"):
+    for algo in ("sac", "td3", "tqc", "crossq"):
         assert arm_changes("augmented", {}, algo) == {"policy": "'MlpPolicy'", "replay_buffer_class": replay}
     for algo in ("ppo", "a2c", "sac"):
         assert arm_changes("mirror-loss", {}, algo) == {"policy": "'MirrorLossMlpPolicy'"}

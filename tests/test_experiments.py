@@ -193,7 +193,7 @@ def yaml_entries() -> list[tuple[str, str]]:
 
     return [
         (algo, env_id)
-        for algo in ("ppo", "a2c", "td3", "sac", "tqc")
+        for algo in ("ppo", "a2c", "td3", "sac", "tqc", "crossq")
         for env_id in yaml.safe_load((ROOT / "hyperparams" / f"{algo}.yml").read_text())
     ]
 
