@@ -2,11 +2,13 @@
 Equivariance and invariance errors of any SB3 model (on- and off-policy), plain ``MlpPolicy`` ones included. The
 symmetry acts on the env's observations, so that is where the errors are measured: with a ``VecNormalize`` in the
 model's env stack, the observations (as the policy receives them) are unnormalised, transformed, and normalised again.
+The policy is measured in evaluation mode, as ``predict`` runs it.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import contextlib
+from collections.abc import Callable, Iterator
 from typing import Any, cast
 
 import numpy as np
@@ -64,6 +66,21 @@ def raw_space(model: BaseAlgorithm) -> tuple[Callable[[np.ndarray], np.ndarray],
         lambda obs: cast(np.ndarray, normalizer.unnormalize_obs(obs)).astype(np.float32),
         lambda obs: cast(np.ndarray, normalizer.normalize_obs(obs)).astype(np.float32),
     )
+
+
+@contextlib.contextmanager
+def _measuring(model: BaseAlgorithm) -> Iterator[None]:
+    """
+    Within the block, no gradients and the policy in evaluation mode, as ``predict`` puts it: a network with batch
+    statistics (CrossQ's) uses its running ones and leaves them as they are. Its mode is set back afterwards.
+    """
+    training = model.policy.training
+    model.policy.set_training_mode(False)
+    try:
+        with th.no_grad():
+            yield
+    finally:
+        model.policy.set_training_mode(training)
 
 
 def _policy_outputs(model: BaseAlgorithm) -> Callable[[np.ndarray], list[th.Tensor]]:
@@ -162,7 +179,7 @@ def _transformed_policy_error(model: BaseAlgorithm, obs: np.ndarray, transforms:
     to_raw, to_policy = raw_space(model)
     raw = to_raw(obs)
     errors = []
-    with th.no_grad():
+    with _measuring(model):
         reference = outputs(to_policy(raw))
         for obs_matrix, reps in transforms:
             transformed = to_policy((raw @ obs_matrix.T).astype(np.float32))
@@ -194,7 +211,7 @@ def q_invariance_error(model: BaseAlgorithm, obs: np.ndarray, actions: np.ndarra
     to_raw, to_policy = raw_space(model)
     raw = to_raw(obs)
     errors = []
-    with th.no_grad():
+    with _measuring(model):
         reference = q_values(to_policy(raw), actions)
         for obs_matrix, action_matrix, _ in measured_elements(spec):
             moved = (raw @ obs_matrix.T).astype(np.float32)
@@ -226,7 +243,7 @@ def value_invariance_error(model: BaseAlgorithm, obs: np.ndarray, group: GroupLi
         recurrent: Any = policy  # see _distribution_outputs
         return policy.predict_values(obs_tensor) if sequence is None else recurrent.predict_values(obs_tensor, *sequence)
 
-    with th.no_grad():
+    with _measuring(model):
         reference = values_of(to_policy(raw))
         for obs_matrix, _, _ in measured_elements(spec):
             errors.append((values_of(to_policy((raw @ obs_matrix.T).astype(np.float32))) - reference).abs().mean().item())

@@ -213,10 +213,12 @@ def test_the_metrics_measure_crossq_and_the_plain_policy_is_not_equivariant():
     obs, actions = inputs(CrossQ("EquivMlpPolicy", ENV, **SMALL).policy.group_spec, seed=2)
     equiv = CrossQ("EquivMlpPolicy", ENV, **SMALL).learn(100)
     plain = CrossQ("MlpPolicy", ENV, **SMALL).learn(100)
-    for model in (equiv, plain):
-        model.policy.set_training_mode(False)
+    equiv.policy.set_training_mode(True)  # as learn leaves it; the metrics measure in evaluation mode, as predict runs
+    state = copy.deepcopy(equiv.policy.state_dict())
     assert policy_equivariance_error(equiv, obs) < 1e-6
     assert q_invariance_error(equiv, obs, actions) < 1e-5
+    assert equiv.policy.training and all(norm.training for norm in renorms(equiv.policy))
+    assert all(th.equal(value, equiv.policy.state_dict()[key]) for key, value in state.items())  # running stats kept
     assert policy_equivariance_error(plain, obs) > 1e-3
     assert q_invariance_error(plain, obs, actions) > 1e-3
 
