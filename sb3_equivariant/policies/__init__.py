@@ -1,6 +1,7 @@
 """
 SB3 policies built from equivariant networks: ``"EquivMlpPolicy"`` for PPO, A2C, TD3, DDPG, SAC, DQN
-(``sb3_equivariant.policies.q_learning``) and sb3-contrib's TQC (``sb3_equivariant.policies.tqc``), QR-DQN
+(``sb3_equivariant.policies.q_learning``) and sb3-contrib's TQC (``sb3_equivariant.policies.tqc``), CrossQ
+(``sb3_equivariant.policies.crossq``), QR-DQN
 (``sb3_equivariant.policies.qrdqn``), TRPO (the actor-critic policy) and ARS (``sb3_equivariant.policies.ars``, with
 ``"EquivLinearPolicy"``), ``"EquivMlpLstmPolicy"`` for sb3-contrib's RecurrentPPO
 (``sb3_equivariant.policies.recurrent``), ``"RelaxedEquivMlpPolicy"`` (the same with a residual pathway prior on the
@@ -34,6 +35,10 @@ def __getattr__(name: str):
         from sb3_equivariant.policies.tqc import EquivTQCPolicy
 
         return EquivTQCPolicy
+    if name == "EquivCrossQPolicy":
+        from sb3_equivariant.policies.crossq import EquivCrossQPolicy
+
+        return EquivCrossQPolicy
     if name == "EquivQRDQNPolicy":
         from sb3_equivariant.policies.qrdqn import EquivQRDQNPolicy
 
@@ -53,6 +58,7 @@ __all__ = [
     "EquivARSLinearPolicy",
     "EquivARSPolicy",
     "EquivActorCriticPolicy",
+    "EquivCrossQPolicy",
     "EquivDQNPolicy",
     "EquivMlpExtractor",
     "EquivQRDQNPolicy",
