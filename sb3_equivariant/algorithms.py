@@ -46,6 +46,7 @@ _SAC = {
 _TQC = {"EquivMlpPolicy": "sb3_equivariant.policies.tqc:EquivTQCPolicy"}
 _DQN = {"EquivMlpPolicy": "sb3_equivariant.policies.q_learning:EquivDQNPolicy"}
 _QRDQN = {"EquivMlpPolicy": "sb3_equivariant.policies.qrdqn:EquivQRDQNPolicy"}
+_MASKABLE = {"EquivMlpPolicy": "sb3_equivariant.policies.maskable:EquivMaskableActorCriticPolicy"}
 _RECURRENT = {"EquivMlpLstmPolicy": "sb3_equivariant.policies.recurrent:EquivRecurrentActorCriticPolicy"}
 _LSTM_SPELLINGS = {PLAIN_POLICY: "MlpLstmPolicy", "EquivMlpPolicy": "EquivMlpLstmPolicy"}
 
@@ -171,6 +172,11 @@ ALGORITHMS: dict[str, Algorithm] = _entries(
     Algorithm("ppo_lstm", _CONTRIB, "RecurrentPPO", on_policy=True, policies=_RECURRENT, measures=_V,
               exports="recurrent", yaml="ppo_lstm.yml", spellings=_LSTM_SPELLINGS,
               augmented_buffer="sb3_equivariant.recurrent_buffer.SymmetricRecurrentRolloutBuffer"),
+    Algorithm("ppo_mask", _CONTRIB, "MaskablePPO", on_policy=True, policies=_MASKABLE, measures=_V, yaml="ppo_mask.yml",
+              unsupported="the greedy masked actor needs the action mask as a second input, which the exported graph "
+                          "does not take; export the unmasked logits' policy with PPO, or apply the mask to the logits "
+                          "of the model's policy in Python",
+              augmented_buffer="sb3_equivariant.maskable_buffer.SymmetricMaskableRolloutBuffer"),
 )  # fmt: skip
 
 

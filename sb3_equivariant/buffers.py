@@ -171,15 +171,24 @@ class SymmetricRolloutBuffer(_BufferGroup, RolloutBuffer):
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> RolloutBufferSamples:
         samples = super()._get_samples(batch_inds, env)
+        return samples._replace(**self._augmented(samples, batch_inds))
+
+    def _augmented(self, samples: Any, batch_inds: np.ndarray) -> dict[str, th.Tensor]:
+        """
+        The fields of a minibatch followed by their images under every non-identity element.
+
+        :param samples: The minibatch as the buffer class it extends gives it
+        :param batch_inds: Its indices in the flattened buffer
+        """
         spec = self.group_spec
         obs, actions = self.observations[batch_inds], self.actions[batch_inds]
         images = [spec.transform_obs(g, obs) for g in range(1, spec.order)]
         image_actions = [spec.transform_action(g, actions).astype(np.float32, copy=False) for g in range(1, spec.order)]
-        return RolloutBufferSamples(
-            observations=th.cat([samples.observations, *map(self.to_torch, images)]),
-            actions=th.cat([samples.actions, *map(self.to_torch, image_actions)]),
-            old_values=samples.old_values.repeat(spec.order),
-            old_log_prob=samples.old_log_prob.repeat(spec.order),
-            advantages=samples.advantages.repeat(spec.order),
-            returns=samples.returns.repeat(spec.order),
-        )
+        return {
+            "observations": th.cat([samples.observations, *map(self.to_torch, images)]),
+            "actions": th.cat([samples.actions, *map(self.to_torch, image_actions)]),
+            "old_values": samples.old_values.repeat(spec.order),
+            "old_log_prob": samples.old_log_prob.repeat(spec.order),
+            "advantages": samples.advantages.repeat(spec.order),
+            "returns": samples.returns.repeat(spec.order),
+        }

@@ -12,7 +12,7 @@ from typing import Any, cast
 import numpy as np
 import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.distributions import CategoricalDistribution, DiagGaussianDistribution
+from stable_baselines3.common.distributions import DiagGaussianDistribution
 from stable_baselines3.common.policies import ActorCriticPolicy
 from torch import nn
 
@@ -112,8 +112,9 @@ def _sequence(policy: nn.Module, n: int) -> tuple[tuple[th.Tensor, th.Tensor], t
 
 def _distribution_outputs(model: BaseAlgorithm, obs: np.ndarray) -> list[th.Tensor]:
     """
-    An actor-critic policy's distribution parameters: action probabilities, or the Gaussian mean and std (a recurrent
-    policy's at every step of the observations taken as one sequence from the zero state).
+    An actor-critic policy's distribution parameters: action probabilities (a maskable policy's without a mask), or the
+    Gaussian mean and std (a recurrent policy's at every step of the observations taken as one sequence from the zero
+    state).
     """
     obs_tensor, _ = model.policy.obs_to_tensor(obs)
     policy = cast(ActorCriticPolicy, model.policy)
@@ -122,8 +123,10 @@ def _distribution_outputs(model: BaseAlgorithm, obs: np.ndarray) -> list[th.Tens
     distribution = (
         policy.get_distribution(obs_tensor) if sequence is None else recurrent.get_distribution(obs_tensor, *sequence)[0]
     )
-    if isinstance(distribution, CategoricalDistribution):
-        return [distribution.distribution.probs]
+    # a Categorical distribution: SB3's, or sb3-contrib's MaskableCategoricalDistribution (measured unmasked)
+    inner = getattr(distribution, "distribution", None)
+    if isinstance(inner, th.distributions.Categorical):
+        return [inner.probs]
     if isinstance(distribution, DiagGaussianDistribution):
         return [distribution.distribution.mean, distribution.distribution.stddev]
     raise ValueError(f"policy_equivariance_error supports Categorical and diagonal Gaussian policies, not {distribution}")

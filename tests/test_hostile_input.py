@@ -233,7 +233,7 @@ def test_an_internal_error_is_exit_1_not_a_user_error(tmp_path):
 def test_train_help_gives_the_defaults_and_the_algorithms_with_a_yaml_file(tmp_path):
     done = cli("train", "--help", cwd=tmp_path)
     assert done.returncode == 0
-    assert "it has one for a2c, dqn, ppo, ppo_lstm, qrdqn, sac, td3, tqc" in done.stdout
+    assert "it has one for a2c, dqn, ppo, ppo_lstm, ppo_mask, qrdqn, sac, td3, tqc" in done.stdout
     assert "trusted input only" in done.stdout
     assert "(default: ppo)" in done.stdout  # rl_zoo3's options with their defaults
 

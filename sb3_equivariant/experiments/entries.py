@@ -100,14 +100,29 @@ def yaml_entry(conf: Path, env_id: str) -> dict:
     return entries[env_id]
 
 
-def algorithm_class(algo: str) -> type[BaseAlgorithm]:
+def zoo_algorithms() -> dict[str, type[BaseAlgorithm]]:
     """
-    rl_zoo3's class of an algorithm name.
-
-    :raises UserError: for a name rl_zoo3 does not know
+    rl_zoo3's algorithms by name (its ``ALGOS``, which its ``train`` offers as ``--algo``), with every registered
+    algorithm it lacks added to them in place (sb3-contrib's MaskablePPO as ``ppo_mask``).
     """
     from rl_zoo3.utils import ALGOS
 
+    for name, algorithm in ALGORITHMS.items():
+        if name not in ALGOS:
+            try:
+                ALGOS[name] = algorithm.algorithm_class()
+            except UserError:  # its library is not installed
+                continue
+    return ALGOS
+
+
+def algorithm_class(algo: str) -> type[BaseAlgorithm]:
+    """
+    rl_zoo3's class of an algorithm name (see ``zoo_algorithms``).
+
+    :raises UserError: for a name rl_zoo3 does not know
+    """
+    ALGOS = zoo_algorithms()
     if algo not in ALGOS:
         raise UserError(f"rl_zoo3 has no algorithm {algo!r}; choose among {', '.join(ALGOS)}")
     return ALGOS[algo]

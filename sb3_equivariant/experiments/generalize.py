@@ -14,6 +14,7 @@ import numpy as np
 
 from sb3_equivariant.errors import UserError
 from sb3_equivariant.experiments.backends import Backend
+from sb3_equivariant.experiments.entries import algorithm_class
 from sb3_equivariant.experiments.pipeline import run_comparison
 from sb3_equivariant.experiments.records import FinishedRun, RunResult
 from sb3_equivariant.experiments.report import MIN_SEEDS_FOR_INTERVALS, cell
@@ -47,10 +48,8 @@ def side_returns(model, env_id: str, side: int, coordinate: int | None, episodes
 
 def generalize_result(run: Run, algo: str, env_id: str, coordinate: int | None, episodes: int) -> RunResult:
     """A trained run's result with its mean returns on the trained side and on the mirrored side."""
-    from rl_zoo3 import ALGOS
-
     result = zoo_result(run, algo, env_id)
-    model = ALGOS[algo].load(zoo_folder(run, algo, env_id) / f"{env_id.replace('/', '-')}.zip", device="cpu")
+    model = algorithm_class(algo).load(zoo_folder(run, algo, env_id) / f"{env_id.replace('/', '-')}.zip", device="cpu")
     result["trained_side"] = float(side_returns(model, env_id, +1, coordinate, episodes).mean())
     result["mirrored_side"] = float(side_returns(model, env_id, -1, coordinate, episodes).mean())
     return result

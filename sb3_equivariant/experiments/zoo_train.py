@@ -12,7 +12,9 @@ also reads
   ``VecNormalize``. rl_zoo3 saves the statistics as ``vecnormalize.pkl``; ``rl_zoo3.enjoy`` and ``-i`` (continue
   training) load them as the class they were saved as.
 
-It also evaluates in the env it trains in: rl_zoo3 gives ``env_kwargs`` from the YAML (or ``--hyperparams``) to the
+It knows the registered algorithms rl_zoo3 does not (``ppo_mask``, sb3-contrib's MaskablePPO: ``zoo_algorithms``),
+and evaluates an algorithm whose ``predict`` takes action masks with sb3-contrib's ``MaskableEvalCallback``, which
+gives them. It also evaluates in the env it trains in: rl_zoo3 gives ``env_kwargs`` from the YAML (or ``--hyperparams``) to the
 training env only, and its evaluation env is the default one unless ``--eval-env-kwargs`` is given; here the
 evaluation env gets them too (``--eval-env-kwargs`` still decides when given).
 """
@@ -23,6 +25,7 @@ import argparse
 import contextlib
 import difflib
 import importlib
+import inspect
 import os
 import re
 import sys
@@ -47,6 +50,7 @@ from sb3_equivariant.experiments.entries import (
     installed_buffer_keys,
     read_yaml,
     require_budget,
+    zoo_algorithms,
 )
 from sb3_equivariant.vec_normalize import SymmetricVecNormalize
 
@@ -171,6 +175,16 @@ class EquivariantExperimentManager(ExperimentManager):
             install_rollout_buffer(made[0], buffer["rollout_buffer_class"], **(buffer.get("rollout_buffer_kwargs") or {}))
         return made
 
+    def create_callbacks(self) -> None:
+        if "action_masks" not in inspect.signature(algorithm_class(self.algo).predict).parameters:
+            super().create_callbacks()
+            return
+        from sb3_contrib.common.maskable.callbacks import MaskableEvalCallback
+
+        # rl_zoo3's evaluation predicts without the masks, with actions the masked policy never learnt to avoid
+        with mock.patch.object(rl_zoo3.exp_manager, "EvalCallback", MaskableEvalCallback):
+            super().create_callbacks()
+
     def saved_statistics(self) -> str:
         """Where rl_zoo3 looks for the statistics of the agent training continues from (``-i``)."""
         return os.path.join(os.path.dirname(self.trained_agent), self.env_name, "vecnormalize.pkl")
@@ -266,6 +280,7 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> None:
     command_line = sys.argv
     if argv is not None:
         sys.argv = [prog or sys.argv[0], *argv]
+    zoo_algorithms()  # rl_zoo3's --algo offers the registered algorithms it lacks
     try:
         with experiment_manager(EquivariantExperimentManager), _zoo_parser():
             rl_zoo3.train.train()

@@ -84,6 +84,9 @@ class SymmetryReport:
     :param termination_mismatches: Number of comparisons whose termination flags differ
     :param n_comparisons: Number of comparisons, ``n_states * (order - 1)``
     :param gap_per_dim: Largest next-observation gap of each observation dim (which dims break the symmetry)
+    :param mask_mismatches: For an env with action masks (``action_masks()``): the comparisons at which the mask of
+        the mirrored state is not the mirrored mask, ``mask(S_g s) != P_g mask(s)``
+    :param mask_actions: The actions whose mask differs from their image's there
     """
 
     env_id: str
@@ -100,6 +103,8 @@ class SymmetryReport:
     termination_mismatches: int = 0
     n_comparisons: int = 0
     gap_per_dim: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    mask_mismatches: int = 0
+    mask_actions: tuple[int, ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -116,6 +121,8 @@ class SymmetryReport:
             f"gap before stepping {self.max_obs_gap:.1e}, reward gap {self.max_reward_gap:.1e}, "
             f"{self.termination_mismatches}/{self.n_comparisons} termination mismatches"
         )
+        if self.mask_mismatches:
+            text += f", {self.mask_mismatches}/{self.n_comparisons} action masks not mirrored"
         if self.verdict == "exact":
             return text
         return f"{text}; {self.reason}"
@@ -166,7 +173,9 @@ def check_symmetry(
     :param n_states: Number of sampled states; every one is compared for every non-identity element
     :param seed: Seed of the env reset, the action sampling and the walk lengths
     :return: The report; ``report.verdict`` is ``"unchecked"`` if the spec has no simulator-state matrices, and
-        ``"broken"`` if an observation mask in the env's wrappers (``observation_mask``) does not commute with it
+        ``"broken"`` if an observation mask in the env's wrappers (``observation_mask``) does not commute with it, or
+        if the env has action masks (``action_masks()``, as MaskablePPO reads them) and the mask of a sampled state's
+        mirror image is not the permuted mask (the report names the actions)
     """
     if n_states < 1:
         raise ValueError(f"n_states must be at least 1, got {n_states}")
@@ -422,4 +431,74 @@ def _check(env: gym.Env, env_id: str, spec: Symmetry, n_states: int, seed: int) 
         report.reason = "; ".join(clock_failures)
         return report
     _judge(report, env_id, spec, gaps)
+    masks = action_mask_function(env)
+    if masks is not None:
+        report.mask_mismatches, report.mask_actions, failure = _mask_gaps(sim, masks, states, _elements(spec, seed))
+        if failure:
+            report.reason = failure if report.verdict != "broken" else f"{failure}; {report.reason}"
+            report.verdict = "broken"
     return report
+
+
+def action_mask_function(env: gym.Env) -> Callable[[], np.ndarray] | None:
+    """The env's ``action_masks`` method (on the env or one of its wrappers, as MaskablePPO finds it), or ``None``."""
+    try:
+        return env.get_wrapper_attr("action_masks")
+    except AttributeError:
+        return None
+
+
+def action_mask_failure(env: gym.Env, spec: GroupSpec, n_states: int = 20, seed: int = 0) -> str:
+    """
+    Why the env's action masks do not commute with the group (empty if they do, or if the env has no masks): the
+    mask check of ``check_symmetry`` alone, on ``n_states`` sampled states, without stepping their images.
+
+    :param env: The env (it is reset and left in an arbitrary state)
+    :param spec: A group with simulator-state matrices
+    :param n_states: Number of sampled states
+    :param seed: Seed of the sampling
+    """
+    masks = action_mask_function(env)
+    if masks is None:
+        return ""
+    assert spec.simulator is not None, "the mask check mirrors simulator states"
+    sim = Simulator(env, spec.simulator, spec.state_angles)
+    states, _ = _sample(env, sim, n_states, seed)
+    return _mask_gaps(sim, masks, states, _elements(spec, seed))[2]
+
+
+def _mask_gaps(
+    sim: Simulator, masks: Callable[[], np.ndarray], states: list[np.ndarray], elements: Callable[[int], list[Element]]
+) -> tuple[int, tuple[int, ...], str]:
+    """
+    Compare the action mask of every sampled state's images with the mask permuted with the actions: an action ``a``
+    valid at ``s`` must have its image ``P_g a`` valid at ``S_g s``, and an invalid one an invalid image.
+
+    :return: The comparisons that differ, the actions whose mask differs from their image's, and a message naming the
+        first such action (empty when every mask commutes)
+    """
+    mismatches, failure = 0, ""
+    offending: set[int] = set()
+    for i, state in enumerate(states):
+        sim.set_state(state)
+        mask = np.asarray(masks(), dtype=bool).ravel()
+        for _, state_matrix, move_action in elements(i):
+            sim.set_state(state_matrix @ state)
+            mask_g = np.asarray(masks(), dtype=bool).ravel()
+            actions = np.arange(mask.size)
+            wrong = actions[mask_g[move_action(actions)] != mask]
+            if wrong.size == 0:
+                continue
+            mismatches += 1
+            offending.update(int(a) for a in wrong)
+            if not failure:
+                a = int(wrong[0])
+                was, now = ("valid", "masked") if mask[a] else ("masked", "valid")
+                failure = (
+                    f"the action masks do not commute with the group: at a sampled state action {a} is {was}, and at "
+                    f"the state's image its image action {int(move_action(np.array(a)))} is {now} (mask(S_g s) must be "
+                    "P_g mask(s): the image of an invalid action must be invalid at the image state)"
+                )
+    if failure:
+        failure += f"; actions whose masks differ from their images': {sorted(offending)}"
+    return mismatches, tuple(sorted(offending)), failure

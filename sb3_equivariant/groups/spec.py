@@ -368,6 +368,18 @@ class GroupSpec(Symmetry):
             return self.action_permutations()[element][action]
         return self.action.apply(element, action)
 
+    def transform_mask(self, element: int, mask: np.ndarray) -> np.ndarray:
+        """
+        Apply ``P_g`` to a batch of ``Discrete`` action masks: the image mask has at ``P_g a`` what ``mask`` has at
+        ``a`` (the mask a mirrored state must have, permuted as the logits are).
+
+        :param element: Index of the group element
+        :param mask: Masks, shape (..., n) for ``Discrete(n)``
+        """
+        if self.action_type != "discrete":
+            raise ValueError(f"group '{self.name}' has Box actions, which have no action masks (Discrete actions do)")
+        return self.action.apply(element, np.asarray(mask))
+
     def check_spaces(self, observation_space: spaces.Space, action_space: spaces.Space) -> None:
         """
         Check that this spec fits an environment's spaces; ``ValueError`` with the reason otherwise.

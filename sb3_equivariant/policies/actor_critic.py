@@ -3,19 +3,20 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.distributions import CategoricalDistribution, DiagGaussianDistribution, Distribution
+from stable_baselines3.common.distributions import DiagGaussianDistribution, Distribution
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 
-from sb3_equivariant.groups import GroupLike, GroupSpec, Representation
+from sb3_equivariant.groups import GroupLike, GroupRecord, GroupSpec, Representation, Symmetry
 from sb3_equivariant.nn import CanonicalFrame, EquivariantLinear, EquivariantMLP, FramedHead
+from sb3_equivariant.policies.bases import ActorCriticBase
 from sb3_equivariant.policies.common import GroupPolicy, canonical_frame, policy_group, reject_unsupported
 
 
@@ -74,7 +75,101 @@ class EquivMlpExtractor(nn.Module):
         return self.value_net(features if self.frame is None else self.frame(features)[0])
 
 
-class EquivActorCriticPolicy(GroupPolicy, ActorCriticPolicy):
+class EquivActorCriticNetworks(GroupPolicy, ActorCriticBase):
+    """
+    The equivariant networks and heads of an actor-critic policy, for the SB3 class it is mixed into (SB3's
+    ``ActorCriticPolicy``, sb3-contrib's ``MaskableActorCriticPolicy``): ``EquivMlpExtractor``, an equivariant head to
+    the action mean or the logits (turned back with a rotation group's frame), an invariant value head, and for
+    ``Box`` actions a ``log_std`` shared by the action dimensions the group permutes.
+    """
+
+    #: Whether the policy takes continuous rotation groups
+    rotations = True
+    #: The policy's name in SB3's ``policy_aliases``, for messages
+    alias = "EquivMlpPolicy"
+
+    log_std_index: th.Tensor
+
+    @property
+    def _extractor(self) -> EquivMlpExtractor:
+        """The ``EquivMlpExtractor`` the policy builds as its ``mlp_extractor``."""
+        return cast(EquivMlpExtractor, self.mlp_extractor)
+
+    def _find_group(
+        self,
+        group: GroupLike | None,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        use_sde: bool,
+        features_extractor_class: type,
+    ) -> tuple[GroupRecord, Symmetry]:
+        """
+        Refuse options that break equivariance and find the group (see ``policy_group``), which the networks are built
+        from in the SB3 class's ``__init__``: call it first.
+        """
+        reject_unsupported(use_sde, features_extractor_class)
+        record, spec = policy_group(group, observation_space, action_space, who=self.alias, rotations=self.rotations)
+        self.group_record, self.group_spec = record, spec
+        return record, spec
+
+    @property
+    def network_group(self) -> GroupSpec:
+        """The finite group the networks are equivariant to (a rotation group's on canonical observations)."""
+        return self.group_spec.network_group
+
+    def _build_mlp_extractor(self) -> None:
+        # SB3 types mlp_extractor as its MlpExtractor; its policies only call forward, forward_actor and forward_critic,
+        # and read latent_dim_pi and latent_dim_vf, which EquivMlpExtractor has
+        self.mlp_extractor = EquivMlpExtractor(  # type: ignore[assignment]
+            self.network_group,
+            self.net_arch,
+            self.activation_fn,
+            hidden_gain=np.sqrt(2) if self.ortho_init else None,
+            frame=canonical_frame(self.group_spec),
+        )
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        """
+        Create the equivariant networks and the optimizer; gains follow SB3's orthogonal init when ``ortho_init``.
+
+        :param lr_schedule: Learning rate schedule
+        """
+        self._build_mlp_extractor()
+        spec, extractor = self.network_group, self._extractor
+        vf = extractor.value_net
+        self.action_net = self._make_action_net()
+        # SB3 infers ActorCriticPolicy.value_net as nn.Linear from its own head; its policies only call it
+        self.value_net = EquivariantLinear(  # type: ignore[assignment]
+            vf.out_rep, spec.trivial, vf.out_channels, 1, gain=1.0 if self.ortho_init else None
+        )
+        if isinstance(self.action_dist, DiagGaussianDistribution):
+            orbits = _joined(spec.action.orbits(), self.group_spec.action_pairs)
+            self.log_std = nn.Parameter(th.full((int(orbits.max()) + 1,), float(self.log_std_init)))
+            self.register_buffer("log_std_index", th.as_tensor(orbits, dtype=th.long), persistent=False)
+        elif not isinstance(self.action_space, spaces.Discrete):
+            raise ValueError(f"EquivMlpPolicy supports Box and Discrete actions, not {self.action_space}")
+        # SB3 types optimizer_class as type[Optimizer], whose constructor takes no lr; every torch optimizer takes one
+        optimizer_class: Callable[..., th.optim.Optimizer] = self.optimizer_class
+        self.optimizer = optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+
+    def _make_action_net(self) -> nn.Module:
+        """The head from the actor's latent features to the action mean or the logits (turned back, with a frame)."""
+        pi = self._extractor.policy_net
+        head = EquivariantLinear(
+            pi.out_rep, self.network_group.action, pi.out_channels, 1, gain=0.01 if self.ortho_init else None
+        )
+        if self._extractor.frame is None:
+            return head
+        return FramedHead(head, self.group_spec.action_pairs, self.network_group.action_dim)
+
+    def _get_action_dist_from_latent(self, latent_pi: th.Tensor) -> Distribution:
+        mean_actions = self.action_net(latent_pi)
+        if isinstance(self.action_dist, DiagGaussianDistribution):
+            return self.action_dist.proba_distribution(mean_actions, self.log_std[self.log_std_index])
+        return self.action_dist.proba_distribution(action_logits=mean_actions)
+
+
+class EquivActorCriticPolicy(EquivActorCriticNetworks, ActorCriticPolicy):
     """
     Actor-critic policy for PPO and A2C that is exactly equivariant to a symmetry group of the env.
 
@@ -91,15 +186,9 @@ class EquivActorCriticPolicy(GroupPolicy, ActorCriticPolicy):
     :param kwargs: Further arguments of the SB3 class the policy extends (a recurrent policy's LSTM options)
     """
 
-    #: Whether the policy takes continuous rotation groups
-    rotations = True
-    #: The policy's name in SB3's ``policy_aliases``, for messages
-    alias = "EquivMlpPolicy"
-
     # SB3 infers ActorCriticPolicy.mlp_extractor as its MlpExtractor; its policies only call forward, forward_actor and
     # forward_critic, and read latent_dim_pi and latent_dim_vf, which EquivMlpExtractor has
     mlp_extractor: EquivMlpExtractor  # type: ignore[assignment]
-    log_std_index: th.Tensor
 
     def __init__(
         self,
@@ -123,9 +212,7 @@ class EquivActorCriticPolicy(GroupPolicy, ActorCriticPolicy):
         group: GroupLike | None = None,
         **kwargs: Any,
     ) -> None:
-        reject_unsupported(use_sde, features_extractor_class)
-        record, spec = policy_group(group, observation_space, action_space, who=self.alias, rotations=self.rotations)
-        self.group_record, self.group_spec = record, spec  # the networks are built from them in super().__init__
+        record, spec = self._find_group(group, observation_space, action_space, use_sde, features_extractor_class)
         super().__init__(
             observation_space,
             action_space,
@@ -147,60 +234,6 @@ class EquivActorCriticPolicy(GroupPolicy, ActorCriticPolicy):
             **kwargs,
         )
         self._keep_group(record, spec)
-
-    @property
-    def network_group(self) -> GroupSpec:
-        """The finite group the networks are equivariant to (a rotation group's on canonical observations)."""
-        return self.group_spec.network_group
-
-    def _build_mlp_extractor(self) -> None:
-        self.mlp_extractor = EquivMlpExtractor(
-            self.network_group,
-            self.net_arch,
-            self.activation_fn,
-            hidden_gain=np.sqrt(2) if self.ortho_init else None,
-            frame=canonical_frame(self.group_spec),
-        )
-
-    def _build(self, lr_schedule: Schedule) -> None:
-        """
-        Create the equivariant networks and the optimizer; gains follow SB3's orthogonal init when ``ortho_init``.
-
-        :param lr_schedule: Learning rate schedule
-        """
-        self._build_mlp_extractor()
-        spec, extractor = self.network_group, self.mlp_extractor
-        vf = extractor.value_net
-        self.action_net = self._make_action_net()
-        # SB3 infers ActorCriticPolicy.value_net as nn.Linear from its own head; its policies only call it
-        self.value_net = EquivariantLinear(  # type: ignore[assignment]
-            vf.out_rep, spec.trivial, vf.out_channels, 1, gain=1.0 if self.ortho_init else None
-        )
-        if isinstance(self.action_dist, DiagGaussianDistribution):
-            orbits = _joined(spec.action.orbits(), self.group_spec.action_pairs)
-            self.log_std = nn.Parameter(th.full((int(orbits.max()) + 1,), float(self.log_std_init)))
-            self.register_buffer("log_std_index", th.as_tensor(orbits, dtype=th.long), persistent=False)
-        elif not isinstance(self.action_dist, CategoricalDistribution):
-            raise ValueError(f"EquivMlpPolicy supports Box and Discrete actions, not {self.action_space}")
-        # SB3 types optimizer_class as type[Optimizer], whose constructor takes no lr; every torch optimizer takes one
-        optimizer_class: Callable[..., th.optim.Optimizer] = self.optimizer_class
-        self.optimizer = optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
-
-    def _make_action_net(self) -> nn.Module:
-        """The head from the actor's latent features to the action mean or the logits (turned back, with a frame)."""
-        pi = self.mlp_extractor.policy_net
-        head = EquivariantLinear(
-            pi.out_rep, self.network_group.action, pi.out_channels, 1, gain=0.01 if self.ortho_init else None
-        )
-        if self.mlp_extractor.frame is None:
-            return head
-        return FramedHead(head, self.group_spec.action_pairs, self.network_group.action_dim)
-
-    def _get_action_dist_from_latent(self, latent_pi: th.Tensor) -> Distribution:
-        mean_actions = self.action_net(latent_pi)
-        if isinstance(self.action_dist, DiagGaussianDistribution):
-            return self.action_dist.proba_distribution(mean_actions, self.log_std[self.log_std_index])
-        return self.action_dist.proba_distribution(action_logits=mean_actions)
 
 
 def _joined(orbits: np.ndarray, pairs: Sequence[tuple[int, int]]) -> np.ndarray:

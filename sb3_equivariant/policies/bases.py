@@ -14,7 +14,7 @@ if TYPE_CHECKING:
 
     from gymnasium import spaces
     from stable_baselines3.common.policies import BaseModel, BasePolicy
-    from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+    from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, MlpExtractor
     from stable_baselines3.common.type_aliases import Schedule
     from stable_baselines3.sac.policies import Actor
     from torch import nn
@@ -30,6 +30,19 @@ if TYPE_CHECKING:
         net_arch: list[int]
         features_dim: int
         activation_fn: type[nn.Module]
+
+    class ActorCriticBase(BasePolicy):
+        """SB3's ``ActorCriticPolicy`` and sb3-contrib's ``MaskableActorCriticPolicy``."""
+
+        net_arch: list[int] | dict[str, list[int]]
+        activation_fn: type[nn.Module]
+        ortho_init: bool
+        log_std_init: float
+        action_dist: Any  # SB3's Distribution, sb3-contrib's MaskableDistribution
+        mlp_extractor: MlpExtractor
+        action_net: nn.Module
+        value_net: nn.Linear
+        log_std: nn.Parameter
 
     class CriticBase(BaseModel):
         """SB3's ``ContinuousCritic`` and TQC's ``Critic``."""
@@ -61,4 +74,6 @@ if TYPE_CHECKING:
         def _build(self, lr_schedule: Schedule) -> None: ...
 
 else:
-    PolicyBase = SquashedGaussianActorBase = ActorBase = CriticBase = ScheduledPolicyBase = OffPolicyBase = object
+    PolicyBase = SquashedGaussianActorBase = ActorBase = ActorCriticBase = CriticBase = ScheduledPolicyBase = OffPolicyBase = (
+        object
+    )
