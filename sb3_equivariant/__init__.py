@@ -16,7 +16,7 @@ def __getattr__(name: str):
 
 
 registration.install()
-envs.register()  # MirrorMaze-v0, a maze with action masks (its group is registered with the others)
+envs.register()  # MirrorMaze-v0, a maze with action masks, and its group
 name_env_extras()  # LunarLander without Box2D names the package's extra
 
 __all__ = [

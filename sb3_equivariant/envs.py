@@ -1,7 +1,7 @@
 """
 ``MirrorMaze-v0``: a small grid maze, mirror-symmetric about its middle column, whose moves into walls are masked
 (``action_masks()``, as sb3-contrib's MaskablePPO reads it), with its mirror group registered under its id (numpy and
-gymnasium only). Importing ``sb3_equivariant`` registers both, so rl_zoo3 finds the env with
+gymnasium only, on ``sb3_equivariant.groups``). Importing ``sb3_equivariant`` registers both, so rl_zoo3 finds the env with
 ``--gym-packages sb3_equivariant``.
 
 The agent starts at the bottom of the middle column; one of the two top corners, drawn per episode, is the goal.
@@ -24,6 +24,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+
+from sb3_equivariant.groups import GroupSpec, find_group, register_group
 
 #: The maze, top row first: ``#`` wall, ``G`` a goal corner, ``S`` the start
 LAYOUT = (
@@ -109,17 +111,25 @@ class MirrorMaze(gym.Env):
         return self._get_obs(), 1.0 if reached else -STEP_COST, reached, False, {}
 
 
-def mirror_matrices() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The mirror's observation, action and simulator-state matrices."""
+def mirror_group() -> GroupSpec:
+    """The maze's mirror: the cells' columns and the two goals exchanged, the moves left and right swapped."""
     cells = np.arange(WIDTH * HEIGHT)
     mirrored = (cells // WIDTH) * WIDTH + (WIDTH - 1 - cells % WIDTH)
     order = np.concatenate([mirrored, [WIDTH * HEIGHT + 1, WIDTH * HEIGHT]])
-    obs = np.eye(len(order))[order]
-    action = np.eye(len(MOVES))[[0, 1, 3, 2]]
-    return obs, action, np.diag([-1.0, 1.0, -1.0])
+    obs, action, state = np.eye(len(order))[order], np.eye(len(MOVES))[[0, 1, 3, 2]], np.diag([-1.0, 1.0, -1.0])
+    return GroupSpec(
+        [np.eye(len(obs)), obs],
+        [np.eye(len(action)), action],
+        action_type="discrete",
+        name=ENV_ID,
+        state_matrices=[np.eye(3), state],
+        simulator="classic",
+    )
 
 
 def register() -> None:
-    """Register the env with gymnasium (once); the package registers its group under the same id."""
+    """Register the env with gymnasium and its group under the same id (once each)."""
     if ENV_ID not in gym.registry:
         gym.register(ENV_ID, entry_point=f"{__name__}:MirrorMaze", max_episode_steps=MAX_STEPS)
+    if find_group(ENV_ID) is None:
+        register_group(ENV_ID, mirror_group())

@@ -39,6 +39,7 @@ LIBRARY = (
     "metrics",
     "export",
     "wrappers",
+    "envs",
     "construction",
     "registration",
     "algorithms",

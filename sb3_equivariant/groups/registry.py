@@ -9,7 +9,6 @@ from collections.abc import Callable, Sequence
 import gymnasium as gym
 import numpy as np
 
-from sb3_equivariant import envs
 from sb3_equivariant.groups.rotation import RotationSpec
 from sb3_equivariant.groups.spec import CLOCK_SUFFIX, GroupSpec, rotation_matrix
 from sb3_equivariant.groups.symmetry import ActionType, GroupLike, GroupRecord, Symmetry
@@ -353,9 +352,6 @@ def _register_builtins() -> None:
     )
     for name, action, action_type in landers:
         register_group(name, _reflection(name, lander, action, action_type, unchecked_reason=_LUNAR_LANDER_UNCHECKED))
-    # MirrorMaze: the cells' columns and the two goals exchanged, the moves left and right swapped
-    maze_obs, maze_action, maze_state = envs.mirror_matrices()
-    register_group(envs.ENV_ID, _reflection(envs.ENV_ID, maze_obs, maze_action, "discrete", maze_state, "classic"))
 
 
 #: The mirrors of the MuJoCo walkers, derived from their models: Walker2d's legs swap in their plane; Swimmer, Ant and
