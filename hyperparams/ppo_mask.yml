@@ -2,8 +2,7 @@
 # MaskablePPO, which rl_zoo3 does not list: the package adds it as ppo_mask). MirrorMaze-v0 is the package's maze
 # with action masks (sb3_equivariant.envs): its moves into walls are masked, and its group, the mirror about the
 # middle column, permutes the masks with the actions. The plain baseline is the same entry with `policy: 'MlpPolicy'`.
-# Sized for 2 CPU cores: measured with 4 envs, EquivMlpPolicy reached the threshold at 6e3 and 8e3 steps (seeds 0, 1),
-# MlpPolicy at 1.8e4 and not within 4e4.
+# Sized for 2 CPU cores (a run takes minutes).
 MirrorMaze-v0:
   n_envs: 4
   n_timesteps: !!float 5e4

@@ -53,8 +53,15 @@ _ARS = {
     "EquivLinearPolicy": "sb3_equivariant.policies.ars:EquivARSLinearPolicy",
 }
 _MASKABLE = {"EquivMlpPolicy": "sb3_equivariant.policies.maskable:EquivMaskableActorCriticPolicy"}
-_RECURRENT = {"EquivMlpLstmPolicy": "sb3_equivariant.policies.recurrent:EquivRecurrentActorCriticPolicy"}
-_LSTM_SPELLINGS = {PLAIN_POLICY: "MlpLstmPolicy", "EquivMlpPolicy": "EquivMlpLstmPolicy"}
+_RECURRENT = {
+    "EquivMlpLstmPolicy": "sb3_equivariant.policies.recurrent:EquivRecurrentActorCriticPolicy",
+    "MirrorLossMlpLstmPolicy": "sb3_equivariant.policies.recurrent_mirror_loss:MirrorLossRecurrentActorCriticPolicy",
+}
+_LSTM_SPELLINGS = {
+    PLAIN_POLICY: "MlpLstmPolicy",
+    "EquivMlpPolicy": "EquivMlpLstmPolicy",
+    "MirrorLossMlpPolicy": "MirrorLossMlpLstmPolicy",
+}
 
 
 @dataclass(frozen=True)

@@ -67,17 +67,19 @@ def test_a_recurrent_model_is_measured_through_time_and_its_arms_spelt_its_own_w
     assert arm_changes("EquivMlpPolicy", {}, "ppo_lstm") == {"policy": "'EquivMlpLstmPolicy'"}
 
 
-def test_an_algorithm_that_exports_nothing_is_refused_in_one_line(tmp_path):
-    register_algorithm(Algorithm("trpo", "sb3_contrib", "TRPO", on_policy=True, unsupported="not tried"), overwrite=True)
-    try:
-        from sb3_contrib import TRPO
+class UnexportedPPO(PPO):
+    """An algorithm of a user's own, registered without an export."""
 
-        model = TRPO("MlpPolicy", "CartPole-v1", n_steps=64, policy_kwargs={"net_arch": [8]})
-        with pytest.raises(UserError, match=r"^algorithm trpo: exporting its actor is not supported yet \(not tried\)"):
+
+def test_an_algorithm_that_exports_nothing_is_refused_in_one_line(tmp_path):
+    register_algorithm(Algorithm("unexported", __name__, "UnexportedPPO", on_policy=True, unsupported="not tried"))
+    try:
+        model = UnexportedPPO("MlpPolicy", "CartPole-v1", n_steps=64, policy_kwargs={"net_arch": [8]})
+        with pytest.raises(UserError, match=r"^algorithm unexported: exporting its actor is not supported yet \(not tried\)"):
             export_actor(model, tmp_path / "actor.pt", "torchscript")
         assert not (tmp_path / "actor.pt").exists()
     finally:
-        ALGORITHMS.pop("trpo")
+        ALGORITHMS.pop("unexported")
 
 
 def test_values_and_q_values_are_measured_where_the_algorithm_has_them():

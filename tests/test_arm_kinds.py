@@ -51,7 +51,7 @@ def test_a_registered_arm_is_parsed_changed_refused_and_described_from_its_one_d
         "policy_kwargs": "{**dict(), **{'net_arch': [8, 8]}}",
     }
     assert arm_changes(arm, {}, "ppo")["rollout_buffer_class"] == "'sb3_equivariant.buffers.SymmetricRolloutBuffer'"
-    with pytest.raises(UserError, match=r"^the augmented-mirror-loss arm is for ppo, a2c, sac only, not td3$"):
+    with pytest.raises(UserError, match=r"^the augmented-mirror-loss arm is for ppo, a2c, sac, ppo_lstm only, not td3$"):
         arm_changes(arm, {}, "td3")  # TD3's entry has no MirrorLossMlpPolicy
     with pytest.raises(UserError, match="only EquivMlpPolicy and relaxed arms take a group"):
         parse_arm("augmented-mirror-loss:CartPole-v1")
@@ -85,7 +85,7 @@ def test_every_kind_is_in_the_help_the_docs_table_and_compares_docstring():
 def test_an_arm_the_algorithm_has_no_policy_for_is_refused_from_the_algorithm_entry():
     with pytest.raises(UserError, match=r"^the relaxed arm is for ppo, a2c, sac, td3, ddpg only, not dqn$"):
         arm_changes("relaxed", {}, "dqn")
-    assert arm_changes("MlpPolicy", {}, "trpo") == {"policy": "'MlpPolicy'"}  # every algorithm has its own
+    assert arm_changes("MlpPolicy", {}, "her") == {"policy": "'MlpPolicy'"}  # every algorithm has its own
 
 
 def test_a_comparison_parses_each_arm_once_and_passes_the_arms_on(monkeypatch, tmp_path):

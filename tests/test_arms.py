@@ -21,7 +21,7 @@ ENV = "InvertedPendulum-v5"
 def test_compare_rejects_bad_arms(tmp_path):
     with pytest.raises(ValueError, match="unknown arm 'Equiv'"):
         compare("ppo", "CartPole-v1", 1, 1000, 1, ["Equiv"], tmp_path)
-    with pytest.raises(UserError, match="the mirror-loss arm is for ppo, a2c, sac only, not td3"):
+    with pytest.raises(UserError, match="the mirror-loss arm is for ppo, a2c, sac, ppo_lstm only, not td3"):
         compare("td3", "InvertedPendulum-v5", 1, 1000, 1, ["EquivMlpPolicy", "mirror-loss"], tmp_path)
     assert list(tmp_path.iterdir()) == []
 
@@ -35,10 +35,10 @@ def test_arms_per_algorithm(tmp_path):
         assert arm_changes("augmented", {}, algo) == {"policy": "'MlpPolicy'", "replay_buffer_class": replay}
     for algo in ("ppo", "a2c", "sac"):
         assert arm_changes("mirror-loss", {}, algo) == {"policy": "'MirrorLossMlpPolicy'"}
-    with pytest.raises(UserError, match=r"^the mirror-loss arm is for ppo, a2c, sac only, not td3$"):
+    with pytest.raises(UserError, match=r"^the mirror-loss arm is for ppo, a2c, sac, ppo_lstm only, not td3$"):
         arm_changes("mirror-loss", {}, "td3")
-    with pytest.raises(UserError, match=r"the augmented arm is for ppo, a2c, .* only, not trpo"):
-        arm_changes("augmented", {}, "trpo")
+    with pytest.raises(UserError, match=r"the augmented arm is for ppo, a2c, .* only, not ars"):
+        arm_changes("augmented", {}, "ars")  # it keeps no buffer
     entry = {"policy_kwargs": "dict(net_arch=[64, 64])"}
     for algo in ("ppo", "sac"):  # every arm keeps the entry's hidden units
         forms = [arm for arm, kind in ARMS.items() if kind.form(algo) is not None]
@@ -66,7 +66,7 @@ def test_compare_refuses_an_arm_the_algorithm_lacks_in_one_line(tmp_path):
                            "--policies", "EquivMlpPolicy,mirror-loss"], cwd=tmp_path, capture_output=True, text=True,
                           timeout=300)  # fmt: skip
     assert done.returncode == 2, done.stderr
-    assert done.stderr == "sb3-equivariant compare: error: the mirror-loss arm is for ppo, a2c, sac only, not td3\n"
+    assert done.stderr == "sb3-equivariant compare: error: the mirror-loss arm is for ppo, a2c, sac, ppo_lstm only, not td3\n"
     assert list(tmp_path.iterdir()) == []
 
 

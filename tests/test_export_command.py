@@ -113,7 +113,7 @@ def test_the_export_command_writes_beside_the_model_and_refuses_to_replace(saved
     [
         (["missing.zip", "--algo", "ppo", "--format", "onnx"], "missing.zip"),
         (["model.zip", "--algo", "sac", "--format", "onnx"], "is not a SAC model"),
-        (["model.zip", "--algo", "trpo", "--format", "onnx"], "invalid choice: 'trpo'"),
+        (["model.zip", "--algo", "ppo_mask", "--format", "onnx"], "invalid choice: 'ppo_mask'"),
         (["model.zip", "--algo", "ppo", "--format", "tflite"], "invalid choice: 'tflite'"),
         (["model.zip", "--algo", "ppo", "--format", "onnx", "--out", "model.zip", "--overwrite"], "model.zip"),
         (["model.zip", "--algo", "ppo", "--format", "onnx", "--out", "folder"], "folder"),

@@ -247,3 +247,49 @@ def test_a_recurrent_policy_exports_one_step_with_its_state(env_id, policy, expo
         assert errors["equivariance_error"] < 1e-6
     else:
         assert np.isnan(errors["equivariance_error"])
+
+
+def sequences(model, n_seq: int = 4, length: int = 12) -> tuple[th.Tensor, tuple[th.Tensor, th.Tensor], th.Tensor]:
+    """Observations, random stored states and episode starts of sequences as RecurrentPPO trains on them."""
+    rng = np.random.default_rng(3)
+    obs = th.tensor(rng.normal(size=(n_seq * length, model.observation_space.shape[0])), dtype=th.float32)
+    shape = (1, n_seq, model.policy.lstm_output_dim)
+    states = (th.tensor(rng.normal(size=shape), dtype=th.float32), th.tensor(rng.normal(size=shape), dtype=th.float32))
+    starts = th.zeros(n_seq, length)
+    starts[0, 0], starts[1, 5], starts[3, 11] = 1.0, 1.0, 1.0  # a sequence without a start: only its stored state
+    return obs, states, starts.reshape(-1)
+
+
+def test_the_recurrent_mirror_loss_counts_only_the_steps_from_an_episode_start():
+    from sb3_equivariant.policies.recurrent_mirror_loss import recurrent_mirror_loss
+
+    # PyTorch's init rather than SB3's small action heads, so that a plain policy's loss is far from round-off
+    kwargs = {"lstm_hidden_size": 16, "ortho_init": False}
+    exact = make("PendulumNoVel-v1", ortho_init=False)
+    plain = RecurrentPPO("MlpLstmPolicy", "PendulumNoVel-v1", n_steps=32, policy_kwargs=kwargs, seed=0)
+    obs, states, starts = sequences(exact)
+    # the stored states are not mirrored: before the episode starts, even the exact policy's images would differ
+    assert recurrent_mirror_loss(exact.policy, obs, states, starts, exact.policy.group_spec).item() < 1e-10
+    obs, states, starts = sequences(plain)
+    assert recurrent_mirror_loss(plain.policy, obs, states, starts, exact.policy.group_spec).item() > 1e-4
+    assert recurrent_mirror_loss(plain.policy, obs, states, th.zeros_like(starts), exact.policy.group_spec) is None
+
+
+def test_the_mirror_loss_trains_a_recurrent_policy_and_its_file_keeps_it(tmp_path):
+    from sb3_equivariant.experiments.arms import arm_changes
+
+    kwargs = {"lstm_hidden_size": 8, "enable_critic_lstm": False, "mirror_loss_weight": 2.0}
+    model = RecurrentPPO("MirrorLossMlpLstmPolicy", "CartPoleNoVel-v1", n_steps=64, batch_size=64, n_epochs=2,
+                         policy_kwargs=kwargs, seed=0)  # fmt: skip
+    before = th.nn.utils.parameters_to_vector(model.policy.parameters()).detach().clone()
+    model.learn(128)
+    assert np.isfinite(model.policy.last_mirror_loss) and model.policy.last_mirror_loss > 0
+    assert not th.equal(th.nn.utils.parameters_to_vector(model.policy.parameters()), before)
+    model.save(tmp_path / "model")
+    loaded = RecurrentPPO.load(tmp_path / "model")
+    assert (loaded.policy.mirror_loss_weight, loaded.policy.lstm_output_dim, loaded.policy.enable_critic_lstm) == (
+        2.0,
+        8,
+        False,
+    )
+    assert arm_changes("mirror-loss", {}, "ppo_lstm") == {"policy": "'MirrorLossMlpLstmPolicy'"}

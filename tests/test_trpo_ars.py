@@ -113,12 +113,12 @@ def test_ars_has_no_augmented_arm_and_trpo_has_one():
     }
 
 
-@pytest.mark.parametrize("module", ["ars", "qrdqn", "recurrent", "tqc"])
+@pytest.mark.parametrize("module", ["ars", "crossq", "maskable", "qrdqn", "recurrent", "tqc"])
 def test_importing_one_contrib_policy_module_first_registers_every_name(module):
     code = (
         f"import sb3_equivariant.policies.{module}\n"
-        "from sb3_contrib import ARS, QRDQN, TQC, TRPO, RecurrentPPO\n"
-        "names = [ARS.policy_aliases, QRDQN.policy_aliases, TQC.policy_aliases, TRPO.policy_aliases]\n"
+        "from sb3_contrib import ARS, QRDQN, TQC, TRPO, CrossQ, MaskablePPO, RecurrentPPO\n"
+        "names = [a.policy_aliases for a in (ARS, QRDQN, TQC, TRPO, CrossQ, MaskablePPO)]\n"
         "assert all('EquivMlpPolicy' in n for n in names), names\n"
         "assert 'EquivLinearPolicy' in ARS.policy_aliases and 'EquivMlpLstmPolicy' in RecurrentPPO.policy_aliases\n"
     )

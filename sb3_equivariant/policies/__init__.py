@@ -1,14 +1,15 @@
 """
 SB3 policies built from equivariant networks: ``"EquivMlpPolicy"`` for PPO, A2C, TD3, DDPG, SAC, DQN
 (``sb3_equivariant.policies.q_learning``) and sb3-contrib's TQC (``sb3_equivariant.policies.tqc``), CrossQ
-(``sb3_equivariant.policies.crossq``), QR-DQN
-(``sb3_equivariant.policies.qrdqn``), TRPO (the actor-critic policy) and ARS (``sb3_equivariant.policies.ars``, with
+(``sb3_equivariant.policies.crossq``), QR-DQN (``sb3_equivariant.policies.qrdqn``), TRPO (the actor-critic policy),
+MaskablePPO (``sb3_equivariant.policies.maskable``) and ARS (``sb3_equivariant.policies.ars``, with
 ``"EquivLinearPolicy"``), ``"EquivMlpLstmPolicy"`` for sb3-contrib's RecurrentPPO
 (``sb3_equivariant.policies.recurrent``), ``"RelaxedEquivMlpPolicy"`` (the same with a residual pathway prior on the
 actor) for PPO, A2C, TRPO, TD3, DDPG and SAC, and the mirror-loss baseline ``"MirrorLossMlpPolicy"`` (plain networks,
-soft symmetry loss) for PPO, A2C and SAC; not for TD3 and DDPG, whose actor is called several times per gradient step.
-Which name is which class for which algorithm is the algorithm's entry in ``sb3_equivariant.algorithms``, and
-importing the package adds those names to the algorithms' ``policy_aliases`` (``sb3_equivariant.registration``).
+soft symmetry loss) for PPO, A2C and SAC (RecurrentPPO's ``"MirrorLossMlpLstmPolicy"``, through time, in
+``sb3_equivariant.policies.recurrent_mirror_loss``); not for TD3 and DDPG, whose actor is called several times per
+gradient step. Which name is which class for which algorithm is the algorithm's entry in ``sb3_equivariant.algorithms``,
+and importing the package adds those names to the algorithms' ``policy_aliases`` (``sb3_equivariant.registration``).
 """
 
 from stable_baselines3.common.base_class import BaseAlgorithm

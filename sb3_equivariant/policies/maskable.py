@@ -23,6 +23,7 @@ from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper
 from torch import nn
 
+from sb3_equivariant.algorithms import register_policies
 from sb3_equivariant.construction import constructing_algorithm, observe_setup
 from sb3_equivariant.groups import GroupLike, GroupSpec, Symmetry
 from sb3_equivariant.groups.check import action_mask_failure
@@ -118,3 +119,6 @@ def warn_uncommuting_masks(spec: Symmetry) -> None:
         copy.close()
     if failure:
         warnings.warn(f"{env_spec.id}, group '{spec.name}': {failure}; the masked policy cannot be equivariant", stacklevel=3)
+
+
+register_policies("sb3_contrib")  # when this module's import is what imported sb3-contrib, the names are added here
