@@ -5,12 +5,20 @@ actor-critic models, one small model per algorithm), ``groups_zoo`` (groups with
 ``cartpole_runs`` (a short PPO training) and ``point_mass`` (a planar env whose actions rotate). Tests marked ``slow``
 train or run the command line for many seconds (``pytest -m "not slow"`` skips them); ``ray`` tests start a Ray
 instance on 127.0.0.1. The tests run in a scratch folder (MuJoCo writes MUJOCO_LOG.TXT into the working folder on a
-warning), and the session fails if the repository's root gains an entry.
+warning), and the session fails if the repository's root gains an entry. Torch runs one thread, in the tests'
+process and in the processes they start: the networks are small, and two threads per process on a busy machine (a
+command-line test's child beside the test process) spend most of their time waiting for each other.
 """
 
+import os
 from pathlib import Path
 
 import pytest
+import torch as th
+
+for _variable in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
+th.set_num_threads(1)
 
 ROOT = Path(__file__).resolve().parent.parent
 #: What the root may gain from the tools themselves (pytest's cache, bytecode)

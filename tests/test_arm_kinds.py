@@ -4,7 +4,9 @@ The kinds of arm as registered objects: one definition gives an arm's name and o
 show; a comparison parses its arms once and passes them on; groups are found with ``find_group``.
 """
 
+import os
 from pathlib import Path
+from unittest import mock
 
 import pytest
 
@@ -67,9 +69,11 @@ def test_a_registered_arm_is_parsed_changed_refused_and_described_from_its_one_d
 
 
 def compare_help() -> str:
+    """The help of compare, unwrapped (argparse would break a hyphenated arm name at its hyphen)."""
     parser = build_parser()
     sub = next(a for a in parser._actions if a.dest == "command")
-    return sub.choices["compare"].format_help()
+    with mock.patch.dict(os.environ, {"COLUMNS": "100000"}):
+        return sub.choices["compare"].format_help()
 
 
 def test_every_kind_is_in_the_help_the_docs_table_and_compares_docstring():
@@ -83,7 +87,7 @@ def test_every_kind_is_in_the_help_the_docs_table_and_compares_docstring():
 
 
 def test_an_arm_the_algorithm_has_no_policy_for_is_refused_from_the_algorithm_entry():
-    with pytest.raises(UserError, match=r"^the relaxed arm is for ppo, a2c, sac, td3, ddpg only, not dqn$"):
+    with pytest.raises(UserError, match=r"^the relaxed arm is for ppo, a2c, sac, td3, ddpg, trpo only, not dqn$"):
         arm_changes("relaxed", {}, "dqn")
     assert arm_changes("MlpPolicy", {}, "her") == {"policy": "'MlpPolicy'"}  # every algorithm has its own
 
