@@ -33,15 +33,25 @@ class _Renormalised(PolicyBase):
 
     renorm: RenormSettings | None
 
-    def _keep_settings(self, batch_norm: bool, momentum: float, eps: float, warmup_steps: int) -> dict[str, Any]:
-        """Keep the settings (before ``nn.Module.__init__``: the networks are built in it); CrossQ's keyword arguments."""
-        self.renorm = RenormSettings(momentum, eps, warmup_steps) if batch_norm else None
-        return {
-            "batch_norm": batch_norm,
-            "batch_norm_momentum": momentum,
-            "batch_norm_eps": eps,
-            "renorm_warmup_steps": warmup_steps,
-        }
+    def __init__(
+        self,
+        *args,
+        batch_norm: bool = True,
+        batch_norm_momentum: float = 0.01,
+        batch_norm_eps: float = 0.001,
+        renorm_warmup_steps: int = 100_000,
+        **kwargs,
+    ) -> None:
+        # kept before nn.Module.__init__, in which the networks are built
+        self.renorm = RenormSettings(batch_norm_momentum, batch_norm_eps, renorm_warmup_steps) if batch_norm else None
+        super().__init__(
+            *args,
+            batch_norm=batch_norm,
+            batch_norm_momentum=batch_norm_momentum,
+            batch_norm_eps=batch_norm_eps,
+            renorm_warmup_steps=renorm_warmup_steps,
+            **kwargs,
+        )
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         settings = self.renorm if self.renorm is not None else RenormSettings()
@@ -72,18 +82,6 @@ class EquivCrossQActor(_Renormalised, _EquivSquashedGaussianActor, crossq_polici
     :param group: The symmetry group
     """
 
-    def __init__(
-        self,
-        *args,
-        batch_norm: bool = True,
-        batch_norm_momentum: float = 0.01,
-        batch_norm_eps: float = 0.001,
-        renorm_warmup_steps: int = 100_000,
-        **kwargs,
-    ) -> None:
-        options = self._keep_settings(batch_norm, batch_norm_momentum, batch_norm_eps, renorm_warmup_steps)
-        super().__init__(*args, **options, **kwargs)
-
     def _network(
         self, rep_in: Representation, net_arch: list[int], rep_out: Representation, activation_fn: type[nn.Module]
     ) -> nn.Module:
@@ -99,18 +97,6 @@ class EquivCrossQCritic(_Renormalised, _EquivCritic, crossq_policies.CrossQCriti
 
     :param group: The symmetry group
     """
-
-    def __init__(
-        self,
-        *args,
-        batch_norm: bool = True,
-        batch_norm_momentum: float = 0.01,
-        batch_norm_eps: float = 0.001,
-        renorm_warmup_steps: int = 100_000,
-        **kwargs,
-    ) -> None:
-        options = self._keep_settings(batch_norm, batch_norm_momentum, batch_norm_eps, renorm_warmup_steps)
-        super().__init__(*args, **options, **kwargs)
 
     def _q_network(
         self,
