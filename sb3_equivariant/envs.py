@@ -8,7 +8,7 @@ The agent starts at the bottom of the middle column; one of the two top corners,
 Observation: the agent's cell one-hot (row-major, ``WIDTH * HEIGHT`` entries), then the goal one-hot (left, right).
 Actions: up, down, left, right. Reward: ``+1`` on reaching the goal (which ends the episode), ``STEP_COST`` below
 zero for every other step; an episode is cut at ``MAX_STEPS``. The shortest path to either goal has 17 steps (return
-0.84), and a uniformly random valid move reaches the goal within ``MAX_STEPS`` in about 5% of the episodes; a mean
+0.84), and a uniformly random valid move seldom reaches the goal within ``MAX_STEPS``; a mean
 return of 0.8, the YAML's threshold, is reaching the goal every time in 21 steps on average.
 
 The mirror exchanges the columns ``x`` and ``WIDTH - 1 - x``, the two goals, and the moves left and right; the walls
