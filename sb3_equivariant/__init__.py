@@ -1,6 +1,6 @@
 """Exactly equivariant policies for Stable-Baselines3: ``PPO("EquivMlpPolicy", "CartPole-v1")``."""
 
-from sb3_equivariant import envs, registration
+from sb3_equivariant import envs, goal_env, registration
 from sb3_equivariant.extras import name_env_extras
 from sb3_equivariant.groups import GroupSpec, RotationSpec, find_group, get_group, list_groups, register_group
 
@@ -17,6 +17,7 @@ def __getattr__(name: str):
 
 registration.install()
 envs.register()  # MirrorMaze-v0, a maze with action masks, and its group
+goal_env.register()  # PointGoal-v0, a goal-conditioned point mass with Dict observations, and its group
 name_env_extras()  # LunarLander without Box2D names the package's extra
 
 __all__ = [

@@ -33,19 +33,28 @@ _ACTOR_CRITIC = {
     "EquivMlpPolicy": "sb3_equivariant.policies.actor_critic:EquivActorCriticPolicy",
     "RelaxedEquivMlpPolicy": "sb3_equivariant.policies.relaxed:RelaxedEquivActorCriticPolicy",
     "MirrorLossMlpPolicy": "sb3_equivariant.policies.mirror_loss:MirrorLossActorCriticPolicy",
+    "EquivMultiInputPolicy": "sb3_equivariant.policies.actor_critic:EquivMultiInputActorCriticPolicy",
 }
 _TD3 = {
     "EquivMlpPolicy": "sb3_equivariant.policies.off_policy:EquivTD3Policy",
     "RelaxedEquivMlpPolicy": "sb3_equivariant.policies.relaxed:RelaxedEquivTD3Policy",
+    "EquivMultiInputPolicy": "sb3_equivariant.policies.off_policy:EquivMultiInputTD3Policy",
 }
 _SAC = {
     "EquivMlpPolicy": "sb3_equivariant.policies.off_policy:EquivSACPolicy",
     "RelaxedEquivMlpPolicy": "sb3_equivariant.policies.relaxed:RelaxedEquivSACPolicy",
     "MirrorLossMlpPolicy": "sb3_equivariant.policies.mirror_loss:MirrorLossSACPolicy",
+    "EquivMultiInputPolicy": "sb3_equivariant.policies.off_policy:EquivMultiInputSACPolicy",
 }
-_TQC = {"EquivMlpPolicy": "sb3_equivariant.policies.tqc:EquivTQCPolicy"}
+_TQC = {
+    "EquivMlpPolicy": "sb3_equivariant.policies.tqc:EquivTQCPolicy",
+    "EquivMultiInputPolicy": "sb3_equivariant.policies.tqc:EquivMultiInputTQCPolicy",
+}
 _CROSSQ = {"EquivMlpPolicy": "sb3_equivariant.policies.crossq:EquivCrossQPolicy"}
-_DQN = {"EquivMlpPolicy": "sb3_equivariant.policies.q_learning:EquivDQNPolicy"}
+_DQN = {
+    "EquivMlpPolicy": "sb3_equivariant.policies.q_learning:EquivDQNPolicy",
+    "EquivMultiInputPolicy": "sb3_equivariant.policies.q_learning:EquivMultiInputDQNPolicy",
+}
 _QRDQN = {"EquivMlpPolicy": "sb3_equivariant.policies.qrdqn:EquivQRDQNPolicy"}
 _TRPO = {"EquivMlpPolicy": _ACTOR_CRITIC["EquivMlpPolicy"], "RelaxedEquivMlpPolicy": _ACTOR_CRITIC["RelaxedEquivMlpPolicy"]}
 _ARS = {

@@ -1,6 +1,7 @@
 """
 The data-augmentation baselines: ``SymmetricReplayBuffer`` (off-policy) stores every transition with all its group
-images, ``SymmetricRolloutBuffer`` (PPO, A2C) extends every minibatch with them.
+images, ``SymmetricHerReplayBuffer`` every episode with all its images (HER's), ``SymmetricRolloutBuffer`` (PPO, A2C)
+extends every minibatch with them.
 """
 
 from __future__ import annotations
@@ -14,7 +15,8 @@ from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.buffers import ReplayBuffer, RolloutBuffer
 from stable_baselines3.common.type_aliases import RolloutBufferSamples
-from stable_baselines3.common.vec_env import VecNormalize
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
+from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
 from sb3_equivariant.construction import GROUP_RECORDS, component_group, constructing_algorithm
 from sb3_equivariant.groups import GroupLike, GroupSpec
@@ -122,6 +124,59 @@ class SymmetricReplayBuffer(_BufferGroup, ReplayBuffer):
         for g in range(spec.order):
             action_g = spec.transform_action(g, np.asarray(action))
             super().add(spec.transform_obs(g, obs), spec.transform_obs(g, next_obs), action_g, reward, done, infos)
+
+
+class SymmetricHerReplayBuffer(_BufferGroup, HerReplayBuffer):
+    """
+    SB3's ``HerReplayBuffer`` that stores every episode with its images under every group element (Kaleidoscope
+    Experience Replay, Lin et al. 2020): the symmetric HER baseline. Each image is an episode of its own, kept as the
+    episode of one more env (``|G| n_envs`` in all, the originals first), so that HER relabels an image with the
+    achieved goals of the same image: the mirror of relabelling the original, because ``achieved_goal`` and
+    ``desired_goal`` share one representation. Rewards are invariant, and HER recomputes them with the env's
+    ``compute_reward``. Use it through ``replay_buffer_class=SymmetricHerReplayBuffer`` with any off-policy algorithm
+    and policy; ``buffer_size`` counts stored transitions, images included.
+
+    :param group: Registry name or ``GroupSpec`` of ``Dict`` observations; default: the group registered for the
+        algorithm's env id
+    :param kwargs: ``HerReplayBuffer``'s arguments (``n_sampled_goal``, ``goal_selection_strategy``, ...)
+    """
+
+    _kwargs_attribute = "replay_buffer_kwargs"
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Dict,
+        action_space: spaces.Space,
+        env: VecEnv,
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        group: GroupLike | None = None,
+        **kwargs: Any,
+    ) -> None:
+        self._find_group(group, observation_space, action_space)
+        order = self.group_spec.order
+        super().__init__(buffer_size, observation_space, action_space, env, device=device, n_envs=n_envs * order, **kwargs)
+
+    def add(  # type: ignore[override]
+        self,
+        obs: dict[str, np.ndarray],
+        next_obs: dict[str, np.ndarray],
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        spec = self.group_spec
+        elements = range(spec.order)
+
+        def images(value: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+            moved = [spec.transform_obs(g, value) for g in elements]
+            return {key: np.concatenate([m[key] for m in moved]) for key in value}
+
+        actions = np.concatenate([spec.transform_action(g, np.asarray(action)) for g in elements])
+        rewards, dones = (np.tile(np.asarray(x), (spec.order,) + (1,) * (np.ndim(x) - 1)) for x in (reward, done))
+        super().add(images(obs), images(next_obs), actions, rewards, dones, list(infos) * spec.order)
 
 
 class SymmetricRolloutBuffer(_BufferGroup, RolloutBuffer):

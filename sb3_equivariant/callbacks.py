@@ -16,10 +16,12 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
+from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
 from sb3_equivariant.algorithms import algorithm_of
 from sb3_equivariant.groups import GroupSpec
 from sb3_equivariant.metrics import (
+    Observations,
     model_group,
     off_grid_equivariance_error,
     policy_equivariance_error,
@@ -71,6 +73,17 @@ class StepRecorder(VecEnvWrapper):
         self.states.extend(np.asarray(obs))
         self.infos = infos
         return obs, rewards, dones, infos
+
+
+def _sampled(stored: np.ndarray | dict[str, np.ndarray], n: int, n_states: int, rng: np.random.Generator) -> Observations:
+    """
+    ``n_states`` of the first ``n`` observations of a rollout buffer (all envs' steps in one row each), drawn without
+    replacement; a ``DictRolloutBuffer``'s are arrays by key.
+    """
+    arrays = stored if isinstance(stored, dict) else {"": stored}
+    chosen = rng.choice(n, min(n_states, n), replace=False)
+    taken = {key: value.reshape(-1, *value.shape[2:])[:n][chosen] for key, value in arrays.items()}
+    return taken if isinstance(stored, dict) else taken[""]
 
 
 def recorded_steps(model: BaseAlgorithm, n_states: int = 256) -> StepRecorder | None:
@@ -154,7 +167,7 @@ class EquivarianceCallback(BaseCallback):
             self._last = self.num_timesteps
             self.measure()
 
-    def _states(self) -> tuple[np.ndarray, np.ndarray | None] | None:
+    def _states(self) -> tuple[Observations, np.ndarray | None] | None:
         rng = np.random.default_rng(self.num_timesteps)
         if self._steps is not None:
             return (np.array(self._steps.states), None) if self._steps.states else None
@@ -163,13 +176,17 @@ class EquivarianceCallback(BaseCallback):
             n = buffer.buffer_size if buffer.full else buffer.pos
             if hasattr(self.model.policy, "lstm_hidden_state_shape"):  # recurrent: the first env's steps, in order
                 return (buffer.observations[: min(n, self.n_states), 0], None) if n else None
-            obs = buffer.observations[:n].reshape(-1, buffer.observations.shape[-1])
-            return (obs[rng.choice(len(obs), min(self.n_states, len(obs)), replace=False)], None) if len(obs) else None
+            return (_sampled(buffer.observations, n * buffer.n_envs, self.n_states, rng), None) if n else None
         replay = cast(OffPolicyAlgorithm, self.model).replay_buffer  # not on-policy: the states are in a replay buffer
         if not isinstance(replay, ReplayBuffer) or replay.size() == 0:
             return None
+        if isinstance(replay, HerReplayBuffer) and not np.any(replay.ep_length > 0):
+            return None  # HER samples finished episodes only
         batch = replay.sample(min(self.n_states, replay.size() * replay.n_envs), env=self.model._vec_normalize_env)
-        return batch.observations.cpu().numpy(), batch.actions.cpu().numpy()
+        obs = batch.observations
+        if isinstance(obs, dict):  # a DictReplayBuffer's (HerReplayBuffer's) samples
+            return {key: value.cpu().numpy() for key, value in obs.items()}, batch.actions.cpu().numpy()
+        return obs.cpu().numpy(), batch.actions.cpu().numpy()
 
     def measure(self) -> dict[str, float] | None:
         """Measure now and log; ``None`` when no buffer state is available yet."""

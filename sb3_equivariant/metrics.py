@@ -8,7 +8,7 @@ The policy is measured in evaluation mode, as ``predict`` runs it.
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from typing import Any, cast
 
 import numpy as np
@@ -51,20 +51,43 @@ def model_group(model: BaseAlgorithm, group: GroupLike | None = None) -> Symmetr
     return component_group(group, who="measuring equivariance", env=model.env)[1]
 
 
-def raw_space(model: BaseAlgorithm) -> tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray]]:
+Observations = np.ndarray | dict[str, np.ndarray]
+
+
+def _float32(obs: Observations) -> Observations:
+    """Observations (an array, or arrays by key) as float32."""
+    if isinstance(obs, Mapping):
+        return {key: np.asarray(value, dtype=np.float32) for key, value in obs.items()}
+    return np.asarray(obs, dtype=np.float32)
+
+
+def raw_space(
+    model: BaseAlgorithm, spec: Symmetry
+) -> tuple[Callable[[Observations], np.ndarray], Callable[[np.ndarray], Observations]]:
     """
-    From the observations the policy receives to the env's, and back: ``VecNormalize``'s unnormalisation and
+    From the observations the policy receives to the env's, as flat arrays the group's matrices act on (a ``Dict``
+    observation's keys concatenated in the group's order), and back: ``VecNormalize``'s unnormalisation and
     normalisation when the model's env stack has one that normalises observations, else the identity.
 
     :param model: An SB3 model
+    :param spec: The group measured against
     """
     normalizer = model.get_vec_normalize_env() if model.env is not None else None
+    keys = spec.keys
+
+    def flat(obs: Observations) -> np.ndarray:
+        if keys is not None and isinstance(obs, Mapping):
+            return keys.flatten(obs).astype(np.float32)
+        return np.asarray(obs, dtype=np.float32).reshape(-1, spec.obs_dim)
+
+    def unflat(obs: np.ndarray) -> Observations:
+        return obs if keys is None else keys.unflatten(obs)
+
     if normalizer is None or not normalizer.norm_obs:
-        return (lambda obs: obs), (lambda obs: obs)
-    # SB3 types both for dict observations too; flat ones give arrays
+        return flat, lambda obs: _float32(unflat(obs))
     return (
-        lambda obs: cast(np.ndarray, normalizer.unnormalize_obs(obs)).astype(np.float32),
-        lambda obs: cast(np.ndarray, normalizer.normalize_obs(obs)).astype(np.float32),
+        lambda obs: flat(normalizer.unnormalize_obs(_float32(obs))),
+        lambda obs: _float32(normalizer.normalize_obs(unflat(obs))),
     )
 
 
@@ -83,7 +106,7 @@ def _measuring(model: BaseAlgorithm) -> Iterator[None]:
         model.policy.set_training_mode(training)
 
 
-def _policy_outputs(model: BaseAlgorithm) -> Callable[[np.ndarray], list[th.Tensor]]:
+def _policy_outputs(model: BaseAlgorithm) -> Callable[[Observations], list[th.Tensor]]:
     """
     What the policy gives for a state, as its algorithm's entry says it is read: tensors that transform with ``G``
     (first) and ``abs(G)`` (second, if any).
@@ -95,14 +118,14 @@ def _policy_outputs(model: BaseAlgorithm) -> Callable[[np.ndarray], list[th.Tens
     return (lambda obs: _distribution_outputs(model, obs)) if algorithm.on_policy else (lambda obs: _actor_outputs(model, obs))
 
 
-def _q_vector(model: BaseAlgorithm, obs: np.ndarray) -> th.Tensor:
+def _q_vector(model: BaseAlgorithm, obs: Observations) -> th.Tensor:
     """A Q-learning model's Q-values, one per action (DQN), or every quantile of each (QR-DQN: quantile, action)."""
     obs_tensor, _ = model.policy.obs_to_tensor(obs)
     network = cast(nn.Module, getattr(model.policy, "q_net", None) or model.policy.quantile_net)
     return network(obs_tensor)
 
 
-def _actor_outputs(model: BaseAlgorithm, obs: np.ndarray) -> list[th.Tensor]:
+def _actor_outputs(model: BaseAlgorithm, obs: Observations) -> list[th.Tensor]:
     """
     An off-policy actor's deterministic action, and its standard deviation if it is stochastic; for a policy that is
     its own actor (ARS's), the output of its network: the action, or the logits of ``Discrete`` actions.
@@ -133,7 +156,7 @@ def _sequence(policy: nn.Module, n: int) -> tuple[tuple[th.Tensor, th.Tensor], t
     return (zeros, zeros), starts
 
 
-def _distribution_outputs(model: BaseAlgorithm, obs: np.ndarray) -> list[th.Tensor]:
+def _distribution_outputs(model: BaseAlgorithm, obs: Observations) -> list[th.Tensor]:
     """
     An actor-critic policy's distribution parameters: action probabilities (a maskable policy's without a mask), or the
     Gaussian mean and std (a recurrent policy's at every step of the observations taken as one sequence from the zero
@@ -141,7 +164,7 @@ def _distribution_outputs(model: BaseAlgorithm, obs: np.ndarray) -> list[th.Tens
     """
     obs_tensor, _ = model.policy.obs_to_tensor(obs)
     policy = cast(ActorCriticPolicy, model.policy)
-    sequence = _sequence(policy, len(obs))
+    sequence = _sequence(policy, len(cast(np.ndarray, obs)))
     recurrent: Any = policy  # sb3-contrib's RecurrentActorCriticPolicy, which takes the state and returns the next
     distribution = (
         policy.get_distribution(obs_tensor) if sequence is None else recurrent.get_distribution(obs_tensor, *sequence)[0]
@@ -163,7 +186,7 @@ def _error(got: list[th.Tensor], expected: list[th.Tensor], reps: list[np.ndarra
     return errors
 
 
-def policy_equivariance_error(model: BaseAlgorithm, obs: np.ndarray, group: GroupLike | None = None) -> float:
+def policy_equivariance_error(model: BaseAlgorithm, obs: Observations, group: GroupLike | None = None) -> float:
     """
     Mean over group elements (a continuous group's at ``ROTATION_ANGLES`` random angles), states and entries of
     ``|pi(F_g s) - G_g pi(s)|``. Actor-critic
@@ -174,18 +197,21 @@ def policy_equivariance_error(model: BaseAlgorithm, obs: np.ndarray, group: Grou
     (RecurrentPPO): the observations are one sequence, in order, from the zero state, and the error is over every step.
 
     :param model: An SB3 model, equivariant or plain
-    :param obs: Observations as the policy receives them, shape (n, obs_dim)
+    :param obs: Observations as the policy receives them, shape (n, obs_dim) (for ``Dict`` observations, arrays by
+        key, each (n, size))
     :param group: Group to measure against (default: see ``model_group``)
     """
     spec = model_group(model, group)
     transforms = [(obs_matrix, [action, std]) for obs_matrix, action, std in measured_elements(spec)]
-    return _transformed_policy_error(model, np.asarray(obs, dtype=np.float32).reshape(-1, spec.obs_dim), transforms)
+    return _transformed_policy_error(model, spec, obs, transforms)
 
 
-def _transformed_policy_error(model: BaseAlgorithm, obs: np.ndarray, transforms: list[tuple[np.ndarray, list]]) -> float:
+def _transformed_policy_error(
+    model: BaseAlgorithm, spec: Symmetry, obs: Observations, transforms: list[tuple[np.ndarray, list]]
+) -> float:
     """Mean ``|pi(F s) - R pi(s)|`` over ``(F, [R for each policy output])`` pairs, states and entries."""
     outputs = _policy_outputs(model)
-    to_raw, to_policy = raw_space(model)
+    to_raw, to_policy = raw_space(model, spec)
     raw = to_raw(obs)
     errors = []
     with _measuring(model):
@@ -196,28 +222,27 @@ def _transformed_policy_error(model: BaseAlgorithm, obs: np.ndarray, transforms:
     return float(np.mean(errors))
 
 
-def q_invariance_error(model: BaseAlgorithm, obs: np.ndarray, actions: np.ndarray, group: GroupLike | None = None) -> float:
+def q_invariance_error(model: BaseAlgorithm, obs: Observations, actions: np.ndarray, group: GroupLike | None = None) -> float:
     """
     Mean over group elements (see ``policy_equivariance_error``), states, critics (and quantiles) of
     ``|Q(F_g s, G_g a) - Q(s, a)|``.
 
     :param model: An SB3 off-policy model (TD3, DDPG, SAC, TQC), equivariant or plain
-    :param obs: Observations as the critic receives them, shape (n, obs_dim)
+    :param obs: Observations as the critic receives them, shape (n, obs_dim) (``Dict``: arrays by key)
     :param actions: Actions as the critic receives them (SB3 scales ``Box`` actions to [-1, 1], as stored in its
         replay buffer), shape (n, action_dim)
     :param group: Group to measure against (default: see ``model_group``)
     """
     algorithm_of(model).require("q_values", "quantiles")
     spec = model_group(model, group)
-    obs = np.asarray(obs, dtype=np.float32).reshape(-1, spec.obs_dim)
     actions = np.asarray(actions, dtype=np.float32).reshape(-1, spec.action_dim)
     critic = cast(nn.Module, model.policy.critic)
 
-    def q_values(o: np.ndarray, a: np.ndarray) -> th.Tensor:
+    def q_values(o: Observations, a: np.ndarray) -> th.Tensor:
         out = critic(model.policy.obs_to_tensor(o)[0], th.as_tensor(a, device=model.device))
         return th.cat([q.flatten(1) for q in out], dim=1) if isinstance(out, tuple) else out.flatten(1)
 
-    to_raw, to_policy = raw_space(model)
+    to_raw, to_policy = raw_space(model, spec)
     raw = to_raw(obs)
     errors = []
     with _measuring(model):
@@ -229,25 +254,24 @@ def q_invariance_error(model: BaseAlgorithm, obs: np.ndarray, actions: np.ndarra
     return float(np.mean(errors))
 
 
-def value_invariance_error(model: BaseAlgorithm, obs: np.ndarray, group: GroupLike | None = None) -> float:
+def value_invariance_error(model: BaseAlgorithm, obs: Observations, group: GroupLike | None = None) -> float:
     """
     Mean over group elements (see ``policy_equivariance_error``) and states of ``|V(F_g s) - V(s)|``.
 
     :param model: An SB3 actor-critic model (PPO, A2C, RecurrentPPO: see ``policy_equivariance_error``), equivariant or
         plain
-    :param obs: Observations as the policy receives them, shape (n, obs_dim)
+    :param obs: Observations as the policy receives them, shape (n, obs_dim) (``Dict``: arrays by key)
     :param group: Group to measure against (default: see ``model_group``)
     """
     algorithm_of(model).require("values")
     spec = model_group(model, group)
-    obs = np.asarray(obs, dtype=np.float32).reshape(-1, spec.obs_dim)
     policy = cast(ActorCriticPolicy, model.policy)
-    to_raw, to_policy = raw_space(model)
+    to_raw, to_policy = raw_space(model, spec)
     raw = to_raw(obs)
     errors = []
-    sequence = _sequence(policy, len(obs))
+    sequence = _sequence(policy, len(raw))
 
-    def values_of(o: np.ndarray) -> th.Tensor:
+    def values_of(o: Observations) -> th.Tensor:
         obs_tensor = policy.obs_to_tensor(o)[0]
         recurrent: Any = policy  # see _distribution_outputs
         return policy.predict_values(obs_tensor) if sequence is None else recurrent.predict_values(obs_tensor, *sequence)
@@ -271,7 +295,7 @@ def off_grid_angles(order: int, n: int = 8) -> np.ndarray:
 
 
 def off_grid_equivariance_error(
-    model: BaseAlgorithm, obs: np.ndarray, angles: np.ndarray | None = None, group: GroupLike | None = None
+    model: BaseAlgorithm, obs: Observations, angles: np.ndarray | None = None, group: GroupLike | None = None
 ) -> float:
     """
     How far a policy is from equivariance to the whole rotation group SO(2), not only its C_N grid: the mean over
@@ -286,12 +310,11 @@ def off_grid_equivariance_error(
     :param group: A rotation group, or a C_N group with a ``rotation_generator`` (default: see ``model_group``)
     """
     spec = model_group(model, group)
-    obs = np.asarray(obs, dtype=np.float32).reshape(-1, spec.obs_dim)
     if isinstance(spec, RotationSpec):
         chosen = spec.random_angles(ROTATION_ANGLES) if angles is None else np.asarray(angles, dtype=np.float64).ravel()
         elements = [spec.element(float(theta)) for theta in chosen]
         transforms = [(e["observation"], [e["action"], e["std"]]) for e in elements]
-        return _transformed_policy_error(model, obs, transforms)
+        return _transformed_policy_error(model, spec, obs, transforms)
     assert isinstance(spec, GroupSpec)
     if spec.rotation_generator is None:
         raise ValueError(
@@ -301,4 +324,4 @@ def off_grid_equivariance_error(
     angles = off_grid_angles(spec.order) if angles is None else np.asarray(angles, dtype=np.float64).ravel()
     identity = [spec.action.matrices[0], spec.abs_action.matrices[0]]
     transforms = [(spec.rotation(theta), identity) for theta in angles]
-    return _transformed_policy_error(model, obs, transforms)
+    return _transformed_policy_error(model, spec, obs, transforms)

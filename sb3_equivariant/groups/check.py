@@ -293,7 +293,13 @@ def _elements(spec: Symmetry, seed: int) -> Callable[[int], list[Element]]:
 
 
 def _block_of(spec: Symmetry, index: int) -> str:
-    """For a rotation group: the declared block an observation index is in, as the check's message names it."""
+    """
+    Where an observation index is, as the check's message names it: for a group of ``Dict`` observations, its key and
+    entry; for a rotation group, the declared block.
+    """
+    if spec.keys is not None:
+        key = next(k for k, block in spec.keys.slices.items() if block.start <= index < block.stop)
+        return f", entry {index - spec.keys.slices[key].start} of key '{key}'"
     if not isinstance(spec, RotationSpec):
         return ""
     pair = spec.pair_of(index)
@@ -411,7 +417,7 @@ def _judge(report: SymmetryReport, env_id: str, spec: Symmetry, gaps: _Gaps) -> 
 
 def _check(env: gym.Env, env_id: str, spec: Symmetry, n_states: int, seed: int) -> SymmetryReport:
     assert spec.simulator is not None
-    sim = Simulator(env, spec.simulator, spec.state_angles)
+    sim = Simulator(env, spec.simulator, spec.state_angles, spec.keys)
     states, actions = _sample(env, sim, n_states, seed)
     if isinstance(spec, GroupSpec):
         assert spec.state is not None  # a GroupSpec has simulator-state matrices exactly when it has a simulator
@@ -462,7 +468,7 @@ def action_mask_failure(env: gym.Env, spec: GroupSpec, n_states: int = 20, seed:
     if masks is None:
         return ""
     assert spec.simulator is not None, "the mask check mirrors simulator states"
-    sim = Simulator(env, spec.simulator, spec.state_angles)
+    sim = Simulator(env, spec.simulator, spec.state_angles, spec.keys)
     states, _ = _sample(env, sim, n_states, seed)
     return _mask_gaps(sim, masks, states, _elements(spec, seed))[2]
 

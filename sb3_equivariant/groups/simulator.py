@@ -26,6 +26,7 @@ from typing import Any, Protocol, TypeGuard
 import gymnasium as gym
 import numpy as np
 
+from sb3_equivariant.groups.keys import KeyLayout
 from sb3_equivariant.groups.spec import SIMULATORS
 
 
@@ -49,9 +50,10 @@ class Simulator:
     :param env: The environment (wrapped or not); its ``unwrapped`` env is driven directly
     :param simulator: ``"classic"`` or ``"mujoco"``, one of ``SIMULATORS`` (see the module docstring)
     :param angles: Raw state coordinates held as ``(cos, sin)`` pairs (see the module docstring)
+    :param keys: For an env with ``Dict`` observations, the group's key layout: observations are flattened by it
     """
 
-    def __init__(self, env: gym.Env, simulator: str, angles: tuple[int, ...] = ()) -> None:
+    def __init__(self, env: gym.Env, simulator: str, angles: tuple[int, ...] = (), keys: KeyLayout | None = None) -> None:
         if simulator not in SIMULATORS:
             raise ValueError(f"unknown simulator {simulator!r}; expected one of {SIMULATORS}")
         self.env = env
@@ -60,6 +62,7 @@ class Simulator:
         #: How the simulator state is read and set: ``"classic"`` or ``"mujoco"``
         self.simulator = simulator
         self.angles = tuple(sorted(angles))
+        self.keys = keys
         name = type(self.unwrapped).__name__
         if simulator == "mujoco" and not (hasattr(self.unwrapped, "data") and hasattr(self.unwrapped, "set_state")):
             raise ValueError(f"simulator 'mujoco' needs a MuJoCo env (with `data` and `set_state`), but {name} is not one")
@@ -147,10 +150,16 @@ class Simulator:
     def observe(self) -> np.ndarray:
         """The observation of the current state, as float64."""
         if self._obs_fn is not None:
-            obs = np.array(self._obs_fn(), dtype=np.float64)
+            obs = self._flat(self._obs_fn())
         else:
             obs = np.array(np.array(self.unwrapped.state, dtype=np.float32), dtype=np.float64)
         return np.concatenate([obs, self._clock()])
+
+    def _flat(self, obs: Any) -> np.ndarray:
+        """An observation as a flat float64 array (a ``Dict`` one's keys concatenated in the group's order)."""
+        if self.keys is not None and isinstance(obs, dict):
+            return self.keys.flatten(obs)[0].astype(np.float64)
+        return np.array(obs, dtype=np.float64)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool]:
         """
@@ -162,8 +171,7 @@ class Simulator:
         obs, reward, terminated, truncated, _ = self.unwrapped.step(action)
         if self.clock is not None:
             self.clock.set_phase(self.clock.phase + self.clock.increment)
-        obs = np.concatenate([np.array(obs, dtype=np.float64), self._clock()])
-        return obs, float(reward), bool(terminated), bool(truncated)
+        return np.concatenate([self._flat(obs), self._clock()]), float(reward), bool(terminated), bool(truncated)
 
 
 def _wrappers(env: gym.Env) -> list[gym.Env]:

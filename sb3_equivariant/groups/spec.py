@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 
 from sb3_equivariant.groups.elements import as_matrices, closure, multiplication_table, validate_matrices
+from sb3_equivariant.groups.keys import KeyLayout
 from sb3_equivariant.groups.representation import MATRIX_ATOL, Representation
 from sb3_equivariant.groups.symmetry import ActionType, GroupRecord, Symmetry, record_matrix
 
@@ -46,6 +48,18 @@ def check_flat_box(observation_space: spaces.Space, who: str) -> spaces.Box:
     )
 
 
+def _check_options(name: str, action_type: str, simulator: str | None, has_states: bool, has_angles: bool) -> None:
+    """``ValueError`` for ``GroupSpec`` options that do not go together."""
+    if action_type not in ("box", "discrete"):
+        raise ValueError(f"action_type must be 'box' or 'discrete', not {action_type!r}")
+    if has_states != (simulator is not None):
+        raise ValueError("state_matrices and simulator must be given together (or neither)")
+    if simulator is not None and simulator not in SIMULATORS:
+        raise ValueError(f"unknown simulator {simulator!r}; expected one of {SIMULATORS}")
+    if has_angles and not has_states:
+        raise ValueError(f"group '{name}': state_angles need state_matrices and simulator")
+
+
 class GroupSpec(Symmetry):
     """
     A finite symmetry group of an environment: per element an observation matrix ``F_g`` and an action matrix ``G_g``.
@@ -55,7 +69,13 @@ class GroupSpec(Symmetry):
     be signed permutations (so that clipping and tanh commute with them); ``Discrete(n)`` action matrices must be
     n x n permutations, acting on one-hot actions. Every violation raises a ``ValueError`` naming the element.
 
-    :param obs_matrices: One (obs_dim, obs_dim) matrix per element
+    A group of ``Dict`` observations acts key by key: give ``obs_matrices`` as a mapping from each key to its matrices
+    (one per element); the observation matrix is then their block-diagonal sum in sorted key order (``KeyLayout``),
+    the order in which the policies concatenate the keys. ``achieved_goal`` and ``desired_goal`` must share one
+    representation (HER writes one into the other).
+
+    :param obs_matrices: One (obs_dim, obs_dim) matrix per element, or for ``Dict`` observations a mapping from each
+        key to one matrix per element
     :param action_matrices: One (action_dim, action_dim) matrix per element (n x n for ``Discrete(n)``)
     :param action_type: ``"box"`` or ``"discrete"``
     :param name: Name used in messages and the registry
@@ -71,11 +91,13 @@ class GroupSpec(Symmetry):
         permutations is constant). Used to measure equivariance between the grid angles (``rotation``)
     :param unchecked_reason: For a spec without simulator-state matrices: why the dynamics cannot be checked,
         reported by ``check_symmetry``
+    :param obs_keys: ``(key, size)`` pairs in concatenation order, for block-diagonal ``obs_matrices`` of ``Dict``
+        observations given whole (as a record keeps them); not needed with a mapping
     """
 
     def __init__(
         self,
-        obs_matrices: Sequence[np.ndarray] | np.ndarray,
+        obs_matrices: Sequence[np.ndarray] | np.ndarray | Mapping[str, Sequence[np.ndarray] | np.ndarray],
         action_matrices: Sequence[np.ndarray] | np.ndarray,
         action_type: ActionType = "box",
         name: str = "custom",
@@ -85,19 +107,18 @@ class GroupSpec(Symmetry):
         state_angles: Sequence[int] = (),
         rotation_generator: np.ndarray | None = None,
         unchecked_reason: str | None = None,
+        obs_keys: Sequence[tuple[str, int]] | None = None,
     ) -> None:
-        if action_type not in ("box", "discrete"):
-            raise ValueError(f"action_type must be 'box' or 'discrete', not {action_type!r}")
-        if (state_matrices is None) != (simulator is None):
-            raise ValueError("state_matrices and simulator must be given together (or neither)")
-        if simulator is not None and simulator not in SIMULATORS:
-            raise ValueError(f"unknown simulator {simulator!r}; expected one of {SIMULATORS}")
+        self.keys: KeyLayout | None = None
+        if isinstance(obs_matrices, Mapping):
+            self.keys, obs_matrices = KeyLayout.assemble(obs_matrices, f"group '{name}': observation matrices")
+        elif obs_keys is not None:
+            self.keys = KeyLayout(obs_keys)
+        _check_options(name, action_type, simulator, state_matrices is not None, bool(state_angles))
         self.name = name
         self.action_type: ActionType = action_type
         self.simulator = simulator
         self.state_angles = tuple(int(i) for i in state_angles)
-        if self.state_angles and state_matrices is None:
-            raise ValueError(f"group '{name}': state_angles need state_matrices and simulator")
         self.unchecked_reason = unchecked_reason
 
         parts = {"observation": as_matrices(obs_matrices, "observation"), "action": as_matrices(action_matrices, "action")}
@@ -108,6 +129,8 @@ class GroupSpec(Symmetry):
             raise ValueError(f"group '{name}': differing element counts {counts}; give one matrix of each kind per element")
         stacks = {what: np.stack(ms) for what, ms in parts.items()}
         validate_matrices(stacks, name, action_type)
+        if self.keys is not None:
+            self.keys.validate(stacks["observation"], name)
         table = multiplication_table(stacks, name)
 
         self.table = table
@@ -160,7 +183,7 @@ class GroupSpec(Symmetry):
     @classmethod
     def from_generators(
         cls,
-        obs_generators: Sequence[np.ndarray],
+        obs_generators: Sequence[np.ndarray] | Mapping[str, Sequence[np.ndarray]],
         action_generators: Sequence[np.ndarray],
         action_type: ActionType = "box",
         name: str = "custom",
@@ -173,7 +196,8 @@ class GroupSpec(Symmetry):
         """
         Build a spec from generators: the identity comes first, then every product of generators.
 
-        :param obs_generators: Observation matrix of each generator
+        :param obs_generators: Observation matrix of each generator, or for ``Dict`` observations a mapping from each key
+            to its matrix of each generator
         :param action_generators: Action matrix of each generator
         :param action_type: ``"box"`` or ``"discrete"``
         :param name: Name of the group
@@ -182,6 +206,9 @@ class GroupSpec(Symmetry):
         :param max_order: Largest group accepted; the closure stops with a ``ValueError`` past it
         :param options: Further ``GroupSpec`` arguments (``state_angles``, ``rotation_generator``, ``unchecked_reason``)
         """
+        if isinstance(obs_generators, Mapping):
+            layout, obs_generators = KeyLayout.assemble(obs_generators, f"group '{name}': observation generators")
+            options["obs_keys"] = layout.keys
         gens = [as_matrices(obs_generators, "observation generator"), as_matrices(action_generators, "action generator")]
         if state_generators is not None:
             gens.append(as_matrices(state_generators, "simulator-state generator"))
@@ -219,6 +246,7 @@ class GroupSpec(Symmetry):
         """
         if isinstance(n_stack, bool) or not isinstance(n_stack, int) or n_stack < 1:
             raise ValueError(f"n_stack must be a positive integer, not {n_stack!r}")
+        self._flat_only("a stack of frames")
         eye = np.eye(n_stack)
         generator = None if self.rotation_generator is None else np.kron(eye, self.rotation_generator)
         return GroupSpec(
@@ -243,6 +271,7 @@ class GroupSpec(Symmetry):
         """
         if self.rotation_generator is not None:
             raise ValueError(f"group '{self.name}' is a rotation group: a gait clock is for mirror groups")
+        self._flat_only("a gait clock")
         if shifted is None:
             if self.order > 2:
                 raise ValueError(
@@ -274,6 +303,14 @@ class GroupSpec(Symmetry):
             unchecked_reason=self.unchecked_reason,
         )
 
+    def _flat_only(self, what: str) -> None:
+        """``ValueError`` for a group of ``Dict`` observations: ``what`` is built for flat ones."""
+        if self.keys is not None:
+            raise ValueError(
+                f"group '{self.name}' acts on Dict observations (keys {', '.join(self.keys.names)}): {what} is "
+                "built for flat observations"
+            )
+
     # ----------------------------------------------------------------- records (model files, settings)
     def to_record(self) -> GroupRecord:
         """
@@ -288,6 +325,8 @@ class GroupSpec(Symmetry):
         }
         if self.rotation_generator is not None:
             record["rotation_generator"] = self.rotation_generator.tolist()
+        if self.keys is not None:
+            record["obs_keys"] = self.keys.to_record()
         return record
 
     @classmethod
@@ -306,6 +345,7 @@ class GroupSpec(Symmetry):
             record["action_type"],
             record["name"],
             rotation_generator=record_matrix(record.get("rotation_generator")),
+            obs_keys=[(str(key), int(size)) for key, size in record.get("obs_keys", [])] or None,
         )
 
     def same_matrices(self, other: object) -> bool:
@@ -313,6 +353,7 @@ class GroupSpec(Symmetry):
         return (
             isinstance(other, GroupSpec)
             and self.action_type == other.action_type
+            and (self.keys and self.keys.keys) == (other.keys and other.keys.keys)
             and np.array_equal(self.obs.matrices, other.obs.matrices)
             and np.array_equal(self.action.matrices, other.action.matrices)
         )
@@ -347,14 +388,23 @@ class GroupSpec(Symmetry):
         """For ``Discrete``: ``perm[g, a]`` is the action that element g maps action a to."""
         return np.argmax(self.action.matrices, axis=1)
 
-    def transform_obs(self, element: int, obs: np.ndarray) -> np.ndarray:
+    def transform_obs(self, element: int, obs: np.ndarray | Mapping[str, np.ndarray]) -> Any:
         """
-        Apply ``F_g`` to a batch of observations (last axis).
+        Apply ``F_g`` to a batch of observations (last axis); for a group of ``Dict`` observations, to each key.
 
         :param element: Index of the group element
-        :param obs: Observations, shape (..., obs_dim)
+        :param obs: Observations, shape (..., obs_dim), or for ``Dict`` observations arrays by key, each (..., size)
         """
-        return self.obs.apply(element, obs)
+        keys = self.keys
+        if not isinstance(obs, Mapping):
+            if keys is None:
+                return self.obs.apply(element, obs)
+            raise ValueError(f"group '{self.name}' acts on Dict observations (keys {', '.join(keys.names)}), not arrays")
+        if keys is None:
+            raise ValueError(f"group '{self.name}' acts on flat observations, not Dict ones (keys {', '.join(obs)})")
+        shapes = {key: np.shape(obs[key]) for key in keys.names}
+        moved = keys.unflatten(self.obs.apply(element, keys.flatten(obs)))
+        return {key: moved[key].reshape(shapes[key]).astype(np.asarray(obs[key]).dtype, copy=False) for key in shapes}
 
     def transform_action(self, element: int, action: np.ndarray) -> np.ndarray:
         """
@@ -384,9 +434,23 @@ class GroupSpec(Symmetry):
         """
         Check that this spec fits an environment's spaces; ``ValueError`` with the reason otherwise.
 
-        :param observation_space: Must be a flat ``Box`` of size ``obs_dim``
+        :param observation_space: Must be a flat ``Box`` of size ``obs_dim`` (a ``Dict`` of the group's keys, each a flat
+            ``Box`` of its size, for a group of ``Dict`` observations)
         :param action_space: ``Box`` of size ``action_dim`` whose bounds ``G`` maps onto themselves, or ``Discrete(n)``
         """
+        if self.keys is not None:
+            self.keys.check_space(observation_space, self.name)
+        elif isinstance(observation_space, spaces.Dict):
+            raise ValueError(
+                f"group '{self.name}' acts on flat observations, but the observation space is a Dict (keys "
+                f"{', '.join(observation_space.spaces)}): build the group key by key, GroupSpec({{key: matrices, ...}}, ...)"
+            )
+        else:
+            self._check_flat_obs(observation_space)
+        self._check_actions(action_space)
+
+    def _check_flat_obs(self, observation_space: spaces.Space) -> None:
+        """``ValueError`` unless the space is a flat ``Box`` of ``obs_dim`` entries."""
         box = check_flat_box(observation_space, f"group '{self.name}'")
         if box.shape[0] != self.obs_dim:
             n, rest = divmod(box.shape[0], self.obs_dim)
@@ -400,6 +464,9 @@ class GroupSpec(Symmetry):
                 f"group '{self.name}' acts on {self.obs_dim}-dimensional observations, "
                 f"but the observation space has shape {observation_space.shape}{stacked}"
             )
+
+    def _check_actions(self, action_space: spaces.Space) -> None:
+        """``ValueError`` unless the group acts on the action space."""
         if self.action_type == "discrete":
             if not isinstance(action_space, spaces.Discrete):
                 raise ValueError(f"group '{self.name}' was built for Discrete actions, but the action space is {action_space}")

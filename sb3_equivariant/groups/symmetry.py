@@ -13,6 +13,7 @@ import numpy as np
 from gymnasium import spaces
 
 if TYPE_CHECKING:
+    from sb3_equivariant.groups.keys import KeyLayout
     from sb3_equivariant.groups.spec import GroupSpec
 
 ActionType = Literal["box", "discrete"]
@@ -22,7 +23,8 @@ Pair = tuple[int, int]
 class GroupRecord(TypedDict, total=False):
     """
     What a model file keeps of its group (``Symmetry.to_record``): the name it was found by, its action type and its
-    matrices (a finite group: ``obs``, ``action``, optionally ``rotation_generator``), or its rotating pairs
+    matrices (a finite group: ``obs``, ``action``, optionally ``rotation_generator``, and ``obs_keys`` for ``Dict``
+    observations), or its rotating pairs
     (a rotation group, ``kind`` ``"rotation"``).
     """
 
@@ -40,6 +42,7 @@ class GroupRecord(TypedDict, total=False):
     action_vectors: list[list[int]]
     reflection_obs: list
     reflection_action: list
+    obs_keys: list[list]
 
 
 class Symmetry(ABC):
@@ -64,6 +67,8 @@ class Symmetry(ABC):
     state_angles: tuple[int, ...]
     #: Why the dynamics cannot be checked, for a group without a simulator
     unchecked_reason: str | None
+    #: How the group acts on a ``Dict`` observation, key by key (``None``: on a flat one)
+    keys: KeyLayout | None = None
 
     @property
     @abstractmethod

@@ -17,7 +17,7 @@ from torch import nn
 from sb3_equivariant.groups import GroupLike, GroupRecord, GroupSpec, Representation, Symmetry
 from sb3_equivariant.nn import CanonicalFrame, EquivariantLinear, EquivariantMLP, FramedHead
 from sb3_equivariant.policies.bases import ActorCriticBase
-from sb3_equivariant.policies.common import GroupPolicy, canonical_frame, policy_group, reject_unsupported
+from sb3_equivariant.policies.common import GroupPolicy, canonical_frame, group_features, policy_group, reject_unsupported
 
 
 class EquivMlpExtractor(nn.Module):
@@ -108,7 +108,9 @@ class EquivActorCriticNetworks(GroupPolicy, ActorCriticBase):
         from in the SB3 class's ``__init__``: call it first.
         """
         reject_unsupported(use_sde, features_extractor_class)
-        record, spec = policy_group(group, observation_space, action_space, who=self.alias, rotations=self.rotations)
+        record, spec = policy_group(
+            group, observation_space, action_space, who=self.alias, rotations=self.rotations, dict_input=self.dict_input
+        )
         self.group_record, self.group_spec = record, spec
         return record, spec
 
@@ -213,6 +215,9 @@ class EquivActorCriticPolicy(EquivActorCriticNetworks, ActorCriticPolicy):
         **kwargs: Any,
     ) -> None:
         record, spec = self._find_group(group, observation_space, action_space, use_sde, features_extractor_class)
+        features_extractor_class, features_extractor_kwargs = group_features(
+            spec, features_extractor_class, features_extractor_kwargs
+        )
         super().__init__(
             observation_space,
             action_space,
@@ -243,3 +248,13 @@ def _joined(orbits: np.ndarray, pairs: Sequence[tuple[int, int]]) -> np.ndarray:
         a, b = label[x], label[y]
         label[label == max(a, b)] = min(a, b)
     return np.unique(label, return_inverse=True)[1]
+
+
+class EquivMultiInputActorCriticPolicy(EquivActorCriticPolicy):
+    """
+    ``EquivActorCriticPolicy`` for ``Dict`` observations (``MultiInputPolicy``'s counterpart): the group acts on each
+    ``Box`` key (``GroupSpec`` built key by key), and ``KeyConcatExtractor`` concatenates the keys in its order.
+    """
+
+    dict_input = True
+    alias = "EquivMultiInputPolicy"

@@ -17,6 +17,7 @@ from sb3_equivariant.groups.check import mask_failures, observation_mask
 from sb3_equivariant.groups.spec import check_flat_box
 from sb3_equivariant.nn import CanonicalFrame
 from sb3_equivariant.policies.bases import PolicyBase
+from sb3_equivariant.policies.dict_features import KeyConcatExtractor
 
 
 def symmetry_breaking_wrappers(algorithm: BaseAlgorithm, spec: Symmetry | None = None) -> list[str]:
@@ -69,6 +70,7 @@ def policy_group(
     who: str = "EquivMlpPolicy",
     rotations: bool = True,
     exact: bool = True,
+    dict_input: bool = False,
 ) -> tuple[GroupRecord, Symmetry]:
     """
     Find the group of a policy (see ``component_group``) and check it against the policy's spaces. An exact policy
@@ -81,9 +83,10 @@ def policy_group(
     :param who: The policy's name, for messages
     :param rotations: Whether the policy takes continuous rotation groups
     :param exact: Whether the policy is exactly equivariant (the warnings are about that)
+    :param dict_input: Whether the policy takes ``Dict`` observations (``EquivMultiInputPolicy``) instead of flat ones
     :return: The record its files keep and the group
     """
-    check_flat_box(observation_space, who)  # the actual space named, before any group lookup
+    check_observation_kind(observation_space, who, dict_input)  # the actual space named, before any group lookup
     algorithm = constructing_algorithm()
     record, spec = component_group(group, who=who, algorithm=algorithm, kwargs_attribute="policy_kwargs", rotations=rotations)
     spec.check_spaces(observation_space, action_space)
@@ -100,6 +103,37 @@ def policy_group(
     return record, spec
 
 
+def check_observation_kind(observation_space: spaces.Space, who: str, dict_input: bool) -> None:
+    """
+    ``ValueError`` naming the policy to use unless a policy for ``Dict`` observations gets a ``Dict`` space, and one for
+    flat observations a flat ``Box``.
+    """
+    if dict_input and not isinstance(observation_space, spaces.Dict):
+        raise ValueError(
+            f"{who} takes Dict observations, but the observation space is {observation_space}: use EquivMlpPolicy"
+        )
+    if not dict_input and isinstance(observation_space, spaces.Dict):
+        raise ValueError(
+            f"{who} takes flat Box observations, but the observation space is a Dict (keys "
+            f"{', '.join(observation_space.spaces)}): use EquivMultiInputPolicy"
+        )
+    if not dict_input:
+        check_flat_box(observation_space, who)
+
+
+def group_features(
+    spec: Symmetry, features_extractor_class: type, features_extractor_kwargs: dict[str, Any] | None
+) -> tuple[type, dict[str, Any] | None]:
+    """
+    The features extractor of an equivariant policy and its arguments: as given for flat observations (where
+    ``reject_unsupported`` admits ``FlattenExtractor`` only), ``KeyConcatExtractor`` in the group's key order for
+    ``Dict`` ones.
+    """
+    if spec.keys is None:
+        return features_extractor_class, features_extractor_kwargs
+    return KeyConcatExtractor, {"keys": spec.keys.names}
+
+
 class GroupPolicy(PolicyBase):
     """
     What every policy with a group does with it: keeps its record in the policy's own files
@@ -108,6 +142,8 @@ class GroupPolicy(PolicyBase):
 
     group_record: GroupRecord
     group_spec: Symmetry
+    #: Whether the policy takes ``Dict`` observations (``EquivMultiInputPolicy``)
+    dict_input = False
 
     def _keep_group(self, record: GroupRecord, spec: Symmetry) -> None:
         """Keep the group (call once the module is initialised)."""
@@ -137,14 +173,16 @@ def reject_unsupported(use_sde: bool, features_extractor_class: type) -> None:
 
     :param use_sde: gSDE's state-dependent noise matrix is not equivariant
     :param features_extractor_class: only ``FlattenExtractor`` (the identity on flat ``Box`` observations) commutes
-        with the group
+        with the group; on ``Dict`` observations, ``KeyConcatExtractor`` (which ``group_features`` puts in its place)
     """
+    from sb3_equivariant.policies.dict_features import KeyConcatExtractor
+
     if use_sde:
         raise ValueError(
             "EquivMlpPolicy does not support use_sde=True: gSDE's state-dependent noise matrix breaks equivariance; "
             "use the default Gaussian exploration"
         )
-    if features_extractor_class is not FlattenExtractor:
+    if features_extractor_class not in (FlattenExtractor, KeyConcatExtractor):
         raise ValueError(
             f"EquivMlpPolicy needs features_extractor_class=FlattenExtractor, got {features_extractor_class.__name__}: "
             "another extractor would not be equivariant"

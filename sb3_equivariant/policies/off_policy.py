@@ -22,7 +22,7 @@ from torch import nn
 from sb3_equivariant.groups import GroupLike, Representation, Symmetry, resolve_group
 from sb3_equivariant.nn import EquivariantMLP, FramedNetwork, PairTurn, set_weight_cache
 from sb3_equivariant.policies.bases import CriticBase, OffPolicyBase, PolicyBase, SquashedGaussianActorBase
-from sb3_equivariant.policies.common import GroupPolicy, canonical_frame, policy_group, reject_unsupported
+from sb3_equivariant.policies.common import GroupPolicy, canonical_frame, group_features, policy_group, reject_unsupported
 
 
 class _GroupActor(PolicyBase):
@@ -177,8 +177,13 @@ class _EquivOffPolicy(GroupPolicy, OffPolicyBase):
 
     def __init__(self, observation_space, action_space, lr_schedule: Schedule, *args, group=None, **kwargs) -> None:
         reject_unsupported(kwargs.get("use_sde", False), kwargs.get("features_extractor_class", FlattenExtractor))
-        record, spec = policy_group(group, observation_space, action_space, who=self.alias, rotations=self.rotations)
+        record, spec = policy_group(
+            group, observation_space, action_space, who=self.alias, rotations=self.rotations, dict_input=self.dict_input
+        )
         self._check_group(spec)
+        kwargs["features_extractor_class"], kwargs["features_extractor_kwargs"] = group_features(
+            spec, kwargs.get("features_extractor_class", FlattenExtractor), kwargs.get("features_extractor_kwargs")
+        )
         self.group_record, self.group_spec = record, spec  # the actor and critics are built from them in super().__init__
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
         self._keep_group(record, spec)
@@ -223,3 +228,17 @@ class EquivSACPolicy(_EquivOffPolicy, sac_policies.SACPolicy):
 
     actor_class = EquivSACActor
     critic_class = EquivContinuousCritic
+
+
+class EquivMultiInputTD3Policy(EquivTD3Policy):
+    """``EquivTD3Policy`` for ``Dict`` observations (see ``EquivMultiInputActorCriticPolicy``)."""
+
+    dict_input = True
+    alias = "EquivMultiInputPolicy"
+
+
+class EquivMultiInputSACPolicy(EquivSACPolicy):
+    """``EquivSACPolicy`` for ``Dict`` observations (see ``EquivMultiInputActorCriticPolicy``)."""
+
+    dict_input = True
+    alias = "EquivMultiInputPolicy"

@@ -20,7 +20,7 @@ from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
 from sb3_equivariant.groups import GroupLike, GroupSpec, resolve_group
 from sb3_equivariant.nn import EquivariantMLP
 from sb3_equivariant.policies.bases import PolicyBase, ScheduledPolicyBase
-from sb3_equivariant.policies.common import GroupPolicy, policy_group, reject_unsupported
+from sb3_equivariant.policies.common import GroupPolicy, group_features, policy_group, reject_unsupported
 
 
 class GroupQNetwork(PolicyBase):
@@ -62,6 +62,8 @@ class EquivQLearningPolicy(GroupPolicy, ScheduledPolicyBase):
     """
 
     group_spec: GroupSpec
+    #: The policy's name in SB3's ``policy_aliases``, for messages
+    alias = "EquivMlpPolicy"
 
     def __init__(
         self,
@@ -73,8 +75,13 @@ class EquivQLearningPolicy(GroupPolicy, ScheduledPolicyBase):
         **kwargs: Any,
     ) -> None:
         reject_unsupported(False, kwargs.get("features_extractor_class", FlattenExtractor))
-        record, spec = policy_group(group, observation_space, action_space, rotations=False)
+        record, spec = policy_group(
+            group, observation_space, action_space, who=self.alias, rotations=False, dict_input=self.dict_input
+        )
         assert isinstance(spec, GroupSpec)  # rotations=False refuses the others; the algorithms take Discrete actions only
+        kwargs["features_extractor_class"], kwargs["features_extractor_kwargs"] = group_features(
+            spec, kwargs.get("features_extractor_class", FlattenExtractor), kwargs.get("features_extractor_kwargs")
+        )
         self.group_record, self.group_spec = record, spec  # the Q-networks are built from them in super().__init__
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
         self._keep_group(record, spec)
@@ -89,3 +96,10 @@ class EquivDQNPolicy(EquivQLearningPolicy, DQNPolicy):
     def make_q_net(self) -> QNetwork:
         net_args = self._update_features_extractor(self.net_args, features_extractor=None)
         return EquivQNetwork(**net_args, group=self.group_spec).to(self.device)
+
+
+class EquivMultiInputDQNPolicy(EquivDQNPolicy):
+    """``EquivDQNPolicy`` for ``Dict`` observations (see ``EquivMultiInputActorCriticPolicy``)."""
+
+    dict_input = True
+    alias = "EquivMultiInputPolicy"

@@ -40,4 +40,11 @@ class EquivTQCPolicy(_EquivOffPolicy, tqc_policies.TQCPolicy):
     critic_class = EquivTQCCritic
 
 
+class EquivMultiInputTQCPolicy(EquivTQCPolicy):
+    """``EquivTQCPolicy`` for ``Dict`` observations (see ``EquivMultiInputActorCriticPolicy``)."""
+
+    dict_input = True
+    alias = "EquivMultiInputPolicy"
+
+
 register_policies("sb3_contrib")  # when this module's import is what imported sb3-contrib, TQC's names are added here
