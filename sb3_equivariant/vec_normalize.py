@@ -33,7 +33,8 @@ def _check_terminal_observations(dones: np.ndarray, infos: list[dict]) -> None:
         terminal = info.get("terminal_observation") if done else None
         if terminal is None:
             continue
-        terminal = np.asarray(terminal, dtype=np.float64).reshape(-1)
+        parts = terminal.values() if isinstance(terminal, dict) else [terminal]
+        terminal = np.concatenate([np.asarray(part, dtype=np.float64).reshape(-1) for part in parts])
         bad = np.flatnonzero(~np.isfinite(terminal))
         if len(bad):
             raise NonFiniteObservation(
@@ -93,7 +94,8 @@ class SymmetricVecNormalize(VecNormalize):
     mirror-symmetric task is not mirror-symmetric. Here the observation statistics are those of the observations
     together with all their group images, kept exactly in the invariant subspace after every update, so a policy
     behind this wrapper stays exactly equivariant with respect to the raw observations. Reward normalisation (a
-    scalar) is unchanged. Saves and loads like ``VecNormalize`` (``SymmetricVecNormalize.load(path, venv)``).
+    scalar) is unchanged. Saves and loads like ``VecNormalize`` (``SymmetricVecNormalize.load(path, venv)``). With
+    ``Dict`` observations (a group acting key by key) every key of ``norm_obs_keys`` has its own symmetric statistics.
 
     :param venv: The vectorized environment
     :param group: Registry name or ``GroupSpec``; default: the group registered for the env id
@@ -105,7 +107,9 @@ class SymmetricVecNormalize(VecNormalize):
         record, spec = component_group(group, who="SymmetricVecNormalize", env=venv, rotations=False)
         assert isinstance(spec, GroupSpec)  # rotations=False refuses the others
         group = group if group is not None else record["name"]
-        if not isinstance(self.observation_space, spaces.Box) or self.observation_space.shape != (spec.obs_dim,):
+        if spec.keys is not None:
+            spec.keys.check_space(self.observation_space, spec.name)
+        elif not isinstance(self.observation_space, spaces.Box) or self.observation_space.shape != (spec.obs_dim,):
             raise ValueError(
                 f"SymmetricVecNormalize with group '{spec.name}' needs flat Box observations of size {spec.obs_dim}, "
                 f"got {self.observation_space}"
@@ -117,9 +121,11 @@ class SymmetricVecNormalize(VecNormalize):
             )
         self.group = group
         self.steps = 0
-        if self.norm_obs:
+        if self.norm_obs and spec.keys is None:
             # SB3 infers VecNormalize.obs_rms as a dict of RunningMeanStd from its first assignment (Dict observations)
             self.obs_rms = SymmetricRunningMeanStd(spec.obs)  # type: ignore[assignment]
+        elif self.norm_obs:  # each normalised key with the group's action on it, as its own representation
+            self.obs_rms = {key: SymmetricRunningMeanStd(spec.key_representation(key)) for key in self.norm_obs_keys or []}
 
     def step_wait(self):
         """``VecNormalize.step_wait``, refusing a NaN or infinite observation, reward or terminal observation."""
@@ -135,7 +141,10 @@ class SymmetricVecNormalize(VecNormalize):
     def _normalized_step(self, obs, rewards: np.ndarray, dones: np.ndarray, infos: list[dict]):
         """What ``VecNormalize.step_wait`` does with a step of the wrapped env (statistics, normalisation)."""
         self.old_obs, self.old_reward = obs, rewards
-        if self.training and self.norm_obs:
+        if self.training and self.norm_obs and isinstance(self.obs_rms, dict):
+            for key, statistics in self.obs_rms.items():
+                statistics.update(obs[key])
+        elif self.training and self.norm_obs:
             self.obs_rms.update(obs)
         obs = self.normalize_obs(obs)
         if self.training:

@@ -15,6 +15,7 @@ from sb3_equivariant.callbacks import EquivarianceCallback
 from sb3_equivariant.goal_env import PointGoal, square_group
 from sb3_equivariant.groups import GroupSpec, check_symmetry, get_group
 from sb3_equivariant.metrics import policy_equivariance_error, q_invariance_error, value_invariance_error
+from sb3_equivariant.vec_normalize import SymmetricVecNormalize
 
 MIRROR, EXCHANGE = np.diag([-1.0, 1.0]), np.array([[0.0, 1.0], [1.0, 0.0]])
 #: the moves +x, -x, +y, -y; the mirror swaps the first two, the exchange x <-> y the x and y moves
@@ -266,3 +267,28 @@ def test_symmetric_her_stores_every_episode_with_its_images():
     batch = buffer.sample(256)
     rewards = PointGoal().compute_reward(batch.next_observations["achieved_goal"], batch.observations["desired_goal"], None)
     assert np.array_equal(batch.rewards.numpy().ravel(), rewards)
+
+
+def test_symmetric_vec_normalize_keeps_dict_observations_exact(tmp_path):
+    env = SymmetricVecNormalize(make_vec_env("PointGoal-v0", n_envs=2, seed=0), norm_obs_keys=["observation", "desired_goal"])
+    model = SAC(
+        "EquivMultiInputPolicy",
+        env,
+        replay_buffer_class=HerReplayBuffer,
+        learning_starts=110,
+        policy_kwargs={"net_arch": [16]},
+        seed=0,
+    )
+    model.learn(150)
+    assert sorted(env.obs_rms) == ["desired_goal", "observation"]
+    spec, raw = get_group("PointGoal-v0"), sampled_obs(env.observation_space)
+    for key, statistics in env.obs_rms.items():
+        rep = spec.key_representation(key)
+        assert all(np.allclose(m @ statistics.mean, statistics.mean) for m in rep.matrices)
+        assert all(np.allclose(np.abs(m) @ statistics.var, statistics.var) for m in rep.matrices)
+    normalized = env.normalize_obs(raw)
+    assert np.array_equal(normalized["achieved_goal"], raw["achieved_goal"])  # a key left out stays as it is
+    assert policy_equivariance_error(model, normalized) < 1e-5
+    env.save(tmp_path / "normalize.pkl")
+    loaded = SymmetricVecNormalize.load(tmp_path / "normalize.pkl", make_vec_env("PointGoal-v0"))
+    assert all(np.array_equal(loaded.normalize_obs(raw)[key], normalized[key]) for key in raw)

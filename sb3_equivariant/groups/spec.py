@@ -384,6 +384,17 @@ class GroupSpec(Symmetry):
         """``abs(G)``: how a per-dimension scale (a standard deviation) transforms."""
         return self.action.abs()
 
+    def key_representation(self, key: str) -> Representation:
+        """
+        How the group acts on one key of its ``Dict`` observations, as a representation of its own.
+
+        :param key: One of the group's keys
+        """
+        if self.keys is None or key not in self.keys.slices:
+            raise ValueError(f"group '{self.name}' has no observation key {key!r}")
+        block = self.keys.slices[key]
+        return Representation(self.obs.matrices[:, block, block], self.table, key)
+
     def action_permutations(self) -> np.ndarray:
         """For ``Discrete``: ``perm[g, a]`` is the action that element g maps action a to."""
         return np.argmax(self.action.matrices, axis=1)

@@ -4,7 +4,8 @@ SB3 policies built from equivariant networks: ``"EquivMlpPolicy"`` for PPO, A2C,
 (``sb3_equivariant.policies.crossq``), QR-DQN (``sb3_equivariant.policies.qrdqn``), TRPO (the actor-critic policy),
 MaskablePPO (``sb3_equivariant.policies.maskable``) and ARS (``sb3_equivariant.policies.ars``, with
 ``"EquivLinearPolicy"``), ``"EquivMlpLstmPolicy"`` for sb3-contrib's RecurrentPPO
-(``sb3_equivariant.policies.recurrent``), ``"RelaxedEquivMlpPolicy"`` (the same with a residual pathway prior on the
+(``sb3_equivariant.policies.recurrent``), ``"EquivMultiInputPolicy"`` for ``Dict`` observations (goals, HER) for
+PPO, A2C, TD3, DDPG, SAC, TQC and DQN, ``"RelaxedEquivMlpPolicy"`` (the same with a residual pathway prior on the
 actor) for PPO, A2C, TRPO, TD3, DDPG and SAC, and the mirror-loss baseline ``"MirrorLossMlpPolicy"`` (plain networks,
 soft symmetry loss) for PPO, A2C and SAC (RecurrentPPO's ``"MirrorLossMlpLstmPolicy"``, through time, in
 ``sb3_equivariant.policies.recurrent_mirror_loss``); not for TD3 and DDPG, whose actor is called several times per
@@ -18,10 +19,16 @@ from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 
 from sb3_equivariant.algorithms import register_policies
 from sb3_equivariant.construction import observe_load, observe_setup
-from sb3_equivariant.policies.actor_critic import EquivActorCriticPolicy, EquivMlpExtractor
+from sb3_equivariant.policies.actor_critic import EquivActorCriticPolicy, EquivMlpExtractor, EquivMultiInputActorCriticPolicy
+from sb3_equivariant.policies.dict_features import KeyConcatExtractor
 from sb3_equivariant.policies.mirror_loss import MirrorLossActorCriticPolicy, MirrorLossSACPolicy
-from sb3_equivariant.policies.off_policy import EquivSACPolicy, EquivTD3Policy
-from sb3_equivariant.policies.q_learning import EquivDQNPolicy
+from sb3_equivariant.policies.off_policy import (
+    EquivMultiInputSACPolicy,
+    EquivMultiInputTD3Policy,
+    EquivSACPolicy,
+    EquivTD3Policy,
+)
+from sb3_equivariant.policies.q_learning import EquivDQNPolicy, EquivMultiInputDQNPolicy
 from sb3_equivariant.policies.relaxed import RelaxedEquivActorCriticPolicy, RelaxedEquivSACPolicy, RelaxedEquivTD3Policy
 
 register_policies("stable_baselines3")  # when this package's import is what imported SB3, the names are added here
@@ -32,10 +39,10 @@ observe_load(BaseAlgorithm)
 
 
 def __getattr__(name: str):
-    if name == "EquivTQCPolicy":  # sb3-contrib is imported only when its algorithms' policies are asked for
-        from sb3_equivariant.policies.tqc import EquivTQCPolicy
+    if name in ("EquivTQCPolicy", "EquivMultiInputTQCPolicy"):  # sb3-contrib is imported only when asked for
+        from sb3_equivariant.policies import tqc
 
-        return EquivTQCPolicy
+        return getattr(tqc, name)
     if name == "EquivCrossQPolicy":
         from sb3_equivariant.policies.crossq import EquivCrossQPolicy
 
@@ -62,11 +69,17 @@ __all__ = [
     "EquivCrossQPolicy",
     "EquivDQNPolicy",
     "EquivMlpExtractor",
+    "EquivMultiInputActorCriticPolicy",
+    "EquivMultiInputDQNPolicy",
+    "EquivMultiInputSACPolicy",
+    "EquivMultiInputTD3Policy",
+    "EquivMultiInputTQCPolicy",
     "EquivQRDQNPolicy",
     "EquivRecurrentActorCriticPolicy",
     "EquivSACPolicy",
     "EquivTD3Policy",
     "EquivTQCPolicy",
+    "KeyConcatExtractor",
     "MirrorLossActorCriticPolicy",
     "MirrorLossSACPolicy",
     "RelaxedEquivActorCriticPolicy",
