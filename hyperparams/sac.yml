@@ -106,3 +106,23 @@ LunarLanderContinuous-v3:
         eval_freq: 10000
     - sb3_equivariant.callbacks.CumulativeReturnCallback:
         threshold: 200
+
+# PointGoal-v0 (the package's goal task, Dict observations): SAC + HER as rl-zoo's FetchReach-v1 entry (future goals,
+# 4 per transition, gamma 0.95), small networks. The arms' policies are the Dict ones (EquivMultiInputPolicy,
+# MultiInputPolicy), and `augmented` is symmetric HER (SymmetricHerReplayBuffer)
+PointGoal-v0:
+  n_timesteps: !!float 1e4
+  policy: 'EquivMultiInputPolicy'
+  buffer_size: 1000000
+  batch_size: 256
+  gamma: 0.95
+  learning_rate: !!float 1e-3
+  learning_starts: 500
+  replay_buffer_class: HerReplayBuffer
+  replay_buffer_kwargs: "dict(goal_selection_strategy='future', n_sampled_goal=4)"
+  policy_kwargs: "dict(net_arch=[64, 64])"
+  callback:
+    - sb3_equivariant.callbacks.EquivarianceCallback:
+        eval_freq: 1000
+    - sb3_equivariant.callbacks.CumulativeReturnCallback:
+        threshold: -10

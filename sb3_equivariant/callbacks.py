@@ -36,11 +36,19 @@ class _CsvLog:
 
     def __init__(self, path: str | Path | None, header: list[str]) -> None:
         self.path = Path(path) if path is not None else None
+        self._start(header)
+
+    def _start(self, header: list[str]) -> None:
+        """The file holding only the header."""
         self.header = header
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             with self.path.open("w", newline="") as f:
                 csv.writer(f).writerow(header)
+
+    def extend_header(self, columns: list[str]) -> None:
+        """Add columns to the header (before the first row is written: the file is started again)."""
+        self._start(self.header + columns)
 
     def write(self, row: list) -> None:
         if self.path is not None:
@@ -219,8 +227,11 @@ class CumulativeReturnCallback(BaseCallback):
     """
     Log ``rollout/cumulative_return``, the mean return over all training episodes so far, and, with a ``threshold``,
     ``rollout/threshold_timestep``: the timestep at which the mean of the last ``window`` training episodes first
-    reaches it. Episodes are read from ``Monitor`` infos (ARS's through ``StepRecorder``). Safe when
-    ``on_training_end`` runs more than once (rl_zoo3 does that).
+    reaches it. Episodes are read from ``Monitor`` infos (ARS's through ``StepRecorder``). For an env whose last info
+    of an episode says whether it succeeded (``is_success``, as SB3's evaluation reads it, or ``success``, as
+    gymnasium-robotics' mazes say it), also ``rollout/cumulative_success``, the success rate of all training episodes
+    so far (and the CSV's ``success`` and ``cumulative_success`` columns). Safe when ``on_training_end`` runs more than
+    once (rl_zoo3 does that).
 
     :param threshold: Return to reach (optional)
     :param window: Episodes averaged for the threshold
@@ -234,6 +245,7 @@ class CumulativeReturnCallback(BaseCallback):
         super().__init__(verbose)
         self.threshold, self.window, self.log_path = threshold, window, log_path
         self.returns: list[float] = []
+        self.successes: list[float] = []
         self.threshold_timestep: int | None = None
         self._reported = False
         self._csv: _CsvLog | None = None
@@ -253,8 +265,9 @@ class CumulativeReturnCallback(BaseCallback):
             if "episode" not in info:
                 continue
             self.returns.append(float(info["episode"]["r"]))
+            row = [self.num_timesteps, self.returns[-1], self.cumulative_return, *self._success(info)]
             if self._csv is not None:
-                self._csv.write([self.num_timesteps, self.returns[-1], self.cumulative_return])
+                self._csv.write(row)
             recent = self.returns[-self.window :]
             reached = self.threshold is not None and len(recent) == self.window and np.mean(recent) >= self.threshold
             if reached and self.threshold_timestep is None:
@@ -263,9 +276,21 @@ class CumulativeReturnCallback(BaseCallback):
                     print(f"mean of the last {self.window} episodes reached {self.threshold} at {self.num_timesteps} steps")
         if self.returns:
             self.logger.record("rollout/cumulative_return", self.cumulative_return)
+        if self.successes:
+            self.logger.record("rollout/cumulative_success", float(np.mean(self.successes)))
         if self.threshold_timestep is not None:
             self.logger.record("rollout/threshold_timestep", self.threshold_timestep)
         return True
+
+    def _success(self, info: dict) -> list[float]:
+        """An episode's success and the success rate so far, from its last info (nothing for an env without one)."""
+        success = info.get("is_success", info.get("success"))
+        if success is None:
+            return []
+        if not self.successes and self._csv is not None:
+            self._csv.extend_header(["success", "cumulative_success"])
+        self.successes.append(float(success))
+        return [self.successes[-1], float(np.mean(self.successes))]
 
     def _on_training_end(self) -> None:
         if self._reported:

@@ -25,6 +25,7 @@ from sb3_equivariant.experiments.compare import compare
 from sb3_equivariant.experiments.entries import yaml_threshold
 from sb3_equivariant.experiments.generalize import generalize
 from sb3_equivariant.experiments.report import aggregate
+from sb3_equivariant.experiments.zoo_train import class_value
 from sb3_equivariant.groups import get_group
 from sb3_equivariant.policies.mirror_loss import MirrorLossActorCriticPolicy
 
@@ -208,7 +209,7 @@ def test_every_yaml_entry_builds_an_equivariant_model(algo, env_id):
     from stable_baselines3.common.noise import NormalActionNoise
 
     params = dict(yaml.safe_load((ROOT / "hyperparams" / f"{algo}.yml").read_text())[env_id])
-    assert params["policy"] == "EquivMlpPolicy" and params["n_timesteps"] > 0
+    assert params["policy"] in ("EquivMlpPolicy", "EquivMultiInputPolicy") and params["n_timesteps"] > 0
     assert yaml_threshold(params) is not None
     params.pop("callback")
     params.pop("normalize", None)  # rl_zoo3 wraps the env with it (tests/test_zoo_train.py); not an algorithm setting
@@ -218,8 +219,11 @@ def test_every_yaml_entry_builds_an_equivariant_model(algo, env_id):
         assert params.pop("noise_type") == "normal"
         dim = env.action_space.shape[0]
         params["action_noise"] = NormalActionNoise(np.zeros(dim), params.pop("noise_std") * np.ones(dim))
-    if isinstance(params.get("policy_kwargs"), str):
-        params["policy_kwargs"] = eval(params["policy_kwargs"])
+    for key in ("policy_kwargs", "replay_buffer_kwargs"):
+        if isinstance(params.get(key), str):
+            params[key] = eval(params[key])
+    if "replay_buffer_class" in params:
+        params["replay_buffer_class"] = class_value("replay_buffer_class", params["replay_buffer_class"])
     params = ExperimentManager._preprocess_schedules(params)
     model = ALGOS[algo](env=env, seed=0, **params)
     assert model.policy.group_spec is get_group(env_id)

@@ -11,7 +11,10 @@ from stable_baselines3.common.env_util import make_vec_env
 
 import sb3_equivariant  # noqa: F401  (registers the policies, PointGoal-v0 and its group)
 from sb3_equivariant.buffers import SymmetricHerReplayBuffer
-from sb3_equivariant.callbacks import EquivarianceCallback
+from sb3_equivariant.callbacks import CumulativeReturnCallback, EquivarianceCallback
+from sb3_equivariant.errors import UserError
+from sb3_equivariant.experiments.arms import arm_changes
+from sb3_equivariant.experiments.report import aggregate
 from sb3_equivariant.goal_env import PointGoal, square_group
 from sb3_equivariant.groups import GroupSpec, check_symmetry, get_group
 from sb3_equivariant.metrics import policy_equivariance_error, q_invariance_error, value_invariance_error
@@ -292,3 +295,59 @@ def test_symmetric_vec_normalize_keeps_dict_observations_exact(tmp_path):
     env.save(tmp_path / "normalize.pkl")
     loaded = SymmetricVecNormalize.load(tmp_path / "normalize.pkl", make_vec_env("PointGoal-v0"))
     assert all(np.array_equal(loaded.normalize_obs(raw)[key], normalized[key]) for key in raw)
+
+
+# ----------------------------------------------------------------- comparisons on goal tasks
+HER_ENTRY = {"policy": "EquivMultiInputPolicy", "replay_buffer_class": "HerReplayBuffer"}
+
+
+def test_the_arms_of_a_dict_entry_train_the_dict_policies_and_symmetric_her():
+    assert arm_changes("EquivMlpPolicy", HER_ENTRY, "sac") == {"policy": "'EquivMultiInputPolicy'"}
+    assert arm_changes("MlpPolicy", HER_ENTRY, "tqc") == {"policy": "'MultiInputPolicy'"}
+    assert arm_changes("augmented", HER_ENTRY, "sac") == {
+        "policy": "'MultiInputPolicy'",
+        "replay_buffer_class": "'sb3_equivariant.buffers.SymmetricHerReplayBuffer'",
+    }
+    with pytest.raises(
+        UserError, match="the augmented arm is symmetric HER, for an entry that trains through HerReplayBuffer"
+    ):
+        arm_changes("augmented", {"policy": "MultiInputPolicy"}, "sac")
+    with pytest.raises(UserError, match="sac has no form of MirrorLossMlpPolicy for them"):
+        arm_changes("mirror-loss", HER_ENTRY, "sac")
+
+
+def goal_result(arm: str, seed: int, successes: list[float]) -> dict:
+    return {
+        "arm": arm,
+        "seed": seed,
+        "eval_timesteps": [100 * (i + 1) for i in range(len(successes))],
+        "eval_returns": [-10.0] * len(successes),
+        "eval_successes": successes,
+        "episodes": {"timestep": [50.0], "cumulative_return": [-30.0], "cumulative_success": [0.25]},
+        "equivariance": {},
+        "wall_time": 1.0,
+    }
+
+
+def test_the_summary_has_a_success_section_for_goal_runs(tmp_path):
+    runs = [goal_result("a", seed, [0.2, 0.9, 1.0]) for seed in range(3)]
+    runs += [goal_result("b", seed, [0.0, 0.5, 0.9 if seed else 0.8]) for seed in range(3)]
+    summary = aggregate(runs, ["a", "b"], tmp_path, title="t", threshold=None, budget=300, failures=[])
+    section = summary.split("## Success")[1]
+    assert "| a | 1.00 [1.00, 1.00] | 0.25 [0.25, 0.25] | 3/3 | 200 [200, 200] | 200, 200, 200 |" in section
+    assert "| b | 0.87 [0.80, 0.90] | 0.25 [0.25, 0.25] | 2/3 | 300 [300, 300] | -, 300, 300 |" in section
+    assert "Timesteps to a success rate of 0.9, a / b: **0.67 [" in section
+    plain = aggregate([goal_result("a", 0, [1.0])], ["a"], tmp_path, title="t", threshold=None, budget=100, failures=[])
+    assert "## Success" in plain
+    del runs[0]["eval_successes"]
+    assert "## Success" not in aggregate(runs, ["a", "b"], tmp_path, title="t", threshold=None, budget=300, failures=[])
+
+
+def test_the_cumulative_return_callback_logs_training_success(tmp_path):
+    callback = CumulativeReturnCallback(log_path=str(tmp_path / "episodes.csv"))
+    model = PPO("MultiInputPolicy", make_vec_env("PointGoal-v0", n_envs=2, seed=0), n_steps=64, batch_size=64, seed=0)
+    model.learn(256, callback=callback)
+    rows = (tmp_path / "episodes.csv").read_text().splitlines()
+    assert rows[0] == "timestep,return,cumulative_return,success,cumulative_success" and len(rows) == 1 + len(callback.returns)
+    assert len(callback.successes) == len(callback.returns) == 4  # 2 episodes of 50 steps in each of the 2 envs
+    assert float(rows[-1].split(",")[-1]) == pytest.approx(np.mean(callback.successes))

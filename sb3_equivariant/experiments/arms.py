@@ -9,6 +9,7 @@ and the group it is equivariant to or measured against.
 
 from __future__ import annotations
 
+import ast
 import difflib
 import math
 from collections.abc import Callable
@@ -24,6 +25,11 @@ from sb3_equivariant.wrappers import DEFAULT_PERIOD, GaitClock
 
 #: What an arm's ``+clock`` adds to the env (rl_zoo3's ``env_wrapper``)
 GAIT_CLOCK = "sb3_equivariant.wrappers.GaitClock"
+#: The policy names for ``Dict`` observations, by those for flat ones: what the arms train with an entry whose policy
+#: is ``MultiInputPolicy``
+MULTI_INPUT = {PLAIN_POLICY: "MultiInputPolicy", "EquivMlpPolicy": "EquivMultiInputPolicy"}
+#: The ``augmented`` arm's buffer for an entry that trains through ``HerReplayBuffer``
+SYMMETRIC_HER = "sb3_equivariant.buffers.SymmetricHerReplayBuffer"
 
 
 def _relaxed_weight(weight: float) -> float:
@@ -293,6 +299,8 @@ def arm_changes(arm: str | Arm, entry: dict, algo: str) -> dict[str, str]:
     """
     arm = as_arm(arm)
     changes = dict(arm_form(arm, algo))
+    if entry.get("policy") in MULTI_INPUT.values():
+        changes = _multi_input(arm, changes, entry, algo)
     added: dict[str, object] = {}
     if arm.group:
         added["group"] = arm.group_name()
@@ -306,6 +314,33 @@ def arm_changes(arm: str | Arm, entry: dict, algo: str) -> dict[str, str]:
     if added:
         kwargs = entry.get("policy_kwargs") or "dict()"
         changes["policy_kwargs"] = f"{{**{kwargs}, **{added!r}}}"
+    return changes
+
+
+def _multi_input(arm: Arm, changes: dict[str, str], entry: dict, algo: str) -> dict[str, str]:
+    """
+    An arm's changes for an entry whose policy is one for ``Dict`` observations (``MultiInputPolicy``,
+    ``EquivMultiInputPolicy``): the
+    policies for ``Dict`` observations (``MULTI_INPUT``), and for ``augmented`` symmetric HER with an entry that trains
+    through ``HerReplayBuffer`` (``UserError`` for an arm without such a form).
+    """
+    policy = ast.literal_eval(changes["policy"])
+    algorithm = ALGORITHMS.get(algo)
+    dict_policy = MULTI_INPUT.get(policy)
+    own = policy == PLAIN_POLICY  # every algorithm has SB3's MultiInputPolicy
+    if dict_policy is None or (algorithm is not None and not own and not algorithm.takes(dict_policy)):
+        raise UserError(
+            f"arm {arm.name}: the entry's env has Dict observations (policy {entry['policy']}), and {algo} has no form of "
+            f"{policy} for them; its arms for Dict observations are EquivMlpPolicy, MlpPolicy and (with HER) augmented"
+        )
+    changes["policy"] = repr(dict_policy)
+    if arm.kind.augmented:
+        if "HerReplayBuffer" not in str(entry.get("replay_buffer_class", "")):
+            raise UserError(
+                f"arm {arm.name}: with Dict observations the augmented arm is symmetric HER, for an entry that trains "
+                "through HerReplayBuffer (replay_buffer_class); this one does not"
+            )
+        changes["replay_buffer_class"] = repr(SYMMETRIC_HER)
     return changes
 
 

@@ -23,6 +23,7 @@ class RunResult(_Evaluations, total=False):
     One run's result: its deterministic evaluations (every run has them) and what its kind of run adds.
 
     :param timesteps: Timesteps trained (rl_zoo3 runs)
+    :param eval_successes: The evaluations' success rates, for an env that says whether an episode succeeded
     :param episodes: Training episodes' logs as columns (``timestep``, ``cumulative_return``, ...)
     :param equivariance: The equivariance callback's log as columns (``timestep``, ``policy``, ``value`` or ``q``, ...)
     :param trained_side: Mean return on the trained side (``generalize``)
@@ -32,6 +33,7 @@ class RunResult(_Evaluations, total=False):
     """
 
     timesteps: int
+    eval_successes: list[float]
     episodes: dict[str, list[float]]
     equivariance: dict[str, list[float]]
     trained_side: float

@@ -147,9 +147,17 @@ def arm_table(curves: dict[str, ArmCurves]) -> list[str]:
     return lines
 
 
-def steps_to_threshold(result: FinishedRun, threshold: float) -> float | None:
-    """First evaluation timestep whose mean deterministic return reaches the threshold (``None`` if never)."""
-    for timestep, value in zip(result["eval_timesteps"], result["eval_returns"]):
+#: The evaluation success rate whose timesteps the success section counts
+SUCCESS_THRESHOLD = 0.9
+
+
+def steps_to_threshold(result: FinishedRun, threshold: float, key: str = "eval_returns") -> float | None:
+    """
+    First evaluation timestep whose mean deterministic return (or another evaluation ``key``: ``eval_successes``)
+    reaches the threshold (``None`` if never).
+    """
+    values: list[float] = result[key]  # type: ignore[literal-required]
+    for timestep, value in zip(result["eval_timesteps"], values):
         if value >= threshold:
             return float(timestep)
     return None
@@ -228,14 +236,14 @@ def threshold_ratio(
 
 
 def threshold_ratios(
-    steps: dict[str, list[float | None]], threshold: float, *, budget: int, unit: str, reference: str
+    steps: dict[str, list[float | None]], threshold: float, *, budget: int, unit: str, reference: str, what: str = "threshold"
 ) -> list[str]:
     """Each arm's ratio to the reference arm (arms without finished runs, and the reference itself, left out)."""
     lines = []
     for arm in steps:
         if arm == reference or not steps.get(arm) or not steps.get(reference):
             continue
-        label = f"{unit.capitalize()} to threshold, {reference} / {arm}"
+        label = f"{unit.capitalize()} to {what}, {reference} / {arm}"
         lines += threshold_ratio(label, steps[reference], steps[arm], threshold, budget)
     return lines
 
@@ -252,6 +260,46 @@ def threshold_section(
     lines = threshold_table(curves, steps, threshold, budget=budget, unit=unit) + standing_start(curves, threshold, unit)
     write_threshold_csv(out, curves, steps, unit)
     return lines + threshold_ratios(steps, threshold, budget=budget, unit=unit, reference=reference)
+
+
+def _last(values: list[float]) -> float:
+    return float(values[-1]) if values else float("nan")
+
+
+def _success_row(arm: str, data: ArmCurves, steps: list[float | None], budget: int) -> str:
+    """One arm's row of the success table."""
+    final = cell(np.array([r["eval_successes"][-1] for r in data.runs]), 2)
+    cumulative = np.array([_last(r["episodes"].get("cumulative_success", [])) for r in data.runs])
+    training = cell(cumulative, 2) if np.isfinite(cumulative).all() else "-"
+    per_seed = ", ".join("-" if s is None else str(int(s)) for s in steps)
+    reached = f"{sum(s is not None for s in steps)}/{len(steps)}"
+    return f"| {arm} | {final} | {training} | {reached} | {cell(censored(steps, budget), 0)} | {per_seed} |"
+
+
+def success_section(curves: dict[str, ArmCurves], *, budget: int, unit: str, reference: str) -> list[str]:
+    """
+    For runs of an env that says whether an episode succeeded (every run has ``eval_successes``): per arm the final
+    evaluation success rate, the cumulative success rate of the training episodes, and the timesteps to an evaluation
+    success rate of ``SUCCESS_THRESHOLD`` with each arm's ratio to the reference arm. Nothing for other runs.
+    """
+    runs = [r for data in curves.values() for r in data.runs]
+    if not runs or not all(r.get("eval_successes") for r in runs):
+        return []
+    steps = {arm: [steps_to_threshold(r, SUCCESS_THRESHOLD, "eval_successes") for r in d.runs] for arm, d in curves.items()}
+    lines = ["", "## Success", ""]
+    lines += [
+        "Evaluation success rate: the share of an evaluation's episodes that the env reports as successful "
+        "(`is_success`); cumulative success rate: the share of all training episodes so far (over the whole budget). "
+        f"A run whose evaluations never reach a success rate of {SUCCESS_THRESHOLD:g} counts as the budget, {budget} "
+        "(censored).",
+        "",
+        f"| arm | final evaluation success rate | cumulative success rate | reached {SUCCESS_THRESHOLD:g} | "
+        f"IQM {unit} to {SUCCESS_THRESHOLD:g} | per seed |",
+        "|---|---|---|---|---|---|",
+    ]
+    lines += [_success_row(arm, data, steps[arm], budget) for arm, data in curves.items() if data.runs]
+    what = f"a success rate of {SUCCESS_THRESHOLD:g}"
+    return lines + threshold_ratios(steps, SUCCESS_THRESHOLD, budget=budget, unit=unit, reference=reference, what=what)
 
 
 def words(results: list[FinishedRun]) -> list[str]:
@@ -329,6 +377,7 @@ def aggregate(
         lines += [f"{plural(len(results), 'finished run')}; {intervals}", "", *words(results), "", *arm_table(curves)]
         if threshold is not None:
             lines += threshold_section(curves, threshold, budget=budget, unit=unit, reference=reference, out=out)
+        lines += success_section(curves, budget=budget, unit=unit, reference=reference)
         write_curves(out, grid, curves)
     else:
         lines += ["No run finished."]

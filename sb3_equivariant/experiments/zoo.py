@@ -303,7 +303,7 @@ def zoo_result(run: Run, algo: str, env_id: str) -> RunResult:
     with zipfile.ZipFile(model) as archive:
         trained = int(json.loads(archive.read("data"))["num_timesteps"])
     evaluations = np.load(folder / "evaluations.npz")
-    return {
+    result: RunResult = {
         "arm": run.arm,
         "seed": run.seed,
         "timesteps": trained,
@@ -312,6 +312,10 @@ def zoo_result(run: Run, algo: str, env_id: str) -> RunResult:
         "episodes": read_csv(run.dir / "episodes.csv"),
         "equivariance": read_csv(run.dir / "equivariance.csv"),
     }
+    successes = evaluations["successes"] if "successes" in evaluations.files else np.empty(0)
+    if successes.size:  # SB3's evaluation keeps the envs' is_success of every evaluation episode
+        result["eval_successes"] = successes.mean(axis=1).tolist()
+    return result
 
 
 def evaluation_step(eval_freq: int, n_envs: int) -> int:
