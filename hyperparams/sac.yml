@@ -126,3 +126,24 @@ PointGoal-v0:
         eval_freq: 1000
     - sb3_equivariant.callbacks.CumulativeReturnCallback:
         threshold: -10
+
+# PointMaze_UMaze-v3 (gymnasium-robotics, sparse reward, 300 steps): SAC + HER as rl-zoo's FetchReach-v1 entry (future
+# goals, 4 per transition), 64 x 64 networks; SuccessInfo passes the maze's `success` on as `is_success`, which SB3's
+# evaluation reads (the success rates of the summary)
+PointMaze_UMaze-v3:
+  n_timesteps: !!float 1e5
+  policy: 'EquivMultiInputPolicy'
+  env_wrapper: sb3_equivariant.wrappers.SuccessInfo
+  buffer_size: 1000000
+  batch_size: 256
+  gamma: 0.95
+  learning_rate: !!float 1e-3
+  learning_starts: 1000
+  replay_buffer_class: HerReplayBuffer
+  replay_buffer_kwargs: "dict(goal_selection_strategy='future', n_sampled_goal=4)"
+  policy_kwargs: "dict(net_arch=[64, 64])"
+  callback:
+    - sb3_equivariant.callbacks.EquivarianceCallback:
+        eval_freq: 5000
+    - sb3_equivariant.callbacks.CumulativeReturnCallback:
+        threshold: 0.5

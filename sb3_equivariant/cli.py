@@ -16,7 +16,7 @@ from sb3_equivariant.algorithms import yaml_algorithms
 from sb3_equivariant.errors import IncompleteResults, Interrupted, UserError, interrupts_raise
 from sb3_equivariant.experiments.arms import ARMS, Arm, arms_help, parse_arm
 from sb3_equivariant.experiments.entries import default_conf, parse_hyperparams
-from sb3_equivariant.extras import COMMANDS, require_extras
+from sb3_equivariant.extras import COMMANDS, env_packages, require_extras
 
 if TYPE_CHECKING:
     from sb3_equivariant.experiments.zoo import ZooSettings
@@ -130,13 +130,14 @@ def train(argv: list[str]) -> None:
     """
     known = argparse.ArgumentParser(add_help=False)
     known.add_argument("--algo", default="ppo")
+    known.add_argument("--env", default="")
     known.add_argument("-conf", "--conf-file", dest="conf", default=None)
     known.add_argument("--gym-packages", nargs="*", default=None)
     known.add_argument("-P", "--progress", action="store_true")
     found, _ = known.parse_known_args(argv)
     args = list(argv)
     if found.gym_packages is None:
-        args += ["--gym-packages", "sb3_equivariant"]
+        args += ["--gym-packages", *env_packages(found.env)]
     if found.conf is None:
         args += ["-conf", str(default_conf(found.algo))]
     if not found.progress:
@@ -159,7 +160,7 @@ sb3-equivariant train: rl_zoo3's train (all its options below), with the package
 symmetric normalisation), EquivMlpPolicy, RelaxedEquivMlpPolicy and MirrorLossMlpPolicy registered, and defaults:
   -conf             the package's YAML file for --algo; it has one for {algos}
                     (any other algorithm needs -conf)
-  --gym-packages    sb3_equivariant
+  --gym-packages    sb3_equivariant (and gymnasium_robotics for its maze envs)
   --progress        on
 -params / --hyperparams values and YAML files are Python expressions, evaluated in the training process: give
 trusted input only."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import importlib.util
+import re
 from typing import NoReturn
 
 import gymnasium as gym
@@ -19,6 +20,7 @@ EXTRAS = {
     "box2d": ("Box2D", "pygame"),  # LunarLander
     "export": ("onnx", "onnxruntime"),  # ONNX export of actors, and checking it
     "ray": ("ray",),  # runs of compare, generalize and dt-compare as tasks on a Ray cluster (--ray)
+    "robotics": ("gymnasium_robotics",),  # gymnasium-robotics' goal tasks (PointMaze) and their groups
 }
 #: What each command needs
 COMMANDS = {
@@ -89,3 +91,23 @@ def _needs_extra(env_id: str, extra: str, **kwargs: object) -> NoReturn:
     except MissingExtra as error:
         raise MissingEnvExtra(str(error)) from None
     raise MissingEnvExtra(f'{env_id} needs the {extra} extra: pip install "sb3-equivariant[{extra}]"')
+
+
+#: Packages that register envs, by a pattern of the ids they register, with their extra
+ENV_PACKAGES = {"gymnasium_robotics": (re.compile(r"(Point|Ant)Maze_.+-v[0-9]+"), "robotics")}
+
+
+def env_packages(env_id: str) -> list[str]:
+    """
+    The packages rl_zoo3 must import (``--gym-packages``) for an env id: this one, and the package registering the env
+    if another does (gymnasium-robotics' mazes); ``UserError`` naming the extra when that package is not installed.
+
+    :param env_id: The env id
+    """
+    packages = ["sb3_equivariant"]
+    for package, (pattern, extra) in ENV_PACKAGES.items():
+        if pattern.fullmatch(env_id):
+            if importlib.util.find_spec(package) is None:
+                raise UserError(f'{env_id} is a {package} env: pip install "sb3-equivariant[{extra}]"')
+            packages.append(package)
+    return packages

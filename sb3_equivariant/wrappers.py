@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import numbers
+from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
@@ -144,3 +145,18 @@ class OneSideReset(gym.Wrapper):
             self._simulator.set_state(self._state_mirror @ self._simulator.get_state())
             obs = self._simulator.observe().astype(self.observation_space.dtype)
         return obs, info
+
+
+class SuccessInfo(gym.Wrapper):
+    """
+    Says whether an episode succeeded as SB3's evaluation reads it, ``info["is_success"]``, for an env that says it
+    as ``info["success"]`` (gymnasium-robotics' mazes), so that evaluations record success rates.
+
+    :param env: The env
+    """
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if "success" in info and "is_success" not in info:
+            info = {**info, "is_success": bool(info["success"])}
+        return obs, reward, terminated, truncated, info

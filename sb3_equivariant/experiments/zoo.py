@@ -33,6 +33,7 @@ from sb3_equivariant.experiments.entries import (
 )
 from sb3_equivariant.experiments.records import RunResult, Settings
 from sb3_equivariant.experiments.runs import Run, RunKind
+from sb3_equivariant.extras import env_packages
 from sb3_equivariant.groups import GroupRecord, GroupSpec, RotationSpec, Symmetry, find_group
 
 #: The models of a run that its result is not read from (the final model is: its timesteps, the generalisation test):
@@ -186,7 +187,7 @@ class ZooRuns:
         arguments = [f"{key}:{value}" for key, value in changes.items()]
         return [
             sys.executable, "-m", "sb3_equivariant.experiments.zoo_train", "--algo", settings.algo, "--env", settings.env_id,
-            "--gym-packages", "sb3_equivariant", "-conf", str(self.conf), "-n", str(settings.timesteps), "--seed",
+            "--gym-packages", *env_packages(settings.env_id), "-conf", str(self.conf), "-n", str(settings.timesteps), "--seed",
             str(run.seed), "--eval-freq", str(self.eval_freq), "--eval-episodes", str(settings.eval_episodes),
             "--n-eval-envs", "1", "--num-threads", "1", "-f", str(run.dir / "zoo"), "--verbose", "0", "--hyperparams",
             *arguments,

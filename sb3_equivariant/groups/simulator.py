@@ -11,6 +11,10 @@ A ``GroupSpec``'s ``state_matrices`` act on a *simulator state vector*; ``spec.s
   Gymnasium's ``set_state``, this leaves actuator activations, ``time`` and mocap bodies alone: they are not part of
   the checked state.
 
+- ``"maze"``: a gymnasium-robotics maze (PointMaze, AntMaze): its agent's ``concatenate(data.qpos, data.qvel)``
+  (the agent is the maze's ``point_env`` or ``ant_env``, a MuJoCo env, set as ``"mujoco"`` sets one) followed by the
+  goal ``(x, y)``, observed as the maze observes it (a ``Dict``).
+
 Coordinates listed as ``angles`` (free hinge joints) appear in the state vector as ``(cos q, sin q)`` in place of
 ``q``, so that rotating the joint is a linear map of the vector; setting the state takes ``q = atan2(sin, cos)``.
 
@@ -59,15 +63,16 @@ class Simulator:
         self.env = env
         unwrapped: Any = env.unwrapped  # a classic-control or MuJoCo env, read by its own attributes
         self.unwrapped = unwrapped
-        #: How the simulator state is read and set: ``"classic"`` or ``"mujoco"``
+        #: How the simulator state is read and set: one of ``SIMULATORS``
         self.simulator = simulator
         self.angles = tuple(sorted(angles))
         self.keys = keys
-        name = type(self.unwrapped).__name__
-        if simulator == "mujoco" and not (hasattr(self.unwrapped, "data") and hasattr(self.unwrapped, "set_state")):
-            raise ValueError(f"simulator 'mujoco' needs a MuJoCo env (with `data` and `set_state`), but {name} is not one")
+        #: The MuJoCo env whose state is set: the env itself, or a maze's agent (``None`` for a classic env)
+        self.mujoco: Any = _mujoco_env(unwrapped, simulator)
         if simulator == "classic":
             self._obs_fn = getattr(self.unwrapped, "_get_obs", None) or getattr(self.unwrapped, "_get_ob", None)
+        elif simulator == "maze":
+            self._obs_fn = lambda: unwrapped._get_obs(_array(self.mujoco._get_obs()))
         else:
             self._obs_fn = unwrapped._get_obs
         clocks = [w for w in _wrappers(env) if _is_clock(w)]
@@ -107,15 +112,17 @@ class Simulator:
                     "(is it a classic-control env, and was it reset?)"
                 )
             return np.array(self.unwrapped.state, dtype=np.float64).ravel()
-        data = self.unwrapped.data
-        return np.concatenate([data.qpos, data.qvel]).astype(np.float64)
+        data = self.mujoco.data
+        goal = self.unwrapped.goal if self.simulator == "maze" else np.zeros(0)
+        return np.concatenate([data.qpos, data.qvel, goal]).astype(np.float64)
 
     @property
     def state_dim(self) -> int:
         """Length of the simulator state vector."""
         if self.simulator == "classic":
             return len(self.get_state())
-        return int(self.unwrapped.model.nq + self.unwrapped.model.nv) + len(self.angles) + len(self._clock())
+        goal = 2 if self.simulator == "maze" else 0
+        return int(self.mujoco.model.nq + self.mujoco.model.nv) + goal + len(self.angles) + len(self._clock())
 
     def set_state(self, state: np.ndarray) -> None:
         """
@@ -138,11 +145,14 @@ class Simulator:
             return
         import mujoco
 
-        model, data = self.unwrapped.model, self.unwrapped.data
+        model, data = self.mujoco.model, self.mujoco.data
+        if self.simulator == "maze":
+            self.unwrapped.goal, state = state[-2:].copy(), state[:-2]
+            self.unwrapped.update_target_site_pos()
         # Forces observed before stepping (contact forces, actuator forces) are those of this state at rest: no
         # control left over from the last step, and contact forces computed, not stale
         data.ctrl[:] = 0.0
-        self.unwrapped.set_state(state[: model.nq], state[model.nq :])
+        self.mujoco.set_state(state[: model.nq], state[model.nq :])
         mujoco.mj_rnePostConstraint(model, data)
         # The constraint solver starts from the last step's accelerations; give every copy the same (zero) start
         data.qacc_warmstart[:] = 0.0
@@ -172,6 +182,26 @@ class Simulator:
         if self.clock is not None:
             self.clock.set_phase(self.clock.phase + self.clock.increment)
         return np.concatenate([self._flat(obs), self._clock()]), float(reward), bool(terminated), bool(truncated)
+
+
+def _mujoco_env(unwrapped: Any, simulator: str) -> Any:
+    """The MuJoCo env a simulator sets the state of: the env (``"mujoco"``), a maze's agent (``"maze"``), or ``None``."""
+    if simulator == "classic":
+        return None
+    name = type(unwrapped).__name__
+    found = unwrapped
+    if simulator == "maze":
+        found = getattr(unwrapped, "point_env", None) or getattr(unwrapped, "ant_env", None)
+        if found is None:
+            raise ValueError(f"simulator 'maze' needs a gymnasium-robotics maze (PointMaze, AntMaze), but {name} is not one")
+    if not (hasattr(found, "data") and hasattr(found, "set_state")):
+        raise ValueError(f"simulator 'mujoco' needs a MuJoCo env (with `data` and `set_state`), but {name} is not one")
+    return found
+
+
+def _array(obs: Any) -> Any:
+    """A maze agent's observation (PointMaze's point returns it with an info dict)."""
+    return obs[0] if isinstance(obs, tuple) else obs
 
 
 def _wrappers(env: gym.Env) -> list[gym.Env]:

@@ -14,8 +14,9 @@ from sb3_equivariant.groups.representation import MATRIX_ATOL, Representation
 from sb3_equivariant.groups.symmetry import ActionType, GroupRecord, Symmetry, record_matrix
 
 #: How a spec's simulator-state matrices reach the simulator: ``"classic"`` sets ``env.unwrapped.state``
-#: (CartPole, Acrobot, Pendulum), ``"mujoco"`` calls ``env.unwrapped.set_state(qpos, qvel)``.
-SIMULATORS = ("classic", "mujoco")
+#: (CartPole, Acrobot, Pendulum), ``"mujoco"`` calls ``env.unwrapped.set_state(qpos, qvel)``, ``"maze"`` sets the
+#: agent's state and the goal of a gymnasium-robotics maze (PointMaze, AntMaze).
+SIMULATORS = ("classic", "mujoco", "maze")
 #: What ``GroupSpec.with_clock`` appends to a group's name; the registry gives ``NAME+clock`` for every group ``NAME``
 CLOCK_SUFFIX = "+clock"
 

@@ -1,0 +1,102 @@
+"""The groups of gymnasium-robotics' PointMaze tasks, derived from their maps and checked on the simulator."""
+
+import gymnasium as gym
+import gymnasium_robotics  # noqa: F401  (registers the mazes)
+import numpy as np
+import pytest
+from stable_baselines3 import SAC, HerReplayBuffer
+
+import sb3_equivariant  # noqa: F401  (registers the policies)
+from sb3_equivariant.extras import env_packages
+from sb3_equivariant.groups import GroupSpec, check_symmetry, get_group
+from sb3_equivariant.groups.maze import PLANE_SYMMETRIES, map_symmetries, point_maze_group
+from sb3_equivariant.metrics import policy_equivariance_error, q_invariance_error
+from sb3_equivariant.wrappers import SuccessInfo
+
+U = [[1, 1, 1, 1, 1], [1, 0, 0, 0, 1], [1, 1, 1, 0, 1], [1, 0, 0, 0, 1], [1, 1, 1, 1, 1]]
+
+
+def test_the_plane_symmetries_are_the_square_s():
+    assert len(PLANE_SYMMETRIES) == 8 and np.array_equal(PLANE_SYMMETRIES[0], np.eye(2))
+    keys = {m.astype(int).tobytes() for m in PLANE_SYMMETRIES}
+    assert len(keys) == 8 and all(np.allclose(m @ m.T, np.eye(2)) for m in PLANE_SYMMETRIES)
+
+
+@pytest.mark.parametrize(
+    ("maze_map", "found"),
+    [
+        (U, [np.eye(2), np.diag([1.0, -1.0])]),  # the U opens to the right: only y -> -y
+        ([[1, 1, 1, 1], [1, 0, 0, 1], [1, 0, 0, 1], [1, 1, 1, 1]], PLANE_SYMMETRIES),  # a square room: all eight
+        ([[1, 1, 1, 1, 1], [1, 0, 0, 0, 1], [1, 0, 0, 0, 1], [1, 1, 1, 1, 1]], None),  # a rectangle: the two mirrors
+        ([[1, 1, 1, 1], [1, "r", "g", 1], [1, "g", "g", 1], [1, 1, 1, 1]], [np.eye(2), np.array([[0.0, -1.0], [-1.0, 0.0]])]),
+    ],
+)
+def test_a_map_s_symmetries_keep_every_cell_s_kind(maze_map, found):
+    symmetries = map_symmetries(maze_map)
+    if found is None:
+        found = [np.eye(2), -np.eye(2), np.diag([1.0, -1.0]), np.diag([-1.0, 1.0])]
+    assert sorted(m.tobytes() for m in symmetries) == sorted((np.asarray(m, dtype=float) + 0.0).tobytes() for m in found)
+    assert np.array_equal(symmetries[0], np.eye(2))
+
+
+@pytest.mark.parametrize(
+    ("env_id", "order"), [("PointMaze_UMaze-v3", 2), ("PointMaze_Open-v3", 4), ("PointMaze_OpenDense-v3", 4)]
+)
+def test_a_point_maze_has_the_group_of_its_map_and_the_simulator_agrees(env_id, order):
+    spec = get_group(env_id)
+    assert spec.order == order and spec.keys.names == ["achieved_goal", "desired_goal", "observation"]
+    report = check_symmetry(env_id, spec, n_states=60)
+    assert report.verdict == "exact", report
+
+
+def test_a_mirror_the_map_does_not_have_is_found_broken():
+    mirror = np.diag([-1.0, 1.0])  # x -> -x: the U's opening would move to the left
+    wrong = GroupSpec(
+        {"observation": [np.eye(4), np.kron(np.eye(2), mirror)], "achieved_goal": [np.eye(2), mirror]}
+        | {"desired_goal": [np.eye(2), mirror]},
+        [np.eye(2), mirror],
+        name="x-mirror",
+        state_matrices=[np.eye(6), np.kron(np.eye(3), mirror)],
+        simulator="maze",
+    )
+    assert check_symmetry("PointMaze_UMaze-v3", wrong, n_states=100).verdict == "broken"
+
+
+@pytest.mark.parametrize("env_id", ["PointMaze_Medium-v3", "PointMaze_Large_Diverse_GR-v3", "PointMaze_Open_Diverse_G-v3"])
+def test_a_maze_without_a_symmetry_says_so(env_id):
+    assert point_maze_group(env_id) is None
+    with pytest.raises(KeyError, match="has no reflection or rotation that maps its free, goal and reset cells"):
+        get_group(env_id)
+    with pytest.raises(ValueError, match="has no reflection or rotation"):
+        SAC("EquivMultiInputPolicy", env_id)
+
+
+def test_sac_with_her_on_a_point_maze_is_exact():
+    env = SuccessInfo(gym.make("PointMaze_UMaze-v3", max_episode_steps=50))
+    model = SAC(
+        "EquivMultiInputPolicy",
+        env,
+        replay_buffer_class=HerReplayBuffer,
+        learning_starts=60,
+        policy_kwargs={"net_arch": [16, 16], "group": "PointMaze_UMaze-v3"},
+        seed=0,
+    )
+    model.learn(120)
+    space = model.observation_space
+    space.seed(0)
+    samples = [space.sample() for _ in range(16)]
+    obs = {key: np.stack([s[key] for s in samples]) for key in space.spaces}
+    assert policy_equivariance_error(model, obs) < 1e-5
+    assert q_invariance_error(model, obs, np.random.default_rng(0).uniform(-1, 1, (16, 2))) < 1e-5
+
+
+def test_success_info_passes_the_maze_s_success_on():
+    env = SuccessInfo(gym.make("PointMaze_UMaze-v3"))
+    env.reset(seed=0)
+    info = env.step(env.action_space.sample())[-1]
+    assert info["is_success"] == info["success"]
+
+
+def test_rl_zoo_imports_gymnasium_robotics_for_its_envs():
+    assert env_packages("PointMaze_UMaze-v3") == ["sb3_equivariant", "gymnasium_robotics"]
+    assert env_packages("CartPole-v1") == ["sb3_equivariant"]
