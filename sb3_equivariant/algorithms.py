@@ -34,6 +34,7 @@ _ACTOR_CRITIC = {
     "RelaxedEquivMlpPolicy": "sb3_equivariant.policies.relaxed:RelaxedEquivActorCriticPolicy",
     "MirrorLossMlpPolicy": "sb3_equivariant.policies.mirror_loss:MirrorLossActorCriticPolicy",
     "EquivMultiInputPolicy": "sb3_equivariant.policies.actor_critic:EquivMultiInputActorCriticPolicy",
+    "MirrorLossMultiInputPolicy": "sb3_equivariant.policies.mirror_loss:MirrorLossMultiInputActorCriticPolicy",
 }
 _TD3 = {
     "EquivMlpPolicy": "sb3_equivariant.policies.off_policy:EquivTD3Policy",
@@ -45,6 +46,7 @@ _SAC = {
     "RelaxedEquivMlpPolicy": "sb3_equivariant.policies.relaxed:RelaxedEquivSACPolicy",
     "MirrorLossMlpPolicy": "sb3_equivariant.policies.mirror_loss:MirrorLossSACPolicy",
     "EquivMultiInputPolicy": "sb3_equivariant.policies.off_policy:EquivMultiInputSACPolicy",
+    "MirrorLossMultiInputPolicy": "sb3_equivariant.policies.mirror_loss:MirrorLossMultiInputSACPolicy",
 }
 _TQC = {
     "EquivMlpPolicy": "sb3_equivariant.policies.tqc:EquivTQCPolicy",

@@ -18,6 +18,7 @@ from sb3_equivariant.experiments.report import aggregate
 from sb3_equivariant.goal_env import PointGoal, square_group
 from sb3_equivariant.groups import GroupSpec, check_symmetry, get_group
 from sb3_equivariant.metrics import policy_equivariance_error, q_invariance_error, value_invariance_error
+from sb3_equivariant.policies.mirror_loss import policy_mirror_loss
 from sb3_equivariant.vec_normalize import SymmetricVecNormalize
 
 MIRROR, EXCHANGE = np.diag([-1.0, 1.0]), np.array([[0.0, 1.0], [1.0, 0.0]])
@@ -312,8 +313,11 @@ def test_the_arms_of_a_dict_entry_train_the_dict_policies_and_symmetric_her():
         UserError, match="the augmented arm is symmetric HER, for an entry that trains through HerReplayBuffer"
     ):
         arm_changes("augmented", {"policy": "MultiInputPolicy"}, "sac")
-    with pytest.raises(UserError, match="sac has no form of MirrorLossMlpPolicy for them"):
-        arm_changes("mirror-loss", HER_ENTRY, "sac")
+    assert arm_changes("mirror-loss", HER_ENTRY, "sac") == {"policy": "'MirrorLossMultiInputPolicy'"}
+    with pytest.raises(UserError, match=r"the mirror-loss arm is for .* only, not tqc"):
+        arm_changes("mirror-loss", HER_ENTRY, "tqc")
+    with pytest.raises(UserError, match="sac has no form of RelaxedEquivMlpPolicy for them"):
+        arm_changes("relaxed", HER_ENTRY, "sac")
 
 
 def goal_result(arm: str, seed: int, successes: list[float]) -> dict:
@@ -351,3 +355,19 @@ def test_the_cumulative_return_callback_logs_training_success(tmp_path):
     assert rows[0] == "timestep,return,cumulative_return,success,cumulative_success" and len(rows) == 1 + len(callback.returns)
     assert len(callback.successes) == len(callback.returns) == 4  # 2 episodes of 50 steps in each of the 2 envs
     assert float(rows[-1].split(",")[-1]) == pytest.approx(np.mean(callback.successes))
+
+
+@pytest.mark.parametrize("cls", [PPO, SAC])
+def test_the_mirror_loss_takes_dict_observations(cls):
+    options = (
+        {"n_steps": 64, "batch_size": 32} if cls is PPO else {"learning_starts": 60, "replay_buffer_class": HerReplayBuffer}
+    )
+    model = cls("MirrorLossMultiInputPolicy", "PointGoal-v0", policy_kwargs={"net_arch": [16]}, seed=0, **options)
+    policy = model.policy
+    obs, _ = policy.obs_to_tensor(sampled_obs(model.observation_space))
+    spec = policy.group_spec
+    assert policy_mirror_loss(policy, obs, spec).item() > 1e-6  # plain networks: not equivariant
+    model.learn(128)
+    assert np.isfinite(policy.last_mirror_loss) and policy.last_mirror_loss > 0
+    exact = cls("EquivMultiInputPolicy", "PointGoal-v0", policy_kwargs={"net_arch": [16]}, seed=0, **options)
+    assert policy_mirror_loss(exact.policy, obs, spec).item() < 1e-10

@@ -1,4 +1,4 @@
-"""The groups of gymnasium-robotics' PointMaze tasks, derived from their maps and checked on the simulator."""
+"""The groups of gymnasium-robotics' PointMaze and AntMaze tasks, derived from their maps and checked on the simulator."""
 
 import gymnasium as gym
 import gymnasium_robotics  # noqa: F401  (registers the mazes)
@@ -9,7 +9,7 @@ from stable_baselines3 import SAC, HerReplayBuffer
 import sb3_equivariant  # noqa: F401  (registers the policies)
 from sb3_equivariant.extras import env_packages
 from sb3_equivariant.groups import GroupSpec, check_symmetry, get_group
-from sb3_equivariant.groups.maze import PLANE_SYMMETRIES, map_symmetries, point_maze_group
+from sb3_equivariant.groups.maze import PLANE_SYMMETRIES, map_symmetries, maze_group
 from sb3_equivariant.metrics import policy_equivariance_error, q_invariance_error
 from sb3_equivariant.wrappers import SuccessInfo
 
@@ -62,9 +62,11 @@ def test_a_mirror_the_map_does_not_have_is_found_broken():
     assert check_symmetry("PointMaze_UMaze-v3", wrong, n_states=100).verdict == "broken"
 
 
-@pytest.mark.parametrize("env_id", ["PointMaze_Medium-v3", "PointMaze_Large_Diverse_GR-v3", "PointMaze_Open_Diverse_G-v3"])
+@pytest.mark.parametrize(
+    "env_id", ["PointMaze_Medium-v3", "PointMaze_Large_Diverse_GR-v3", "PointMaze_Open_Diverse_G-v3", "AntMaze_Large-v5"]
+)
 def test_a_maze_without_a_symmetry_says_so(env_id):
-    assert point_maze_group(env_id) is None
+    assert maze_group(env_id) is None
     with pytest.raises(KeyError, match="has no reflection or rotation that maps its free, goal and reset cells"):
         get_group(env_id)
     with pytest.raises(ValueError, match="has no reflection or rotation"):
@@ -100,3 +102,20 @@ def test_success_info_passes_the_maze_s_success_on():
 def test_rl_zoo_imports_gymnasium_robotics_for_its_envs():
     assert env_packages("PointMaze_UMaze-v3") == ["sb3_equivariant", "gymnasium_robotics"]
     assert env_packages("CartPole-v1") == ["sb3_equivariant"]
+
+
+@pytest.mark.parametrize(("env_id", "order"), [("AntMaze_UMaze-v5", 2), ("AntMaze_Open-v5", 4)])
+def test_an_ant_maze_has_the_map_s_mirrors_with_the_ant_s(env_id, order):
+    spec, ant = get_group(env_id), get_group("Ant-v5")
+    assert spec.order == order and spec.obs_dim == 105 + 4 and spec.action_dim == 8
+    y_mirror = next(
+        g for g in range(order) if np.allclose(spec.key_representation("desired_goal").matrices[g], np.diag([1, -1]))
+    )
+    assert np.array_equal(spec.key_representation("observation").matrices[y_mirror], ant.obs.matrices[1])
+    assert np.array_equal(spec.action.matrices[y_mirror], ant.action.matrices[1])
+    assert check_symmetry(env_id, spec, n_states=40).verdict == "exact"
+
+
+def test_an_old_ant_maze_is_refused_with_the_version_to_use():
+    with pytest.raises(KeyError, match=r"AntMaze groups are for v5, .*use AntMaze_UMaze-v5"):
+        get_group("AntMaze_UMaze-v4")

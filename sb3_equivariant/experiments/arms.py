@@ -27,7 +27,11 @@ from sb3_equivariant.wrappers import DEFAULT_PERIOD, GaitClock
 GAIT_CLOCK = "sb3_equivariant.wrappers.GaitClock"
 #: The policy names for ``Dict`` observations, by those for flat ones: what the arms train with an entry whose policy
 #: is ``MultiInputPolicy``
-MULTI_INPUT = {PLAIN_POLICY: "MultiInputPolicy", "EquivMlpPolicy": "EquivMultiInputPolicy"}
+MULTI_INPUT = {
+    PLAIN_POLICY: "MultiInputPolicy",
+    "EquivMlpPolicy": "EquivMultiInputPolicy",
+    "MirrorLossMlpPolicy": "MirrorLossMultiInputPolicy",
+}
 #: The ``augmented`` arm's buffer for an entry that trains through ``HerReplayBuffer``
 SYMMETRIC_HER = "sb3_equivariant.buffers.SymmetricHerReplayBuffer"
 
@@ -331,7 +335,8 @@ def _multi_input(arm: Arm, changes: dict[str, str], entry: dict, algo: str) -> d
     if dict_policy is None or (algorithm is not None and not own and not algorithm.takes(dict_policy)):
         raise UserError(
             f"arm {arm.name}: the entry's env has Dict observations (policy {entry['policy']}), and {algo} has no form of "
-            f"{policy} for them; its arms for Dict observations are EquivMlpPolicy, MlpPolicy and (with HER) augmented"
+            f"{policy} for them; the arms for Dict observations are EquivMlpPolicy, MlpPolicy, mirror-loss and (with HER) "
+            "augmented"
         )
     changes["policy"] = repr(dict_policy)
     if arm.kind.augmented:

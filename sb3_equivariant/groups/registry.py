@@ -9,7 +9,7 @@ from collections.abc import Callable, Sequence
 import gymnasium as gym
 import numpy as np
 
-from sb3_equivariant.groups.maze import POINT_MAZE, no_point_maze_group, point_maze_group
+from sb3_equivariant.groups.maze import MAZE, maze_group, no_maze_group
 from sb3_equivariant.groups.rotation import RotationSpec
 from sb3_equivariant.groups.spec import CLOCK_SUFFIX, GroupSpec, rotation_matrix
 from sb3_equivariant.groups.symmetry import ActionType, GroupLike, GroupRecord, Symmetry
@@ -21,7 +21,7 @@ _DERIVED: dict[str, Callable[[], GroupSpec]] = {}
 _MADE: dict[str, tuple[Symmetry, GroupSpec]] = {}
 #: ``NAMExN``: the group ``NAME`` over ``N`` stacked frames (``GroupSpec.stacked``)
 _STACKED = re.compile(r"(?P<base>.+)x(?P<n_stack>[1-9][0-9]*)")
-#: PointMaze groups derived from their maps so far (``None``: the map has no symmetry)
+#: Maze groups derived from their maps so far (``None``: the map has no symmetry)
 _MAZES: dict[str, GroupSpec | None] = {}
 #: rl_zoo3's velocity-masked envs, ``NAMENoVel-vN``: the env ``NAME-vN`` with some coordinates zeroed
 _NO_VEL = re.compile(r"(?P<name>.+)NoVel(?P<version>-v[0-9]+)")
@@ -36,7 +36,7 @@ def _no_vel_base(name: str) -> str | None:
 def find_group(name: str) -> Symmetry | None:
     """
     The group registered under a name (derived now if it is derived on first use), or ``None``. A gymnasium-robotics
-    PointMaze env id has the group of its map (``point_maze_group``), when it has one. Two forms name a
+    maze env id (PointMaze, AntMaze) has the group of its map (``maze_group``), when it has one. Two forms name a
     registered finite group ``NAME`` changed as a wrapper changes its env: ``NAME+clock``, with a gait clock
     (``GaitClock``, mirror groups), and ``NAMExN``, over ``N`` stacked frames (``VecFrameStack``). rl_zoo3's
     velocity-masked env ``NAMENoVel-vN`` has the group of ``NAME-vN``: its mask zeroes coordinates, which leaves the
@@ -54,16 +54,16 @@ def find_group(name: str) -> Symmetry | None:
     if stacked is not None:
         n_stack = int(stacked["n_stack"])
         return _made(name, stacked["base"], lambda base: base.stacked(n_stack))
-    if POINT_MAZE.fullmatch(name) is not None:
+    if MAZE.fullmatch(name) is not None:
         return _maze(name)
     base_name = _no_vel_base(name)
     return None if base_name is None else find_group(base_name)
 
 
 def _maze(name: str) -> GroupSpec | None:
-    """A PointMaze env's group, derived from its map once (``None``: the map has none, or no gymnasium-robotics)."""
+    """A maze env's group, derived from its map once (``None``: the map has none, or no gymnasium-robotics)."""
     if name not in _MAZES:
-        _MAZES[name] = point_maze_group(name)
+        _MAZES[name] = maze_group(name)
     return _MAZES[name]
 
 
@@ -133,8 +133,8 @@ def get_group(env_id: str) -> Symmetry:
     :param env_id: Registry name (usually a Gymnasium env id)
     """
     spec = find_group(env_id)
-    if spec is None and no_point_maze_group(env_id) is not None:
-        raise KeyError(f"no symmetry group for '{env_id}': {no_point_maze_group(env_id)}")
+    if spec is None and no_maze_group(env_id) is not None:
+        raise KeyError(f"no symmetry group for '{env_id}': {no_maze_group(env_id)}")
     if spec is None:
         raise KeyError(
             f"no symmetry group is registered for '{env_id}'. Registered: {', '.join(list_groups())} (and the mirror "
@@ -217,7 +217,7 @@ def _resolve(group: GroupLike | None, env: gym.Env | str | None, who: str, fix: 
             f"{who} needs a symmetry group, and '{name}' masks the velocities of '{base_name}', for which no group is "
             f"registered. {fix}, or register one for the base env with register_group('{base_name}', spec)"
         )
-    maze = no_point_maze_group(name) if spec is None else None
+    maze = no_maze_group(name) if spec is None else None
     if maze is not None:
         raise ValueError(f"{who} needs a symmetry group, and {maze}. {fix}")
     if spec is None:

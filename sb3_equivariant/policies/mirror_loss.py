@@ -12,20 +12,20 @@ from typing import Any
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import ActorCriticPolicy, BasePolicy
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.sac import policies as sac_policies
 
 from sb3_equivariant.groups import GroupLike, GroupSpec, resolve_group
 from sb3_equivariant.nn.mirror import check_weight, mirror_loss, with_loss_gradient
 from sb3_equivariant.policies.bases import PolicyBase, ScheduledPolicyBase
-from sb3_equivariant.policies.common import GroupPolicy, policy_group
+from sb3_equivariant.policies.common import GroupPolicy, group_features, policy_group
 
 #: Yu, Turk & Liu (2018) weigh their mean-squared mirror loss by 4
 DEFAULT_MIRROR_LOSS_WEIGHT = 4.0
 
 
-def action_outputs(policy: BasePolicy, obs: th.Tensor) -> th.Tensor:
+def action_outputs(policy: BasePolicy, obs: PyTorchObs) -> th.Tensor:
     """
     What the mirror loss compares: the action mean (``Box``) or the logits (``Discrete``) of an SB3 actor-critic
     policy (``action_net`` on the actor's latent, before any squashing or normalisation), or the pre-tanh mean of a
@@ -46,25 +46,39 @@ def action_outputs(policy: BasePolicy, obs: th.Tensor) -> th.Tensor:
     return dist_params(obs)[0]
 
 
-def policy_mirror_loss(policy: BasePolicy, obs: th.Tensor, group: GroupSpec) -> th.Tensor:
+def policy_mirror_loss(policy: BasePolicy, obs: PyTorchObs, group: GroupSpec) -> th.Tensor:
     """
     The (unweighted) mirror loss of a policy on a batch of states: the mean over the non-identity elements, the states
     and the output entries of ``(mu(F_g s) - G_g mu(s))^2``, ``mu`` as in ``action_outputs`` (for ``Discrete``,
     ``G_g`` permutes the logits). Zero for an exactly equivariant policy; differentiable.
 
     :param policy: See ``action_outputs``
-    :param obs: Observations as the policy receives them, shape (batch, obs_dim)
+    :param obs: Observations as the policy receives them, shape (batch, obs_dim), or arrays by key
     :param group: The symmetry group
     """
-    obs = obs.reshape(-1, group.obs_dim)
+    flat = _flat(obs, group)
     if group.order == 1:
-        return obs.new_zeros((), dtype=th.float32)
-    obs_matrices = th.tensor(group.obs.matrices[1:], dtype=obs.dtype, device=obs.device)
-    images = th.einsum("gij,bj->gbi", obs_matrices, obs).reshape(-1, group.obs_dim)
-    outputs = action_outputs(policy, th.cat([obs, images]))
+        return flat.new_zeros((), dtype=th.float32)
+    obs_matrices = th.tensor(group.obs.matrices[1:], dtype=flat.dtype, device=flat.device)
+    images = th.einsum("gij,bj->gbi", obs_matrices, flat).reshape(-1, group.obs_dim)
+    outputs = action_outputs(policy, _as_obs(th.cat([flat, images]), group))
+    obs = flat
     outputs, mirrored = outputs[: len(obs)], outputs[len(obs) :].reshape(group.order - 1, len(obs), -1)
     action_matrices = th.tensor(group.action.matrices[1:], dtype=outputs.dtype, device=outputs.device)
     return mirror_loss(outputs, mirrored, action_matrices)
+
+
+def _flat(obs: PyTorchObs, group: GroupSpec) -> th.Tensor:
+    """Observations as the flat vectors the group acts on (a ``Dict`` one's keys concatenated in the group's order)."""
+    if isinstance(obs, dict):
+        assert group.keys is not None  # the policy checked the group against its Dict space
+        return th.cat([obs[key].reshape(len(obs[key]), -1) for key in group.keys.names], dim=1)
+    return obs.reshape(-1, group.obs_dim)
+
+
+def _as_obs(flat: th.Tensor, group: GroupSpec) -> PyTorchObs:
+    """Flat vectors back as the policy takes them: arrays by key for a group of ``Dict`` observations."""
+    return flat if group.keys is None else {key: flat[:, block] for key, block in group.keys.slices.items()}
 
 
 def check_mirror_loss_weight(weight: float) -> float:
@@ -85,7 +99,6 @@ class _MirrorLoss(PolicyBase):
     def _add_mirror_loss(self, carrier: th.Tensor, obs: PyTorchObs) -> th.Tensor:
         if self.mirror_loss_weight == 0 or self.group_spec.order == 1 or not th.is_grad_enabled():
             return carrier
-        assert isinstance(obs, th.Tensor)  # the policy takes flat Box observations only
         loss = policy_mirror_loss(self, obs, self.group_spec)
         self.last_mirror_loss = loss.item()
         return with_loss_gradient(carrier, self.mirror_loss_weight * loss)
@@ -98,6 +111,8 @@ class _MirrorLossPolicy(GroupPolicy, ScheduledPolicyBase):
     """
 
     group_spec: GroupSpec
+    #: The policy's name in SB3's ``policy_aliases``, for messages
+    alias = "MirrorLossMlpPolicy"
 
     def __init__(
         self,
@@ -111,10 +126,14 @@ class _MirrorLossPolicy(GroupPolicy, ScheduledPolicyBase):
     ) -> None:
         self.mirror_loss_weight = check_mirror_loss_weight(mirror_loss_weight)
         record, spec = policy_group(
-            group, observation_space, action_space, who="MirrorLossMlpPolicy", rotations=False, exact=False
+            group, observation_space, action_space, who=self.alias, rotations=False, exact=False, dict_input=self.dict_input
         )
         assert isinstance(spec, GroupSpec)  # rotations=False refuses the others
         self.group_record, self.group_spec = record, spec  # the SAC actor is built from them in super().__init__
+        if spec.keys is not None:  # the plain networks see the keys concatenated in the group's order
+            kwargs["features_extractor_class"], kwargs["features_extractor_kwargs"] = group_features(
+                spec, FlattenExtractor, None
+            )
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
         self._keep_group(record, spec)
 
@@ -206,9 +225,25 @@ class MirrorLossSACPolicy(_MirrorLossPolicy, sac_policies.SACPolicy):
         return MirrorLossSACActor(**kwargs, mirror_loss_weight=self.mirror_loss_weight, group=self.group_spec).to(self.device)
 
 
+class MirrorLossMultiInputActorCriticPolicy(MirrorLossActorCriticPolicy):
+    """``MirrorLossActorCriticPolicy`` for ``Dict`` observations: the keys concatenated in the group's order."""
+
+    dict_input = True
+    alias = "MirrorLossMultiInputPolicy"
+
+
+class MirrorLossMultiInputSACPolicy(MirrorLossSACPolicy):
+    """``MirrorLossSACPolicy`` for ``Dict`` observations: the keys concatenated in the group's order."""
+
+    dict_input = True
+    alias = "MirrorLossMultiInputPolicy"
+
+
 __all__ = [
     "DEFAULT_MIRROR_LOSS_WEIGHT",
     "MirrorLossActorCriticPolicy",
+    "MirrorLossMultiInputActorCriticPolicy",
+    "MirrorLossMultiInputSACPolicy",
     "MirrorLossSACActor",
     "MirrorLossSACPolicy",
     "action_outputs",
