@@ -1,5 +1,8 @@
 """The groups of gymnasium-robotics' PointMaze and AntMaze tasks, derived from their maps and checked on the simulator."""
 
+import subprocess
+import sys
+
 import gymnasium as gym
 import gymnasium_robotics  # noqa: F401  (registers the mazes)
 import numpy as np
@@ -119,3 +122,9 @@ def test_an_ant_maze_has_the_map_s_mirrors_with_the_ant_s(env_id, order):
 def test_an_old_ant_maze_is_refused_with_the_version_to_use():
     with pytest.raises(KeyError, match=r"AntMaze groups are for v5, .*use AntMaze_UMaze-v5"):
         get_group("AntMaze_UMaze-v4")
+
+
+def test_compare_knows_the_mazes_without_importing_gymnasium_robotics_first():
+    code = "from sb3_equivariant.experiments.entries import check_env; check_env('PointMaze_UMaze-v3'); print('made')"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0 and "made" in done.stdout, done.stderr[-2000:]
