@@ -16,7 +16,7 @@ from sb3_equivariant.algorithms import yaml_algorithms
 from sb3_equivariant.errors import IncompleteResults, Interrupted, UserError, interrupts_raise
 from sb3_equivariant.experiments.arms import ARMS, Arm, arms_help, parse_arm
 from sb3_equivariant.experiments.entries import default_conf, parse_hyperparams
-from sb3_equivariant.extras import COMMANDS, env_packages, require_extras
+from sb3_equivariant.extras import COMMANDS, env_packages, import_env_package, require_extras
 
 if TYPE_CHECKING:
     from sb3_equivariant.experiments.zoo import ZooSettings
@@ -138,6 +138,8 @@ def train(argv: list[str]) -> None:
     args = list(argv)
     if found.gym_packages is None:
         args += ["--gym-packages", *env_packages(found.env)]
+    for package in found.gym_packages or env_packages(found.env)[1:]:
+        import_env_package(package)  # before rl_zoo3 does, quietly
     if found.conf is None:
         args += ["-conf", str(default_conf(found.algo))]
     if not found.progress:

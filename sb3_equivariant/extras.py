@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import importlib
 import importlib.util
+import io
 import re
 from typing import NoReturn
 
@@ -95,6 +98,17 @@ def _needs_extra(env_id: str, extra: str, **kwargs: object) -> NoReturn:
 
 #: Packages that register envs, by a pattern of the ids they register, with their extra
 ENV_PACKAGES = {"gymnasium_robotics": (re.compile(r"(Point|Ant)Maze_.+-v[0-9]+"), "robotics")}
+
+
+def import_env_package(package: str) -> None:
+    """
+    Import a package that registers envs, without the notice gymnasium-robotics 1.4 prints at its import (about its
+    Adroit tasks' rewards, none of which the package uses), so that a command's error stays one line.
+
+    :param package: The package
+    """
+    with contextlib.redirect_stderr(io.StringIO()):
+        importlib.import_module(package)
 
 
 def env_packages(env_id: str) -> list[str]:

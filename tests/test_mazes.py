@@ -2,6 +2,7 @@
 
 import subprocess
 import sys
+from pathlib import Path
 
 import gymnasium as gym
 import gymnasium_robotics  # noqa: F401  (registers the mazes)
@@ -128,3 +129,18 @@ def test_compare_knows_the_mazes_without_importing_gymnasium_robotics_first():
     code = "from sb3_equivariant.experiments.entries import check_env; check_env('PointMaze_UMaze-v3'); print('made')"
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0 and "made" in done.stdout, done.stderr[-2000:]
+
+
+@pytest.mark.parametrize("command", ["train", "compare"])
+def test_a_maze_without_a_symmetry_is_one_line_and_exit_2_before_training(command, tmp_path):
+    import yaml
+
+    entry = dict(yaml.safe_load((Path(__file__).parent.parent / "hyperparams" / "sac.yml").read_text())["PointMaze_UMaze-v3"])
+    conf = tmp_path / "sac.yml"
+    conf.write_text(yaml.safe_dump({"PointMaze_Medium-v3": entry}))
+    options = ["-f", str(tmp_path / "zoo")] if command == "train" else ["--seeds", "1", "--out", str(tmp_path / "out")]
+    args = [sys.executable, "-m", "sb3_equivariant.cli", command, "--algo", "sac", "--env", "PointMaze_Medium-v3"]
+    done = subprocess.run([*args, "-conf", str(conf), *options], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr[-2000:]
+    assert "the map of 'PointMaze_Medium-v3' has no reflection or rotation" in done.stderr
+    assert not (tmp_path / "out").exists() and not list((tmp_path / "zoo").rglob("*.zip"))

@@ -20,6 +20,7 @@ import gymnasium as gym
 from sb3_equivariant.algorithms import ALGORITHMS, PLAIN_POLICY, Algorithm
 from sb3_equivariant.errors import UserError
 from sb3_equivariant.groups import RotationSpec, Symmetry, find_group, list_groups
+from sb3_equivariant.groups.maze import no_maze_group
 from sb3_equivariant.groups.spec import CLOCK_SUFFIX
 from sb3_equivariant.wrappers import DEFAULT_PERIOD, GaitClock
 
@@ -383,9 +384,11 @@ def check_arm_groups(arms: list[Arm] | list[str], env_id: str) -> None:
         name = arm.group_name(env_id)
         group = find_group(name)
         if group is None:
+            why = no_maze_group(name)
             raise UserError(
-                f"arm {arm.name} needs a symmetry group, and none is registered as '{name}' (see "
-                "sb3_equivariant.list_groups()): use a plain arm (MlpPolicy) or register one"
+                f"arm {arm.name} needs a symmetry group, and "
+                + (f"{why}" if why else f"none is registered as '{name}' (see sb3_equivariant.list_groups())")
+                + ": use a plain arm (MlpPolicy) or register one"
             )
         if isinstance(group, RotationSpec) and not arm.kind.rotations:
             raise UserError(

@@ -17,7 +17,7 @@ import yaml
 
 from sb3_equivariant.algorithms import ALGORITHMS, yaml_algorithms
 from sb3_equivariant.errors import UserError
-from sb3_equivariant.extras import MissingExtra, env_packages
+from sb3_equivariant.extras import MissingExtra, env_packages, import_env_package
 from sb3_equivariant.files import package_file
 
 if TYPE_CHECKING:
@@ -50,12 +50,10 @@ def check_env(env_id: str) -> None:
     registers (its velocity-masked ``NoVel`` envs, ...) are known, as in its training, and so are those of the packages
     its training imports for the env (``env_packages``: gymnasium-robotics' mazes).
     """
-    import importlib
-
     import rl_zoo3.import_envs  # noqa: F401
 
     for package in env_packages(env_id):
-        importlib.import_module(package)
+        import_env_package(package)
     try:
         gym.make(env_id).close()
     except MissingExtra:  # an env of the package's extras: the message names it

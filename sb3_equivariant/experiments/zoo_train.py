@@ -167,7 +167,12 @@ class EquivariantExperimentManager(ExperimentManager):
         return processed
 
     def setup_experiment(self) -> tuple[BaseAlgorithm, dict[str, Any]] | None:
-        made = super().setup_experiment()
+        try:
+            made = super().setup_experiment()
+        except UserError:
+            raise
+        except ValueError as error:  # the env, buffers and policy refuse the settings (a group that does not fit)
+            raise UserError(f"{self.algo} on {self.env_name}: {' '.join(str(error).split())}") from None
         if made is not None and self.installed_buffer.get("rollout_buffer_class") is not None:
             from sb3_equivariant.recurrent_buffer import install_rollout_buffer
 

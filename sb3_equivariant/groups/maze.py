@@ -19,6 +19,8 @@ AntMaze groups keep the map's mirrors and half turn only. AntMaze v5 only (its A
 
 from __future__ import annotations
 
+import contextlib
+import io
 import re
 from collections.abc import Sequence
 
@@ -158,7 +160,8 @@ def no_maze_group(env_id: str) -> str | None:
 def _env_spec(env_id: str) -> gym.envs.registration.EnvSpec | None:
     """The env's registration, with gymnasium-robotics imported (``None`` without it, or for an unknown id)."""
     try:
-        import gymnasium_robotics  # noqa: F401  (registers the envs)
+        with contextlib.redirect_stderr(io.StringIO()):  # the notice gymnasium-robotics 1.4 prints at its import
+            import gymnasium_robotics  # noqa: F401  (registers the envs)
     except ImportError:
         return None
     try:
