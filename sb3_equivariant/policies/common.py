@@ -115,7 +115,7 @@ def check_observation_kind(observation_space: spaces.Space, who: str, dict_input
     if not dict_input and isinstance(observation_space, spaces.Dict):
         raise ValueError(
             f"{who} takes flat Box observations, but the observation space is a Dict (keys "
-            f"{', '.join(observation_space.spaces)}): use EquivMultiInputPolicy"
+            f"{', '.join(observation_space.spaces)}): use EquivMultiInputPolicy (PPO, A2C, TD3, DDPG, SAC, TQC, DQN)"
         )
     if not dict_input:
         check_flat_box(observation_space, who)
@@ -175,8 +175,6 @@ def reject_unsupported(use_sde: bool, features_extractor_class: type) -> None:
     :param features_extractor_class: only ``FlattenExtractor`` (the identity on flat ``Box`` observations) commutes
         with the group; on ``Dict`` observations, ``KeyConcatExtractor`` (which ``group_features`` puts in its place)
     """
-    from sb3_equivariant.policies.dict_features import KeyConcatExtractor
-
     if use_sde:
         raise ValueError(
             "EquivMlpPolicy does not support use_sde=True: gSDE's state-dependent noise matrix breaks equivariance; "
