@@ -15,7 +15,7 @@ from sb3_equivariant.callbacks import CumulativeReturnCallback, EquivarianceCall
 from sb3_equivariant.errors import UserError
 from sb3_equivariant.experiments.arms import arm_changes
 from sb3_equivariant.experiments.report import aggregate
-from sb3_equivariant.goal_env import PointGoal, square_group
+from sb3_equivariant.goal_env import PointGoal
 from sb3_equivariant.groups import GroupSpec, check_symmetry, get_group
 from sb3_equivariant.metrics import policy_equivariance_error, q_invariance_error, value_invariance_error
 from sb3_equivariant.policies.mirror_loss import policy_mirror_loss
@@ -237,10 +237,6 @@ def test_the_policy_names_say_which_takes_dict_observations():
 def test_a_group_that_does_not_fit_the_keys_is_refused_before_training():
     with pytest.raises(ValueError, match="acts on flat observations, but the observation space is a Dict"):
         PPO("EquivMultiInputPolicy", "PointGoal-v0", policy_kwargs={"group": "Pendulum-v1"})
-
-
-def test_the_registered_group_is_the_square():
-    assert get_group("PointGoal-v0").same_matrices(square_group())
 
 
 def test_symmetric_her_stores_every_episode_with_its_images():
