@@ -26,6 +26,7 @@ from sb3_equivariant.experiments.entries import yaml_threshold
 from sb3_equivariant.experiments.generalize import generalize
 from sb3_equivariant.experiments.report import aggregate
 from sb3_equivariant.experiments.zoo_train import class_value
+from sb3_equivariant.extras import env_packages, import_env_package
 from sb3_equivariant.groups import get_group
 from sb3_equivariant.policies.mirror_loss import MirrorLossActorCriticPolicy
 
@@ -213,7 +214,10 @@ def test_every_yaml_entry_builds_an_equivariant_model(algo, env_id):
     assert yaml_threshold(params) is not None
     params.pop("callback")
     params.pop("normalize", None)  # rl_zoo3 wraps the env with it (tests/test_zoo_train.py); not an algorithm setting
-    env = make_vec_env(env_id, n_envs=min(params.pop("n_envs", 1), 2))
+    for package in env_packages(env_id)[1:]:  # as rl_zoo3's --gym-packages (gymnasium-robotics' mazes)
+        import_env_package(package)
+    wrapper = class_value("env_wrapper", params.pop("env_wrapper")) if "env_wrapper" in params else None
+    env = make_vec_env(env_id, n_envs=min(params.pop("n_envs", 1), 2), wrapper_class=wrapper)
     params.pop("n_timesteps")
     if "noise_type" in params:
         assert params.pop("noise_type") == "normal"
