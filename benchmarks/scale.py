@@ -6,13 +6,16 @@ Cost of equivariance at robot scale, equivariant against plain at equal hidden u
   states exist), for observation sizes 3 to 348 (Pendulum, CartPole, Walker2d, Ant, Humanoid) and widths 64 to 4096
   (8192 for TD3 on Pendulum-v1, SB3's large-model test);
 - one training pass of the policy (forward and backward) at batch 64 and 256;
+- ``predict()`` at batch 1, PPO on Ant-v5 (2 hidden layers) and TD3 and SAC on Pendulum-v1 (3 hidden layers), at 256
+  to 4096 units;
 - training per env step: PPO on Ant-v5 and Humanoid-v5 (``hyperparams/ppo.yml``'s Ant-v5 entry: 64 x 64 units,
   symmetric normalisation) and SAC on Reacher-v5 with the groups C8, SO(2) and O(2) (``hyperparams/sac.yml``'s entry).
 
 One thread for torch and for BLAS; torch's compiler stack is imported before anything is timed in both cases (it is
 imported lazily by the first optimiser step otherwise). Writes ``benchmarks/results/scale.md``.
 
-    python benchmarks/scale.py [--repeats 3] [--train-steps 4096] [--sections build,pass,train] [--quick]
+    python benchmarks/scale.py [--repeats 3] [--train-steps 4096] [--sections build,pass,predict,train] [--quick]
+        [--machine 'what else ran']
 """
 
 import os
@@ -219,6 +222,60 @@ def pass_section(builds, repeats: int) -> list[str]:
     return lines
 
 
+#: (algorithm, env, hidden layers) of the ``predict()`` rows, each at every width of ``PREDICT_WIDTHS``
+PREDICTS = [("ppo", "Ant-v5", 2), ("td3", "Pendulum-v1", 3), ("sac", "Pendulum-v1", 3)]
+PREDICT_WIDTHS = (256, 1024, 2048, 4096)
+
+
+def _predict_seconds(model, obs, calls: int) -> float:
+    """Mean time of one deterministic ``predict()`` of one observation."""
+    start = time.perf_counter()
+    for _ in range(calls):
+        model.predict(obs, deterministic=True)
+    return (time.perf_counter() - start) / calls
+
+
+def predict_section(builds, repeats: int) -> list[str]:
+    _imports()
+    import gymnasium as gym
+    import numpy as np
+    from stable_baselines3 import PPO, SAC, TD3
+
+    windows = 10 * repeats + 1
+    lines = [
+        "## `predict()` at batch 1, in one process",
+        "",
+        f"`model.predict(obs, deterministic=True)` for one observation, timed in {windows} short windows (about 20 ms "
+        "each) per arm, the arms alternating window by window and taking turns to go first; times are the medians of "
+        "the windows' mean times, the ratio is the median of the ratios of each pair of neighbouring windows (which "
+        "cancels the machine's slower and faster spells). The equivariant networks' weights come from their cache. "
+        "Hidden units are equal.",
+        "",
+        "| algo | env | hidden | plain (µs) | equiv (µs) | ratio |",
+        "|---|---|---|---|---|---|",
+    ]
+    quick = builds is QUICK_BUILDS
+    for algo, env_id, layers in PREDICTS[:1] if quick else PREDICTS:
+        env = gym.make(env_id)
+        obs = np.random.default_rng(0).normal(size=env.observation_space.shape).astype(np.float32)
+        for width in PREDICT_WIDTHS[:2] if quick else PREDICT_WIDTHS:
+            cls = {"ppo": PPO, "td3": TD3, "sac": SAC}[algo]
+            kwargs = _model_kwargs("ppo" if algo == "ppo" else "td3", width, layers)
+            models = {p: cls(p, env, seed=0, device="cpu", **kwargs) for p in POLICIES}
+            calls = max(2, int(2e-2 / _predict_seconds(models["MlpPolicy"], obs, 20)))  # warms both arms up too
+            _predict_seconds(models["EquivMlpPolicy"], obs, 20)
+            times: dict[str, list[float]] = {p: [] for p in POLICIES}
+            for window in range(windows):
+                for p in POLICIES if window % 2 else POLICIES[::-1]:
+                    times[p].append(_predict_seconds(models[p], obs, calls))
+            plain, equiv = (statistics.median(times[p]) * 1e6 for p in POLICIES)
+            ratio = statistics.median(e / p for p, e in zip(times["MlpPolicy"], times["EquivMlpPolicy"]))
+            lines.append(f"| {algo.upper()} | {env_id} | {layers} x {width} | {plain:.0f} | {equiv:.0f} | {ratio:.2f}x |")
+            print(lines[-1], flush=True)
+            del models
+    return lines
+
+
 #: (algorithm, env, the equivariant arm's group or ``None`` for the env's)
 TRAIN_ROWS = [
     ("PPO", "Ant-v5", None),
@@ -296,9 +353,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--train-steps", type=int, default=4096)
-    parser.add_argument("--sections", default="build,pass,train")
+    parser.add_argument("--sections", default="build,pass,predict,train")
     parser.add_argument("--quick", action="store_true", help="a few sizes only (a check that the script runs)")
     parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument("--machine", default="nothing else running", help="what else ran on the machine meanwhile")
     args = parser.parse_args()
     sections = args.sections.split(",")
     builds = QUICK_BUILDS if args.quick else BUILDS
@@ -307,9 +365,9 @@ def main() -> None:
     command = "python benchmarks/scale.py " + " ".join(sys.argv[1:])
     machine = (
         f"{platform.processor() or platform.machine()}, Python {platform.python_version()}, torch {th.__version__}, "
-        "1 thread for torch and for BLAS, nothing else running"
+        f"1 thread for torch and for BLAS, {args.machine}"
     )
-    made = {"build": build_section, "pass": pass_section, "train": train_section}
+    made = {"build": build_section, "pass": pass_section, "predict": predict_section, "train": train_section}
     kept = _sections(args.out.read_text()) if args.out.exists() else {}
     for name in sections:
         section = made[name](builds, args.repeats) if name != "train" else made[name](args.repeats, args.train_steps)
@@ -325,7 +383,12 @@ def main() -> None:
 
 def _sections(text: str) -> dict[str, list[str]]:
     """The sections of an earlier results file, by name (a run of some sections keeps the others as they were)."""
-    titles = {"## Build": "build", "## One training pass": "pass", "## Training per env step": "train"}
+    titles = {
+        "## Build": "build",
+        "## One training pass": "pass",
+        "## `predict()`": "predict",
+        "## Training per env step": "train",
+    }
     out: dict[str, list[str]] = {}
     name = None
     for line in text.rstrip("\n").split("\n"):

@@ -3,6 +3,8 @@ The equivariant layers: exact at random weights for every assembly path, the tri
 initial variance, the assembled-weight cache and its invalidation, and gradients through the assembly.
 """
 
+import pickle
+
 import numpy as np
 import pytest
 import torch as th
@@ -191,15 +193,43 @@ def test_the_cache_sees_writes_that_bypass_the_version_counter():
     layer = EquivariantLinear(spec.regular, spec.regular, 4, 4, gain=1.0)
     with th.no_grad():
         before = layer.weight_and_bias()[0].clone()
-    layer.coefficients.data.mul_(3.0)  # what SB3's polyak_update and load_from_vector do: no version bump
+    layer.coefficients.data.mul_(3.0)  # what SB3's polyak_update does
     with th.no_grad():
         th.testing.assert_close(layer.weight_and_bias()[0], 3 * before, rtol=0, atol=1e-6)
+    kept = layer.coefficients.data  # a .data taken before a call and written after it
+    with th.no_grad():
+        layer.weight_and_bias()
+    kept.mul_(0.5)
+    with th.no_grad():
+        th.testing.assert_close(layer.weight_and_bias()[0], 1.5 * before, rtol=0, atol=1e-6)
     layer.coefficients.data = th.zeros_like(layer.coefficients)  # a replaced tensor
     with th.no_grad():
         assert not layer.weight_and_bias()[0].any()
+    memory = np.ones(layer.coefficients.numel(), dtype=np.float32)
+    for value in (2.0, 4.0):  # load_from_vector twice from one array written in between: the same address each time
+        memory[:] = value
+        th.nn.utils.vector_to_parameters(th.as_tensor(memory), [layer.coefficients])
+        with th.no_grad():
+            th.testing.assert_close(layer.weight_and_bias()[0], dense(layer), rtol=0, atol=0)
+            assert layer.weight_and_bias()[0].abs().max().item() == value
     set_weight_cache(layer, False)
     with th.no_grad():
-        assert not layer.weight_and_bias()[0].any()
+        th.testing.assert_close(layer.weight_and_bias()[0], dense(layer), rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("replace", ["assign", "pickle"])
+def test_coefficients_of_another_kind_are_never_cached(replace):
+    spec = GROUPS["C2-signflip"]
+    layer = EquivariantLinear(spec.regular, spec.regular, 4, 4, gain=1.0)
+    if replace == "assign":  # load_state_dict(assign=True) sets a plain nn.Parameter
+        layer.load_state_dict({k: v.clone() for k, v in layer.state_dict().items()}, assign=True)
+    else:  # unpickling gives torch's own Parameter back
+        layer = pickle.loads(pickle.dumps(layer))
+    assert type(layer.coefficients) is th.nn.Parameter
+    with th.no_grad():
+        layer.weight_and_bias()
+        layer.coefficients.data.mul_(2.0)  # a plain parameter's .data write leaves no trace: nothing may be cached
+        th.testing.assert_close(layer.weight_and_bias()[0], dense(layer), rtol=0, atol=0)
 
 
 def test_cache_not_in_state_dict():
@@ -256,7 +286,7 @@ def test_large_weights_are_gathered_with_small_indices():
     assert [layer.assembly for layer in net.layers] == ["shared", "own", "shared"]
     assert [layer.stacked for layer in net.layers] == [False, True, False]
     rows, cols = net.layers[1].shape
-    assert net.get_buffer("assemblies.1.weight_index").numel() == cols * spec.order  # 1024 x 8, for 1024 x 1024 weight entries
+    assert net.get_buffer("layer1_weight_index").numel() == cols * spec.order  # 1024 x 8, for 1024 x 1024 weight entries
     assert net.shared_index.numel() < rows * cols
     for fast, dense in zip(net.assemble(), net.assemble_dense()):
         for a, b in zip(fast, dense):

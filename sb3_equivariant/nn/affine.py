@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from typing import Literal, cast, overload
+from typing import Any, Literal, cast, overload
 
 import numpy as np
 import torch as th
@@ -77,29 +77,35 @@ def _gather_plan(basis: SparseBasis, out_channels: int, in_channels: int, offset
     return index.reshape(-1), values.expand(out_channels, -1).reshape(-1)
 
 
-class _Snapshot:
+class Coefficients(nn.Parameter):
     """
-    The values a tensor had, to tell whether it still has them: one byte comparison of its memory on the CPU (cheaper
-    than ``torch.equal``'s dispatch at a policy's sizes), ``torch.equal`` elsewhere. A tensor replaced
-    (``param.data = ...``) has another address and never compares equal.
+    A network's flat coefficient vector: an ``nn.Parameter`` whose every write can be seen without reading it.
 
-    :param tensor: The tensor
+    In-place writes advance the tensor's version counter (``_version``): optimiser steps, ``load_state_dict``, writes
+    under ``torch.no_grad()`` or through ``detach()``. Writes through ``.data`` would not, as ``.data`` is a tensor of
+    its own version; here ``.data`` is ``detach()``, which shares the counter (so also a ``.data`` kept and written
+    later is seen), and replacing ``.data`` (``vector_to_parameters``, SB3's ``load_from_vector``) advances
+    ``generation``. Writes that bypass torch (into a NumPy view of the memory) are not seen.
     """
 
-    def __init__(self, tensor: th.Tensor) -> None:
-        tensor = tensor.detach()
-        self.key = (tensor.data_ptr(), tensor.shape, tensor.dtype, tensor.device)
-        self.view = tensor.numpy() if tensor.device.type == "cpu" and tensor.is_contiguous() else None
-        self.values = self.view.tobytes() if self.view is not None else tensor.clone()
+    generation: int = 0
 
-    def same(self, tensor: th.Tensor) -> bool:
-        tensor = tensor.detach()
-        if (tensor.data_ptr(), tensor.shape, tensor.dtype, tensor.device) != self.key:
-            return False
-        if self.view is not None:
-            return self.view.tobytes() == self.values
-        assert isinstance(self.values, th.Tensor)  # off the CPU the snapshot is a copy
-        return th.equal(self.values, tensor)
+    @property
+    def data(self) -> th.Tensor:
+        return self.detach()
+
+    @data.setter
+    def data(self, value: th.Tensor) -> None:
+        _TENSOR_DATA.__set__(self, value)
+        self.generation = self.generation + 1
+
+
+_TENSOR_DATA: Any = th._C.TensorBase.__dict__["data"]  # the tensor's own ``.data`` descriptor
+
+
+def _state(coefficients: th.Tensor) -> tuple[int, int, int]:
+    """What changes with every write of ``Coefficients``: its generation, version and memory address."""
+    return cast(Coefficients, coefficients).generation, coefficients._version, coefficients.data_ptr()
 
 
 def _combine(coefficients: th.Tensor, basis: th.Tensor) -> th.Tensor:
@@ -185,13 +191,18 @@ def _gather_value(support: SparseBasis) -> th.Tensor | None:
     return None if (support.value == 1).all() else th.tensor(support.value, dtype=th.float32)[:, None, :]
 
 
-class _Assembly(nn.Module):
+class _Assembly:
     """
-    How one map's weight and bias come from its coefficients (``_Affine.assembly`` names it); its buffers (gather
-    indices, bases) move with the network and are not part of its ``state_dict``.
+    How one map's weight and bias come from its coefficients (``_Affine.assembly`` names it). Its tensors (gather
+    indices, bases) are buffers of the network, which move with it and are not part of its ``state_dict``; the network
+    keeps ``tensors`` pointing at them. Not a module: ``train()``, which SB3 calls on every ``predict``, has one module
+    less to visit per map.
     """
 
     name = ""
+
+    def __init__(self, **tensors: th.Tensor | None) -> None:
+        self.tensors = tensors
 
     def assemble(
         self, layer: _Affine, parts: Sequence[th.Tensor], shared: Iterator[th.Tensor]
@@ -265,29 +276,30 @@ class _OwnGather(_Assembly):
     """
 
     name = "own"
-    weight_index: th.Tensor
-    weight_value: th.Tensor | None
-    bias_index: th.Tensor | None
-    bias_value: th.Tensor | None
 
-    def __init__(self, supports: list[SparseBasis], in_channels: int) -> None:
-        super().__init__()
+    def __init__(self, supports: list[SparseBasis], in_channels: int, **tensors: th.Tensor | None) -> None:
         weight, bias = supports[0], supports[1] if len(supports) > 1 else None
-        self.register_buffer("weight_index", _gather_index(weight, in_channels), persistent=False)
-        self.register_buffer("weight_value", _gather_value(weight), persistent=False)
-        self.register_buffer("bias_index", None if bias is None else _gather_index(bias, 1), persistent=False)
-        self.register_buffer("bias_value", None if bias is None else _gather_value(bias), persistent=False)
+        super().__init__(
+            weight_index=_gather_index(weight, in_channels),
+            weight_value=_gather_value(weight),
+            bias_index=None if bias is None else _gather_index(bias, 1),
+            bias_value=None if bias is None else _gather_value(bias),
+            **tensors,
+        )
 
     def assemble(
         self, layer: _Affine, parts: Sequence[th.Tensor], shared: Iterator[th.Tensor]
     ) -> tuple[th.Tensor, th.Tensor | None]:
         rows, cols = layer.shape
         o, c_in = layer.out_channels, layer.in_channels
-        weight = _gathered(parts[0].view(o, c_in, layer.n_basis), self.weight_index, self.weight_value, rows, cols)
+        t = self.tensors
+        weight = _gathered(
+            parts[0].view(o, c_in, layer.n_basis), cast(th.Tensor, t["weight_index"]), t["weight_value"], rows, cols
+        )
         if not layer.n_bias_basis:
             return weight, None
         bias = parts[1].view(o, 1, layer.n_bias_basis)
-        return weight, _gathered(bias, cast(th.Tensor, self.bias_index), self.bias_value, rows, 1).view(rows)
+        return weight, _gathered(bias, cast(th.Tensor, t["bias_index"]), t["bias_value"], rows, 1).view(rows)
 
 
 class _Stacked(_OwnGather):
@@ -300,13 +312,8 @@ class _Stacked(_OwnGather):
     :param plan: The input gather's indices and values (``_stack_plan``)
     """
 
-    stack_index: th.Tensor
-    stack_value: th.Tensor | None
-
     def __init__(self, supports: list[SparseBasis], in_channels: int, plan: tuple[th.Tensor, th.Tensor | None]) -> None:
-        super().__init__(supports, in_channels)
-        self.register_buffer("stack_index", plan[0], persistent=False)
-        self.register_buffer("stack_value", plan[1], persistent=False)
+        super().__init__(supports, in_channels, stack_index=plan[0], stack_value=plan[1])
 
     def product(self, layer: _Affine, x: th.Tensor, weight: th.Tensor, bias: th.Tensor) -> th.Tensor:
         """The map of ``x`` (..., cols) from its flat weight and bias coefficients."""
@@ -315,8 +322,8 @@ class _Stacked(_OwnGather):
         lead = x.shape[:-1]
         x = x.reshape(-1, cols)
         n = x.shape[0]
-        gathered = th.index_select(x, 1, self.stack_index)
-        value = self.stack_value
+        gathered = th.index_select(x, 1, cast(th.Tensor, self.tensors["stack_index"]))
+        value = self.tensors["stack_value"]
         if value is not None:
             gathered = gathered.view(n, d_out, layer.in_channels, -1).mul_(value)
         y = F.linear(gathered.view(n * d_out, -1), weight.view(o, -1), bias if layer.n_bias_basis else None)
@@ -331,24 +338,21 @@ class _DenseProduct(_Assembly):
     """
 
     name = "dense"
-    weight_basis: th.Tensor
-    bias_basis: th.Tensor | None
 
     def __init__(self, bases: tuple[SparseBasis | np.ndarray, ...]) -> None:
-        super().__init__()
-        self.register_buffer("weight_basis", th.tensor(_dense(bases[0]), dtype=th.float32), persistent=False)
         bias = th.tensor(_dense(bases[1]), dtype=th.float32) if len(bases) > 1 else None
-        self.register_buffer("bias_basis", bias, persistent=False)
+        super().__init__(weight_basis=th.tensor(_dense(bases[0]), dtype=th.float32), bias_basis=bias)
 
     def assemble(
         self, layer: _Affine, parts: Sequence[th.Tensor], shared: Iterator[th.Tensor]
     ) -> tuple[th.Tensor, th.Tensor | None]:
         rows, cols = layer.shape
         o, c_in = layer.out_channels, layer.in_channels
-        weight = _combine(parts[0].view(o, c_in, layer.n_basis), self.weight_basis).reshape(rows, cols)
+        weight = _combine(parts[0].view(o, c_in, layer.n_basis), cast(th.Tensor, self.tensors["weight_basis"]))
+        weight = weight.reshape(rows, cols)
         if not layer.n_bias_basis:
             return weight, None
-        bias = _combine(parts[1].view(o, 1, layer.n_bias_basis), cast(th.Tensor, self.bias_basis))
+        bias = _combine(parts[1].view(o, 1, layer.n_bias_basis), cast(th.Tensor, self.tensors["bias_basis"]))
         return weight, bias.reshape(rows, 1).view(rows)
 
 
@@ -423,12 +427,14 @@ class EquivariantMaps(nn.Module):
     coefficients with a gather of its input (``_stack_plan``). Features are channel-major: feature ``c * dim + i`` is
     coordinate i of channel c.
 
-    Without gradients the assembled weights are cached, together with a copy of the coefficients they were assembled
-    from; every call compares the coefficients with that copy (one byte comparison), so any write (an optimiser step,
-    ``load_state_dict``, SB3's ``load_from_vector``, ``vector_to_parameters``, ``.data`` writes, a replaced
-    ``.data``) is seen and the weights are assembled again. Modules whose coefficients change before every call (target
-    networks under ``polyak_update``) gain nothing from the cache: pass ``cache_weight=False`` (or call
-    ``set_weight_cache``). The cache is not part of the ``state_dict``.
+    Without gradients the assembled weights are cached, together with the coefficients' version and generation
+    (``Coefficients``): every call compares those two numbers, so any write (an optimiser step, ``load_state_dict``,
+    SB3's ``load_from_vector``, ``vector_to_parameters``, ``.data`` writes, a replaced ``.data``) is seen, at no cost
+    that grows with the network, and the weights are assembled again. A coefficient parameter that is not
+    ``Coefficients`` (one set by hand, or ``load_state_dict(assign=True)``) is never cached. Modules whose coefficients
+    change before every call (target networks under ``polyak_update``) gain nothing from the cache: pass
+    ``cache_weight=False`` (or call ``set_weight_cache``), as after a write through a NumPy view of the coefficients.
+    The cache is not part of the ``state_dict``.
 
     :param specs: The maps
     :param cache_weight: Whether gradient-free calls may reuse the assembled weights
@@ -440,7 +446,9 @@ class EquivariantMaps(nn.Module):
     def __init__(self, specs: list[AffineSpec], cache_weight: bool = True) -> None:
         super().__init__()
         self.cache_weight = cache_weight
-        self._cache: tuple[_Snapshot, list[tuple[th.Tensor, th.Tensor | None]]] | None = None
+        # the assembled weights, the coefficients' state they were assembled at and the tensor (kept, so that its
+        # memory is not reused while the state names its address)
+        self._cache: tuple[tuple[int, int, int], th.Tensor, list[tuple[th.Tensor, th.Tensor | None]]] | None = None
         self._bases: list[tuple[SparseBasis | np.ndarray, SparseBasis | np.ndarray | None]] = []
         self._part_sizes: list[int] = []  # the weight and bias coefficients of each layer, in order
         layers: list[_Affine] = []
@@ -457,8 +465,11 @@ class EquivariantMaps(nn.Module):
             assemblies.append(assembly)
             self._bases.append(bases)
         self.layers = layers
-        self.assemblies = nn.ModuleList(assemblies)  # each layer's own buffers, as its assembly reads them
-        self.coefficients = nn.Parameter(th.empty(offset))
+        self.assemblies = assemblies
+        for i, assembly in enumerate(assemblies):  # each map's tensors, as buffers of the network
+            for name, tensor in assembly.tensors.items():
+                self.register_buffer(f"layer{i}_{name}", tensor, persistent=False)
+        self.coefficients = Coefficients(th.empty(offset))
         self._register_shared_gather(layers, assemblies)
         self._split = any(layer.assembly != "shared" for layer in layers)  # some layer reads its own coefficient parts
         self.reset_parameters()
@@ -562,7 +573,7 @@ class EquivariantMaps(nn.Module):
             if skip_stacked and layer.stacked:
                 out.append(None)
             else:
-                out.append(cast(_Assembly, assembly).assemble(layer, parts[2 * i : 2 * i + 2], shared))
+                out.append(assembly.assemble(layer, parts[2 * i : 2 * i + 2], shared))
         return out, parts
 
     def assemble_dense(self) -> list[tuple[th.Tensor, th.Tensor | None]]:
@@ -617,7 +628,12 @@ class EquivariantMaps(nn.Module):
 
     def _caching(self) -> bool:
         """Whether this call may use the cached weights: the cache is on and no gradient of the coefficients is needed."""
-        return self.cache_weight and not (self.coefficients.requires_grad and th.is_grad_enabled())
+        coefficients = self.coefficients
+        return (
+            self.cache_weight
+            and isinstance(coefficients, Coefficients)
+            and not (coefficients.requires_grad and th.is_grad_enabled())
+        )
 
     def weights(self) -> list[tuple[th.Tensor, th.Tensor | None]]:
         """The assembled weights and biases, from the cache when no gradient is needed and no coefficient changed."""
@@ -630,18 +646,22 @@ class EquivariantMaps(nn.Module):
         """The cached weights, assembled again if the coefficients differ from those they were assembled from."""
         coefficients = self.coefficients
         cache = self._cache
-        if cache is None or not cache[0].same(coefficients):
+        state = _state(coefficients)
+        if cache is None or cache[0] != state or cache[1] is not coefficients:
             with th.no_grad():
-                cache = self._cache = (_Snapshot(coefficients), self.assemble())
-        return cache[1]
+                cache = self._cache = (state, coefficients, self.assemble())
+        return cache[2]
 
     def _apply(self, fn, recurse=True):  # .to(), .double(), ...: new tensors, so the cache goes
         self._cache = None
-        return super()._apply(fn, recurse)
+        out = super()._apply(fn, recurse)
+        for i, assembly in enumerate(self.assemblies):  # the assemblies read the converted buffers
+            assembly.tensors = {name: self._buffers[f"layer{i}_{name}"] for name in assembly.tensors}
+        return out
 
     def extra_repr(self) -> str:
         layers = ", ".join(
-            f"{a.in_channels}x{a.rep_in.name}({a.rep_in.dim})->{a.out_channels}x{a.rep_out.name}({a.rep_out.dim})"
+            f"{a.in_channels}x{a.rep_in.name}({a.rep_in.dim})->{a.out_channels}x{a.rep_out.name}({a.rep_out.dim}) {a.assembly}"
             for a in self.layers
         )
         return f"[{layers}], coefficients={self.coefficients.numel()}"
