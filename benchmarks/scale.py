@@ -25,6 +25,7 @@ os.environ.update(OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS
 import argparse
 import json
 import platform
+import shlex
 import statistics
 import subprocess
 import sys
@@ -362,7 +363,7 @@ def main() -> None:
     builds = QUICK_BUILDS if args.quick else BUILDS
     import torch as th
 
-    command = "python benchmarks/scale.py " + " ".join(sys.argv[1:])
+    command = "python benchmarks/scale.py " + shlex.join(sys.argv[1:])
     machine = (
         f"{platform.processor() or platform.machine()}, Python {platform.python_version()}, torch {th.__version__}, "
         f"1 thread for torch and for BLAS, {args.machine}"

@@ -559,15 +559,15 @@ class EquivariantMaps(nn.Module):
         Every layer's weight and bias (``None`` for stacked layers if ``skip_stacked``), and the coefficients split into
         each layer's weight and bias parts (empty if no layer needed them).
         """
-        shared = iter(())
+        shared: Iterator[th.Tensor] = iter(())
         if self.shared_index is not None:
             values = th.index_select(self.coefficients, 0, self.shared_index)  # faster than take, both ways
             if self.shared_values is not None:
                 values = values.mul_(self.shared_values)  # in place: the gather's backward does not read its output
-            shared = iter(values.split(self._shared_sizes))
+            shared = iter(values.split_with_sizes(self._shared_sizes))
         parts: tuple[th.Tensor, ...] = ()
         if self._split:
-            parts = self.coefficients.split(self._part_sizes)
+            parts = self.coefficients.split_with_sizes(self._part_sizes)
         out: list[tuple[th.Tensor, th.Tensor | None] | None] = []
         for i, (layer, assembly) in enumerate(zip(self.layers, self.assemblies)):
             if skip_stacked and layer.stacked:

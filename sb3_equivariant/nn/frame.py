@@ -58,7 +58,7 @@ class PairTurn(nn.Module):
         """
         if not self.pairs:
             return v
-        keep, same, swap = (v @ self.matrix).split(self.size, dim=-1)
+        keep, same, swap = (v @ self.matrix).split_with_sizes([self.size] * 3, dim=-1)
         return th.addcmul(th.addcmul(keep, cos, same), sin, swap)
 
     def extra_repr(self) -> str:
@@ -101,9 +101,9 @@ class CanonicalFrame(nn.Module):
         :param x: Inputs (..., size)
         :return: The canonical inputs (..., size), ``cos phi`` and ``sin phi`` (..., 1)
         """
-        keep, same, swap, frame = (x @ self.matrix).split([self.size, self.size, self.size, 2], dim=-1)
+        keep, same, swap, frame = (x @ self.matrix).split_with_sizes([self.size, self.size, self.size, 2], dim=-1)
         direction = frame / th.linalg.vector_norm(frame, dim=-1, keepdim=True).clamp_min(self.EPSILON)
-        cos, sin = direction.split(1, dim=-1)
+        cos, sin = direction.split_with_sizes([1, 1], dim=-1)
         return th.addcmul(th.addcmul(keep, cos, same), sin, swap), cos, sin
 
     def extra_repr(self) -> str:
@@ -149,5 +149,5 @@ class FramedHead(nn.Module):
         self.turn = PairTurn(output_pairs, output_size)
 
     def forward(self, x: th.Tensor) -> th.Tensor:
-        features, cos, sin = x.split([x.shape[-1] - 2, 1, 1], dim=-1)
+        features, cos, sin = x.split_with_sizes([x.shape[-1] - 2, 1, 1], dim=-1)
         return self.turn(self.head(features), cos, sin)
