@@ -217,6 +217,41 @@ def test_the_cache_sees_writes_that_bypass_the_version_counter():
         th.testing.assert_close(layer.weight_and_bias()[0], dense(layer), rtol=0, atol=0)
 
 
+WIDE_WRITES = {
+    "optimiser step": lambda net, new: _step(net),
+    "load_state_dict": lambda net, new: net.load_state_dict({"coefficients": new}),
+    "data.copy_": lambda net, new: net.coefficients.data.copy_(new),
+    "data =": lambda net, new: setattr(net.coefficients, "data", new),
+    "vector_to_parameters": lambda net, new: th.nn.utils.vector_to_parameters(new, net.parameters()),
+}
+
+
+def _step(net) -> None:
+    optimizer = th.optim.Adam(net.parameters(), lr=0.1)
+    net(th.randn(4, net.in_features)).square().sum().backward()
+    optimizer.step()
+
+
+@pytest.mark.parametrize("write", list(WIDE_WRITES))
+def test_wide_networks_cache_follows_every_write(write):
+    """At 1024 units (layers with gathers of their own), every write path reaches the cached weights."""
+    spec = GROUPS["C2-signflip"]
+    net = EquivariantMLP(spec.obs, [1024, 1024], spec.action)
+    assert "own" in [layer.assembly for layer in net.layers]
+    x = th.randn(3, net.in_features)
+    with th.no_grad():
+        before = net(x)  # fills the cache
+    WIDE_WRITES[write](net, th.randn_like(net.coefficients))
+    with th.no_grad():
+        after = net(x)
+        expected = x
+        for i, (weight, bias) in enumerate(net.assemble_dense()):
+            expected = th.nn.functional.linear(expected, weight, bias)
+            expected = net.activation(expected) if i < net.n_activations else expected
+    assert not th.equal(after, before)
+    th.testing.assert_close(after, expected, rtol=1e-5, atol=1e-5)
+
+
 @pytest.mark.parametrize("replace", ["assign", "pickle"])
 def test_coefficients_of_another_kind_are_never_cached(replace):
     spec = GROUPS["C2-signflip"]
