@@ -196,3 +196,28 @@ Swimmer-v5:
         eval_freq: 10000
     - sb3_equivariant.callbacks.CumulativeReturnCallback:
         threshold: 100
+
+# AntMaze_Open-v5 (gymnasium-robotics: an Ant reaching goals drawn in an open 3 x 5 arena, 700 steps): the Ant-v5
+# entry's PPO settings, with GoalProgress's dense reward (the goal distance's decrease per second, the Ant's healthy
+# reward and control cost, and the end of an episode when the Ant falls over), which the arena's mirrors and half
+# turn keep; the episode's success is the Ant within 0.45 of the goal at its last step
+AntMaze_Open-v5:
+  n_envs: 1
+  n_timesteps: !!float 2e6
+  policy: 'EquivMultiInputPolicy'
+  env_wrapper: sb3_equivariant.wrappers.GoalProgress
+  normalize: "dict(norm_obs=True, norm_reward=True, symmetric=True)"
+  n_steps: 2048
+  batch_size: 64
+  gae_lambda: 0.95
+  gamma: 0.99
+  n_epochs: 10
+  ent_coef: 0.0
+  learning_rate: !!float 3e-4
+  clip_range: 0.2
+  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]))"
+  callback:
+    - sb3_equivariant.callbacks.EquivarianceCallback:
+        eval_freq: 50000
+    - sb3_equivariant.callbacks.CumulativeReturnCallback:
+        threshold: 100

@@ -160,3 +160,48 @@ class SuccessInfo(gym.Wrapper):
         if "success" in info and "is_success" not in info:
             info = {**info, "is_success": bool(info["success"])}
         return obs, reward, terminated, truncated, info
+
+
+class GoalProgress(gym.Wrapper):
+    """
+    A dense reward for a walker learning to reach goals in a gymnasium-robotics maze (AntMaze): the decrease of the
+    distance from ``achieved_goal`` to ``desired_goal`` per second, plus the body's healthy reward, minus its control
+    cost (both as the walker reports them, ``info["reward_survive"]`` and ``info["reward_ctrl"]``); the episode ends
+    when the body is no longer healthy (an Ant on its back, as in ``Ant-v5``). The progress is potential-based (it
+    sums to the distance covered), and every term is invariant under the maze's symmetries (a distance, a height, a
+    sum of squared actions), so the maze's group is a symmetry of the task it makes. ``info["success"]`` is passed on
+    as ``info["is_success"]``, as ``SuccessInfo`` does.
+
+    :param env: A maze env with a walker (``env.unwrapped.ant_env``) and ``Dict`` observations with goals
+    :param progress_weight: Weight of the progress term, per metre per second
+    """
+
+    def __init__(self, env: gym.Env, progress_weight: float = 1.0) -> None:
+        super().__init__(env)
+        walker = getattr(env.unwrapped, "ant_env", None)
+        if walker is None or not hasattr(walker, "is_healthy"):
+            name = env.spec.id if env.spec else type(env.unwrapped).__name__
+            raise ValueError(
+                f"GoalProgress is for gymnasium-robotics' AntMaze envs (a walker with a healthy range), not {name}"
+            )
+        self.walker = walker
+        self.progress_weight = float(progress_weight)
+        self._distance = 0.0
+
+    @staticmethod
+    def _goal_distance(obs: dict[str, np.ndarray]) -> float:
+        return float(np.linalg.norm(np.asarray(obs["achieved_goal"]) - np.asarray(obs["desired_goal"])))
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(**kwargs)
+        self._distance = self._goal_distance(obs)
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, _, terminated, truncated, info = self.env.step(action)
+        distance = self._goal_distance(obs)
+        progress = (self._distance - distance) / self.walker.dt
+        self._distance = distance
+        reward = self.progress_weight * progress + float(info["reward_survive"]) + float(info["reward_ctrl"])
+        info = {**info, "reward_progress": progress, "is_success": bool(info.get("success", False))}
+        return obs, reward, terminated or not self.walker.is_healthy, truncated, info

@@ -15,7 +15,7 @@ from sb3_equivariant.extras import env_packages
 from sb3_equivariant.groups import GroupSpec, check_symmetry, get_group
 from sb3_equivariant.groups.maze import PLANE_SYMMETRIES, map_symmetries, maze_group
 from sb3_equivariant.metrics import policy_equivariance_error, q_invariance_error
-from sb3_equivariant.wrappers import SuccessInfo
+from sb3_equivariant.wrappers import GoalProgress, SuccessInfo
 
 U = [[1, 1, 1, 1, 1], [1, 0, 0, 0, 1], [1, 1, 1, 0, 1], [1, 0, 0, 0, 1], [1, 1, 1, 1, 1]]
 
@@ -144,3 +144,28 @@ def test_a_maze_without_a_symmetry_is_one_line_and_exit_2_before_training(comman
     assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr[-2000:]
     assert "the map of 'PointMaze_Medium-v3' has no reflection or rotation" in done.stderr
     assert not (tmp_path / "out").exists() and not list((tmp_path / "zoo").rglob("*.zip"))
+
+
+def test_goal_progress_rewards_the_distance_covered_and_ends_a_fallen_episode():
+    env = GoalProgress(gym.make("AntMaze_Open-v5"))
+    obs, _ = env.reset(seed=0)
+    start = np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"])
+    rng = np.random.default_rng(0)
+    covered = 0.0
+    for _ in range(20):
+        obs, reward, terminated, _, info = env.step(rng.uniform(-0.3, 0.3, 8))
+        assert reward == pytest.approx(info["reward_progress"] + info["reward_survive"] + info["reward_ctrl"])
+        assert info["is_success"] == info["success"]
+        covered += info["reward_progress"] * env.walker.dt
+        assert not terminated
+    assert covered == pytest.approx(start - np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"]))
+    walker = env.walker
+    qpos = walker.data.qpos.copy()
+    qpos[2] = 1.5  # the torso above the healthy range, as in Ant-v5
+    walker.set_state(qpos, walker.data.qvel.copy())
+    assert env.step(np.zeros(8))[2]
+
+
+def test_goal_progress_is_refused_for_a_maze_without_a_walker():
+    with pytest.raises(ValueError, match=r"GoalProgress is for gymnasium-robotics' AntMaze envs.*not PointMaze_UMaze-v3"):
+        GoalProgress(gym.make("PointMaze_UMaze-v3"))
