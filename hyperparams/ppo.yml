@@ -199,8 +199,8 @@ Swimmer-v5:
 
 # AntMaze_Open-v5 (gymnasium-robotics: an Ant reaching goals drawn in an open 3 x 5 arena, 700 steps): the Ant-v5
 # entry's PPO settings, with GoalProgress's dense reward (the goal distance's decrease per second, the Ant's healthy
-# reward and control cost, and the end of an episode when the Ant falls over), which the arena's mirrors and half
-# turn keep; the episode's success is the Ant within 0.45 of the goal at its last step
+# reward, none once it has fallen over, and its control cost), which the arena's mirrors and half turn keep; the
+# recorded returns are the maze's own (steps at the goal), the success is the Ant within 0.45 of the goal at the end
 AntMaze_Open-v5:
   n_envs: 1
   n_timesteps: !!float 2e6

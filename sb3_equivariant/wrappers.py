@@ -166,11 +166,12 @@ class GoalProgress(gym.Wrapper):
     """
     A dense reward for a walker learning to reach goals in a gymnasium-robotics maze (AntMaze): the decrease of the
     distance from ``achieved_goal`` to ``desired_goal`` per second, plus the body's healthy reward, minus its control
-    cost (both as the walker reports them, ``info["reward_survive"]`` and ``info["reward_ctrl"]``); the episode ends
-    when the body is no longer healthy (an Ant on its back, as in ``Ant-v5``). The progress is potential-based (it
-    sums to the distance covered), and every term is invariant under the maze's symmetries (a distance, a height, a
-    sum of squared actions), so the maze's group is a symmetry of the task it makes. ``info["success"]`` is passed on
-    as ``info["is_success"]``, as ``SuccessInfo`` does.
+    cost (both as the walker reports them, ``info["reward_survive"]`` and ``info["reward_ctrl"]``). An Ant that falls
+    over (leaves its healthy height range) earns no healthy reward for the rest of the episode, which the maze does not
+    end: ending it here would hide the episode from SB3's ``Monitor``, which rl_zoo3 puts below an ``env_wrapper``. The
+    progress is potential-based (it sums to the distance covered), and every term is invariant under the maze's
+    symmetries (a distance, a height, a sum of squared actions), so the maze's group is a symmetry of the task it
+    makes. ``info["success"]`` is passed on as ``info["is_success"]``, as ``SuccessInfo`` does.
 
     :param env: A maze env with a walker (``env.unwrapped.ant_env``) and ``Dict`` observations with goals
     :param progress_weight: Weight of the progress term, per metre per second
@@ -204,4 +205,4 @@ class GoalProgress(gym.Wrapper):
         self._distance = distance
         reward = self.progress_weight * progress + float(info["reward_survive"]) + float(info["reward_ctrl"])
         info = {**info, "reward_progress": progress, "is_success": bool(info.get("success", False))}
-        return obs, reward, terminated or not self.walker.is_healthy, truncated, info
+        return obs, reward, terminated, truncated, info

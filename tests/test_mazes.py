@@ -146,7 +146,7 @@ def test_a_maze_without_a_symmetry_is_one_line_and_exit_2_before_training(comman
     assert not (tmp_path / "out").exists() and not list((tmp_path / "zoo").rglob("*.zip"))
 
 
-def test_goal_progress_rewards_the_distance_covered_and_ends_a_fallen_episode():
+def test_goal_progress_rewards_the_distance_covered_and_nothing_for_a_fallen_ant():
     env = GoalProgress(gym.make("AntMaze_Open-v5"))
     obs, _ = env.reset(seed=0)
     start = np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"])
@@ -163,7 +163,9 @@ def test_goal_progress_rewards_the_distance_covered_and_ends_a_fallen_episode():
     qpos = walker.data.qpos.copy()
     qpos[2] = 1.5  # the torso above the healthy range, as in Ant-v5
     walker.set_state(qpos, walker.data.qvel.copy())
-    assert env.step(np.zeros(8))[2]
+    _, reward, terminated, _, info = env.step(np.zeros(8))
+    assert info["reward_survive"] == 0 and not terminated  # the episode goes on, where SB3's Monitor sees it end
+    assert reward == pytest.approx(info["reward_progress"] + info["reward_ctrl"])
 
 
 def test_goal_progress_is_refused_for_a_maze_without_a_walker():
