@@ -85,7 +85,8 @@ class Coefficients(nn.Parameter):
     under ``torch.no_grad()`` or through ``detach()``. Writes through ``.data`` would not, as ``.data`` is a tensor of
     its own version; here ``.data`` is ``detach()``, which shares the counter (so also a ``.data`` kept and written
     later is seen), and replacing ``.data`` (``vector_to_parameters``, SB3's ``load_from_vector``) advances
-    ``generation``. Writes that bypass torch (into a NumPy view of the memory) are not seen.
+    ``generation``. Writes that bypass torch (into a NumPy view of the memory) are not seen. As with any in-place write
+    of a tensor that a graph saved, autograd refuses a backward pass after a ``.data`` write made since its forward.
     """
 
     generation: int = 0
@@ -428,7 +429,7 @@ class EquivariantMaps(nn.Module):
     coordinate i of channel c.
 
     Without gradients the assembled weights are cached, together with the coefficients' version and generation
-    (``Coefficients``): every call compares those two numbers, so any write (an optimiser step, ``load_state_dict``,
+    (``Coefficients``): every call compares those numbers, so any write (an optimiser step, ``load_state_dict``,
     SB3's ``load_from_vector``, ``vector_to_parameters``, ``.data`` writes, a replaced ``.data``) is seen, at no cost
     that grows with the network, and the weights are assembled again. A coefficient parameter that is not
     ``Coefficients`` (one set by hand, or ``load_state_dict(assign=True)``) is never cached. Modules whose coefficients
@@ -446,8 +447,8 @@ class EquivariantMaps(nn.Module):
     def __init__(self, specs: list[AffineSpec], cache_weight: bool = True) -> None:
         super().__init__()
         self.cache_weight = cache_weight
-        # the assembled weights, the coefficients' state they were assembled at and the tensor (kept, so that its
-        # memory is not reused while the state names its address)
+        # the coefficients' state the weights were assembled at, the parameter itself (one set in its place is another
+        # object) and the assembled weights
         self._cache: tuple[tuple[int, int, int], th.Tensor, list[tuple[th.Tensor, th.Tensor | None]]] | None = None
         self._bases: list[tuple[SparseBasis | np.ndarray, SparseBasis | np.ndarray | None]] = []
         self._part_sizes: list[int] = []  # the weight and bias coefficients of each layer, in order
