@@ -1,0 +1,145 @@
+"""
+How the final models of a goal-conditioned walker comparison (AntMaze) approach their goals, and how symmetric their
+gaits are: each run's final model (with its saved normalisation statistics) walks deterministic episodes from seeded
+resets (the same starts and goals for every run), and per episode:
+
+- **success**: the Ant within 0.45 of the goal at the last step (the maze's ``success``, what evaluations count), and
+  **reached**: at any step;
+- **distance covered**: the goal distance at the start minus the smallest one reached, as a fraction of the start's
+  (1: reached it, 0: never closer than at the start, below 0: only walked away);
+- **upright**: the fraction of steps with the Ant in its healthy height range;
+- **side difference** and **phase lag** of the Ant's body observation, as ``gait_symmetry.py`` defines them (how far
+  each state is from its mirror image under the maze group's first mirror, and the time shift between the legs).
+
+The runs' models are read from the results folder, where ``compare`` keeps them (they are not committed: re-running
+the comparison's command makes them). Writes ``benchmarks/results/goal_approach-FOLDER.md``.
+
+    python benchmarks/goal_approach.py docs/results/ppo-AntMaze_Open-v5 [--episodes 10]
+"""
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import gymnasium_robotics  # noqa: F401  (registers the mazes)
+import numpy as np
+import torch as th
+from gait_symmetry import load_model, number, phase_lag, side_measures
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+import sb3_equivariant  # noqa: F401
+from sb3_equivariant.experiments.arms import measured_group, parse_arm
+from sb3_equivariant.experiments.runs import Run
+from sb3_equivariant.experiments.stats import iqm
+from sb3_equivariant.experiments.zoo import zoo_folder
+from sb3_equivariant.groups import get_group
+
+ROOT = Path(__file__).resolve().parent.parent
+MEASURES = ("success", "reached", "covered", "upright", "side_difference", "phase_lag")
+
+
+def mirror_of_body(env_id: str) -> np.ndarray:
+    """The maze group's first non-identity element on the Ant's ``observation`` key."""
+    spec = get_group(env_id)
+    matrices = spec.key_representation("observation").matrices
+    return next(m for m in matrices if not np.allclose(m, np.eye(len(m))))
+
+
+def walk(model_path: Path, stats_path: Path, env_id: str, episodes: int, group_name: str | None) -> list[dict]:
+    """Deterministic episodes of one run's final model, measured."""
+    env = gym.make(env_id)
+    venv = VecNormalize.load(str(stats_path), DummyVecEnv([lambda: env]))
+    venv.training, venv.norm_reward = False, False
+    model = load_model(model_path, group_name)
+    walker = env.unwrapped.ant_env
+    mirror = mirror_of_body(env_id)
+    out = []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=1000 + episode)
+        start = float(np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"]))
+        nearest, reached, upright, body, done, info = start, False, [], [obs["observation"]], False, {}
+        while not done:
+            action, _ = model.predict(venv.normalize_obs({k: v[None] for k, v in obs.items()}), deterministic=True)
+            obs, _, terminated, truncated, info = env.step(action[0])
+            nearest = min(nearest, float(np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"])))
+            reached = reached or bool(info["success"])
+            upright.append(bool(walker.is_healthy))
+            body.append(obs["observation"])
+            done = terminated or truncated
+        difference, _ = side_measures(np.array(body), mirror)
+        out.append(
+            {
+                "success": float(info["success"]),
+                "reached": float(reached),
+                "covered": (start - nearest) / start,
+                "upright": float(np.mean(upright)),
+                "side_difference": difference,
+                "phase_lag": phase_lag(np.array(body), mirror),
+            }
+        )
+    venv.close()
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("results", type=Path, help="a compare results folder of an AntMaze env")
+    parser.add_argument("--episodes", type=int, default=10)
+    args = parser.parse_args()
+    args.results = args.results.resolve()
+    th.set_num_threads(1)
+    settings = json.loads((args.results / "settings.json").read_text())
+    env_id = settings["env"]
+    folder_name = args.results.relative_to(ROOT) if args.results.is_relative_to(ROOT) else args.results
+    header = "| arm | runs | " + " | ".join(f"{m.replace('_', ' ')} (IQM)" for m in MEASURES) + " |"
+    lines = [
+        f"# Goal approach of the final models in `{folder_name}`",
+        "",
+        f"Command: `python benchmarks/goal_approach.py {folder_name} --episodes {args.episodes}`. {args.episodes} "
+        "deterministic episodes per run (resets seeded 1000 on: the same starts and goals for every run). Success: at "
+        "the goal at the last step; reached: at any step; covered: the share of the start's goal distance the Ant "
+        "closed at its nearest; upright: the share of steps in its healthy height range; side difference and phase "
+        "lag of the Ant's observation under the maze's first mirror, as in `gait_symmetry.py` (side difference 0: "
+        "both sides in unison, about 1: unrelated; phase lag 0.5: legs alternating).",
+        "",
+        header,
+        "|---|---|" + "---|" * len(MEASURES),
+    ]
+    rows = []
+    for arm in settings["arms"]:
+        per_run = []
+        for record in sorted(Run(arm, 0, args.results).dir.parent.glob("seed*/result.json")):
+            seed = int(record.parent.name.removeprefix("seed"))
+            folder = zoo_folder(Run(arm, seed, args.results), settings["algo"], env_id)
+            parsed = parse_arm(arm)
+            group_name = None if parsed.kind.policy == "MlpPolicy" else measured_group(parsed, env_id)  # plain: no group
+            model = folder / f"{env_id}.zip"
+            if not model.exists():  # the runs' models are not committed: only where the comparison ran
+                print(f"{arm} seed{seed}: no model at {model}, skipped", file=sys.stderr)
+                continue
+            episodes = walk(model, folder / env_id / "vecnormalize.pkl", env_id, args.episodes, group_name)
+            run = {m: float(np.nanmean([e[m] for e in episodes])) for m in MEASURES}
+            per_run.append(run)
+            rows.append(f"| {arm} | seed{seed} | " + " | ".join(number(run[m]) for m in MEASURES) + " |")
+            print(rows[-1], flush=True)
+        if per_run:
+            values = {m: np.array([r[m] for r in per_run]) for m in MEASURES}
+            cells = [number(iqm(v[np.isfinite(v)])) if np.isfinite(v).any() else "n/a" for v in values.values()]
+            lines.append(f"| {arm} | {len(per_run)} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "Each run (means over its episodes):",
+        "",
+        header.replace("runs | ", "run | ").replace(" (IQM)", ""),
+        "|---|---|" + "---|" * len(MEASURES),
+        *rows,
+    ]
+    out = ROOT / "benchmarks" / "results" / f"goal_approach-{args.results.name}.md"
+    out.write_text("\n".join(lines) + "\n")
+    print(f"wrote {out.relative_to(ROOT)}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
