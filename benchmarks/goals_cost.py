@@ -5,9 +5,9 @@ and ``MultiInputPolicy`` with ``SymmetricHerReplayBuffer`` (symmetric HER: every
 images, so it stores ``|G|`` transitions per env step; the time per env step is what the table gives, and the time per
 stored transition is that divided by ``|G|``). Each repeat trains every arm for the same steps from a fresh model past
 its random-action warm-up (``learning_starts``), arms interleaved; the table gives the median steps per second and the
-ratio to ``MultiInputPolicy``. Appends to ``benchmarks/results/goals_cost.md``.
+ratio to ``MultiInputPolicy``. Writes its section of ``benchmarks/results/goals_cost.md`` (one per env, replaced by a re-run).
 
-    python benchmarks/goals_cost.py [--env PointMaze_UMaze-v3] [--steps 3000] [--repeats 3]
+    python benchmarks/goals_cost.py [--env PointMaze_UMaze-v3] [--steps 3000] [--repeats 3] [--machine 'what else ran']
 """
 
 import os
@@ -17,6 +17,7 @@ os.environ.update(OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS
 
 import argparse
 import platform
+import shlex
 import statistics
 import sys
 import time
@@ -67,6 +68,7 @@ def main() -> None:
     parser.add_argument("--env", default="PointMaze_UMaze-v3")
     parser.add_argument("--steps", type=int, default=3000)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--machine", default="nothing else running", help="what else ran on the machine meanwhile")
     args = parser.parse_args()
     for package in env_packages(args.env)[1:]:
         __import__(package)
@@ -81,8 +83,9 @@ def main() -> None:
     lines = [
         f"## SAC + HER on {args.env} (group of order {order})",
         "",
-        f"Command: `python benchmarks/goals_cost.py --env {args.env} --steps {args.steps} --repeats {args.repeats}` "
-        f"({platform.processor() or platform.machine()}, torch {th.__version__}, 1 thread for torch and for BLAS). "
+        f"Command: `python benchmarks/goals_cost.py {shlex.join(sys.argv[1:])}` "
+        f"({platform.processor() or platform.machine()}, torch {th.__version__}, 1 thread for torch and for BLAS, "
+        f"{args.machine}). "
         f"Median of {args.repeats} interleaved repeats of {args.steps} training steps of a fresh model after its "
         "warm-up; time includes stepping the env, storing and one gradient step per env step. `augmented` stores "
         f"{order} transitions per env step.",
@@ -94,9 +97,9 @@ def main() -> None:
         median = statistics.median(values)
         lines.append(f"| {arm} | {median:.1f} | {plain / median:.2f}x | {', '.join(f'{v:.1f}' for v in values)} |")
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    header = "# Per-step cost on goal tasks\n\n" if not RESULTS.exists() else ""
-    with RESULTS.open("a") as f:
-        f.write(header + "\n".join(lines) + "\n\n")
+    sections = [part for part in (RESULTS.read_text() if RESULTS.exists() else "").split("\n## ")[1:]]
+    kept = ["## " + part.rstrip("\n") for part in sections if not part.startswith(f"SAC + HER on {args.env} ")]
+    RESULTS.write_text("\n\n".join(["# Per-step cost on goal tasks", *kept, "\n".join(lines)]) + "\n")
     print("\n".join(lines))
 
 
