@@ -26,6 +26,7 @@ import json
 import sys
 import warnings
 import zipfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import gymnasium as gym
@@ -169,6 +170,24 @@ def walk(
     return out
 
 
+def final_models(results: Path, settings: dict, arm: str) -> Iterator[tuple[int, Path, Path, str | None]]:
+    """
+    Each finished run of an arm whose final model is in the results folder: its seed, model file, normalisation
+    statistics and the group name ``load_model`` needs (``None`` for plain policies: MlpPolicy and augmented keep
+    none). Runs without a model (models are not committed: only where the comparison ran) are skipped, saying so.
+    """
+    env_id, parsed = settings["env"], parse_arm(arm)
+    group_name = None if parsed.kind.policy == "MlpPolicy" else measured_group(parsed, env_id)
+    for record in sorted(Run(arm, 0, results).dir.parent.glob("seed*/result.json")):
+        seed = int(record.parent.name.removeprefix("seed"))
+        folder = zoo_folder(Run(arm, seed, results), settings["algo"], env_id)
+        model = folder / f"{env_id}.zip"
+        if not model.exists():
+            print(f"{arm} seed{seed}: no model at {model}, skipped", file=sys.stderr)
+            continue
+        yield seed, model, folder / env_id / "vecnormalize.pkl", group_name
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("results", type=Path, help="a compare results folder of a MuJoCo walker with a mirror")
@@ -203,24 +222,16 @@ def main() -> None:
     rows = []
     for arm in args.arms or settings["arms"]:
         per_run = []
-        for record in sorted(Run(arm, 0, args.results).dir.parent.glob("seed*/result.json")):
-            seed_dir = record.parent
-            folder = zoo_folder(Run(arm, int(seed_dir.name.removeprefix("seed")), args.results), settings["algo"], env_id)
-            parsed = parse_arm(arm)
-            plain = parsed.kind.policy == "MlpPolicy"  # plain policies (MlpPolicy, augmented) keep no group
-            clock, group_name = parsed.clock, None if plain else measured_group(parsed, env_id)
-            model = folder / f"{env_id}.zip"
-            if not model.exists():  # the runs' models are not committed: only where the comparison ran
-                print(f"{arm} {seed_dir.name}: no model at {model}, skipped", file=sys.stderr)
-                continue
-            episodes = walk(model, folder / env_id / "vecnormalize.pkl", env_id, args.episodes, clock, group_name)
+        clock = parse_arm(arm).clock
+        for seed, model, stats, group_name in final_models(args.results, settings, arm):
+            episodes = walk(model, stats, env_id, args.episodes, clock, group_name)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)  # no episode long enough for the mirror-shift error
                 run = {key: float(np.nanmean([e[key] for e in episodes])) for key in KEYS}
             per_run.append(run)
             stance = "; ".join(f"{k} {v}" for k, v in episodes[0]["stance"].items())
             rows.append(
-                f"| {arm} | {seed_dir.name} | {run['return']:.0f} | {run['length']:.0f} | {run['distance']:.2f} | "
+                f"| {arm} | seed{seed} | {run['return']:.0f} | {run['length']:.0f} | {run['distance']:.2f} | "
                 f"{' | '.join(number(run[m]) for m in MEASURES)} | {stance} |"
             )
             print(rows[-1], flush=True)

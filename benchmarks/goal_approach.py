@@ -26,14 +26,11 @@ import gymnasium as gym
 import gymnasium_robotics  # noqa: F401  (registers the mazes)
 import numpy as np
 import torch as th
-from gait_symmetry import load_model, number, phase_lag, side_measures
+from gait_symmetry import final_models, load_model, number, phase_lag, side_measures
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 import sb3_equivariant  # noqa: F401
-from sb3_equivariant.experiments.arms import measured_group, parse_arm
-from sb3_equivariant.experiments.runs import Run
 from sb3_equivariant.experiments.stats import iqm
-from sb3_equivariant.experiments.zoo import zoo_folder
 from sb3_equivariant.groups import get_group
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -110,16 +107,8 @@ def main() -> None:
     rows = []
     for arm in settings["arms"]:
         per_run = []
-        for record in sorted(Run(arm, 0, args.results).dir.parent.glob("seed*/result.json")):
-            seed = int(record.parent.name.removeprefix("seed"))
-            folder = zoo_folder(Run(arm, seed, args.results), settings["algo"], env_id)
-            parsed = parse_arm(arm)
-            group_name = None if parsed.kind.policy == "MlpPolicy" else measured_group(parsed, env_id)  # plain: no group
-            model = folder / f"{env_id}.zip"
-            if not model.exists():  # the runs' models are not committed: only where the comparison ran
-                print(f"{arm} seed{seed}: no model at {model}, skipped", file=sys.stderr)
-                continue
-            episodes = walk(model, folder / env_id / "vecnormalize.pkl", env_id, args.episodes, group_name)
+        for seed, model, stats, group_name in final_models(args.results, settings, arm):
+            episodes = walk(model, stats, env_id, args.episodes, group_name)
             run = {m: float(np.nanmean([e[m] for e in episodes])) for m in MEASURES}
             per_run.append(run)
             rows.append(f"| {arm} | seed{seed} | " + " | ".join(number(run[m]) for m in MEASURES) + " |")

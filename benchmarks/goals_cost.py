@@ -97,7 +97,7 @@ def main() -> None:
         median = statistics.median(values)
         lines.append(f"| {arm} | {median:.1f} | {plain / median:.2f}x | {', '.join(f'{v:.1f}' for v in values)} |")
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    sections = [part for part in (RESULTS.read_text() if RESULTS.exists() else "").split("\n## ")[1:]]
+    sections = (RESULTS.read_text() if RESULTS.exists() else "").split("\n## ")[1:]
     kept = ["## " + part.rstrip("\n") for part in sections if not part.startswith(f"SAC + HER on {args.env} ")]
     RESULTS.write_text("\n\n".join(["# Per-step cost on goal tasks", *kept, "\n".join(lines)]) + "\n")
     print("\n".join(lines))
