@@ -32,12 +32,14 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch as th
-from stable_baselines3 import PPO
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.type_aliases import GymEnv
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 import sb3_equivariant  # noqa: F401
 from sb3_equivariant.construction import GROUP_RECORDS, legacy_records, record_of
 from sb3_equivariant.experiments.arms import measured_group, parse_arm
+from sb3_equivariant.experiments.entries import algorithm_class
 from sb3_equivariant.experiments.runs import Run
 from sb3_equivariant.experiments.stats import iqm
 from sb3_equivariant.experiments.zoo import zoo_folder
@@ -112,15 +114,16 @@ def phase_lag(obs: np.ndarray, mirror: np.ndarray) -> float:
     return lag / period
 
 
-def load_model(path: Path, group_name: str | None) -> PPO:
+def load_model(path: Path, group_name: str | None, algo: str = "ppo", env: GymEnv | None = None) -> BaseAlgorithm:
     """
     A run's final model. Models of equivariant and mirror-loss policies saved before model files kept their group's
     record lack it; for those the record of the arm's group (the one they were trained with) is given to ``load``.
-    ``group_name`` is ``None`` for plain policies.
+    ``group_name`` is ``None`` for plain policies; ``env`` is needed by models with a ``HerReplayBuffer``.
     """
-    if group_name is None or legacy_records(path) is not None or GROUP_RECORDS in json.loads(_data(path)):
-        return PPO.load(path, device="cpu")
-    return PPO.load(path, device="cpu", **{GROUP_RECORDS: {"policy_kwargs": record_of(group_name, get_group(group_name))}})
+    kwargs = {"device": "cpu", "env": env}
+    if group_name is not None and legacy_records(path) is None and GROUP_RECORDS not in json.loads(_data(path)):
+        kwargs[GROUP_RECORDS] = {"policy_kwargs": record_of(group_name, get_group(group_name))}
+    return algorithm_class(algo).load(path, **kwargs)
 
 
 def _data(path: Path) -> bytes:

@@ -1,15 +1,17 @@
 """
-How the final models of a goal-conditioned walker comparison (AntMaze) approach their goals, and how symmetric their
-gaits are: each run's final model (with its saved normalisation statistics) walks deterministic episodes from seeded
-resets (the same starts and goals for every run), and per episode:
+How the final models of a goal-conditioned maze comparison (PointMaze, AntMaze) approach their goals, and, for the
+Ant, how symmetric its gaits are: each run's final model (with its saved normalisation statistics, where it has any)
+runs deterministic episodes from seeded resets (the same starts and goals for every run), and per episode:
 
-- **success**: the Ant within 0.45 of the goal at the last step (the maze's ``success``, what evaluations count), and
+- **success**: within 0.45 of the goal at the last step (the maze's ``success``, what evaluations count), and
   **reached**: at any step;
+- **success with the goal in sight** and **with a wall between**: success over the episodes whose straight line from
+  the start to the goal stays in free cells, and over those where it crosses a wall (the way round is longer);
 - **distance covered**: the goal distance at the start minus the smallest one reached, as a fraction of the start's
   (1: reached it, 0: never closer than at the start, below 0: only walked away);
-- **upright**: the fraction of steps with the Ant in its healthy height range;
-- **side difference** and **phase lag** of the Ant's body observation, as ``gait_symmetry.py`` defines them (how far
-  each state is from its mirror image under the maze group's first mirror, and the time shift between the legs).
+- for AntMaze, **upright**: the fraction of steps with the Ant in its healthy height range, and **side difference**
+  and **phase lag** of the Ant's body observation, as ``gait_symmetry.py`` defines them (how far each state is from
+  its mirror image under the maze group's first mirror, and the time shift between the legs).
 
 The runs' models are read from the results folder, where ``compare`` keeps them (they are not committed: re-running
 the comparison's command makes them). Writes ``benchmarks/results/goal_approach-FOLDER.md``.
@@ -20,6 +22,7 @@ the comparison's command makes them). Writes ``benchmarks/results/goal_approach-
 import argparse
 import json
 import sys
+import warnings
 from pathlib import Path
 
 import gymnasium as gym
@@ -34,7 +37,8 @@ from sb3_equivariant.experiments.stats import iqm
 from sb3_equivariant.groups import get_group
 
 ROOT = Path(__file__).resolve().parent.parent
-MEASURES = ("success", "reached", "covered", "upright", "side_difference", "phase_lag")
+GOAL_MEASURES = ("success", "reached", "success_in_sight", "success_wall_between", "covered")
+BODY_MEASURES = ("upright", "side_difference", "phase_lag")
 
 
 def mirror_of_body(env_id: str) -> np.ndarray:
@@ -44,85 +48,120 @@ def mirror_of_body(env_id: str) -> np.ndarray:
     return next(m for m in matrices if not np.allclose(m, np.eye(len(m))))
 
 
-def walk(model_path: Path, stats_path: Path, env_id: str, episodes: int, group_name: str | None) -> list[dict]:
+def wall_between(maze, start: np.ndarray, goal: np.ndarray) -> bool:
+    """Whether the straight line from ``start`` to ``goal`` crosses a wall cell of the maze's map."""
+    for fraction in np.linspace(0.0, 1.0, 201):
+        row, column = maze.cell_xy_to_rowcol(start + fraction * (goal - start))
+        if maze.maze_map[row][column] == 1:
+            return True
+    return False
+
+
+def walk(model_path: Path, stats_path: Path, settings: dict, episodes: int, group_name: str | None) -> list[dict]:
     """Deterministic episodes of one run's final model, measured."""
+    env_id = settings["env"]
     env = gym.make(env_id)
-    venv = VecNormalize.load(str(stats_path), DummyVecEnv([lambda: env]))
-    venv.training, venv.norm_reward = False, False
-    model = load_model(model_path, group_name)
-    walker = env.unwrapped.ant_env
-    mirror = mirror_of_body(env_id)
+    venv = DummyVecEnv([lambda: env])
+    if stats_path.exists():
+        venv = VecNormalize.load(str(stats_path), venv)
+        venv.training, venv.norm_reward = False, False
+    model = load_model(model_path, group_name, settings["algo"], venv)
+    walker = getattr(env.unwrapped, "ant_env", None)
+    mirror = mirror_of_body(env_id) if walker is not None else None
     out = []
     for episode in range(episodes):
         obs, _ = env.reset(seed=1000 + episode)
         start = float(np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"]))
+        blocked = wall_between(env.unwrapped.maze, obs["achieved_goal"], obs["desired_goal"])
         nearest, reached, upright, body, done, info = start, False, [], [obs["observation"]], False, {}
         while not done:
-            action, _ = model.predict(venv.normalize_obs({k: v[None] for k, v in obs.items()}), deterministic=True)
+            observation = {k: v[None] for k, v in obs.items()}
+            if isinstance(venv, VecNormalize):
+                observation = venv.normalize_obs(observation)
+            action, _ = model.predict(observation, deterministic=True)
             obs, _, terminated, truncated, info = env.step(action[0])
             nearest = min(nearest, float(np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"])))
             reached = reached or bool(info["success"])
-            upright.append(bool(walker.is_healthy))
-            body.append(obs["observation"])
+            if walker is not None:
+                upright.append(bool(walker.is_healthy))
+                body.append(obs["observation"])
             done = terminated or truncated
-        difference, _ = side_measures(np.array(body), mirror)
-        out.append(
-            {
-                "success": float(info["success"]),
-                "reached": float(reached),
-                "covered": (start - nearest) / start,
+        success = float(info["success"])
+        measured = {
+            "success": success,
+            "reached": float(reached),
+            "success_in_sight": float("nan") if blocked else success,
+            "success_wall_between": success if blocked else float("nan"),
+            "covered": (start - nearest) / start,
+        }
+        if walker is not None:
+            difference, _ = side_measures(np.array(body), mirror)
+            measured |= {
                 "upright": float(np.mean(upright)),
                 "side_difference": difference,
                 "phase_lag": phase_lag(np.array(body), mirror),
             }
-        )
+        out.append(measured)
     venv.close()
     return out
 
 
+LABELS = {"success_in_sight": "success, goal in sight", "success_wall_between": "success, wall between"}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("results", type=Path, help="a compare results folder of an AntMaze env")
+    parser.add_argument("results", type=Path, help="a compare results folder of a PointMaze or AntMaze env")
     parser.add_argument("--episodes", type=int, default=10)
     args = parser.parse_args()
     args.results = args.results.resolve()
     th.set_num_threads(1)
     settings = json.loads((args.results / "settings.json").read_text())
-    env_id = settings["env"]
+    ant = settings["env"].startswith("AntMaze")
+    measures = GOAL_MEASURES + (BODY_MEASURES if ant else ())
     folder_name = args.results.relative_to(ROOT) if args.results.is_relative_to(ROOT) else args.results
-    header = "| arm | runs | " + " | ".join(f"{m.replace('_', ' ')} (IQM)" for m in MEASURES) + " |"
+    labels = [LABELS.get(m, m.replace("_", " ")) for m in measures]
+    header = "| arm | runs | " + " | ".join(f"{label} (IQM)" for label in labels) + " |"
+    rows, table, blocked = [], [], 0
+    for arm in settings["arms"]:
+        per_run = []
+        for seed, model, stats, group_name in final_models(args.results, settings, arm):
+            episodes = walk(model, stats, settings, args.episodes, group_name)
+            blocked = sum(np.isfinite(e["success_wall_between"]) for e in episodes)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # the mean of no episodes (no wall between): n/a
+                run = {m: float(np.nanmean([e[m] for e in episodes])) for m in measures}
+            per_run.append(run)
+            rows.append(f"| {arm} | seed{seed} | " + " | ".join(number(run[m]) for m in measures) + " |")
+            print(rows[-1], flush=True)
+        if per_run:
+            values = {m: np.array([r[m] for r in per_run]) for m in measures}
+            cells = [number(iqm(v[np.isfinite(v)])) if np.isfinite(v).any() else "n/a" for v in values.values()]
+            table.append(f"| {arm} | {len(per_run)} | " + " | ".join(cells) + " |")
+    body = (
+        " Upright: the share of steps in the Ant's healthy height range; side difference and phase lag of the Ant's "
+        "observation under the maze's first mirror, as in `gait_symmetry.py` (side difference 0: both sides in unison, "
+        "about 1: unrelated; phase lag 0.5: legs alternating)."
+        if ant
+        else ""
+    )
     lines = [
         f"# Goal approach of the final models in `{folder_name}`",
         "",
         f"Command: `python benchmarks/goal_approach.py {folder_name} --episodes {args.episodes}`. {args.episodes} "
         "deterministic episodes per run (resets seeded 1000 on: the same starts and goals for every run). Success: at "
-        "the goal at the last step; reached: at any step; covered: the share of the start's goal distance the Ant "
-        "closed at its nearest; upright: the share of steps in its healthy height range; side difference and phase "
-        "lag of the Ant's observation under the maze's first mirror, as in `gait_symmetry.py` (side difference 0: "
-        "both sides in unison, about 1: unrelated; phase lag 0.5: legs alternating).",
+        "the goal at the last step; reached: at any step; with the goal in sight / a wall between: success over the "
+        f"episodes whose straight line from start to goal stays in free cells / crosses a wall ({blocked} of "
+        f"{args.episodes} episodes); covered: the share of the start's goal distance closed at the nearest.{body}",
         "",
         header,
-        "|---|---|" + "---|" * len(MEASURES),
-    ]
-    rows = []
-    for arm in settings["arms"]:
-        per_run = []
-        for seed, model, stats, group_name in final_models(args.results, settings, arm):
-            episodes = walk(model, stats, env_id, args.episodes, group_name)
-            run = {m: float(np.nanmean([e[m] for e in episodes])) for m in MEASURES}
-            per_run.append(run)
-            rows.append(f"| {arm} | seed{seed} | " + " | ".join(number(run[m]) for m in MEASURES) + " |")
-            print(rows[-1], flush=True)
-        if per_run:
-            values = {m: np.array([r[m] for r in per_run]) for m in MEASURES}
-            cells = [number(iqm(v[np.isfinite(v)])) if np.isfinite(v).any() else "n/a" for v in values.values()]
-            lines.append(f"| {arm} | {len(per_run)} | " + " | ".join(cells) + " |")
-    lines += [
+        "|---|---|" + "---|" * len(measures),
+        *table,
         "",
         "Each run (means over its episodes):",
         "",
         header.replace("runs | ", "run | ").replace(" (IQM)", ""),
-        "|---|---|" + "---|" * len(MEASURES),
+        "|---|---|" + "---|" * len(measures),
         *rows,
     ]
     out = ROOT / "benchmarks" / "results" / f"goal_approach-{args.results.name}.md"
