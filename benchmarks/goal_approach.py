@@ -30,6 +30,7 @@ import gymnasium_robotics  # noqa: F401  (registers the mazes)
 import numpy as np
 import torch as th
 from gait_symmetry import final_models, load_model, number, phase_lag, side_measures
+from gymnasium_robotics.envs.maze.maze_v4 import Maze
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 import sb3_equivariant  # noqa: F401
@@ -48,7 +49,7 @@ def mirror_of_body(env_id: str) -> np.ndarray:
     return next(m for m in matrices if not np.allclose(m, np.eye(len(m))))
 
 
-def wall_between(maze, start: np.ndarray, goal: np.ndarray) -> bool:
+def wall_between(maze: Maze, start: np.ndarray, goal: np.ndarray) -> bool:
     """Whether the straight line from ``start`` to ``goal`` crosses a wall cell of the maze's map."""
     for fraction in np.linspace(0.0, 1.0, 201):
         row, column = maze.cell_xy_to_rowcol(start + fraction * (goal - start))
