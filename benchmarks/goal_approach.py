@@ -58,8 +58,19 @@ def wall_between(maze: Maze, start: np.ndarray, goal: np.ndarray) -> bool:
     return False
 
 
-def walk(model_path: Path, stats_path: Path, settings: dict, episodes: int, group_name: str | None) -> list[dict]:
-    """Deterministic episodes of one run's final model, measured."""
+def walls_between(env_id: str, episodes: int) -> list[bool]:
+    """For each seeded episode ``walk`` runs, whether a wall stands between its start and its goal."""
+    env = gym.make(env_id)
+    blocked = []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=1000 + episode)
+        blocked.append(wall_between(env.unwrapped.maze, obs["achieved_goal"], obs["desired_goal"]))
+    env.close()
+    return blocked
+
+
+def walk(model_path: Path, stats_path: Path, settings: dict, blocked: list[bool], group_name: str | None) -> list[dict]:
+    """Deterministic episodes of one run's final model (one per entry of ``blocked``, see ``walls_between``), measured."""
     env_id = settings["env"]
     env = gym.make(env_id)
     venv = DummyVecEnv([lambda: env])
@@ -70,10 +81,9 @@ def walk(model_path: Path, stats_path: Path, settings: dict, episodes: int, grou
     walker = getattr(env.unwrapped, "ant_env", None)
     mirror = mirror_of_body(env_id) if walker is not None else None
     out = []
-    for episode in range(episodes):
+    for episode, wall in enumerate(blocked):
         obs, _ = env.reset(seed=1000 + episode)
         start = float(np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"]))
-        blocked = wall_between(env.unwrapped.maze, obs["achieved_goal"], obs["desired_goal"])
         nearest, reached, upright, body, done, info = start, False, [], [obs["observation"]], False, {}
         while not done:
             observation = {k: v[None] for k, v in obs.items()}
@@ -91,8 +101,8 @@ def walk(model_path: Path, stats_path: Path, settings: dict, episodes: int, grou
         measured = {
             "success": success,
             "reached": float(reached),
-            "success_in_sight": float("nan") if blocked else success,
-            "success_wall_between": success if blocked else float("nan"),
+            "success_in_sight": float("nan") if wall else success,
+            "success_wall_between": success if wall else float("nan"),
             "covered": (start - nearest) / start,
         }
         if walker is not None:
@@ -123,12 +133,12 @@ def main() -> None:
     folder_name = args.results.relative_to(ROOT) if args.results.is_relative_to(ROOT) else args.results
     labels = [LABELS.get(m, m.replace("_", " ")) for m in measures]
     header = "| arm | runs | " + " | ".join(f"{label} (IQM)" for label in labels) + " |"
-    rows, table, blocked = [], [], 0
+    blocked = walls_between(settings["env"], args.episodes)
+    rows, table = [], []
     for arm in settings["arms"]:
         per_run = []
         for seed, model, stats, group_name in final_models(args.results, settings, arm):
-            episodes = walk(model, stats, settings, args.episodes, group_name)
-            blocked = sum(np.isfinite(e["success_wall_between"]) for e in episodes)
+            episodes = walk(model, stats, settings, blocked, group_name)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)  # the mean of no episodes (no wall between): n/a
                 run = {m: float(np.nanmean([e[m] for e in episodes])) for m in measures}
@@ -152,7 +162,7 @@ def main() -> None:
         f"Command: `python benchmarks/goal_approach.py {folder_name} --episodes {args.episodes}`. {args.episodes} "
         "deterministic episodes per run (resets seeded 1000 on: the same starts and goals for every run). Success: at "
         "the goal at the last step; reached: at any step; with the goal in sight / a wall between: success over the "
-        f"episodes whose straight line from start to goal stays in free cells / crosses a wall ({blocked} of "
+        f"episodes whose straight line from start to goal stays in free cells / crosses a wall ({sum(blocked)} of "
         f"{args.episodes} episodes); covered: the share of the start's goal distance closed at the nearest.{body}",
         "",
         header,
