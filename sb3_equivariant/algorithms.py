@@ -35,6 +35,7 @@ _ACTOR_CRITIC = {
     "MirrorLossMlpPolicy": "sb3_equivariant.policies.mirror_loss:MirrorLossActorCriticPolicy",
     "EquivMultiInputPolicy": "sb3_equivariant.policies.actor_critic:EquivMultiInputActorCriticPolicy",
     "MirrorLossMultiInputPolicy": "sb3_equivariant.policies.mirror_loss:MirrorLossMultiInputActorCriticPolicy",
+    "EquivCnnPolicy": "sb3_equivariant.policies.cnn:EquivActorCriticCnnPolicy",
 }
 _TD3 = {
     "EquivMlpPolicy": "sb3_equivariant.policies.off_policy:EquivTD3Policy",
@@ -56,6 +57,7 @@ _CROSSQ = {"EquivMlpPolicy": "sb3_equivariant.policies.crossq:EquivCrossQPolicy"
 _DQN = {
     "EquivMlpPolicy": "sb3_equivariant.policies.q_learning:EquivDQNPolicy",
     "EquivMultiInputPolicy": "sb3_equivariant.policies.q_learning:EquivMultiInputDQNPolicy",
+    "EquivCnnPolicy": "sb3_equivariant.policies.cnn:EquivCnnDQNPolicy",
 }
 _QRDQN = {"EquivMlpPolicy": "sb3_equivariant.policies.qrdqn:EquivQRDQNPolicy"}
 _TRPO = {"EquivMlpPolicy": _ACTOR_CRITIC["EquivMlpPolicy"], "RelaxedEquivMlpPolicy": _ACTOR_CRITIC["RelaxedEquivMlpPolicy"]}

@@ -117,8 +117,8 @@ def _group_errors(group: Symmetry, obs: np.ndarray, act, discrete: bool) -> floa
     base = act(obs)
     scale = max(float(np.abs(base).max()), 1.0)
     worst = 0.0
-    for obs_matrix, action_matrix, _ in measured_elements(group):
-        moved = act((obs @ obs_matrix.T).astype(np.float32))
+    for move, action_matrix, _ in measured_elements(group):
+        moved = act(move(obs))
         expected = np.argmax(action_matrix, axis=1)[base] if discrete else base @ action_matrix.T
         worst = max(worst, float(np.abs(moved - expected).max()) / scale)
     return worst

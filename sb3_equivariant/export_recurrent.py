@@ -145,9 +145,9 @@ def _equivariance(
     step, worst = _loaded(path, export_format), 0.0
     scale = max(1.0, max(float(np.abs(g).max()) for g in got))
     discrete = model.action_space.shape == ()
-    for g, (obs_matrix, action_matrix, _) in enumerate(measured_elements(group)):
+    for g, (move, action_matrix, _) in enumerate(measured_elements(group)):
         regular = np.kron(np.eye(hidden_size // group.order), group.obs.regular().matrices[g])
-        moved = _rollout(step, (obs @ obs_matrix.T).astype(np.float32), starts, (layers, hidden_size))
+        moved = _rollout(step, move(obs), starts, (layers, hidden_size))
         for base, image in zip(got, moved):
             n_actions = 1 if discrete else action_matrix.shape[0]
             action, states = base[:, :n_actions], base[:, n_actions:].reshape(len(base), -1, hidden_size)

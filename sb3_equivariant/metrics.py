@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import Callable, Iterator, Mapping
+from functools import partial
 from typing import Any, cast
 
 import numpy as np
@@ -20,22 +21,37 @@ from torch import nn
 
 from sb3_equivariant.algorithms import algorithm_of
 from sb3_equivariant.construction import component_group
-from sb3_equivariant.groups import GroupLike, GroupSpec, RotationSpec, Symmetry
+from sb3_equivariant.groups import GroupLike, GroupSpec, ImageGroupSpec, RotationSpec, Symmetry
 
 #: Random angles a continuous rotation group is measured at (seeded: the same every call), in [0, 2 pi)
 ROTATION_ANGLES = 8
 
 
-def measured_elements(spec: Symmetry) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+#: How an element moves a batch of observations (as flat arrays, or images), and its action and standard-deviation
+#: matrices
+Element = tuple[Callable[[np.ndarray], np.ndarray], np.ndarray, np.ndarray]
+
+
+def by_matrix(matrix: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """How an observation matrix moves a batch of flat observations (last axis)."""
+    return lambda raw: (raw @ matrix.T).astype(np.float32)
+
+
+def measured_elements(spec: Symmetry) -> list[Element]:
     """
-    The elements a model is measured against, as (observation, action, standard-deviation) matrices: every element
-    of a finite group; ``ROTATION_ANGLES`` random rotations of a continuous one (for O(2), every other one
-    reflected).
+    The elements a model is measured against, as the move of the observations and the action and standard-deviation
+    matrices: every element of a finite group (an image group's moving pixels and channels); ``ROTATION_ANGLES``
+    random rotations of a continuous one (for O(2), every other one reflected).
     """
+    if isinstance(spec, ImageGroupSpec):
+        moves = [partial(spec.transform_obs, g) for g in range(spec.order)]
+        return [(move, action, np.abs(action)) for move, action in zip(moves, spec.action.matrices)]
     if isinstance(spec, GroupSpec):
-        return [(spec.obs.matrices[g], spec.action.matrices[g], spec.abs_action.matrices[g]) for g in range(spec.order)]
+        return [
+            (by_matrix(spec.obs.matrices[g]), spec.action.matrices[g], spec.abs_action.matrices[g]) for g in range(spec.order)
+        ]
     assert isinstance(spec, RotationSpec)
-    return [(e["observation"], e["action"], e["std"]) for e in spec.sample_elements(ROTATION_ANGLES)]
+    return [(by_matrix(e["observation"]), e["action"], e["std"]) for e in spec.sample_elements(ROTATION_ANGLES)]
 
 
 def model_group(model: BaseAlgorithm, group: GroupLike | None = None) -> Symmetry:
@@ -66,7 +82,7 @@ def raw_space(
 ) -> tuple[Callable[[Observations], np.ndarray], Callable[[np.ndarray], Observations]]:
     """
     From the observations the policy receives to the env's, as flat arrays the group's matrices act on (a ``Dict``
-    observation's keys concatenated in the group's order), and back: ``VecNormalize``'s unnormalisation and
+    observation's keys concatenated in the group's order; images as they are), and back: ``VecNormalize``'s unnormalisation and
     normalisation when the model's env stack has one that normalises observations, else the identity.
 
     :param model: An SB3 model
@@ -78,6 +94,8 @@ def raw_space(
     def flat(obs: Observations) -> np.ndarray:
         if keys is not None and isinstance(obs, Mapping):
             return keys.flatten(obs).astype(np.float32)
+        if isinstance(spec, ImageGroupSpec):
+            return np.asarray(obs, dtype=np.float32)
         return np.asarray(obs, dtype=np.float32).reshape(-1, spec.obs_dim)
 
     def unflat(obs: np.ndarray) -> Observations:
@@ -202,22 +220,25 @@ def policy_equivariance_error(model: BaseAlgorithm, obs: Observations, group: Gr
     :param group: Group to measure against (default: see ``model_group``)
     """
     spec = model_group(model, group)
-    transforms = [(obs_matrix, [action, std]) for obs_matrix, action, std in measured_elements(spec)]
+    transforms = [(move, [action, std]) for move, action, std in measured_elements(spec)]
     return _transformed_policy_error(model, spec, obs, transforms)
 
 
 def _transformed_policy_error(
-    model: BaseAlgorithm, spec: Symmetry, obs: Observations, transforms: list[tuple[np.ndarray, list]]
+    model: BaseAlgorithm,
+    spec: Symmetry,
+    obs: Observations,
+    transforms: list[tuple[Callable[[np.ndarray], np.ndarray], list]],
 ) -> float:
-    """Mean ``|pi(F s) - R pi(s)|`` over ``(F, [R for each policy output])`` pairs, states and entries."""
+    """Mean ``|pi(F s) - R pi(s)|`` over ``(F, [R for each policy output])`` pairs (``F`` a move), states and entries."""
     outputs = _policy_outputs(model)
     to_raw, to_policy = raw_space(model, spec)
     raw = to_raw(obs)
     errors = []
     with _measuring(model):
         reference = outputs(to_policy(raw))
-        for obs_matrix, reps in transforms:
-            transformed = to_policy((raw @ obs_matrix.T).astype(np.float32))
+        for move, reps in transforms:
+            transformed = to_policy(move(raw))
             errors += _error(outputs(transformed), reference, reps)
     return float(np.mean(errors))
 
@@ -247,8 +268,8 @@ def q_invariance_error(model: BaseAlgorithm, obs: Observations, actions: np.ndar
     errors = []
     with _measuring(model):
         reference = q_values(to_policy(raw), actions)
-        for obs_matrix, action_matrix, _ in measured_elements(spec):
-            moved = (raw @ obs_matrix.T).astype(np.float32)
+        for move, action_matrix, _ in measured_elements(spec):
+            moved = move(raw)
             values = q_values(to_policy(moved), (actions @ action_matrix.T).astype(np.float32))
             errors.append((values - reference).abs().mean().item())
     return float(np.mean(errors))
@@ -278,8 +299,8 @@ def value_invariance_error(model: BaseAlgorithm, obs: Observations, group: Group
 
     with _measuring(model):
         reference = values_of(to_policy(raw))
-        for obs_matrix, _, _ in measured_elements(spec):
-            errors.append((values_of(to_policy((raw @ obs_matrix.T).astype(np.float32))) - reference).abs().mean().item())
+        for move, _, _ in measured_elements(spec):
+            errors.append((values_of(to_policy(move(raw))) - reference).abs().mean().item())
     return float(np.mean(errors))
 
 
@@ -313,7 +334,7 @@ def off_grid_equivariance_error(
     if isinstance(spec, RotationSpec):
         chosen = spec.random_angles(ROTATION_ANGLES) if angles is None else np.asarray(angles, dtype=np.float64).ravel()
         elements = [spec.element(float(theta)) for theta in chosen]
-        transforms = [(e["observation"], [e["action"], e["std"]]) for e in elements]
+        transforms = [(by_matrix(e["observation"]), [e["action"], e["std"]]) for e in elements]
         return _transformed_policy_error(model, spec, obs, transforms)
     assert isinstance(spec, GroupSpec)
     if spec.rotation_generator is None:
@@ -323,5 +344,5 @@ def off_grid_equivariance_error(
         )
     angles = off_grid_angles(spec.order) if angles is None else np.asarray(angles, dtype=np.float64).ravel()
     identity = [spec.action.matrices[0], spec.abs_action.matrices[0]]
-    transforms = [(spec.rotation(theta), identity) for theta in angles]
+    transforms = [(by_matrix(spec.rotation(theta)), identity) for theta in angles]
     return _transformed_policy_error(model, spec, obs, transforms)

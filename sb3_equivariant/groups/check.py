@@ -30,6 +30,7 @@ from typing import Literal
 import gymnasium as gym
 import numpy as np
 
+from sb3_equivariant.groups.image import ImageGroupSpec
 from sb3_equivariant.groups.registry import resolve_group
 from sb3_equivariant.groups.rotation import RotationSpec
 from sb3_equivariant.groups.simulator import Simulator, _wrappers
@@ -184,6 +185,10 @@ def check_symmetry(
     spec = resolve_group(spec, env, who="check_symmetry", fix="Pass spec=... (a registry name or a GroupSpec)")
     env_instance: gym.Env = gym.make(env) if isinstance(env, str) else env
     try:
+        if isinstance(spec, ImageGroupSpec) and spec.simulator is not None:
+            from sb3_equivariant.groups.grid_world import check_grid_world  # it imports this module
+
+            return check_grid_world(env_instance, env_id, spec, n_states, seed)
         spec.check_spaces(env_instance.observation_space, env_instance.action_space)
         masks = [mask for mask in map(observation_mask, _wrappers(env_instance)) if mask is not None]
         failures = [failure for mask in masks for failure in mask_failures(spec, mask)]

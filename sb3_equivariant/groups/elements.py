@@ -72,11 +72,12 @@ def validate_matrices(stacks: dict[str, np.ndarray], name: str, action_type: str
     matrices are signed permutations and ``Discrete`` ones permutations, element 0 is the identity and no two
     elements are equal.
 
-    :param stacks: The matrices of each space (``"observation"``, ``"action"``, ``"simulator-state"``), (n, d, d) each
+    :param stacks: The matrices of each space (``"observation"``, ``"action"``, ``"simulator-state"``; an image group's
+        ``"grid"``, ``"channel"``, ``"action"``), (n, d, d) each
     :param name: The group, for messages
     :param action_type: ``"box"`` or ``"discrete"``
     """
-    n = len(stacks["observation"])
+    n = len(next(iter(stacks.values())))
     _check_orthogonal(stacks, name)
     _check_action_matrices(stacks["action"], name, action_type)
     _check_identity_first(stacks, name, n)
@@ -91,7 +92,7 @@ def multiplication_table(stacks: dict[str, np.ndarray], name: str) -> np.ndarray
     :param stacks: The matrices of each space, (n, d, d) each
     :param name: The group, for messages
     """
-    n = len(stacks["observation"])
+    n = len(next(iter(stacks.values())))
     # signed permutations compose as index maps (O(dim) a product, exact); others as matrices
     composed = {what: signed_permutations(stack) for what, stack in stacks.items()}
 

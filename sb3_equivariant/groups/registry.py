@@ -5,11 +5,14 @@ from __future__ import annotations
 import re
 import warnings
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
+from sb3_equivariant.groups.image import ImageGroupSpec
 from sb3_equivariant.groups.maze import MAZE, maze_group, no_maze_group
+from sb3_equivariant.groups.minigrid import minigrid_group, no_minigrid_group
 from sb3_equivariant.groups.rotation import RotationSpec
 from sb3_equivariant.groups.spec import CLOCK_SUFFIX, GroupSpec, rotation_matrix
 from sb3_equivariant.groups.symmetry import ActionType, GroupLike, GroupRecord, Symmetry
@@ -18,7 +21,9 @@ _REGISTRY: dict[str, Symmetry] = {}
 #: Groups derived on first use (from a MuJoCo model, which takes making the env)
 _DERIVED: dict[str, Callable[[], GroupSpec]] = {}
 #: Groups made from a registered one (``NAME+clock``, ``NAMExN``) so far, by their name (with the group they extend)
-_MADE: dict[str, tuple[Symmetry, GroupSpec]] = {}
+_MADE: dict[str, tuple[Symmetry, Symmetry]] = {}
+#: MiniGrid mirrors made so far (``None``: the env has none)
+_MINIGRID: dict[str, ImageGroupSpec | None] = {}
 #: ``NAMExN``: the group ``NAME`` over ``N`` stacked frames (``GroupSpec.stacked``)
 _STACKED = re.compile(r"(?P<base>.+)x(?P<n_stack>[1-9][0-9]*)")
 #: Maze groups derived from their maps so far (``None``: the map has no symmetry)
@@ -40,7 +45,8 @@ def find_group(name: str) -> Symmetry | None:
     registered finite group ``NAME`` changed as a wrapper changes its env: ``NAME+clock``, with a gait clock
     (``GaitClock``, mirror groups), and ``NAMExN``, over ``N`` stacked frames (``VecFrameStack``). rl_zoo3's
     velocity-masked env ``NAMENoVel-vN`` has the group of ``NAME-vN``: its mask zeroes coordinates, which leaves the
-    group a symmetry as long as it maps masked coordinates to masked ones (``check_symmetry`` checks it).
+    group a symmetry as long as it maps masked coordinates to masked ones (``check_symmetry`` checks it). A MiniGrid
+    env of the ``minigrid`` package has the mirror of its view (``minigrid_group``) unless its dynamics lack it.
 
     :param name: Registry name (usually a Gymnasium env id)
     """
@@ -56,6 +62,10 @@ def find_group(name: str) -> Symmetry | None:
         return _made(name, stacked["base"], lambda base: base.stacked(n_stack))
     if MAZE.fullmatch(name) is not None:
         return _maze(name)
+    if name.startswith("MiniGrid-"):
+        if name not in _MINIGRID:
+            _MINIGRID[name] = minigrid_group(name)
+        return _MINIGRID[name]
     base_name = _no_vel_base(name)
     return None if base_name is None else find_group(base_name)
 
@@ -67,16 +77,16 @@ def _maze(name: str) -> GroupSpec | None:
     return _MAZES[name]
 
 
-def _with_clock(base: GroupSpec) -> GroupSpec | None:
-    if base.rotation_generator is not None or base.order > 2:
+def _with_clock(base: GroupSpec | ImageGroupSpec) -> GroupSpec | None:
+    if not isinstance(base, GroupSpec) or base.rotation_generator is not None or base.order > 2:
         return None
     return base.with_clock()
 
 
-def _made(name: str, base_name: str, make: Callable[[GroupSpec], GroupSpec | None]) -> GroupSpec | None:
+def _made(name: str, base_name: str, make: Callable[[Any], Symmetry | None]) -> Symmetry | None:
     """A group made from the registered finite group ``base_name`` (kept while that stays the same group)."""
     base = find_group(base_name)
-    if not isinstance(base, GroupSpec):
+    if not isinstance(base, (GroupSpec, ImageGroupSpec)):
         return None
     cached = _MADE.get(name)
     if cached is None or cached[0] is not base:
@@ -133,8 +143,9 @@ def get_group(env_id: str) -> Symmetry:
     :param env_id: Registry name (usually a Gymnasium env id)
     """
     spec = find_group(env_id)
-    if spec is None and no_maze_group(env_id) is not None:
-        raise KeyError(f"no symmetry group for '{env_id}': {no_maze_group(env_id)}")
+    reason = no_maze_group(env_id) or no_minigrid_group(env_id)
+    if spec is None and reason is not None:
+        raise KeyError(f"no symmetry group for '{env_id}': {reason}")
     if spec is None:
         raise KeyError(
             f"no symmetry group is registered for '{env_id}'. Registered: {', '.join(list_groups())} (and the mirror "
@@ -151,7 +162,11 @@ def _from_record(record: GroupRecord) -> Symmetry:
     carries, such as its simulator matrices), and otherwise the recorded group, with a warning when its name now
     stands for another group (a model stays exact to the group it was trained with).
     """
-    recorded: Symmetry = (RotationSpec if record.get("kind") == "rotation" else GroupSpec).from_record(record)
+    kinds: dict[str, Callable[[GroupRecord], Symmetry]] = {
+        "rotation": RotationSpec.from_record,
+        "image": ImageGroupSpec.from_record,
+    }
+    recorded = kinds.get(record.get("kind", ""), GroupSpec.from_record)(record)
     registered = find_group(recorded.name)
     if registered is not None and registered.same_matrices(recorded):
         return registered
@@ -217,9 +232,9 @@ def _resolve(group: GroupLike | None, env: gym.Env | str | None, who: str, fix: 
             f"{who} needs a symmetry group, and '{name}' masks the velocities of '{base_name}', for which no group is "
             f"registered. {fix}, or register one for the base env with register_group('{base_name}', spec)"
         )
-    maze = no_maze_group(name) if spec is None else None
-    if maze is not None:
-        raise ValueError(f"{who} needs a symmetry group, and {maze}. {fix}")
+    reason = (no_maze_group(name) or no_minigrid_group(name)) if spec is None else None
+    if reason is not None:
+        raise ValueError(f"{who} needs a symmetry group, and {reason}. {fix}")
     if spec is None:
         raise ValueError(
             f"{who} needs a symmetry group, and no group is registered for '{name}'. Registered: "

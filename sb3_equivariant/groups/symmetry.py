@@ -24,13 +24,13 @@ class GroupRecord(TypedDict, total=False):
     """
     What a model file keeps of its group (``Symmetry.to_record``): the name it was found by, its action type and its
     matrices (a finite group: ``obs``, ``action``, optionally ``rotation_generator``, and ``obs_keys`` for ``Dict``
-    observations), or its rotating pairs
+    observations; an image group, ``kind`` ``"image"``: ``grid``, ``channels``, ``action``), or its rotating pairs
     (a rotation group, ``kind`` ``"rotation"``).
     """
 
     name: str
     action_type: ActionType
-    kind: Literal["rotation"]
+    kind: Literal["rotation", "image"]
     obs: list
     action: list
     rotation_generator: list
@@ -43,6 +43,8 @@ class GroupRecord(TypedDict, total=False):
     reflection_obs: list
     reflection_action: list
     obs_keys: list[list]
+    grid: list
+    channels: list
 
 
 class Symmetry(ABC):

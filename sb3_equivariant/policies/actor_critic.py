@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from functools import partial
 from typing import Any, cast
 
 import numpy as np
@@ -17,7 +18,14 @@ from torch import nn
 from sb3_equivariant.groups import GroupLike, GroupRecord, GroupSpec, Representation, Symmetry
 from sb3_equivariant.nn import CanonicalFrame, EquivariantLinear, EquivariantMLP, FramedHead
 from sb3_equivariant.policies.bases import ActorCriticBase
-from sb3_equivariant.policies.common import GroupPolicy, canonical_frame, group_features, policy_group, reject_unsupported
+from sb3_equivariant.policies.common import (
+    GroupPolicy,
+    canonical_frame,
+    feature_inputs,
+    group_features,
+    policy_group,
+    reject_unsupported,
+)
 
 
 class EquivMlpExtractor(nn.Module):
@@ -107,9 +115,9 @@ class EquivActorCriticNetworks(GroupPolicy, ActorCriticBase):
         Refuse options that break equivariance and find the group (see ``policy_group``), which the networks are built
         from in the SB3 class's ``__init__``: call it first.
         """
-        reject_unsupported(use_sde, features_extractor_class)
+        reject_unsupported(use_sde, features_extractor_class, self.observation_kind)
         record, spec = policy_group(
-            group, observation_space, action_space, who=self.alias, rotations=self.rotations, dict_input=self.dict_input
+            group, observation_space, action_space, who=self.alias, rotations=self.rotations, kind=self.observation_kind
         )
         self.group_record, self.group_spec = record, spec
         return record, spec
@@ -128,6 +136,7 @@ class EquivActorCriticNetworks(GroupPolicy, ActorCriticBase):
             self.activation_fn,
             hidden_gain=np.sqrt(2) if self.ortho_init else None,
             frame=canonical_frame(self.group_spec),
+            inputs=feature_inputs(self.network_group, self.features_dim),
         )
 
     def _build(self, lr_schedule: Schedule) -> None:
@@ -137,6 +146,9 @@ class EquivActorCriticNetworks(GroupPolicy, ActorCriticBase):
         :param lr_schedule: Learning rate schedule
         """
         self._build_mlp_extractor()
+        if self.ortho_init:  # the image features extractor's convolutions, as SB3 initialises its own
+            for module in {self.features_extractor, self.pi_features_extractor, self.vf_features_extractor}:
+                module.apply(partial(self.init_weights, gain=np.sqrt(2)))
         spec, extractor = self.network_group, self._extractor
         vf = extractor.value_net
         self.action_net = self._make_action_net()
@@ -256,5 +268,5 @@ class EquivMultiInputActorCriticPolicy(EquivActorCriticPolicy):
     ``Box`` key (``GroupSpec`` built key by key), and ``KeyConcatExtractor`` concatenates the keys in its order.
     """
 
-    dict_input = True
+    observation_kind = "dict"
     alias = "EquivMultiInputPolicy"

@@ -37,6 +37,10 @@ if TYPE_CHECKING:
         net_arch: list[int] | dict[str, list[int]]
         activation_fn: type[nn.Module]
         ortho_init: bool
+        features_dim: int
+        features_extractor: BaseFeaturesExtractor
+        pi_features_extractor: BaseFeaturesExtractor
+        vf_features_extractor: BaseFeaturesExtractor
         log_std_init: float
         action_dist: Any  # SB3's Distribution, sb3-contrib's MaskableDistribution
         mlp_extractor: MlpExtractor

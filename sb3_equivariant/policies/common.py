@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import warnings
-from typing import Any
+from typing import Any, Literal
 
 import gymnasium as gym
 from gymnasium import spaces
@@ -12,12 +12,17 @@ from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper, VecNormalize
 
 from sb3_equivariant.construction import check_legacy_record, component_group, constructing_algorithm
-from sb3_equivariant.groups import GroupLike, GroupRecord, RotationSpec, Symmetry
+from sb3_equivariant.groups import GroupLike, GroupRecord, GroupSpec, Representation, RotationSpec, Symmetry
 from sb3_equivariant.groups.check import mask_failures, observation_mask
+from sb3_equivariant.groups.image import ImageGroupSpec
 from sb3_equivariant.groups.spec import check_flat_box
 from sb3_equivariant.nn import CanonicalFrame
 from sb3_equivariant.policies.bases import PolicyBase
+from sb3_equivariant.policies.cnn_features import EquivCnnExtractor
 from sb3_equivariant.policies.dict_features import KeyConcatExtractor
+
+#: What observations a policy takes: a flat ``Box``, a ``Dict`` of them, or an image
+ObservationKind = Literal["flat", "dict", "image"]
 
 
 def symmetry_breaking_wrappers(algorithm: BaseAlgorithm, spec: Symmetry | None = None) -> list[str]:
@@ -41,7 +46,11 @@ def symmetry_breaking_wrappers(algorithm: BaseAlgorithm, spec: Symmetry | None =
         mask = observation_mask(wrapper)
         # zeroing coordinates the group keeps apart from the others commutes with it
         commuting_mask = spec is not None and mask is not None and not mask_failures(spec, mask)
-        if isinstance(wrapper, (gym.ObservationWrapper, gym.wrappers.TransformObservation)) and not commuting_mask:
+        # MiniGrid's ImgObsWrapper passes the image on alone, which is what an image group acts on
+        image_only = isinstance(spec, ImageGroupSpec) and type(wrapper).__name__ == "ImgObsWrapper"
+        if isinstance(wrapper, (gym.ObservationWrapper, gym.wrappers.TransformObservation)) and not (
+            commuting_mask or image_only
+        ):
             found.append(f"{type(wrapper).__name__} (an observation wrapper: equivariant only if it commutes with the group)")
         wrapper = wrapper.env
     return found
@@ -70,7 +79,7 @@ def policy_group(
     who: str = "EquivMlpPolicy",
     rotations: bool = True,
     exact: bool = True,
-    dict_input: bool = False,
+    kind: ObservationKind = "flat",
 ) -> tuple[GroupRecord, Symmetry]:
     """
     Find the group of a policy (see ``component_group``) and check it against the policy's spaces. An exact policy
@@ -83,10 +92,11 @@ def policy_group(
     :param who: The policy's name, for messages
     :param rotations: Whether the policy takes continuous rotation groups
     :param exact: Whether the policy is exactly equivariant (the warnings are about that)
-    :param dict_input: Whether the policy takes ``Dict`` observations (``EquivMultiInputPolicy``) instead of flat ones
+    :param kind: What observations the policy takes: ``"flat"`` (a flat ``Box``), ``"dict"`` (``Dict``,
+        ``EquivMultiInputPolicy``) or ``"image"`` (``EquivCnnPolicy``)
     :return: The record its files keep and the group
     """
-    check_observation_kind(observation_space, who, dict_input)  # the actual space named, before any group lookup
+    check_observation_kind(observation_space, who, kind)  # the actual space named, before any group lookup
     algorithm = constructing_algorithm()
     record, spec = component_group(group, who=who, algorithm=algorithm, kwargs_attribute="policy_kwargs", rotations=rotations)
     spec.check_spaces(observation_space, action_space)
@@ -103,21 +113,32 @@ def policy_group(
     return record, spec
 
 
-def check_observation_kind(observation_space: spaces.Space, who: str, dict_input: bool) -> None:
+def check_observation_kind(observation_space: spaces.Space, who: str, kind: ObservationKind) -> None:
     """
-    ``ValueError`` naming the policy to use unless a policy for ``Dict`` observations gets a ``Dict`` space, and one for
-    flat observations a flat ``Box``.
+    ``ValueError`` naming the policy to use unless a policy gets the kind of observation space it takes: a ``Dict``
+    (``"dict"``), a 3-d ``Box`` image (``"image"``) or a flat ``Box`` (``"flat"``).
     """
-    if dict_input and not isinstance(observation_space, spaces.Dict):
+    is_dict = isinstance(observation_space, spaces.Dict)
+    keys = ", ".join(observation_space.spaces) if isinstance(observation_space, spaces.Dict) else ""
+    is_image = isinstance(observation_space, spaces.Box) and len(observation_space.shape) == 3
+    if kind == "dict" and not is_dict:
+        use = "EquivCnnPolicy" if is_image else "EquivMlpPolicy"
+        raise ValueError(f"{who} takes Dict observations, but the observation space is {observation_space}: use {use}")
+    if kind != "dict" and is_dict:
         raise ValueError(
-            f"{who} takes Dict observations, but the observation space is {observation_space}: use EquivMlpPolicy"
+            f"{who} takes {'images' if kind == 'image' else 'flat Box observations'}, but the observation space is a "
+            f"Dict (keys {keys}): use EquivMultiInputPolicy (PPO, A2C, TD3, DDPG, SAC, "
+            "TQC, DQN)"
         )
-    if not dict_input and isinstance(observation_space, spaces.Dict):
+    if kind == "image" and not is_image:
         raise ValueError(
-            f"{who} takes flat Box observations, but the observation space is a Dict (keys "
-            f"{', '.join(observation_space.spaces)}): use EquivMultiInputPolicy (PPO, A2C, TD3, DDPG, SAC, TQC, DQN)"
+            f"{who} takes images (H, W, C) or (C, H, W), but the observation space is {observation_space}: use EquivMlpPolicy"
         )
-    if not dict_input:
+    if kind == "flat" and is_image:
+        raise ValueError(
+            f"{who} takes flat Box observations, but the observation space is an image {observation_space}: use EquivCnnPolicy"
+        )
+    if kind == "flat":
         check_flat_box(observation_space, who)
 
 
@@ -129,9 +150,19 @@ def group_features(
     ``reject_unsupported`` admits ``FlattenExtractor`` only), ``KeyConcatExtractor`` in the group's key order for
     ``Dict`` ones.
     """
+    if isinstance(spec, ImageGroupSpec):
+        return features_extractor_class, {**(features_extractor_kwargs or {}), "group": spec.to_record()}
     if spec.keys is None:
         return features_extractor_class, features_extractor_kwargs
     return KeyConcatExtractor, {"keys": spec.keys.names}
+
+
+def feature_inputs(group: GroupSpec, features_dim: int) -> tuple[Representation, int]:
+    """
+    How the networks behind a features extractor see its features: copies of the network group's observation
+    representation (one for flat and ``Dict`` observations; for images, ``features_dim / |G|`` regular channels).
+    """
+    return group.obs, features_dim // group.obs_dim
 
 
 class GroupPolicy(PolicyBase):
@@ -142,8 +173,8 @@ class GroupPolicy(PolicyBase):
 
     group_record: GroupRecord
     group_spec: Symmetry
-    #: Whether the policy takes ``Dict`` observations (``EquivMultiInputPolicy``)
-    dict_input = False
+    #: What observations the policy takes (see ``check_observation_kind``)
+    observation_kind: ObservationKind = "flat"
 
     def _keep_group(self, record: GroupRecord, spec: Symmetry) -> None:
         """Keep the group (call once the module is initialised)."""
@@ -167,20 +198,27 @@ def canonical_frame(spec: Symmetry, with_actions: bool = False) -> CanonicalFram
     return CanonicalFrame(spec.frame, turned, spec.obs_dim + spec.action_dim)
 
 
-def reject_unsupported(use_sde: bool, features_extractor_class: type) -> None:
+def reject_unsupported(use_sde: bool, features_extractor_class: type, kind: ObservationKind = "flat") -> None:
     """
     Refuse policy options under which equivariance cannot hold.
 
     :param use_sde: gSDE's state-dependent noise matrix is not equivariant
     :param features_extractor_class: only ``FlattenExtractor`` (the identity on flat ``Box`` observations) commutes
-        with the group; on ``Dict`` observations, ``KeyConcatExtractor`` (which ``group_features`` puts in its place)
+        with the group; on ``Dict`` observations, ``KeyConcatExtractor`` (which ``group_features`` puts in its place);
+        on images, ``EquivCnnExtractor`` (built with the policy's group)
+    :param kind: What observations the policy takes
     """
     if use_sde:
         raise ValueError(
             "EquivMlpPolicy does not support use_sde=True: gSDE's state-dependent noise matrix breaks equivariance; "
             "use the default Gaussian exploration"
         )
-    if features_extractor_class not in (FlattenExtractor, KeyConcatExtractor):
+    if kind == "image" and features_extractor_class is not EquivCnnExtractor:
+        raise ValueError(
+            f"EquivCnnPolicy needs features_extractor_class=EquivCnnExtractor, got {features_extractor_class.__name__}: "
+            "another extractor would not be equivariant (set its layers with features_extractor_kwargs=dict(layers=...))"
+        )
+    if kind != "image" and features_extractor_class not in (FlattenExtractor, KeyConcatExtractor):
         raise ValueError(
             f"EquivMlpPolicy needs features_extractor_class=FlattenExtractor, got {features_extractor_class.__name__}: "
             "another extractor would not be equivariant"

@@ -126,7 +126,7 @@ class _MirrorLossPolicy(GroupPolicy, ScheduledPolicyBase):
     ) -> None:
         self.mirror_loss_weight = check_mirror_loss_weight(mirror_loss_weight)
         record, spec = policy_group(
-            group, observation_space, action_space, who=self.alias, rotations=False, exact=False, dict_input=self.dict_input
+            group, observation_space, action_space, who=self.alias, rotations=False, exact=False, kind=self.observation_kind
         )
         assert isinstance(spec, GroupSpec)  # rotations=False refuses the others
         self.group_record, self.group_spec = record, spec  # the SAC actor is built from them in super().__init__
@@ -228,14 +228,14 @@ class MirrorLossSACPolicy(_MirrorLossPolicy, sac_policies.SACPolicy):
 class MirrorLossMultiInputActorCriticPolicy(MirrorLossActorCriticPolicy):
     """``MirrorLossActorCriticPolicy`` for ``Dict`` observations: the keys concatenated in the group's order."""
 
-    dict_input = True
+    observation_kind = "dict"
     alias = "MirrorLossMultiInputPolicy"
 
 
 class MirrorLossMultiInputSACPolicy(MirrorLossSACPolicy):
     """``MirrorLossSACPolicy`` for ``Dict`` observations: the keys concatenated in the group's order."""
 
-    dict_input = True
+    observation_kind = "dict"
     alias = "MirrorLossMultiInputPolicy"
 
 

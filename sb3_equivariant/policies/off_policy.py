@@ -178,7 +178,7 @@ class _EquivOffPolicy(GroupPolicy, OffPolicyBase):
     def __init__(self, observation_space, action_space, lr_schedule: Schedule, *args, group=None, **kwargs) -> None:
         reject_unsupported(kwargs.get("use_sde", False), kwargs.get("features_extractor_class", FlattenExtractor))
         record, spec = policy_group(
-            group, observation_space, action_space, who=self.alias, rotations=self.rotations, dict_input=self.dict_input
+            group, observation_space, action_space, who=self.alias, rotations=self.rotations, kind=self.observation_kind
         )
         self._check_group(spec)
         kwargs["features_extractor_class"], kwargs["features_extractor_kwargs"] = group_features(
@@ -233,12 +233,12 @@ class EquivSACPolicy(_EquivOffPolicy, sac_policies.SACPolicy):
 class EquivMultiInputTD3Policy(EquivTD3Policy):
     """``EquivTD3Policy`` for ``Dict`` observations (see ``EquivMultiInputActorCriticPolicy``)."""
 
-    dict_input = True
+    observation_kind = "dict"
     alias = "EquivMultiInputPolicy"
 
 
 class EquivMultiInputSACPolicy(EquivSACPolicy):
     """``EquivSACPolicy`` for ``Dict`` observations (see ``EquivMultiInputActorCriticPolicy``)."""
 
-    dict_input = True
+    observation_kind = "dict"
     alias = "EquivMultiInputPolicy"

@@ -17,22 +17,32 @@ from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
 
-from sb3_equivariant.groups import GroupLike, GroupSpec, resolve_group
+from sb3_equivariant.groups import GroupLike, Representation, Symmetry, resolve_group
 from sb3_equivariant.nn import EquivariantMLP
 from sb3_equivariant.policies.bases import PolicyBase, ScheduledPolicyBase
-from sb3_equivariant.policies.common import GroupPolicy, group_features, policy_group, reject_unsupported
+from sb3_equivariant.policies.common import (
+    GroupPolicy,
+    feature_inputs,
+    group_features,
+    policy_group,
+    reject_unsupported,
+)
 
 
 class GroupQNetwork(PolicyBase):
-    """A Q-network built for a group (a ``GroupSpec`` or its record), which its own save file keeps as a record."""
+    """
+    A Q-network built for a finite group (a ``GroupSpec``, an ``ImageGroupSpec`` or a record of one), which its own save
+    file keeps as a record.
+    """
 
-    group_spec: GroupSpec
+    group_spec: Symmetry
+    features_dim: int
 
-    def _find_group(self, group: GroupLike) -> GroupSpec:
-        spec = resolve_group(group, who="EquivMlpPolicy", rotations=False)
-        assert isinstance(spec, GroupSpec)  # rotations=False refuses the others
-        self.group_spec = spec
-        return spec
+    def _find_group(self, group: GroupLike) -> tuple[Representation, int]:
+        """The group the network's layers are equivariant to, and the copies of its observation representation the
+        features hold (see ``feature_inputs``)."""
+        self.group_spec = resolve_group(group, who="EquivMlpPolicy", rotations=False)
+        return feature_inputs(self.group_spec.network_group, self.features_dim)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         return {**super()._get_constructor_parameters(), "group": self.group_spec.to_record()}
@@ -48,9 +58,11 @@ class EquivQNetwork(GroupQNetwork, QNetwork):
 
     def __init__(self, *args: Any, group: GroupLike, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
-        spec = self._find_group(group)
+        rep, copies = self._find_group(group)
         # SB3 infers q_net as nn.Sequential from its own network; DQN only calls it
-        self.q_net = EquivariantMLP(spec.obs, self.net_arch, spec.action, self.activation_fn)  # type: ignore[assignment]
+        self.q_net = EquivariantMLP(  # type: ignore[assignment]
+            rep, self.net_arch, self.group_spec.network_group.action, self.activation_fn, in_channels=copies
+        )
 
 
 class EquivQLearningPolicy(GroupPolicy, ScheduledPolicyBase):
@@ -61,9 +73,10 @@ class EquivQLearningPolicy(GroupPolicy, ScheduledPolicyBase):
     thousand steps).
     """
 
-    group_spec: GroupSpec
     #: The policy's name in SB3's ``policy_aliases``, for messages
     alias = "EquivMlpPolicy"
+    #: The features extractor the policy takes by default
+    default_extractor: type = FlattenExtractor
 
     def __init__(
         self,
@@ -74,13 +87,14 @@ class EquivQLearningPolicy(GroupPolicy, ScheduledPolicyBase):
         group: GroupLike | None = None,
         **kwargs: Any,
     ) -> None:
-        reject_unsupported(False, kwargs.get("features_extractor_class", FlattenExtractor))
+        extractor = kwargs.get("features_extractor_class", self.default_extractor)
+        reject_unsupported(False, extractor, self.observation_kind)
+        # rotations=False refuses rotation groups; the algorithms take Discrete actions only
         record, spec = policy_group(
-            group, observation_space, action_space, who=self.alias, rotations=False, dict_input=self.dict_input
+            group, observation_space, action_space, who=self.alias, rotations=False, kind=self.observation_kind
         )
-        assert isinstance(spec, GroupSpec)  # rotations=False refuses the others; the algorithms take Discrete actions only
         kwargs["features_extractor_class"], kwargs["features_extractor_kwargs"] = group_features(
-            spec, kwargs.get("features_extractor_class", FlattenExtractor), kwargs.get("features_extractor_kwargs")
+            spec, extractor, kwargs.get("features_extractor_kwargs")
         )
         self.group_record, self.group_spec = record, spec  # the Q-networks are built from them in super().__init__
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
@@ -101,5 +115,5 @@ class EquivDQNPolicy(EquivQLearningPolicy, DQNPolicy):
 class EquivMultiInputDQNPolicy(EquivDQNPolicy):
     """``EquivDQNPolicy`` for ``Dict`` observations (see ``EquivMultiInputActorCriticPolicy``)."""
 
-    dict_input = True
+    observation_kind = "dict"
     alias = "EquivMultiInputPolicy"

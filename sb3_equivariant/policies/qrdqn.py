@@ -25,10 +25,11 @@ class EquivQuantileNetwork(GroupQNetwork, QuantileNetwork):
 
     def __init__(self, *args: Any, group: GroupLike, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
-        spec = self._find_group(group)
+        rep, copies = self._find_group(group)
+        action = self.group_spec.network_group.action
         # sb3-contrib infers quantile_net as nn.Sequential from its own network; QR-DQN only calls it
         self.quantile_net = EquivariantMLP(  # type: ignore[assignment]
-            spec.obs, self.net_arch, spec.action, self.activation_fn, out_channels=self.n_quantiles
+            rep, self.net_arch, action, self.activation_fn, in_channels=copies, out_channels=self.n_quantiles
         )
 
 

@@ -43,7 +43,7 @@ class EquivTQCPolicy(_EquivOffPolicy, tqc_policies.TQCPolicy):
 class EquivMultiInputTQCPolicy(EquivTQCPolicy):
     """``EquivTQCPolicy`` for ``Dict`` observations (see ``EquivMultiInputActorCriticPolicy``)."""
 
-    dict_input = True
+    observation_kind = "dict"
     alias = "EquivMultiInputPolicy"
 
 
