@@ -221,3 +221,39 @@ AntMaze_Open-v5:
         eval_freq: 50000
     - sb3_equivariant.callbacks.CumulativeReturnCallback:
         threshold: 100
+
+# MiniGrid (the minigrid extra): the agent's 7 x 7 egocentric view alone (ImgObsWrapper), the mirror of the view with
+# turn-left and turn-right exchanged, EquivCnnPolicy with MiniGrid's small CNN (three 2 x 2 convolutions, 128
+# features); rl-zoo's MiniGrid settings (after rl-starter-files) otherwise, without normalisation (pixels of object,
+# colour and state indices). The plain baseline is `policy: 'CnnPolicy'` with the same CNN unequivariant
+# (features_extractor_class=EquivCnnExtractor without a group), which compare's MlpPolicy arm trains.
+MiniGrid-DoorKey-5x5-v0: &minigrid-cnn
+  env_wrapper: minigrid.wrappers.ImgObsWrapper
+  n_envs: 8
+  n_timesteps: !!float 1e5
+  policy: 'EquivCnnPolicy'
+  n_steps: 128
+  batch_size: 64
+  gae_lambda: 0.95
+  gamma: 0.99
+  n_epochs: 10
+  ent_coef: 0.0
+  learning_rate: !!float 2.5e-4
+  clip_range: 0.2
+  callback:
+    - sb3_equivariant.callbacks.EquivarianceCallback:
+        eval_freq: 10000
+    - sb3_equivariant.callbacks.CumulativeReturnCallback:
+        threshold: 0.9
+
+MiniGrid-LavaGapS7-v0:
+  <<: *minigrid-cnn
+  n_timesteps: !!float 2e5
+
+MiniGrid-KeyCorridorS3R1-v0:
+  <<: *minigrid-cnn
+  n_timesteps: !!float 5e5
+
+MiniGrid-DoorKey-8x8-v0:
+  <<: *minigrid-cnn
+  n_timesteps: !!float 1e6

@@ -41,6 +41,7 @@ _TD3 = {
     "EquivMlpPolicy": "sb3_equivariant.policies.off_policy:EquivTD3Policy",
     "RelaxedEquivMlpPolicy": "sb3_equivariant.policies.relaxed:RelaxedEquivTD3Policy",
     "EquivMultiInputPolicy": "sb3_equivariant.policies.off_policy:EquivMultiInputTD3Policy",
+    "EquivCnnPolicy": "sb3_equivariant.policies.cnn:EquivCnnTD3Policy",
 }
 _SAC = {
     "EquivMlpPolicy": "sb3_equivariant.policies.off_policy:EquivSACPolicy",
@@ -48,6 +49,7 @@ _SAC = {
     "MirrorLossMlpPolicy": "sb3_equivariant.policies.mirror_loss:MirrorLossSACPolicy",
     "EquivMultiInputPolicy": "sb3_equivariant.policies.off_policy:EquivMultiInputSACPolicy",
     "MirrorLossMultiInputPolicy": "sb3_equivariant.policies.mirror_loss:MirrorLossMultiInputSACPolicy",
+    "EquivCnnPolicy": "sb3_equivariant.policies.cnn:EquivCnnSACPolicy",
 }
 _TQC = {
     "EquivMlpPolicy": "sb3_equivariant.policies.tqc:EquivTQCPolicy",
@@ -59,7 +61,10 @@ _DQN = {
     "EquivMultiInputPolicy": "sb3_equivariant.policies.q_learning:EquivMultiInputDQNPolicy",
     "EquivCnnPolicy": "sb3_equivariant.policies.cnn:EquivCnnDQNPolicy",
 }
-_QRDQN = {"EquivMlpPolicy": "sb3_equivariant.policies.qrdqn:EquivQRDQNPolicy"}
+_QRDQN = {
+    "EquivMlpPolicy": "sb3_equivariant.policies.qrdqn:EquivQRDQNPolicy",
+    "EquivCnnPolicy": "sb3_equivariant.policies.qrdqn:EquivCnnQRDQNPolicy",
+}
 _TRPO = {"EquivMlpPolicy": _ACTOR_CRITIC["EquivMlpPolicy"], "RelaxedEquivMlpPolicy": _ACTOR_CRITIC["RelaxedEquivMlpPolicy"]}
 _ARS = {
     "EquivMlpPolicy": "sb3_equivariant.policies.ars:EquivARSPolicy",

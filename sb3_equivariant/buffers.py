@@ -19,7 +19,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
 from sb3_equivariant.construction import GROUP_RECORDS, component_group, constructing_algorithm
-from sb3_equivariant.groups import GroupLike, GroupSpec
+from sb3_equivariant.groups import GroupLike, GroupSpec, ImageGroupSpec
 
 
 class _BufferGroup:
@@ -30,7 +30,7 @@ class _BufferGroup:
     """
 
     _kwargs_attribute: str
-    _group_spec: GroupSpec | None
+    _group_spec: GroupSpec | ImageGroupSpec | None
     #: The algorithm that built the buffer, whose env gives the group of a buffer built without one
     _algorithm: weakref.ReferenceType[BaseAlgorithm] | None
     #: The group as given, or the name it was found by
@@ -50,7 +50,7 @@ class _BufferGroup:
         return {**self.__dict__, "_algorithm": None}  # a saved buffer does not carry its algorithm
 
     @property
-    def group_spec(self) -> GroupSpec:
+    def group_spec(self) -> GroupSpec | ImageGroupSpec:
         """The buffer's group."""
         if self._group_spec is None:
             who = type(self).__name__
@@ -58,7 +58,7 @@ class _BufferGroup:
             record, spec = component_group(
                 self._group_given, who=who, algorithm=algorithm, kwargs_attribute=self._kwargs_attribute, rotations=False
             )
-            assert isinstance(spec, GroupSpec)  # rotations=False refuses the others
+            assert isinstance(spec, (GroupSpec, ImageGroupSpec))  # rotations=False refuses the others
             spec.check_spaces(*self._spaces)
             self.group = self._group_given if self._group_given is not None else record["name"]
             self._group_spec = spec
@@ -168,6 +168,7 @@ class SymmetricHerReplayBuffer(_BufferGroup, HerReplayBuffer):
         infos: list[dict[str, Any]],
     ) -> None:
         spec = self.group_spec
+        assert isinstance(spec, GroupSpec)  # its check_spaces took the Dict space
         elements = range(spec.order)
 
         def images(value: dict[str, np.ndarray]) -> dict[str, np.ndarray]:

@@ -7,7 +7,8 @@ import pytest
 import torch as th
 from gymnasium import spaces
 from minigrid.wrappers import ImgObsWrapper
-from stable_baselines3 import A2C, DQN, PPO
+from sb3_contrib import QRDQN
+from stable_baselines3 import A2C, DQN, PPO, SAC, TD3
 from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack, VecTransposeImage
 from torch import nn
 
@@ -221,6 +222,55 @@ def test_frame_stacked_84x84_frames_through_vec_transpose_image():
     assert_policy_exact(model, frames)
     model.learn(16)
     assert_policy_exact(model, frames)
+
+
+class Steering(gym.Env):
+    """Small random frames with a 2-d Box action: a left-right flip of the frame negates the first action."""
+
+    observation_space = spaces.Box(0, 255, (12, 12, 3), np.uint8)
+    action_space = spaces.Box(-1, 1, (2,), np.float32)
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        return self.observation_space.sample(), {}
+
+    def step(self, action):
+        return self.observation_space.sample(), float(action[1]), False, False, {}
+
+
+STEERING = ImageGroupSpec([np.eye(2), FLIP_1], [np.eye(3)] * 2, [np.eye(2), np.diag([-1.0, 1.0])], "box", "steering")
+SMALL_CNN = {"features_extractor_kwargs": {"layers": [[8, 3], [16, 2, 2]], "features_dim": 32}, "net_arch": [32]}
+
+
+@pytest.mark.parametrize("algo", [SAC, TD3], ids=["SAC", "TD3"])
+def test_off_policy_equiv_cnn_policies_have_an_equivariant_actor_and_invariant_critics(algo):
+    model = algo(
+        "EquivCnnPolicy", Steering(), policy_kwargs={"group": STEERING, **SMALL_CNN}, learning_starts=16, buffer_size=200
+    )
+    model.learn(48)
+    obs = np.random.default_rng(3).integers(0, 255, (6, 3, 12, 12)).astype(np.uint8)
+    flipped = STEERING.transform_obs(1, obs)
+    actions = th.as_tensor(np.random.default_rng(4).uniform(-1, 1, (6, 2)), dtype=th.float32)
+    sign = th.tensor([-1.0, 1.0])
+    with th.no_grad():
+        o, of = th.as_tensor(obs), th.as_tensor(flipped)
+        moved, action = model.policy._predict(of, deterministic=True), model.policy._predict(o, deterministic=True)
+        assert (moved - sign * action).abs().max() < 1e-5
+        for q, qf in zip(model.policy.critic(o, actions), model.policy.critic(of, actions * sign)):
+            assert (q - qf).abs().max() < 1e-5 * (1 + q.abs().max())
+
+
+def test_qrdqn_equiv_cnn_policy_permutes_every_quantile():
+    model = QRDQN("EquivCnnPolicy", minigrid_env(), policy_kwargs={"n_quantiles": 5}, learning_starts=16, seed=0)
+    model.learn(32)
+    obs = views(8)
+    perm = model.policy.group_spec.action_permutations()[1]
+    with th.no_grad():
+        z, zf = (
+            model.quantile_net(th.as_tensor(obs)),
+            model.quantile_net(th.as_tensor(model.policy.group_spec.transform_obs(1, obs))),
+        )
+    assert z.shape == (8, 5, 7) and (zf[..., perm] - z).abs().max() < 1e-5 * (1 + z.abs().max())
 
 
 def test_equiv_cnn_policy_refuses_what_it_cannot_take():

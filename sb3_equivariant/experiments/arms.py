@@ -33,6 +33,12 @@ MULTI_INPUT = {
     "EquivMlpPolicy": "EquivMultiInputPolicy",
     "MirrorLossMlpPolicy": "MirrorLossMultiInputPolicy",
 }
+#: The policy names for images, by those for flat ones: what the arms train with an entry whose policy is
+#: ``EquivCnnPolicy`` or ``CnnPolicy``
+CNN = {PLAIN_POLICY: "CnnPolicy", "EquivMlpPolicy": "EquivCnnPolicy"}
+#: The features extractor of the plain image arms, as rl_zoo3 evaluates ``policy_kwargs``: ``EquivCnnExtractor``
+#: without a group, the plain CNN of the equivariant arm's layers (SB3's ``NatureCNN`` does not fit small views)
+PLAIN_CNN_EXTRACTOR = "__import__('sb3_equivariant.policies.cnn_features', fromlist=['EquivCnnExtractor']).EquivCnnExtractor"
 #: The ``augmented`` arm's buffer for an entry that trains through ``HerReplayBuffer``
 SYMMETRIC_HER = "sb3_equivariant.buffers.SymmetricHerReplayBuffer"
 
@@ -307,6 +313,11 @@ def arm_changes(arm: str | Arm, entry: dict, algo: str) -> dict[str, str]:
     if entry.get("policy") in MULTI_INPUT.values():
         changes = _multi_input(arm, changes, entry, algo)
     added: dict[str, object] = {}
+    expressions = []  # policy_kwargs entries written as rl_zoo3 evaluates them
+    if entry.get("policy") in CNN.values():
+        changes["policy"] = repr(_image_policy(arm, changes, entry, algo))
+        if changes["policy"] == repr(CNN[PLAIN_POLICY]):
+            expressions.append(f"'features_extractor_class': {PLAIN_CNN_EXTRACTOR}")
     if arm.group:
         added["group"] = arm.group_name()
     if arm.widths:
@@ -316,10 +327,26 @@ def arm_changes(arm: str | Arm, entry: dict, algo: str) -> dict[str, str]:
     if arm.clock is not None:
         clock = {GAIT_CLOCK: {"period": arm.clock or DEFAULT_PERIOD}}  # the default kept: it may change
         changes["env_wrapper"] = repr([*_wrappers(entry), clock])
-    if added:
+    if added or expressions:
         kwargs = entry.get("policy_kwargs") or "dict()"
-        changes["policy_kwargs"] = f"{{**{kwargs}, **{added!r}}}"
+        changes["policy_kwargs"] = "{" + ", ".join([f"**{kwargs}", *expressions] + [f"**{added!r}"] * bool(added)) + "}"
     return changes
+
+
+def _image_policy(arm: Arm, changes: dict[str, str], entry: dict, algo: str) -> str:
+    """
+    An arm's policy for an entry whose policy is one for images (``CnnPolicy``, ``EquivCnnPolicy``): ``CNN``'s, for the
+    arms that have one (``UserError`` for the others).
+    """
+    policy = ast.literal_eval(changes["policy"])
+    image_policy = CNN.get(policy)
+    algorithm = ALGORITHMS.get(algo)
+    if image_policy is None or (algorithm is not None and policy != PLAIN_POLICY and not algorithm.takes(image_policy)):
+        raise UserError(
+            f"arm {arm.name}: the entry's env has image observations (policy {entry['policy']}), and {algo} has no form "
+            f"of {policy} for them; the arms for images are EquivMlpPolicy, MlpPolicy and augmented"
+        )
+    return image_policy
 
 
 def _multi_input(arm: Arm, changes: dict[str, str], entry: dict, algo: str) -> dict[str, str]:
@@ -367,14 +394,16 @@ def measured_group(arm: str | Arm, env_id: str) -> str | None:
     return name if arm.kind.needs_group or find_group(name) is not None else None
 
 
-def check_arm_groups(arms: list[Arm] | list[str], env_id: str) -> None:
+def check_arm_groups(arms: list[Arm] | list[str], env_id: str, entry: dict | None = None) -> None:
     """
-    ``UserError`` for an arm whose group is unknown or does not fit the env's spaces (with the arm's clock), whose
-    hidden units are not multiples of its group's order, or whose clock the env cannot drive (no ``dt``), so that it is
-    refused before anything is created. Arms that need no group (``MlpPolicy``) are not checked for one.
+    ``UserError`` for an arm whose group is unknown or does not fit the env's spaces (with the entry's ``env_wrapper``
+    and the arm's clock), whose hidden units are not multiples of its group's order, or whose clock the env cannot
+    drive (no ``dt``), so that it is refused before anything is created. Arms that need no group (``MlpPolicy``) are
+    not checked for one.
 
     :param arms: The arms (``Arm``, or names for ``parse_arm``)
     :param env_id: The env id
+    :param entry: The env's YAML entry (its ``env_wrapper`` wraps the env checked)
     """
     for arm in map(as_arm, arms):
         if arm.clock is not None:
@@ -396,15 +425,19 @@ def check_arm_groups(arms: list[Arm] | list[str], env_id: str) -> None:
                 f"{' and '.join(_takers(lambda k: k.rotations))} arms take; use a finite group (such as 'Reacher-v5/C4') "
                 "for this arm"
             )
-        _check_spaces(arm, group, env_id)
+        _check_spaces(arm, group, env_id, entry or {})
         if arm.kind.equivariant:
             _check_widths(arm.name, arm, group)
 
 
-def _check_spaces(arm: Arm, group: Symmetry, env_id: str) -> None:
-    """``UserError`` for a group that does not fit the env's spaces (with the arm's clock)."""
+def _check_spaces(arm: Arm, group: Symmetry, env_id: str, entry: dict) -> None:
+    """``UserError`` for a group that does not fit the env's spaces (with the entry's wrappers and the arm's clock)."""
+    from rl_zoo3.utils import get_wrapper_class
+
+    wrapper = get_wrapper_class(entry) if entry.get("env_wrapper") else None
     env = gym.make(env_id)
     try:
+        env = wrapper(env) if wrapper is not None else env
         env = GaitClock(env) if arm.clock is not None else env
         group.check_spaces(env.observation_space, env.action_space)
     except ValueError as error:

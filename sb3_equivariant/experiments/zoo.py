@@ -262,7 +262,7 @@ def prepare(
     entry = changed_entry(entry, overrides)
     require_budget(entry, f"{conf}'s entry for {env_id}", "--timesteps")
     check_env(env_id)
-    check_arm_groups(list(parsed.values()), env_id)
+    check_arm_groups(list(parsed.values()), env_id, entry)
     return ZooRuns(
         settings=settings,
         conf=conf,

@@ -251,6 +251,15 @@ class ImageGroupSpec(Symmetry):
         """
         return self._network_group.transform_action(element, action)
 
+    def transform_mask(self, element: int, mask: np.ndarray) -> np.ndarray:
+        """
+        Apply ``P_g`` to a batch of ``Discrete`` action masks (see ``GroupSpec.transform_mask``).
+
+        :param element: Index of the group element
+        :param mask: Masks, shape (..., n)
+        """
+        return self._network_group.transform_mask(element, mask)
+
     # ----------------------------------------------------------------- validation
     def check_spaces(self, observation_space: spaces.Space, action_space: spaces.Space) -> None:
         """

@@ -142,6 +142,12 @@ class Representation:
         out[:, d1:, d1:] = other.matrices
         return Representation(out, self.table, f"{self.name}+{other.name}")
 
+    def copies(self, n: int) -> Representation:
+        """``n`` copies side by side (copy-major: entry ``i * dim + j`` is entry ``j`` of copy ``i``), ``kron(I_n, M)``."""
+        if n == 1:
+            return self
+        return Representation(np.stack([np.kron(np.eye(n), m) for m in self.matrices]), self.table, f"{n}x {self.name}")
+
     def regular(self) -> Representation:
         """The regular representation of the group: permutation matrices with ``P_h e_g = e_{hg}``."""
         return regular_representation(self.table)

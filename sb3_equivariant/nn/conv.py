@@ -27,8 +27,7 @@ def regular_copies(table: np.ndarray, copies: int) -> Representation:
     :param table: The group's multiplication table
     :param copies: Number of channels
     """
-    regular = regular_representation(table)
-    return Representation(np.stack([np.kron(np.eye(copies), m) for m in regular.matrices]), table, f"{copies}x regular")
+    return regular_representation(table).copies(copies)
 
 
 def _sizes(value: int | Sequence[int]) -> tuple[int, int]:

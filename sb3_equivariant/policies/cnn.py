@@ -15,6 +15,7 @@ from torch import nn
 
 from sb3_equivariant.policies.actor_critic import EquivActorCriticPolicy
 from sb3_equivariant.policies.cnn_features import EquivCnnExtractor
+from sb3_equivariant.policies.off_policy import EquivSACPolicy, EquivTD3Policy
 from sb3_equivariant.policies.q_learning import EquivDQNPolicy
 
 
@@ -63,3 +64,25 @@ class EquivCnnDQNPolicy(EquivDQNPolicy):
     observation_kind = "image"
     alias = "EquivCnnPolicy"
     default_extractor = EquivCnnExtractor
+
+
+class EquivCnnTD3Policy(EquivTD3Policy):
+    """
+    TD3/DDPG policy on images with an equivariant actor and invariant critics behind ``EquivCnnExtractor`` (see
+    ``EquivTD3Policy``); takes ``CnnPolicy``'s arguments. Rotation groups are refused (a canonical frame of an image is
+    not defined).
+    """
+
+    observation_kind = "image"
+    alias = "EquivCnnPolicy"
+    default_extractor = EquivCnnExtractor
+    rotations = False
+
+
+class EquivCnnSACPolicy(EquivSACPolicy):
+    """SAC policy on images (see ``EquivCnnTD3Policy`` and ``EquivSACPolicy``)."""
+
+    observation_kind = "image"
+    alias = "EquivCnnPolicy"
+    default_extractor = EquivCnnExtractor
+    rotations = False

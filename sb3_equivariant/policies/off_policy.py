@@ -22,7 +22,14 @@ from torch import nn
 from sb3_equivariant.groups import GroupLike, Representation, Symmetry, resolve_group
 from sb3_equivariant.nn import EquivariantMLP, FramedNetwork, PairTurn, set_weight_cache
 from sb3_equivariant.policies.bases import CriticBase, OffPolicyBase, PolicyBase, SquashedGaussianActorBase
-from sb3_equivariant.policies.common import GroupPolicy, canonical_frame, group_features, policy_group, reject_unsupported
+from sb3_equivariant.policies.common import (
+    GroupPolicy,
+    canonical_frame,
+    feature_inputs,
+    group_features,
+    policy_group,
+    reject_unsupported,
+)
 
 
 class _GroupActor(PolicyBase):
@@ -46,7 +53,10 @@ class EquivTD3Actor(_GroupActor, td3_policies.Actor):
         super().__init__(*args, **kwargs)
         self.group_spec = resolve_group(group)
         inner = self.group_spec.network_group
-        self.mu = nn.Sequential(EquivariantMLP(inner.obs, self.net_arch, inner.action, self.activation_fn), nn.Tanh())
+        rep, copies = feature_inputs(inner, self.features_extractor.features_dim)
+        self.mu = nn.Sequential(
+            EquivariantMLP(rep, self.net_arch, inner.action, self.activation_fn, in_channels=copies), nn.Tanh()
+        )
         frame = canonical_frame(self.group_spec)
         if frame is not None:
             # SB3 infers the TD3 actor's mu as nn.Sequential from its own network; TD3 only calls it
@@ -71,7 +81,8 @@ class _EquivSquashedGaussianActor(_GroupActor, SquashedGaussianActorBase):
         inner = self.group_spec.network_group
         del self.latent_pi, self.mu, self.log_std
         heads = inner.action.direct_sum(inner.abs_action)
-        self.net: nn.Module = self._network(inner.obs, self.net_arch, heads, self.activation_fn)
+        rep, copies = feature_inputs(inner, self.features_extractor.features_dim)
+        self.net: nn.Module = self._network(rep.copies(copies), self.net_arch, heads, self.activation_fn)
         self.frame = canonical_frame(self.group_spec)
         self.turn = PairTurn(self.group_spec.action_pairs, inner.action_dim)
 
@@ -120,7 +131,8 @@ class _EquivCritic(CriticBase):
         self.group_spec = group
         inner = group.network_group
         n_outputs = getattr(self, "n_quantiles", 1)
-        rep_in = inner.obs.direct_sum(inner.action)  # SB3 feeds cat([features, actions])
+        rep, copies = feature_inputs(inner, self.features_extractor.features_dim)
+        rep_in = rep.copies(copies).direct_sum(inner.action)  # SB3 feeds cat([features, actions])
         self.frame = canonical_frame(group, with_actions=True)
         self.q_networks = []
         for i in range(self.n_critics):
@@ -174,15 +186,18 @@ class _EquivOffPolicy(GroupPolicy, OffPolicyBase):
     rotations = True
     #: The policy's name in SB3's ``policy_aliases``, for messages
     alias = "EquivMlpPolicy"
+    #: The features extractor the policy takes by default
+    default_extractor: type = FlattenExtractor
 
     def __init__(self, observation_space, action_space, lr_schedule: Schedule, *args, group=None, **kwargs) -> None:
-        reject_unsupported(kwargs.get("use_sde", False), kwargs.get("features_extractor_class", FlattenExtractor))
+        extractor = kwargs.get("features_extractor_class", self.default_extractor)
+        reject_unsupported(kwargs.get("use_sde", False), extractor, self.observation_kind)
         record, spec = policy_group(
             group, observation_space, action_space, who=self.alias, rotations=self.rotations, kind=self.observation_kind
         )
         self._check_group(spec)
         kwargs["features_extractor_class"], kwargs["features_extractor_kwargs"] = group_features(
-            spec, kwargs.get("features_extractor_class", FlattenExtractor), kwargs.get("features_extractor_kwargs")
+            spec, extractor, kwargs.get("features_extractor_kwargs")
         )
         self.group_record, self.group_spec = record, spec  # the actor and critics are built from them in super().__init__
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)

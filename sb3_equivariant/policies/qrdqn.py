@@ -12,6 +12,7 @@ from sb3_contrib.qrdqn.policies import QRDQNPolicy, QuantileNetwork
 from sb3_equivariant.algorithms import register_policies
 from sb3_equivariant.groups import GroupLike
 from sb3_equivariant.nn import EquivariantMLP
+from sb3_equivariant.policies.cnn_features import EquivCnnExtractor
 from sb3_equivariant.policies.q_learning import EquivQLearningPolicy, GroupQNetwork
 
 
@@ -41,6 +42,14 @@ class EquivQRDQNPolicy(EquivQLearningPolicy, QRDQNPolicy):
     def make_quantile_net(self) -> QuantileNetwork:
         net_args = self._update_features_extractor(self.net_args, features_extractor=None)
         return EquivQuantileNetwork(**net_args, group=self.group_spec).to(self.device)
+
+
+class EquivCnnQRDQNPolicy(EquivQRDQNPolicy):
+    """QR-DQN policy on images, every quantile permuted with the actions (see ``EquivCnnDQNPolicy``)."""
+
+    observation_kind = "image"
+    alias = "EquivCnnPolicy"
+    default_extractor = EquivCnnExtractor
 
 
 register_policies("sb3_contrib")  # when this module's import is what imported sb3-contrib, the names are added here
