@@ -60,3 +60,29 @@ Acrobot-v1:
         eval_freq: 10000
     - sb3_equivariant.callbacks.CumulativeReturnCallback:
         threshold: -100
+
+# MiniGrid-DoorKey-5x5-v0 (the minigrid extra): the 7 x 7 view alone (ImgObsWrapper), unscaled (normalize_images=False:
+# its pixels are indices 0 to 10), MiniGrid's small CNN (EquivCnnPolicy; the plain baseline is CnnPolicy with the same
+# CNN, compare's MlpPolicy arm). rl-zoo has no DQN entry for MiniGrid: Atari's DQN settings, scaled to 100,000 steps
+# (exploration over the first 20%, a target update every 1,000 steps)
+MiniGrid-DoorKey-5x5-v0:
+  env_wrapper: minigrid.wrappers.ImgObsWrapper
+  n_envs: 1
+  n_timesteps: !!float 1e5
+  policy: 'EquivCnnPolicy'
+  learning_rate: !!float 1e-4
+  batch_size: 32
+  buffer_size: 100000
+  learning_starts: 1000
+  gamma: 0.99
+  target_update_interval: 1000
+  train_freq: 4
+  gradient_steps: 1
+  exploration_fraction: 0.2
+  exploration_final_eps: 0.01
+  policy_kwargs: "dict(normalize_images=False)"
+  callback:
+    - sb3_equivariant.callbacks.EquivarianceCallback:
+        eval_freq: 10000
+    - sb3_equivariant.callbacks.CumulativeReturnCallback:
+        threshold: 0.9

@@ -224,9 +224,11 @@ AntMaze_Open-v5:
 
 # MiniGrid (the minigrid extra): the agent's 7 x 7 egocentric view alone (ImgObsWrapper), the mirror of the view with
 # turn-left and turn-right exchanged, EquivCnnPolicy with MiniGrid's small CNN (three 2 x 2 convolutions, 128
-# features); rl-zoo's MiniGrid settings (after rl-starter-files) otherwise, without normalisation (pixels of object,
-# colour and state indices). The plain baseline is `policy: 'CnnPolicy'` with the same CNN unequivariant
-# (features_extractor_class=EquivCnnExtractor without a group), which compare's MlpPolicy arm trains.
+# features); rl-zoo's MiniGrid settings (after rl-starter-files) otherwise. The view's pixels are object, colour and
+# state indices (0 to 10), so they are not scaled by 1/255 (normalize_images=False): scaled, a pilot of the plain CNN
+# did not learn DoorKey-5x5 in 100,000 steps; unscaled, it did in 40,000. The plain baseline is `policy: 'CnnPolicy'`
+# with the same CNN unequivariant (features_extractor_class=EquivCnnExtractor without a group), which compare's
+# MlpPolicy arm trains.
 MiniGrid-DoorKey-5x5-v0: &minigrid-cnn
   env_wrapper: minigrid.wrappers.ImgObsWrapper
   n_envs: 8
@@ -240,6 +242,7 @@ MiniGrid-DoorKey-5x5-v0: &minigrid-cnn
   ent_coef: 0.0
   learning_rate: !!float 2.5e-4
   clip_range: 0.2
+  policy_kwargs: "dict(normalize_images=False)"
   callback:
     - sb3_equivariant.callbacks.EquivarianceCallback:
         eval_freq: 10000

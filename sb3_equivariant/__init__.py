@@ -2,7 +2,15 @@
 
 from sb3_equivariant import envs, goal_env, registration
 from sb3_equivariant.extras import name_env_extras
-from sb3_equivariant.groups import GroupSpec, RotationSpec, find_group, get_group, list_groups, register_group
+from sb3_equivariant.groups import (
+    GroupSpec,
+    ImageGroupSpec,
+    RotationSpec,
+    find_group,
+    get_group,
+    list_groups,
+    register_group,
+)
 
 __version__ = "0.1.0"
 
@@ -23,6 +31,7 @@ name_env_extras()  # LunarLander without Box2D names the package's extra
 __all__ = [
     "EquivActorCriticPolicy",
     "GroupSpec",
+    "ImageGroupSpec",
     "RotationSpec",
     "__version__",
     "find_group",

@@ -89,3 +89,21 @@ def test_arm_options_for_the_clock_and_the_relaxed_weight():
     ):
         with pytest.raises(ValueError, match=message):
             parse_arm(arm)
+
+
+def test_arms_on_an_image_entry_train_the_cnn_policies_with_one_cnn():
+    entry = {"policy": "EquivCnnPolicy", "policy_kwargs": "dict(normalize_images=False)"}
+    from sb3_equivariant.policies.cnn_features import EquivCnnExtractor
+
+    assert arm_changes("EquivMlpPolicy", entry, "ppo") == {"policy": "'EquivCnnPolicy'"}
+    for arm, extra in (
+        ("MlpPolicy", {}),
+        ("augmented", {"rollout_buffer_class": "'sb3_equivariant.buffers.SymmetricRolloutBuffer'"}),
+    ):
+        changes = arm_changes(arm, entry, "ppo")
+        assert changes["policy"] == "'CnnPolicy'" and {k: changes[k] for k in extra} == extra
+        assert eval(changes["policy_kwargs"]) == {"normalize_images": False, "features_extractor_class": EquivCnnExtractor}
+    replay = arm_changes("augmented", entry, "dqn")
+    assert replay["replay_buffer_class"] == "'sb3_equivariant.buffers.SymmetricReplayBuffer'"
+    with pytest.raises(UserError, match=r"has image observations .* no form of MirrorLossMlpPolicy for them"):
+        arm_changes("mirror-loss", entry, "ppo")

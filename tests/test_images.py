@@ -114,6 +114,30 @@ def test_with_the_trivial_group_the_convolution_is_nn_conv2d():
     assert not conv.tied and th.equal(conv(x), plain(x))
 
 
+def test_the_cached_tied_kernel_follows_every_write_of_the_free_one():
+    spec = image_group("D4")
+    conv = EquivariantConv2d(spec.grid.matrices, spec.channels, 16, 3)
+    x = th.randn(2, 3, 7, 7)
+
+    def check() -> None:
+        with th.no_grad():
+            cached = conv(x)
+        assert conv._cache is not None
+        assert th.equal(cached, th.nn.functional.conv2d(x, conv._tied(), conv.bias.repeat_interleave(8)))
+
+    check()
+    conv.weight.data.mul_(2.0)  # a .data write, as SB3's polyak_update makes
+    check()
+    conv.weight.data = th.randn_like(conv.weight)  # .data replaced, as vector_to_parameters does
+    check()
+    conv.load_state_dict({"weight": th.randn_like(conv.weight), "bias": conv.bias.detach()})
+    check()
+    optimizer = th.optim.SGD(conv.parameters(), lr=0.1)
+    conv(x).sum().backward()
+    optimizer.step()
+    check()
+
+
 def test_the_tied_kernel_has_one_free_entry_per_group_orbit():
     spec = image_group("D4")
     conv = EquivariantConv2d(spec.grid.matrices, spec.channels, 16, 3)

@@ -104,7 +104,7 @@ class Coefficients(nn.Parameter):
 _TENSOR_DATA: Any = th._C.TensorBase.__dict__["data"]  # the tensor's own ``.data`` descriptor
 
 
-def _state(coefficients: th.Tensor) -> tuple[int, int, int]:
+def write_state(coefficients: th.Tensor) -> tuple[int, int, int]:
     """What changes with every write of ``Coefficients``: its generation, version and memory address."""
     return cast(Coefficients, coefficients).generation, coefficients._version, coefficients.data_ptr()
 
@@ -647,7 +647,7 @@ class EquivariantMaps(nn.Module):
         """The cached weights, assembled again if the coefficients differ from those they were assembled from."""
         coefficients = self.coefficients
         cache = self._cache
-        state = _state(coefficients)
+        state = write_state(coefficients)
         if cache is None or cache[0] != state or cache[1] is not coefficients:
             with th.no_grad():
                 cache = self._cache = (state, coefficients, self.assemble())
@@ -676,6 +676,6 @@ def set_weight_cache(module: nn.Module, enabled: bool) -> None:
     :param enabled: Whether gradient-free calls may reuse the assembled weights
     """
     for network in module.modules():
-        if isinstance(network, EquivariantMaps):
-            network.cache_weight = enabled
-            network._cache = None
+        if hasattr(network, "cache_weight"):  # EquivariantMaps, and the convolutions of nn.conv
+            caching: Any = network
+            caching.cache_weight, caching._cache = enabled, None

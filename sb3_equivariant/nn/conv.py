@@ -16,6 +16,7 @@ from torch.nn import functional as F
 
 from sb3_equivariant.groups import Representation, regular_representation
 from sb3_equivariant.groups.image import grid_source
+from sb3_equivariant.nn.affine import Coefficients, write_state
 from sb3_equivariant.nn.mlp import hidden_channels
 
 
@@ -85,9 +86,14 @@ class EquivariantConv2d(nn.Conv2d):
         # tied[j, h, c, t] = sign[h, c] * free[j, source[h, c], taps[h, t]]
         index = source[:, :, None] * (kh * kw) + taps[:, None, :]
         values = np.broadcast_to(sign[:, :, None], index.shape)
-        self.tied = not (order == 1 and (index.reshape(-1) == np.arange(index.size)).all() and (values == 1).all())
+        self.signed = bool((values != 1).any())
+        self.tied = not (order == 1 and (index.reshape(-1) == np.arange(index.size)).all() and not self.signed)
         self.register_buffer("index", th.as_tensor(index.reshape(-1), dtype=th.long), persistent=False)
         self.register_buffer("values", th.tensor(values.reshape(-1), dtype=th.float32), persistent=False)
+        # every write of the free kernel is seen (see Coefficients), so gradient-free calls may reuse the tied one
+        self.weight = Coefficients(self.weight.data)
+        self.cache_weight = True
+        self._cache: tuple[tuple[int, int, int], th.Tensor, th.Tensor] | None = None
 
     @property
     def moved_axes(self) -> tuple[bool, bool]:
@@ -95,12 +101,34 @@ class EquivariantConv2d(nn.Conv2d):
         return _moved_axes(self.grid)
 
     def full_weight(self) -> th.Tensor:
-        """The tied kernel, (out_features, in_channels, kh, kw)."""
+        """
+        The tied kernel, (out_features, in_channels, kh, kw); for a call that needs no gradient of the free kernel, the
+        one gathered last while the free kernel has not changed since (``cache_weight``, as ``EquivariantMaps``).
+        """
+        weight = self.weight
         if not self.tied:
-            return self.weight
+            return weight
+        if not self.cache_weight or (weight.requires_grad and th.is_grad_enabled()):
+            self._cache = None
+            return self._tied()
+        state, cache = write_state(weight), self._cache
+        if cache is None or cache[0] != state or cache[1] is not weight:
+            with th.no_grad():
+                cache = self._cache = (state, weight, self._tied())
+        return cache[2]
+
+    def _tied(self) -> th.Tensor:
+        """The tied kernel, gathered from the free one now."""
         kh, kw = self.kernel_size
-        tied = self.weight.reshape(self.copies, -1)[:, self.index] * self.values
+        # index_select (whose backward is an index_add) costs a third of an indexing's gather and scatter
+        tied = th.index_select(self.weight.reshape(self.copies, -1), 1, self.index)
+        if self.signed:
+            tied = tied * self.values
         return tied.view(self.out_features, self.in_channels, kh, kw)
+
+    def _apply(self, fn, recurse=True):  # .to(), .double(), ...: new tensors, so the cache goes
+        self._cache = None
+        return super()._apply(fn, recurse)
 
     def extra_repr(self) -> str:
         regular = f"{self.copies} regular channels of {self.order}" if self.tied else "plain"
