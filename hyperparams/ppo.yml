@@ -255,7 +255,7 @@ MiniGrid-LavaGapS7-v0:
 
 MiniGrid-KeyCorridorS3R1-v0:
   <<: *minigrid-cnn
-  n_timesteps: !!float 5e5
+  n_timesteps: !!float 1e5
 
 MiniGrid-DoorKey-8x8-v0:
   <<: *minigrid-cnn

@@ -7,12 +7,14 @@ import pytest
 import torch as th
 from gymnasium import spaces
 from minigrid.wrappers import ImgObsWrapper
+from processes import cli, one_line_exit_2
 from sb3_contrib import QRDQN
 from stable_baselines3 import A2C, DQN, PPO, SAC, TD3
 from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack, VecTransposeImage
 from torch import nn
 
 import sb3_equivariant  # noqa: F401  (registers the policy names)
+from sb3_equivariant.export import export_actor
 from sb3_equivariant.groups import ImageGroupSpec, check_symmetry, get_group
 from sb3_equivariant.groups.image import grid_source
 from sb3_equivariant.groups.minigrid import minigrid_mirror
@@ -310,3 +312,45 @@ def test_equiv_cnn_policy_refuses_what_it_cannot_take():
 
 class Wide(Frames):
     observation_space = spaces.Box(0, 255, (84, 60, 3), np.uint8)
+
+
+MINIGRID_YAML = """
+MiniGrid-DoorKey-5x5-v0:
+  n_timesteps: 256
+  policy: 'EquivCnnPolicy'
+  env_wrapper: WRAPPERS
+"""
+
+
+@pytest.mark.parametrize(
+    ("wrappers", "policies", "message"),
+    [
+        ("minigrid.wrappers.ImgObsWrapper", "EquivMlpPolicy:CartPole-v1", "group 'CartPole-v1'"),
+        (
+            "[minigrid.wrappers.OneHotPartialObsWrapper, minigrid.wrappers.ImgObsWrapper]",
+            "EquivMlpPolicy",
+            "acts on images with 3 channels, and in shape (7, 7, 20) neither",
+        ),
+        ("null", "EquivMlpPolicy", "wrap the env so that it gives the image alone (MiniGrid: ImgObsWrapper)"),
+        ("minigrid.wrappers.ImgObsWrapper", "EquivMlpPolicy,mirror-loss", "no form of MirrorLossMlpPolicy for them"),
+    ],
+    ids=["flat group", "channels not covered", "Dict observation", "arm without an image form"],
+)
+def test_compare_refuses_an_image_arm_that_cannot_train_in_one_line(tmp_path, wrappers, policies, message):
+    conf = tmp_path / "minigrid.yml"
+    conf.write_text(MINIGRID_YAML.replace("WRAPPERS", wrappers))
+    work = tmp_path / "work"
+    work.mkdir()
+    done = cli(
+        "compare", "--env", "MiniGrid-DoorKey-5x5-v0", "--conf", str(conf), "--policies", policies, "--out", "out", cwd=work
+    )
+    assert one_line_exit_2(done) and message in done.stderr, done.stderr
+    assert list(work.iterdir()) == []
+
+
+@pytest.mark.parametrize("algo", [PPO, DQN], ids=["PPO", "DQN"])
+def test_an_image_policy_exports_with_the_image_as_input(algo, tmp_path):
+    model = algo("EquivCnnPolicy", minigrid_env(), seed=0, policy_kwargs={"normalize_images": False})
+    for export_format, name in (("torchscript", "actor.pt"), ("onnx", "actor.onnx")):
+        errors = export_actor(model, tmp_path / name, export_format)
+        assert errors["predict_error"] < 1e-5 and errors["equivariance_error"] < 1e-5, errors
