@@ -147,7 +147,8 @@ class EquivActorCriticNetworks(GroupPolicy, ActorCriticBase):
         """
         self._build_mlp_extractor()
         if self.ortho_init:  # the image features extractor's convolutions, as SB3 initialises its own
-            for module in {self.features_extractor, self.pi_features_extractor, self.vf_features_extractor}:
+            extractors = dict.fromkeys([self.features_extractor, self.pi_features_extractor, self.vf_features_extractor])
+            for module in extractors:  # each once, in this order (a set's order would change the seeded weights)
                 module.apply(partial(self.init_weights, gain=np.sqrt(2)))
         spec, extractor = self.network_group, self._extractor
         vf = extractor.value_net

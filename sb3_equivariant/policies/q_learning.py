@@ -39,8 +39,10 @@ class GroupQNetwork(PolicyBase):
     features_dim: int
 
     def _find_group(self, group: GroupLike) -> tuple[Representation, int]:
-        """The group the network's layers are equivariant to, and the copies of its observation representation the
-        features hold (see ``feature_inputs``)."""
+        """
+        Find the group; return the representation of the network's input and its copies in the features (see
+        ``feature_inputs``).
+        """
         self.group_spec = resolve_group(group, who="EquivMlpPolicy", rotations=False)
         return feature_inputs(self.group_spec.network_group, self.features_dim)
 
