@@ -43,8 +43,8 @@ class EquivariantConv2d(nn.Conv2d):
     the input by ``g`` moves each output channel's slots by ``g`` and its map on the grid. The tied kernel is gathered
     from the free one once a pass, and one ``conv2d`` runs; with the trivial group it is a plain ``Conv2d``.
 
-    The module is an ``nn.Conv2d`` whose ``weight`` and ``bias`` are the free ones, (out / |G|, in, kh, kw) and
-    (out / |G|,): initialisations written for ``nn.Conv2d`` (PyTorch's default, SB3's orthogonal ``init_weights``)
+    The module is an ``nn.Conv2d`` whose ``weight`` and ``bias`` are the free ones, ``(out / |G|, in, kh, kw)`` and
+    ``(out / |G|,)``: initialisations written for ``nn.Conv2d`` (PyTorch's default, SB3's orthogonal ``init_weights``)
     initialise them, and every entry of the tied kernel is one free entry, as in a plain convolution. The sampled
     positions of the output must be symmetric on the grid: ``(size + 2 padding - kernel) % stride == 0`` along every
     axis the group moves (``output_shape``).
