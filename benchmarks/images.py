@@ -34,6 +34,7 @@ from minigrid.wrappers import ImgObsWrapper
 from sb3_contrib import QRDQN
 from stable_baselines3 import A2C, DQN, PPO, SAC, TD3
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.preprocessing import preprocess_obs
 from stable_baselines3.common.vec_env import VecFrameStack, VecTransposeImage
 
 import sb3_equivariant  # noqa: F401  (registers the policy names)
@@ -131,6 +132,27 @@ def error(model, spec: ImageGroupSpec, obs: np.ndarray) -> float:
     return worst
 
 
+def feature_error(model, spec: ImageGroupSpec, obs: np.ndarray) -> tuple[float, float]:
+    """
+    The largest error of every features extractor of the policy, ``|phi(g s) - P_g phi(s)|`` (``P_g`` moving the
+    regular channels' slots), relative to its largest feature; and the largest feature.
+    """
+    extractors = {id(m): m for m in model.policy.modules() if isinstance(m, EquivCnnExtractor)}.values()
+    o = th.as_tensor(obs)
+    worst, largest = 0.0, 0.0
+    with th.no_grad():
+        for extractor in extractors:
+            features = extractor(preprocess_obs(o, model.observation_space, model.policy.normalize_images))
+            slots = th.as_tensor(spec.network_group.obs.copies(features.shape[1] // spec.order).matrices, dtype=th.float32)
+            scale = float(features.abs().max())
+            largest = max(largest, scale)
+            for g in range(1, spec.order):
+                og = th.as_tensor(spec.transform_obs(g, obs))
+                moved = extractor(preprocess_obs(og, model.observation_space, model.policy.normalize_images))
+                worst = max(worst, float((moved - features @ slots[g].T).abs().max()) / max(scale, 1e-12))
+    return worst, largest
+
+
 def outputs(model, o: th.Tensor, og: th.Tensor, action: th.Tensor) -> list[tuple[th.Tensor, th.Tensor]]:
     """(output at ``g s``, what it must be) pairs of every output the model's policy has."""
     policy = model.policy
@@ -163,10 +185,12 @@ def exactness(train_steps: int) -> list[str]:
         "## Exactness",
         "",
         f"Seed 0; the largest relative error (see above) at random weights and after {train_steps} training steps "
-        "(MiniGrid: DoorKey-5x5's rewards; frames: none, so training moves the weights without learning anything).",
+        "(MiniGrid: DoorKey-5x5's rewards; frames: none, so training moves the weights without learning anything). "
+        "Features: the CNNs' outputs after training, their largest error relative to their largest value, and that "
+        "value (float32 round-off grows with the magnitudes a network reaches).",
         "",
-        "| algo | inputs | group | order | error at init | error trained |",
-        "|---|---|---|---|---|---|",
+        "| algo | inputs | group | order | error at init | error trained | features error trained | largest feature |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for algo, inputs, name in cases():
         spec = group_of(algo, inputs, name)
@@ -175,7 +199,11 @@ def exactness(train_steps: int) -> list[str]:
         at_init = error(model, spec, obs)
         model.learn(train_steps)
         shown = "MiniGrid's mirror" if name == "mirror" else name
-        lines.append(f"| {algo} | {inputs} | {shown} | {spec.order} | {at_init:.1e} | {error(model, spec, obs):.1e} |")
+        features, largest = feature_error(model, spec, obs)
+        lines.append(
+            f"| {algo} | {inputs} | {shown} | {spec.order} | {at_init:.1e} | {error(model, spec, obs):.1e} | {features:.1e} "
+            f"| {largest:.3g} |"
+        )
         print(lines[-1], flush=True)
     return lines
 
