@@ -195,7 +195,7 @@ def yaml_entries() -> list[tuple[str, str]]:
 
     return [
         (algo, env_id)
-        for algo in ("ppo", "a2c", "td3", "sac", "tqc", "crossq")
+        for algo in ("ppo", "a2c", "td3", "sac", "tqc", "crossq", "dqn", "qrdqn")
         for env_id in yaml.safe_load((ROOT / "hyperparams" / f"{algo}.yml").read_text())
     ]
 
@@ -210,7 +210,7 @@ def test_every_yaml_entry_builds_an_equivariant_model(algo, env_id):
     from stable_baselines3.common.noise import NormalActionNoise
 
     params = dict(yaml.safe_load((ROOT / "hyperparams" / f"{algo}.yml").read_text())[env_id])
-    assert params["policy"] in ("EquivMlpPolicy", "EquivMultiInputPolicy") and params["n_timesteps"] > 0
+    assert params["policy"] in ("EquivMlpPolicy", "EquivMultiInputPolicy", "EquivCnnPolicy") and params["n_timesteps"] > 0
     assert yaml_threshold(params) is not None
     params.pop("callback")
     params.pop("normalize", None)  # rl_zoo3 wraps the env with it (tests/test_zoo_train.py); not an algorithm setting
