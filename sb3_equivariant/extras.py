@@ -24,6 +24,7 @@ EXTRAS = {
     "export": ("onnx", "onnxruntime"),  # ONNX export of actors, and checking it
     "ray": ("ray",),  # runs of compare, generalize and dt-compare as tasks on a Ray cluster (--ray)
     "robotics": ("gymnasium_robotics",),  # gymnasium-robotics' goal tasks (PointMaze) and their groups
+    "minigrid": ("minigrid",),  # MiniGrid's grid worlds (image observations) and the mirror of their view
 }
 #: What each command needs
 COMMANDS = {
@@ -97,7 +98,10 @@ def _needs_extra(env_id: str, extra: str, **kwargs: object) -> NoReturn:
 
 
 #: Packages that register envs, by a pattern of the ids they register, with their extra
-ENV_PACKAGES = {"gymnasium_robotics": (re.compile(r"(Point|Ant)Maze_.+-v[0-9]+"), "robotics")}
+ENV_PACKAGES = {
+    "gymnasium_robotics": (re.compile(r"(Point|Ant)Maze_.+-v[0-9]+"), "robotics"),
+    "minigrid": (re.compile(r"MiniGrid-.+-v[0-9]+"), "minigrid"),
+}
 
 
 def import_env_package(package: str) -> None:
