@@ -226,9 +226,10 @@ AntMaze_Open-v5:
 # turn-left and turn-right exchanged, EquivCnnPolicy with MiniGrid's small CNN (three 2 x 2 convolutions, 128
 # features); rl-zoo's MiniGrid settings (after rl-starter-files) otherwise. The view's pixels are object, colour and
 # state indices (0 to 10), so they are not scaled by 1/255 (normalize_images=False): scaled, a pilot of the plain CNN
-# did not learn DoorKey-5x5 in 100,000 steps; unscaled, it did in 40,000. The plain baseline is `policy: 'CnnPolicy'`
-# with the same CNN unequivariant (features_extractor_class=EquivCnnExtractor without a group), which compare's
-# MlpPolicy arm trains.
+# did not learn DoorKey-5x5 in 100,000 steps; unscaled, it did in 40,000. An entropy bonus of 0.01 in place of rl-zoo's
+# 0.0: without it, 3 of 10 runs of the plain CNN never scored on DoorKey-5x5 in 100,000 steps, with it none. The plain
+# baseline is `policy: 'CnnPolicy'` with the same CNN unequivariant (features_extractor_class=EquivCnnExtractor without
+# a group) and the same 64 x 64 layers after it, which compare's MlpPolicy arm trains.
 MiniGrid-DoorKey-5x5-v0: &minigrid-cnn
   env_wrapper: minigrid.wrappers.ImgObsWrapper
   n_envs: 8
@@ -239,7 +240,7 @@ MiniGrid-DoorKey-5x5-v0: &minigrid-cnn
   gae_lambda: 0.95
   gamma: 0.99
   n_epochs: 10
-  ent_coef: 0.0
+  ent_coef: 0.01
   learning_rate: !!float 2.5e-4
   clip_range: 0.2
   policy_kwargs: "dict(normalize_images=False)"

@@ -225,6 +225,20 @@ def test_equiv_cnn_policy_is_exact_at_random_weights_after_learning_and_after_re
     assert np.array_equal(actions, model.predict(obs, deterministic=True)[0])
 
 
+@pytest.mark.parametrize("algo", [PPO, A2C, DQN], ids=["PPO", "A2C", "DQN"])
+def test_cnn_policy_with_the_plain_extractor_is_the_same_network_without_the_group(algo):
+    from sb3_equivariant.policies.cnn_features import EquivCnnExtractor
+
+    def layers(policy):
+        return [(m.in_channels, m.out_features, m.kernel_size) for m in policy.modules() if isinstance(m, EquivariantConv2d)]
+
+    kwargs = {"buffer_size": 100} if algo is DQN else {}
+    equivariant = algo("EquivCnnPolicy", minigrid_env(), **kwargs).policy
+    plain = algo("CnnPolicy", minigrid_env(), policy_kwargs={"features_extractor_class": EquivCnnExtractor}, **kwargs).policy
+    assert plain.net_arch == equivariant.net_arch and equivariant.net_arch in ([64, 64], {"pi": [64, 64], "vf": [64, 64]})
+    assert layers(plain) == layers(equivariant)
+
+
 class Frames(gym.Env):
     """Random 84 x 84 RGB frames, for frame stacking."""
 
@@ -302,7 +316,7 @@ def test_qrdqn_equiv_cnn_policy_permutes_every_quantile():
 def test_equiv_cnn_policy_refuses_what_it_cannot_take():
     with pytest.raises(ValueError, match=r"takes images .* use EquivMlpPolicy"):
         PPO("EquivCnnPolicy", "CartPole-v1")
-    with pytest.raises(ValueError, match="takes images, but the observation space is a Dict"):
+    with pytest.raises(ValueError, match=r"takes images .*, but the observation space is a Dict .*EquivMultiInputPolicy"):
         PPO("EquivCnnPolicy", gym.wrappers.FilterObservation(gym.make("MiniGrid-DoorKey-5x5-v0"), ["image", "direction"]))
     with pytest.raises(ValueError, match="needs features_extractor_class=EquivCnnExtractor"):
         PPO("EquivCnnPolicy", minigrid_env(), policy_kwargs={"features_extractor_class": nn.Identity})

@@ -138,7 +138,11 @@ class EquivariantConv2d(nn.Conv2d):
 
     def forward(self, x: th.Tensor) -> th.Tensor:
         bias = self.bias if self.bias is None or not self.tied else self.bias.repeat_interleave(self.order)
-        return F.conv2d(x, self.full_weight(), bias, self.stride, self.padding)
+        weight = self.full_weight()
+        if x.shape[-2:] == weight.shape[-2:] and not any(self.padding):
+            # a window over the whole map is Flatten and Linear, which runs 1.2-3x faster than conv2d on a CPU
+            return F.linear(x.flatten(-3), weight.flatten(1), bias)[..., None, None]
+        return F.conv2d(x, weight, bias, self.stride, self.padding)
 
     def output_shape(self, shape: tuple[int, int]) -> tuple[int, int]:
         """

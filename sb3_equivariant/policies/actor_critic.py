@@ -11,7 +11,6 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.distributions import DiagGaussianDistribution, Distribution
 from stable_baselines3.common.policies import ActorCriticPolicy
-from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 
@@ -218,7 +217,7 @@ class EquivActorCriticPolicy(EquivActorCriticNetworks, ActorCriticPolicy):
         full_std: bool = True,
         use_expln: bool = False,
         squash_output: bool = False,
-        features_extractor_class: type = FlattenExtractor,
+        features_extractor_class: type | None = None,
         features_extractor_kwargs: dict[str, Any] | None = None,
         share_features_extractor: bool = True,
         normalize_images: bool = True,
@@ -227,6 +226,7 @@ class EquivActorCriticPolicy(EquivActorCriticNetworks, ActorCriticPolicy):
         group: GroupLike | None = None,
         **kwargs: Any,
     ) -> None:
+        features_extractor_class = features_extractor_class or self.default_extractor
         record, spec = self._find_group(group, observation_space, action_space, use_sde, features_extractor_class)
         features_extractor_class, features_extractor_kwargs = group_features(
             spec, features_extractor_class, features_extractor_kwargs

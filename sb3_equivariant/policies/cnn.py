@@ -7,12 +7,6 @@ logits or Q-values permuted with the actions, the action mean moved by the actio
 
 from __future__ import annotations
 
-from typing import Any
-
-from gymnasium import spaces
-from stable_baselines3.common.type_aliases import Schedule
-from torch import nn
-
 from sb3_equivariant.policies.actor_critic import EquivActorCriticPolicy
 from sb3_equivariant.policies.cnn_features import EquivCnnExtractor
 from sb3_equivariant.policies.off_policy import EquivSACPolicy, EquivTD3Policy
@@ -23,42 +17,24 @@ class EquivActorCriticCnnPolicy(EquivActorCriticPolicy):
     """
     Actor-critic policy for PPO and A2C on images, exactly equivariant to an image group of the env (see
     ``EquivActorCriticPolicy``). Takes ``CnnPolicy``'s arguments: the layers of ``EquivCnnExtractor`` through
-    ``features_extractor_kwargs`` (``features_dim``, ``layers``), ``normalize_images``, ``share_features_extractor``;
-    as ``CnnPolicy`` with its ``NatureCNN``, no hidden layers after the extractor by default (``net_arch=[]``).
+    ``features_extractor_kwargs`` (``features_dim``, ``layers``), ``normalize_images``, ``share_features_extractor``.
+    The hidden layers after the extractor are SB3's for any extractor but ``NatureCNN``: 64 x 64 for the actor and
+    the critic (``net_arch=[]`` for none), so ``CnnPolicy`` with the plain ``EquivCnnExtractor`` is the same network.
 
     :param group: Registry name, ``ImageGroupSpec`` or its record; default: the group registered for the env id
     """
 
     observation_kind = "image"
     alias = "EquivCnnPolicy"
+    default_extractor = EquivCnnExtractor
     rotations = False
-
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Space,
-        lr_schedule: Schedule,
-        net_arch: list[int] | dict[str, list[int]] | None = None,
-        activation_fn: type[nn.Module] = nn.Tanh,
-        features_extractor_class: type = EquivCnnExtractor,
-        **kwargs: Any,
-    ) -> None:
-        super().__init__(
-            observation_space,
-            action_space,
-            lr_schedule,
-            net_arch=[] if net_arch is None else net_arch,
-            activation_fn=activation_fn,
-            features_extractor_class=features_extractor_class,
-            **kwargs,
-        )
 
 
 class EquivCnnDQNPolicy(EquivDQNPolicy):
     """
     DQN policy on images whose Q-network and target are equivariant to an image group: ``Q(g s) = P_g Q(s)``. Takes
-    ``CnnPolicy``'s arguments (see ``EquivActorCriticCnnPolicy``); no hidden layers after the extractor by default, as
-    DQN's ``CnnPolicy``.
+    ``CnnPolicy``'s arguments (see ``EquivActorCriticCnnPolicy``); 64 x 64 hidden layers after the extractor by default,
+    as DQN's ``CnnPolicy`` with any extractor but ``NatureCNN``.
     """
 
     observation_kind = "image"

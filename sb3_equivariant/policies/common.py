@@ -113,31 +113,32 @@ def policy_group(
     return record, spec
 
 
+#: What each kind of observation space is, and the policy that takes it
+TAKES: dict[ObservationKind, tuple[str, str]] = {
+    "dict": ("Dict observations", "EquivMultiInputPolicy (PPO, A2C, TD3, DDPG, SAC, TQC, DQN)"),
+    "image": ("images (H, W, C) or (C, H, W)", "EquivCnnPolicy"),
+    "flat": ("flat Box observations", "EquivMlpPolicy"),
+}
+
+
+def space_kind(observation_space: spaces.Space) -> ObservationKind:
+    """The kind of an observation space: ``"dict"``, ``"image"`` (a 3-d ``Box``) or ``"flat"``."""
+    if isinstance(observation_space, spaces.Dict):
+        return "dict"
+    return "image" if isinstance(observation_space, spaces.Box) and len(observation_space.shape) == 3 else "flat"
+
+
 def check_observation_kind(observation_space: spaces.Space, who: str, kind: ObservationKind) -> None:
     """
-    ``ValueError`` naming the policy to use unless a policy gets the kind of observation space it takes: a ``Dict``
-    (``"dict"``), a 3-d ``Box`` image (``"image"``) or a flat ``Box`` (``"flat"``).
+    ``ValueError`` naming the policy to use unless a policy gets the kind of observation space it takes (see
+    ``space_kind``); a flat one must also be a flat ``Box`` (``check_flat_box``).
     """
-    is_dict = isinstance(observation_space, spaces.Dict)
-    keys = ", ".join(observation_space.spaces) if isinstance(observation_space, spaces.Dict) else ""
-    is_image = isinstance(observation_space, spaces.Box) and len(observation_space.shape) == 3
-    if kind == "dict" and not is_dict:
-        use = "EquivCnnPolicy" if is_image else "EquivMlpPolicy"
-        raise ValueError(f"{who} takes Dict observations, but the observation space is {observation_space}: use {use}")
-    if kind != "dict" and is_dict:
-        raise ValueError(
-            f"{who} takes {'images' if kind == 'image' else 'flat Box observations'}, but the observation space is a "
-            f"Dict (keys {keys}): use EquivMultiInputPolicy (PPO, A2C, TD3, DDPG, SAC, "
-            "TQC, DQN)"
-        )
-    if kind == "image" and not is_image:
-        raise ValueError(
-            f"{who} takes images (H, W, C) or (C, H, W), but the observation space is {observation_space}: use EquivMlpPolicy"
-        )
-    if kind == "flat" and is_image:
-        raise ValueError(
-            f"{who} takes flat Box observations, but the observation space is an image {observation_space}: use EquivCnnPolicy"
-        )
+    found = space_kind(observation_space)
+    if found != kind:
+        space = str(observation_space)
+        if isinstance(observation_space, spaces.Dict):
+            space = f"a Dict (keys {', '.join(observation_space.spaces)})"
+        raise ValueError(f"{who} takes {TAKES[kind][0]}, but the observation space is {space}: use {TAKES[found][1]}")
     if kind == "flat":
         check_flat_box(observation_space, who)
 
@@ -175,6 +176,8 @@ class GroupPolicy(PolicyBase):
     group_spec: Symmetry
     #: What observations the policy takes (see ``check_observation_kind``)
     observation_kind: ObservationKind = "flat"
+    #: The features extractor the policy takes by default
+    default_extractor: type = FlattenExtractor
 
     def _keep_group(self, record: GroupRecord, spec: Symmetry) -> None:
         """Keep the group (call once the module is initialised)."""

@@ -13,7 +13,7 @@ from typing import Any
 
 import torch as th
 from stable_baselines3.common.policies import ContinuousCritic
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.sac import policies as sac_policies
 from stable_baselines3.td3 import policies as td3_policies
@@ -186,8 +186,6 @@ class _EquivOffPolicy(GroupPolicy, OffPolicyBase):
     rotations = True
     #: The policy's name in SB3's ``policy_aliases``, for messages
     alias = "EquivMlpPolicy"
-    #: The features extractor the policy takes by default
-    default_extractor: type = FlattenExtractor
 
     def __init__(self, observation_space, action_space, lr_schedule: Schedule, *args, group=None, **kwargs) -> None:
         extractor = kwargs.get("features_extractor_class", self.default_extractor)

@@ -13,7 +13,6 @@ from __future__ import annotations
 from typing import Any
 
 from gymnasium import spaces
-from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
 
@@ -77,8 +76,6 @@ class EquivQLearningPolicy(GroupPolicy, ScheduledPolicyBase):
 
     #: The policy's name in SB3's ``policy_aliases``, for messages
     alias = "EquivMlpPolicy"
-    #: The features extractor the policy takes by default
-    default_extractor: type = FlattenExtractor
 
     def __init__(
         self,
