@@ -65,12 +65,15 @@ class Frames(gym.Env):
     def __init__(self, box: bool = False) -> None:
         self.action_space = spaces.Box(-1, 1, (2,), np.float32) if box else spaces.Discrete(3)
 
+    def _frame(self) -> np.ndarray:
+        return self.np_random.integers(0, 256, self.observation_space.shape, dtype=np.uint8)
+
     def reset(self, seed=None, options=None):
         super().reset(seed=seed)
-        return self.observation_space.sample(), {}
+        return self._frame(), {}
 
     def step(self, action):
-        return self.observation_space.sample(), 0.0, False, False, {}
+        return self._frame(), 0.0, False, False, {}
 
 
 def grid_group(name: str, n_actions: int, box: bool, channels: int = 3) -> ImageGroupSpec:

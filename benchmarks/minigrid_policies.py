@@ -23,6 +23,7 @@ from minigrid.wrappers import ImgObsWrapper
 from stable_baselines3 import PPO
 
 import sb3_equivariant  # noqa: F401  (registers the policy names)
+from sb3_equivariant.groups import get_group
 
 ROOT = Path(__file__).resolve().parent.parent
 ACTIONS = ("left", "right", "forward", "pickup", "drop", "toggle", "done")
@@ -30,7 +31,7 @@ ACTIONS = ("left", "right", "forward", "pickup", "drop", "toggle", "done")
 
 def walk(model: PPO, env_id: str, episodes: int) -> dict[str, float | list[float]]:
     """Seeded stochastic episodes of a model: mean return, action frequencies, symmetric views, entropy."""
-    env = ImgObsWrapper(gym.make(env_id))
+    env, mirror = ImgObsWrapper(gym.make(env_id)), get_group(env_id)
     counts, symmetric, entropies, returns = np.zeros(len(ACTIONS)), 0, [], []
     for episode in range(episodes):
         obs, _ = env.reset(seed=1000 + episode)
@@ -41,7 +42,7 @@ def walk(model: PPO, env_id: str, episodes: int) -> dict[str, float | list[float
             action = int(distribution.sample())
             counts[action] += 1
             entropies.append(float(distribution.entropy()))
-            symmetric += int(np.array_equal(obs, obs[::-1]))  # the view's axis 0 is the agent's left-right
+            symmetric += int(np.array_equal(obs, mirror.transform_obs(1, obs)))
             obs, reward, terminated, truncated, _ = env.step(action)
             total += float(reward)
             done = terminated or truncated
@@ -76,7 +77,9 @@ def main() -> None:
     ]
     for arm_folder in sorted((args.folder / "runs").iterdir()):
         for seed_folder in sorted(arm_folder.iterdir(), key=lambda p: int(p.name.removeprefix("seed"))):
-            found = sorted(seed_folder.glob(f"zoo/ppo/{env_id}_*/{env_id}.zip"))
+            found = sorted(
+                seed_folder.glob(f"zoo/ppo/{env_id}_*/{env_id}.zip"), key=lambda p: int(p.parent.name.rsplit("_", 1)[1])
+            )
             if not found:
                 continue
             model = PPO.load(found[-1], device="cpu")

@@ -1,5 +1,8 @@
 """Image groups and EquivCnnPolicy: g moves pixels, channels and actions; the networks follow exactly."""
 
+import subprocess
+import sys
+
 import gymnasium as gym
 import minigrid  # noqa: F401  (registers the MiniGrid envs)
 import numpy as np
@@ -114,6 +117,10 @@ def test_with_the_trivial_group_the_convolution_is_nn_conv2d():
     plain.load_state_dict(conv.state_dict())
     x = th.randn(2, 3, 9, 9)
     assert not conv.tied and th.equal(conv(x), plain(x))
+    whole = EquivariantConv2d(grid, rep, 8, 9)  # a window over the whole map: run as Flatten and Linear
+    plain = nn.Conv2d(3, 8, 9)
+    plain.load_state_dict(whole.state_dict())
+    assert whole(x).shape == (2, 8, 1, 1) and th.allclose(whole(x), plain(x), atol=1e-6)
 
 
 def test_the_cached_tied_kernel_follows_every_write_of_the_free_one():
@@ -124,7 +131,6 @@ def test_the_cached_tied_kernel_follows_every_write_of_the_free_one():
     def check() -> None:
         with th.no_grad():
             cached = conv(x)
-        assert conv._cache is not None
         assert th.equal(cached, th.nn.functional.conv2d(x, conv._tied(), conv.bias.repeat_interleave(8)))
 
     check()
@@ -135,8 +141,10 @@ def test_the_cached_tied_kernel_follows_every_write_of_the_free_one():
     conv.load_state_dict({"weight": th.randn_like(conv.weight), "bias": conv.bias.detach()})
     check()
     optimizer = th.optim.SGD(conv.parameters(), lr=0.1)
-    conv(x).sum().backward()
-    optimizer.step()
+    conv.weight.grad, conv.bias.grad = th.randn_like(conv.weight), th.zeros_like(conv.bias)
+    optimizer.step()  # the cache was filled by the last check
+    check()
+    conv.weight = nn.Parameter(th.randn_like(conv.weight))  # a plain parameter in its place: no cache, still right
     check()
 
 
@@ -145,6 +153,13 @@ def test_the_tied_kernel_has_one_free_entry_per_group_orbit():
     conv = EquivariantConv2d(spec.grid.matrices, spec.channels, 16, 3)
     assert conv.weight.shape == (2, 3, 3, 3) and conv.full_weight().shape == (16, 3, 3, 3)
     assert sum(p.numel() for p in conv.parameters()) == 2 * 27 + 2
+    # each element's moved copy reads every free entry once
+    assert th.equal(th.bincount(conv.index, minlength=27), th.full((27,), 8))
+    tied = conv.full_weight().detach().view(2, 8, 3, 3, 3)
+    for g in range(8):
+        source = th.as_tensor(grid_source(spec.grid.matrices[g], (3, 3)))
+        moved = conv.weight.detach().flatten(2)[:, :, source].view(2, 3, 3, 3)[:, spec.channels.signed_permutations()[0][g]]
+        assert th.equal(tied[:, g], moved)
 
 
 def test_a_window_that_leaves_pixels_unread_at_one_side_is_refused():
@@ -157,6 +172,12 @@ def test_a_window_that_leaves_pixels_unread_at_one_side_is_refused():
         EquivariantCNN(spec.grid.matrices, spec.channels, (3, 7, 7), [Conv(15, 2)], 32)
     # the group moves axis 1 only: axis 0 may leave a row unread
     EquivariantCNN(spec.grid.matrices, spec.channels, (3, 8, 7), [Conv(16, 3, 2)], 32)
+
+
+def test_a_minigrid_group_is_found_before_minigrid_is_imported():
+    code = "from sb3_equivariant.groups import get_group; print(get_group('MiniGrid-DoorKey-5x5-v0').name)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "MiniGrid-DoorKey-5x5-v0"
 
 
 def test_minigrid_s_mirror_is_a_symmetry_and_a_wrong_one_is_caught():
@@ -237,6 +258,11 @@ def test_cnn_policy_with_the_plain_extractor_is_the_same_network_without_the_gro
     plain = algo("CnnPolicy", minigrid_env(), policy_kwargs={"features_extractor_class": EquivCnnExtractor}, **kwargs).policy
     assert plain.net_arch == equivariant.net_arch and equivariant.net_arch in ([64, 64], {"pi": [64, 64], "vf": [64, 64]})
     assert layers(plain) == layers(equivariant)
+    if algo is not DQN:
+        assert (plain.mlp_extractor.latent_dim_pi, plain.mlp_extractor.latent_dim_vf) == (
+            equivariant.mlp_extractor.latent_dim_pi,
+            equivariant.mlp_extractor.latent_dim_vf,
+        )
 
 
 class Frames(gym.Env):
@@ -245,12 +271,15 @@ class Frames(gym.Env):
     observation_space = spaces.Box(0, 255, (84, 84, 3), np.uint8)
     action_space = spaces.Discrete(3)
 
+    def _frame(self) -> np.ndarray:
+        return self.np_random.integers(0, 256, self.observation_space.shape, dtype=np.uint8)
+
     def reset(self, seed=None, options=None):
         super().reset(seed=seed)
-        return self.observation_space.sample(), {}
+        return self._frame(), {}
 
     def step(self, action):
-        return self.observation_space.sample(), 0.0, False, False, {}
+        return self._frame(), 0.0, False, False, {}
 
 
 def test_frame_stacked_84x84_frames_through_vec_transpose_image():
@@ -270,12 +299,15 @@ class Steering(gym.Env):
     observation_space = spaces.Box(0, 255, (12, 12, 3), np.uint8)
     action_space = spaces.Box(-1, 1, (2,), np.float32)
 
+    def _frame(self) -> np.ndarray:
+        return self.np_random.integers(0, 256, self.observation_space.shape, dtype=np.uint8)
+
     def reset(self, seed=None, options=None):
         super().reset(seed=seed)
-        return self.observation_space.sample(), {}
+        return self._frame(), {}
 
     def step(self, action):
-        return self.observation_space.sample(), float(action[1]), False, False, {}
+        return self._frame(), float(action[1]), False, False, {}
 
 
 STEERING = ImageGroupSpec([np.eye(2), FLIP_1], [np.eye(3)] * 2, [np.eye(2), np.diag([-1.0, 1.0])], "box", "steering")

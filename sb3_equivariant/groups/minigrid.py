@@ -66,7 +66,14 @@ def no_minigrid_group(env_id: str) -> str | None:
 
 
 def _is_minigrid(env_id: str) -> bool:
-    """Whether the env id is one the ``minigrid`` package registers (its registration names a ``minigrid`` class)."""
+    """
+    Whether the env id is one the ``minigrid`` package registers (its registration names a ``minigrid`` class), with
+    the package imported (``False`` without it).
+    """
+    try:
+        import minigrid  # noqa: F401  (registers the envs)
+    except ImportError:
+        return False
     spec = gym.registry.get(env_id)
     entry = getattr(spec, "entry_point", None)
     return isinstance(entry, str) and entry.startswith("minigrid.")

@@ -108,7 +108,7 @@ class EquivariantConv2d(nn.Conv2d):
         weight = self.weight
         if not self.tied:
             return weight
-        if not self.cache_weight or (weight.requires_grad and th.is_grad_enabled()):
+        if not self.cache_weight or not isinstance(weight, Coefficients) or (weight.requires_grad and th.is_grad_enabled()):
             self._cache = None
             return self._tied()
         state, cache = write_state(weight), self._cache
@@ -265,7 +265,6 @@ class EquivariantCNN(nn.Module):
             shape = conv.output_shape(shape)
             modules += [conv, activation_fn()]
             rep = regular_copies(rep.table, conv.copies)
-        self.map_shape = shape
         self.convolutions = nn.Sequential(*modules)
         self.output = EquivariantConv2d(grid, rep, features_dim, shape)
         self.activation = activation_fn()

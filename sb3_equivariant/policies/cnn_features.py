@@ -64,7 +64,6 @@ class EquivCnnExtractor(BaseFeaturesExtractor):
     :param features_dim: Output features (a multiple of the group order)
     :param layers: ``Conv`` and ``MaxPool`` layers (see ``as_layer``)
     :param group: The image group (a registry name, an ``ImageGroupSpec`` or its record); ``None``: none, plain
-    :param normalized_image: As ``NatureCNN``'s (accepted for its signature; nothing is checked)
     """
 
     def __init__(
@@ -73,7 +72,6 @@ class EquivCnnExtractor(BaseFeaturesExtractor):
         features_dim: int | None = None,
         layers: Sequence[LayerLike] | None = None,
         group: GroupLike | None = None,
-        normalized_image: bool = False,
     ) -> None:
         if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 3:
             raise ValueError(f"EquivCnnExtractor takes images (C, H, W) or (H, W, C), not {observation_space}")
