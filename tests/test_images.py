@@ -21,7 +21,7 @@ from sb3_equivariant.export import export_actor
 from sb3_equivariant.groups import ImageGroupSpec, check_symmetry, get_group
 from sb3_equivariant.groups.image import grid_source
 from sb3_equivariant.groups.minigrid import minigrid_mirror
-from sb3_equivariant.nn.conv import Conv, EquivariantCNN, EquivariantConv2d, MaxPool, regular_copies
+from sb3_equivariant.nn.conv import Conv, EquivariantCNN, EquivariantConv2d, MaxPool
 from sb3_equivariant.policies.cnn_features import NATURE_LAYERS, SMALL_GRID_LAYERS, trivial_image_group
 
 FLIP_0, FLIP_1, TURN = np.diag([-1.0, 1.0]), np.diag([1.0, -1.0]), np.array([[0.0, -1.0], [1.0, 0.0]])
@@ -103,7 +103,7 @@ def test_the_cnn_is_exactly_equivariant_at_random_weights(name, shape, layers, f
     x = np.random.default_rng(1).normal(size=(4, *shape))
     with th.no_grad():
         y = net(th.as_tensor(x)).numpy()
-        out = regular_copies(spec.table, features // spec.order)
+        out = spec.channels.regular().copies(features // spec.order)
         for g in range(spec.order):
             moved = net(th.as_tensor(spec.transform_obs(g, x))).numpy()
             assert np.abs(moved - out.apply(g, y)).max() < 1e-10 * (1 + np.abs(y).max())

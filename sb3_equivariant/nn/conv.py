@@ -14,21 +14,10 @@ import torch as th
 from torch import nn
 from torch.nn import functional as F
 
-from sb3_equivariant.groups import Representation, regular_representation
+from sb3_equivariant.groups import Representation
 from sb3_equivariant.groups.image import grid_source
 from sb3_equivariant.nn.affine import Coefficients, write_state
 from sb3_equivariant.nn.mlp import hidden_channels
-
-
-def regular_copies(table: np.ndarray, copies: int) -> Representation:
-    """
-    ``copies`` channels of the regular representation side by side (channel-major: entry ``i * |G| + h`` is slot ``h``
-    of channel ``i``), as a representation of its own.
-
-    :param table: The group's multiplication table
-    :param copies: Number of channels
-    """
-    return regular_representation(table).copies(copies)
 
 
 def _sizes(value: int | Sequence[int]) -> tuple[int, int]:
@@ -264,7 +253,7 @@ class EquivariantCNN(nn.Module):
             conv = EquivariantConv2d(grid, rep, layer.channels, layer.kernel, layer.stride, layer.padding)
             shape = conv.output_shape(shape)
             modules += [conv, activation_fn()]
-            rep = regular_copies(rep.table, conv.copies)
+            rep = rep.regular().copies(conv.copies)
         self.convolutions = nn.Sequential(*modules)
         self.output = EquivariantConv2d(grid, rep, features_dim, shape)
         self.activation = activation_fn()
