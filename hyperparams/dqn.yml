@@ -63,12 +63,14 @@ Acrobot-v1:
 
 # MiniGrid-DoorKey-5x5-v0 (the minigrid extra): the 7 x 7 view alone (ImgObsWrapper), unscaled (normalize_images=False:
 # its pixels are indices 0 to 10), MiniGrid's small CNN (EquivCnnPolicy; the plain baseline is CnnPolicy with the same
-# CNN, compare's MlpPolicy arm). rl-zoo has no DQN entry for MiniGrid: Atari's DQN settings, scaled to 100,000 steps
-# (exploration over the first 20%, a target update every 1,000 steps)
+# CNN, compare's MlpPolicy arm). rl-zoo has no DQN entry for MiniGrid: Atari's DQN settings, scaled to 300,000 steps
+# (exploration over the first 20%, a target update every 1,000 steps). In pilots of the plain CNN, 100,000 steps gave
+# no evaluation return above 0.08 (2 seeds); in 300,000 the greedy policy reached 0.58 at 45,000 steps, lost it, and
+# came back to 0.8 at 255,000 (1 seed).
 MiniGrid-DoorKey-5x5-v0:
   env_wrapper: minigrid.wrappers.ImgObsWrapper
   n_envs: 1
-  n_timesteps: !!float 1e5
+  n_timesteps: !!float 3e5
   policy: 'EquivCnnPolicy'
   learning_rate: !!float 1e-4
   batch_size: 32

@@ -258,6 +258,10 @@ MiniGrid-KeyCorridorS3R1-v0:
   <<: *minigrid-cnn
   n_timesteps: !!float 1e5
 
+MiniGrid-DoorKey-6x6-v0:
+  <<: *minigrid-cnn
+  n_timesteps: !!float 3e5
+
 MiniGrid-DoorKey-8x8-v0:
   <<: *minigrid-cnn
   n_timesteps: !!float 1e6
