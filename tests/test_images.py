@@ -136,6 +136,8 @@ def test_the_cached_tied_kernel_follows_every_write_of_the_free_one():
     check()
     conv.weight.data.mul_(2.0)  # a .data write, as SB3's polyak_update makes
     check()
+    conv.bias.data.add_(1.0)  # the bias is tied and cached too
+    check()
     conv.weight.data = th.randn_like(conv.weight)  # .data replaced, as vector_to_parameters does
     check()
     conv.load_state_dict({"weight": th.randn_like(conv.weight), "bias": conv.bias.detach()})

@@ -79,10 +79,12 @@ class EquivariantConv2d(nn.Conv2d):
         self.tied = not (order == 1 and (index.reshape(-1) == np.arange(index.size)).all() and not self.signed)
         self.register_buffer("index", th.as_tensor(index.reshape(-1), dtype=th.long), persistent=False)
         self.register_buffer("values", th.tensor(values.reshape(-1), dtype=th.float32), persistent=False)
-        # every write of the free kernel is seen (see Coefficients), so gradient-free calls may reuse the tied one
+        # every write of the free kernel and bias is seen (see Coefficients), so gradient-free calls may reuse the tied ones
         self.weight = Coefficients(self.weight.data)
+        if self.bias is not None:
+            self.bias = Coefficients(self.bias.data)
         self.cache_weight = True
-        self._cache: tuple[tuple[int, int, int], th.Tensor, th.Tensor] | None = None
+        self._cache: tuple[tuple, th.Tensor, th.Tensor | None, th.Tensor, th.Tensor | None] | None = None
 
     @property
     def moved_axes(self) -> tuple[bool, bool]:
@@ -90,21 +92,30 @@ class EquivariantConv2d(nn.Conv2d):
         return _moved_axes(self.grid)
 
     def full_weight(self) -> th.Tensor:
+        """The tied kernel, (out_features, in_channels, kh, kw) (see ``tied_parameters``)."""
+        return self.tied_parameters()[0]
+
+    def tied_parameters(self) -> tuple[th.Tensor, th.Tensor | None]:
         """
-        The tied kernel, (out_features, in_channels, kh, kw); for a call that needs no gradient of the free kernel, the
-        one gathered last while the free kernel has not changed since (``cache_weight``, as ``EquivariantMaps``).
+        The tied kernel and bias (each free bias once per slot); for a call that needs no gradient of the free ones,
+        those gathered last while the free ones have not changed since (``cache_weight``, as ``EquivariantMaps``).
         """
-        weight = self.weight
+        weight, bias = self.weight, self.bias
         if not self.tied:
-            return weight
-        if not self.cache_weight or not isinstance(weight, Coefficients) or (weight.requires_grad and th.is_grad_enabled()):
+            return weight, bias
+        free = (weight,) if bias is None else (weight, bias)
+        caching = self.cache_weight and all(isinstance(p, Coefficients) for p in free)
+        if not caching or (th.is_grad_enabled() and any(p.requires_grad for p in free)):
             self._cache = None
-            return self._tied()
-        state, cache = write_state(weight), self._cache
-        if cache is None or cache[0] != state or cache[1] is not weight:
+            return self._tied(), self._tied_bias()
+        state, cache = tuple(write_state(p) for p in free), self._cache
+        if cache is None or cache[0] != state or cache[1] is not weight or cache[2] is not bias:
             with th.no_grad():
-                cache = self._cache = (state, weight, self._tied())
-        return cache[2]
+                cache = self._cache = (state, weight, bias, self._tied(), self._tied_bias())
+        return cache[3], cache[4]
+
+    def _tied_bias(self) -> th.Tensor | None:
+        return None if self.bias is None else self.bias.repeat_interleave(self.order)
 
     def _tied(self) -> th.Tensor:
         """The tied kernel, gathered from the free one now."""
@@ -126,8 +137,7 @@ class EquivariantConv2d(nn.Conv2d):
         )
 
     def forward(self, x: th.Tensor) -> th.Tensor:
-        bias = self.bias if self.bias is None or not self.tied else self.bias.repeat_interleave(self.order)
-        weight = self.full_weight()
+        weight, bias = self.tied_parameters()
         if x.shape[-2:] == weight.shape[-2:] and not any(self.padding):
             # a window over the whole map is Flatten and Linear, which runs 1.2-3x faster than conv2d on a CPU
             return F.linear(x.flatten(-3), weight.flatten(1), bias)[..., None, None]
