@@ -104,6 +104,19 @@ class Coefficients(nn.Parameter):
 _TENSOR_DATA: Any = th._C.TensorBase.__dict__["data"]  # the tensor's own ``.data`` descriptor
 
 
+def may_reuse(enabled: bool, *free: th.Tensor | None) -> bool:
+    """
+    Whether a call may reuse what was assembled from ``free`` tensors (``None`` ones skipped): the cache is
+    ``enabled``, every one is a ``Coefficients`` (whose writes ``write_state`` sees) and none needs a gradient.
+    """
+    tensors = [t for t in free if t is not None]
+    return (
+        enabled
+        and all(isinstance(t, Coefficients) for t in tensors)
+        and not (th.is_grad_enabled() and any(t.requires_grad for t in tensors))
+    )
+
+
 def write_state(coefficients: th.Tensor) -> tuple[int, int, int]:
     """What changes with every write of ``Coefficients``: its generation, version and memory address."""
     return cast(Coefficients, coefficients).generation, coefficients._version, coefficients.data_ptr()
@@ -629,12 +642,7 @@ class EquivariantMaps(nn.Module):
 
     def _caching(self) -> bool:
         """Whether this call may use the cached weights: the cache is on and no gradient of the coefficients is needed."""
-        coefficients = self.coefficients
-        return (
-            self.cache_weight
-            and isinstance(coefficients, Coefficients)
-            and not (coefficients.requires_grad and th.is_grad_enabled())
-        )
+        return may_reuse(self.cache_weight, self.coefficients)
 
     def weights(self) -> list[tuple[th.Tensor, th.Tensor | None]]:
         """The assembled weights and biases, from the cache when no gradient is needed and no coefficient changed."""

@@ -16,7 +16,7 @@ from torch.nn import functional as F
 
 from sb3_equivariant.groups import Representation
 from sb3_equivariant.groups.image import grid_source
-from sb3_equivariant.nn.affine import Coefficients, write_state
+from sb3_equivariant.nn.affine import Coefficients, may_reuse, write_state
 from sb3_equivariant.nn.mlp import hidden_channels
 
 
@@ -103,12 +103,10 @@ class EquivariantConv2d(nn.Conv2d):
         weight, bias = self.weight, self.bias
         if not self.tied:
             return weight, bias
-        free = (weight,) if bias is None else (weight, bias)
-        caching = self.cache_weight and all(isinstance(p, Coefficients) for p in free)
-        if not caching or (th.is_grad_enabled() and any(p.requires_grad for p in free)):
+        if not may_reuse(self.cache_weight, weight, bias):
             self._cache = None
             return self._tied(), self._tied_bias()
-        state, cache = tuple(write_state(p) for p in free), self._cache
+        state, cache = tuple(write_state(p) for p in (weight, bias) if p is not None), self._cache
         if cache is None or cache[0] != state or cache[1] is not weight or cache[2] is not bias:
             with th.no_grad():
                 cache = self._cache = (state, weight, bias, self._tied(), self._tied_bias())
