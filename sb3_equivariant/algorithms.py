@@ -28,6 +28,8 @@ MEASURES = {
 }
 #: The policy name every SB3 algorithm has of its own
 PLAIN_POLICY = "MlpPolicy"
+#: The formats ``export`` writes an actor in
+EXPORT_FORMATS = ("torchscript", "onnx")
 
 _ACTOR_CRITIC = {
     "EquivMlpPolicy": "sb3_equivariant.policies.actor_critic:EquivActorCriticPolicy",
@@ -234,6 +236,11 @@ def get_algorithm(name: str) -> Algorithm:
     close = difflib.get_close_matches(str(name), list(ALGORITHMS), n=1)
     hint = f"; did you mean {close[0]}?" if close else ";"
     raise UserError(f"unknown algorithm {name!r}{hint} The package knows {', '.join(ALGORITHMS)}")
+
+
+def exported_algorithms() -> list[str]:
+    """The registered algorithms whose actors ``export`` writes, by rl_zoo3's name."""
+    return [a.name for a in ALGORITHMS.values() if a.exports]
 
 
 def algorithm_of(model: BaseAlgorithm) -> Algorithm:

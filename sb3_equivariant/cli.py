@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, NoReturn
 
-from sb3_equivariant.algorithms import yaml_algorithms
+from sb3_equivariant.algorithms import EXPORT_FORMATS, exported_algorithms, yaml_algorithms
 from sb3_equivariant.errors import IncompleteResults, Interrupted, UserError, interrupts_raise
 from sb3_equivariant.experiments.arms import ARMS, Arm, arms_help, parse_arm
 from sb3_equivariant.experiments.entries import default_conf, parse_hyperparams
@@ -320,8 +320,6 @@ def build_parser() -> Parser:
 
 
 def _add_export_parser(command) -> None:
-    from sb3_equivariant.export import FORMATS, exported_algorithms
-
     p = command(
         "export",
         "export the deterministic actor of a saved SB3 model to ONNX or TorchScript, checked against its predict (the "
@@ -330,7 +328,7 @@ def _add_export_parser(command) -> None:
     p.set_defaults(func=run_export)
     p.add_argument("model", metavar="MODEL", type=Path, help="the saved model (.zip)")
     p.add_argument("--algo", required=True, choices=exported_algorithms(), help="the algorithm it was trained with")
-    p.add_argument("--format", required=True, choices=FORMATS, help="onnx (needs the export extra) or torchscript")
+    p.add_argument("--format", required=True, choices=EXPORT_FORMATS, help="onnx (needs the export extra) or torchscript")
     p.add_argument(
         "--out",
         metavar="PATH",

@@ -19,7 +19,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from torch import nn
 
-from sb3_equivariant.algorithms import ALGORITHMS, algorithm_of, get_algorithm
+from sb3_equivariant.algorithms import EXPORT_FORMATS, algorithm_of, get_algorithm
 from sb3_equivariant.errors import UserError
 from sb3_equivariant.extras import require_extras
 from sb3_equivariant.files import atomic_path
@@ -27,7 +27,6 @@ from sb3_equivariant.groups import Symmetry, resolve_group
 from sb3_equivariant.metrics import measured_elements
 from sb3_equivariant.nn import ResidualPathway, set_weight_cache
 
-FORMATS = ("torchscript", "onnx")
 #: Largest difference ``export_actor`` allows, relative to the largest action
 TOLERANCE = 1e-5
 
@@ -210,8 +209,8 @@ def export_actor(
     :param check: Verify against ``predict`` and, for equivariant models, equivariance
     :return: The errors ``verify`` measured (empty without ``check``)
     """
-    if export_format not in FORMATS:
-        raise ValueError(f"unknown export format {export_format!r}; choose among {', '.join(FORMATS)}")
+    if export_format not in EXPORT_FORMATS:
+        raise ValueError(f"unknown export format {export_format!r}; choose among {', '.join(EXPORT_FORMATS)}")
     if export_format == "onnx":
         require_extras("ONNX export", "export")
     from sb3_equivariant import export_recurrent
@@ -255,18 +254,13 @@ def export_actor(
 SUFFIXES = {"torchscript": ".pt", "onnx": ".onnx"}
 
 
-def exported_algorithms() -> list[str]:
-    """The registered algorithms whose actors ``export_model`` writes (``sb3_equivariant.algorithms``), by rl_zoo3's name."""
-    return [a.name for a in ALGORITHMS.values() if a.exports]
-
-
 def load_model(path: Path, algo: str) -> BaseAlgorithm:
     """
     A saved SB3 model of ``algo`` on the CPU; ``UserError`` naming the file if it is missing or not such a model.
     SB3's ``load`` unpickles parts of the file: give trusted files only.
 
     :param path: The ``.zip`` file
-    :param algo: One of ``exported_algorithms()``
+    :param algo: One of ``sb3_equivariant.algorithms.exported_algorithms()``
     """
     algorithm = get_algorithm(algo)
     algorithm.require_export()
@@ -309,14 +303,14 @@ def export_model(
     (``model.zip`` to ``model.onnx`` or ``model.pt``). An existing file is replaced only with ``overwrite``.
 
     :param model_path: The saved model (trusted: SB3's ``load`` unpickles parts of it)
-    :param algo: Its algorithm, one of ``exported_algorithms()``
+    :param algo: Its algorithm, one of ``sb3_equivariant.algorithms.exported_algorithms()``
     :param export_format: ``torchscript`` or ``onnx``
     :param out: Where to write (default: beside the model)
     :param overwrite: Replace an existing file at ``out``
     :return: The file written and the errors ``verify`` measured
     """
-    if export_format not in FORMATS:
-        raise UserError(f"unknown export format {export_format!r}; choose among {', '.join(FORMATS)}")
+    if export_format not in EXPORT_FORMATS:
+        raise UserError(f"unknown export format {export_format!r}; choose among {', '.join(EXPORT_FORMATS)}")
     model_path = Path(model_path)
     target = Path(out) if out is not None else model_path.with_suffix(SUFFIXES[export_format])
     if not model_path.is_file():

@@ -84,6 +84,13 @@ def test_the_layers_import_only_downwards():
     assert not wrong, "; ".join(wrong)
 
 
+def python_output(script: str) -> str:
+    """What a fresh Python process prints running ``script``, which must succeed."""
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    return done.stdout
+
+
 def test_the_library_works_without_the_tooling_packages():
     """With rl_zoo3, Minari and Ray unimportable, the library imports, builds and trains an equivariant agent."""
     script = (
@@ -97,6 +104,15 @@ def test_the_library_works_without_the_tooling_packages():
         "model.learn(64)\n"
         "print(metrics.policy_equivariance_error(model, model.env.reset()))\n"
     )
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr
-    assert float(done.stdout.split()[-1]) < 1e-6
+    assert float(python_output(script).split()[-1]) < 1e-6
+
+
+def test_the_command_line_parses_its_arguments_without_torch_or_scipy():
+    """A mistyped option is refused in about a second: building the parser imports neither torch, SB3 nor scipy."""
+    script = (
+        "import sys\n"
+        "from sb3_equivariant.cli import build_parser\n"
+        "build_parser()\n"
+        "print(sorted(m for m in ('torch', 'stable_baselines3', 'scipy', 'rl_zoo3') if m in sys.modules))\n"
+    )
+    assert python_output(script).split("\n")[-2] == "[]"

@@ -1,9 +1,11 @@
-"""Statistics over seeds: interquartile mean with 95% bootstrap confidence intervals (scipy)."""
+"""
+Statistics over seeds: interquartile mean with 95% bootstrap confidence intervals (scipy, imported when first used:
+it takes a second or two, which a command that refuses its input before any run should not spend).
+"""
 
 from __future__ import annotations
 
 import numpy as np
-from scipy import stats
 
 N_RESAMPLES = 2000
 #: Fewer runs than this give no bootstrap interval worth printing or drawing
@@ -12,6 +14,8 @@ MIN_RUNS_FOR_INTERVALS = 3
 
 def iqm(values: np.ndarray, axis: int = -1) -> np.ndarray:
     """Interquartile mean: the mean of the middle 50% (25% trimmed from each end)."""
+    from scipy import stats
+
     return stats.trim_mean(values, 0.25, axis=axis)
 
 
@@ -28,6 +32,8 @@ def iqm_ci(values: np.ndarray, seed: int = 0) -> tuple[float, float, float]:
     point = float(iqm(values))
     if len(values) < 2 or np.ptp(values) == 0:
         return point, point, point
+    from scipy import stats
+
     res = stats.bootstrap((values,), iqm, n_resamples=N_RESAMPLES, method="percentile", random_state=seed)
     return point, float(res.confidence_interval.low), float(res.confidence_interval.high)
 
@@ -45,6 +51,8 @@ def ratio_ci(numerator: np.ndarray, denominator: np.ndarray, seed: int = 0) -> t
     point = float(iqm(numerator) / iqm(denominator))
     if min(len(numerator), len(denominator)) < 2:
         return point, point, point
+    from scipy import stats
+
     res = stats.bootstrap(
         (numerator, denominator),
         lambda x, y, axis=-1: iqm(x, axis=axis) / iqm(y, axis=axis),
