@@ -26,6 +26,7 @@ from sb3_equivariant.policies.cnn_features import NATURE_LAYERS, SMALL_GRID_LAYE
 
 FLIP_0, FLIP_1, TURN = np.diag([-1.0, 1.0]), np.diag([1.0, -1.0]), np.array([[0.0, -1.0], [1.0, 0.0]])
 SWAP = np.eye(3)[[1, 0, 2]]  # channels 0 and 1 exchanged
+SIGNED_SWAP = SWAP * [[-1.0], [-1.0], [1.0]]  # exchanged and negated (float images)
 GROUPS = {
     "flip axis 0": [FLIP_0],
     "flip axis 1": [FLIP_1],
@@ -93,12 +94,17 @@ def test_an_image_group_record_gives_the_same_group():
 
 @pytest.mark.parametrize("name", list(GROUPS))
 @pytest.mark.parametrize(
-    "shape, layers, features",
-    [((3, 7, 7), SMALL_GRID_LAYERS, 128), ((3, 84, 84), NATURE_LAYERS, 512), ((3, 9, 9), [Conv(16, 3, 2, 1)], 32)],
-    ids=["minigrid", "nature", "padded"],
+    "shape, layers, features, channels",
+    [
+        ((3, 7, 7), SMALL_GRID_LAYERS, 128, SWAP),
+        ((3, 84, 84), NATURE_LAYERS, 512, SWAP),
+        ((3, 9, 9), [Conv(16, 3, 2, 1)], 32, SWAP),
+        ((3, 7, 7), SMALL_GRID_LAYERS, 128, SIGNED_SWAP),
+    ],
+    ids=["minigrid", "nature", "padded", "signed channels"],
 )
-def test_the_cnn_is_exactly_equivariant_at_random_weights(name, shape, layers, features):
-    spec = image_group(name)
+def test_the_cnn_is_exactly_equivariant_at_random_weights(name, shape, layers, features, channels):
+    spec = image_group(name, channels)
     net = EquivariantCNN(spec.grid.matrices, spec.channels, shape, layers, features).double()
     x = np.random.default_rng(1).normal(size=(4, *shape))
     with th.no_grad():

@@ -48,7 +48,7 @@ class EquivariantConv2d(nn.Conv2d):
     """
 
     index: th.Tensor
-    values: th.Tensor
+    values: th.Tensor | None
 
     def __init__(
         self,
@@ -75,10 +75,12 @@ class EquivariantConv2d(nn.Conv2d):
         # tied[j, h, c, t] = sign[h, c] * free[j, source[h, c], taps[h, t]]
         index = source[:, :, None] * (kh * kw) + taps[:, None, :]
         values = np.broadcast_to(sign[:, :, None], index.shape)
-        self.signed = bool((values != 1).any())
-        self.tied = not (order == 1 and (index.reshape(-1) == np.arange(index.size)).all() and not self.signed)
+        signed = bool((values != 1).any())
+        self.tied = not (order == 1 and (index.reshape(-1) == np.arange(index.size)).all() and not signed)
         self.register_buffer("index", th.as_tensor(index.reshape(-1), dtype=th.long), persistent=False)
-        self.register_buffer("values", th.tensor(values.reshape(-1), dtype=th.float32), persistent=False)
+        # the signs of the tied entries, kept only where some are negative
+        signs = th.tensor(values.reshape(-1), dtype=th.float32) if signed else None
+        self.register_buffer("values", signs, persistent=False)
         # every write of the free kernel and bias is seen (see Coefficients), so gradient-free calls may reuse the tied ones
         self.weight = Coefficients(self.weight.data)
         if self.bias is not None:
@@ -120,7 +122,7 @@ class EquivariantConv2d(nn.Conv2d):
         kh, kw = self.kernel_size
         # index_select (whose backward is an index_add) costs a third of an indexing's gather and scatter
         tied = th.index_select(self.weight.reshape(self.copies, -1), 1, self.index)
-        if self.signed:
+        if self.values is not None:
             tied = tied * self.values
         return tied.view(self.out_features, self.in_channels, kh, kw)
 
