@@ -22,11 +22,12 @@ $(VENV)/.installed: pyproject.toml
 demo: setup
 	$(VENV)/bin/sb3-equivariant compare --algo ppo --env CartPole-v1 --seeds 6 --timesteps 30000 --eval-freq 1500 --eval-episodes 5 --jobs 2 --out results/demo
 
+# one test process per core (pytest-xdist), each test file in one process, so that its module fixtures are made once
 test: setup
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto --dist loadfile
 
 test-fast: setup
-	$(PY) -m pytest -q -m "not slow"
+	$(PY) -m pytest -q -n auto --dist loadfile -m "not slow"
 
 lint: setup
 	$(VENV)/bin/ruff check sb3_equivariant tests examples benchmarks
