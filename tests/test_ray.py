@@ -26,8 +26,8 @@ TINY = ["compare", "--policies", "EquivMlpPolicy,MlpPolicy", "--seeds", "2", "--
         "--eval-episodes", "1", "--jobs", "2"]  # fmt: skip
 
 
-def cli(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess:
-    return run_cli(*args, cwd=cwd, timeout=timeout, env=ENV)
+def cli(*args: str, cwd: Path, timeout: float = 300, **env: str) -> subprocess.CompletedProcess:
+    return run_cli(*args, cwd=cwd, timeout=timeout, env={**ENV, **env})
 
 
 @pytest.fixture(scope="module")
@@ -180,11 +180,11 @@ def test_a_locked_folder_is_refused_before_ray_starts(tmp_path):
     from sb3_equivariant.files import FolderLock
 
     lock = FolderLock(tmp_path / "out", "the results folder").acquire()
+    ray_files = tmp_path / "ray-files"  # where a Ray instance the command started would keep its session
     try:
-        start = time.monotonic()
-        done = cli(*TINY, "--out", "out", "--ray", "local", cwd=tmp_path, timeout=120)
+        done = cli(*TINY, "--out", "out", "--ray", "local", cwd=tmp_path, timeout=120, RAY_TMPDIR=str(ray_files))
         assert done.returncode == 2 and done.stderr.count("\n") == 1 and "is in use by process" in done.stderr, done.stderr
-        assert time.monotonic() - start < 10  # no Ray instance was started first
+        assert not ray_files.exists()  # no Ray instance was started first
     finally:
         lock.release()
 
