@@ -128,7 +128,8 @@ PointGoal-v0:
         threshold: -10
 
 # PointMaze_UMaze-v3 (gymnasium-robotics, sparse reward, 300 steps): SAC + HER as rl-zoo's FetchReach-v1 entry (future
-# goals, 4 per transition), 64 x 64 networks; SuccessInfo passes the maze's `success` on as `is_success`, which SB3's
+# goals, 4 per transition), 64 x 64 networks, but discount 0.99: the way round the U's wall takes some 100 steps, and
+# with Fetch's 0.95 no run learned it; SuccessInfo passes the maze's `success` on as `is_success`, which SB3's
 # evaluation reads (the success rates of the summary)
 PointMaze_UMaze-v3:
   n_timesteps: !!float 1e5
@@ -136,7 +137,7 @@ PointMaze_UMaze-v3:
   env_wrapper: sb3_equivariant.wrappers.SuccessInfo
   buffer_size: 1000000
   batch_size: 256
-  gamma: 0.95
+  gamma: 0.99
   learning_rate: !!float 1e-3
   learning_starts: 1000
   replay_buffer_class: HerReplayBuffer
