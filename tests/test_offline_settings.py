@@ -17,7 +17,7 @@ from sb3_equivariant.groups import GroupSpec, get_group
 from sb3_equivariant.offline import collect as collect_module
 from sb3_equivariant.offline.collect import CollectSettings, collect
 from sb3_equivariant.offline.compare import dt_command
-from sb3_equivariant.offline.config import DEFAULTS, HELP, LIMITS, DTChanges, DTSettings, as_changes
+from sb3_equivariant.offline.config import DEFAULTS, HELP, LIMITS, DTChanges, DTSettings, as_changes, dt_entry
 from sb3_equivariant.offline.train import measured_group
 
 
@@ -135,3 +135,22 @@ def test_dt_train_measures_a_registered_finite_group_and_nothing_else():
     assert measured_group("Reacher-v5/C8") is get_group("Reacher-v5/C8")
     assert measured_group("Reacher-v5/SO2") is None  # the continuous rotation group: no finite group to transform by
     assert measured_group("NoSuchEnv-v0") is None
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("- 1\n- 2\n", "is not a DT YAML file: it must map env ids"),
+        ("Pendulum-v1:\n  lr: 0.1\n", "has no entry for CartPole-v1; it has Pendulum-v1"),
+        ("CartPole-v1: 3\n", "entry for CartPole-v1 is not a mapping"),
+        ("a: [1\n", "is not a readable YAML file"),
+    ],
+    ids=["not a mapping", "no entry", "entry not a mapping", "not YAML"],
+)
+def test_a_bad_dt_yaml_file_is_a_user_error_naming_it(tmp_path, text, message):
+    conf = tmp_path / "dt.yml"
+    conf.write_text(text)
+    with pytest.raises(UserError, match=message):
+        dt_entry("CartPole-v1", conf)
+    with pytest.raises(UserError, match="no YAML file"):
+        dt_entry("CartPole-v1", tmp_path / "missing.yml")

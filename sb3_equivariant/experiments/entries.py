@@ -66,11 +66,12 @@ def check_env(env_id: str) -> None:
         raise UserError(f"gymnasium cannot make {env_id!r}: {error}") from None
 
 
-def read_yaml(conf: Path | str) -> dict:
+def read_yaml(conf: Path | str, kind: str = "an rl-zoo") -> dict:
     """
-    The entries of an rl-zoo YAML file, by env id.
+    The entries of an rl-zoo YAML file (or of another file of entries by env id), by env id.
 
     :param conf: The YAML file
+    :param kind: What the file should be, for the messages (``"a DT"``: the Decision Transformer's)
     :raises UserError: for a file that is missing, unreadable, not YAML or not a mapping
     """
     conf = Path(conf)
@@ -83,19 +84,20 @@ def read_yaml(conf: Path | str) -> dict:
     if entries is None:
         return {}
     if not isinstance(entries, dict):
-        raise UserError(f"{conf} is not an rl-zoo YAML file: it must map env ids to their settings")
+        raise UserError(f"{conf} is not {kind} YAML file: it must map env ids to their settings")
     return entries
 
 
-def yaml_entry(conf: Path, env_id: str) -> dict:
+def yaml_entry(conf: Path, env_id: str, kind: str = "an rl-zoo") -> dict:
     """
-    One env's entry of an rl-zoo YAML file.
+    One env's entry of an rl-zoo YAML file (or of another file of entries by env id).
 
     :param conf: The YAML file
     :param env_id: The env id
+    :param kind: What the file should be, for the messages (see ``read_yaml``)
     :raises UserError: as ``read_yaml``, and for an env without an entry or an entry that is not a mapping
     """
-    entries = read_yaml(conf)
+    entries = read_yaml(conf, kind)
     if env_id not in entries:
         raise UserError(f"{conf} has no entry for {env_id}; it has {', '.join(map(str, entries)) or 'none'}")
     if not isinstance(entries[env_id], dict):

@@ -10,9 +10,8 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
-import yaml
-
 from sb3_equivariant.errors import UserError
+from sb3_equivariant.experiments.entries import yaml_entry
 from sb3_equivariant.files import package_file
 
 #: What ``collect`` records: the expert's episodes, the medium agent's, a random policy's, or half medium, half expert
@@ -180,18 +179,6 @@ def dt_entry(env_id: str, conf: Path | None = None) -> dict:
 
     :param env_id: Environment id
     :param conf: YAML file (default: the package's ``hyperparams/dt.yml``)
+    :raises UserError: for a file that is missing, unreadable or not a mapping, or no entry for the env
     """
-    conf = Path(conf or package_file("dt.yml"))
-    if not conf.is_file():
-        raise FileNotFoundError(f"no DT YAML file {conf}")
-    try:
-        entries = yaml.safe_load(conf.read_text()) or {}
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as error:
-        raise UserError(f"{conf} is not a readable YAML file: {' '.join(str(error).split())}") from None
-    if not isinstance(entries, dict):
-        raise UserError(f"{conf} is not a DT YAML file: it must map env ids to their settings")
-    if env_id not in entries:
-        raise UserError(f"{conf} has no entry for {env_id}; it has {', '.join(map(str, entries)) or 'none'}")
-    if not isinstance(entries[env_id], dict):
-        raise UserError(f"{conf}'s entry for {env_id} is not a mapping of settings to values")
-    return dict(entries[env_id])
+    return dict(yaml_entry(Path(conf or package_file("dt.yml")), env_id, kind="a DT"))
