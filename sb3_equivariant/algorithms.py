@@ -28,8 +28,9 @@ MEASURES = {
 }
 #: The policy name every SB3 algorithm has of its own
 PLAIN_POLICY = "MlpPolicy"
-#: The formats ``export`` writes an actor in
-EXPORT_FORMATS = ("torchscript", "onnx")
+#: The formats ``export`` writes an actor in, and the suffix of each one's file
+EXPORT_SUFFIXES = {"torchscript": ".pt", "onnx": ".onnx"}
+EXPORT_FORMATS = tuple(EXPORT_SUFFIXES)
 
 _ACTOR_CRITIC = {
     "EquivMlpPolicy": "sb3_equivariant.policies.actor_critic:EquivActorCriticPolicy",

@@ -19,7 +19,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from torch import nn
 
-from sb3_equivariant.algorithms import EXPORT_FORMATS, algorithm_of, get_algorithm
+from sb3_equivariant.algorithms import EXPORT_FORMATS, EXPORT_SUFFIXES, algorithm_of, get_algorithm
 from sb3_equivariant.errors import UserError
 from sb3_equivariant.extras import require_extras
 from sb3_equivariant.files import atomic_path
@@ -251,9 +251,6 @@ def export_actor(
 
 
 #: The suffix of an exported file, by format
-SUFFIXES = {"torchscript": ".pt", "onnx": ".onnx"}
-
-
 def load_model(path: Path, algo: str) -> BaseAlgorithm:
     """
     A saved SB3 model of ``algo`` on the CPU; ``UserError`` naming the file if it is missing or not such a model.
@@ -289,7 +286,7 @@ def _check_output(model_path: Path, out: Path, export_format: str, overwrite: bo
         raise UserError(f"the output {out} is the model file: choose another --out")
     if out.is_dir():
         raise UserError(
-            f"{out} is a folder: --out names the file to write (e.g. {out / model_path.stem}{SUFFIXES[export_format]})"
+            f"{out} is a folder: --out names the file to write (e.g. {out / model_path.stem}{EXPORT_SUFFIXES[export_format]})"
         )
     if out.exists() and not overwrite:
         raise UserError(f"{out} exists: nothing was changed; --overwrite replaces it, or choose another --out")
@@ -312,7 +309,7 @@ def export_model(
     if export_format not in EXPORT_FORMATS:
         raise UserError(f"unknown export format {export_format!r}; choose among {', '.join(EXPORT_FORMATS)}")
     model_path = Path(model_path)
-    target = Path(out) if out is not None else model_path.with_suffix(SUFFIXES[export_format])
+    target = Path(out) if out is not None else model_path.with_suffix(EXPORT_SUFFIXES[export_format])
     if not model_path.is_file():
         raise UserError(f"no model file {model_path}")
     _check_output(model_path, target, export_format, overwrite)

@@ -115,4 +115,4 @@ def test_the_command_line_parses_its_arguments_without_torch_or_scipy():
         "build_parser()\n"
         "print(sorted(m for m in ('torch', 'stable_baselines3', 'scipy', 'rl_zoo3') if m in sys.modules))\n"
     )
-    assert python_output(script).split("\n")[-2] == "[]"
+    assert python_output(script).splitlines()[-1] == "[]"
