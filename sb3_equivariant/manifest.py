@@ -25,20 +25,23 @@ def _entries(folder: Path) -> list[str]:
     return sorted(p.name for p in folder.iterdir() if p.name not in IGNORED)
 
 
-def _files_under(folder: Path) -> list[Path]:
-    """Every file (and link) under ``folder``, without following links."""
+def _written_under(folder: Path) -> list[Path]:
+    """Every file, link and empty folder under ``folder``, without following links."""
     found = []
     for root, dirs, files in os.walk(folder):
         found += [Path(root) / name for name in files]
         found += [Path(root) / name for name in dirs if (Path(root) / name).is_symlink()]
+        if not dirs and not files and Path(root) != Path(folder):
+            found.append(Path(root))
     return found
 
 
 class Manifest:
     """
-    What ``command`` wrote into ``folder``: ``files`` (paths relative to the folder) and ``open`` folders (written by
-    a process in flight, or one that ended unseen: all of their content is the command's). Every change is saved at
-    once, before the files it announces are written, so a crash never leaves a file of the command's unlisted.
+    What ``command`` wrote into ``folder``: ``files`` (paths relative to the folder, the empty folders a process left
+    too) and ``open`` folders (written by a process in flight, or one that ended unseen: all of their content is the
+    command's). Every change is saved at once, before the files it announces are written, so a crash never leaves a
+    file of the command's unlisted.
 
     :param folder: The folder
     :param command: The command that writes it (``compare``, ``dt-train``, ...)
@@ -113,11 +116,11 @@ class Manifest:
         Path(folder).mkdir(parents=True, exist_ok=True)
 
     def close_folder(self, folder: Path) -> None:
-        """The process writing ``folder`` has ended: list what it wrote."""
+        """The process writing ``folder`` has ended: list what it wrote (its empty folders too)."""
         relative = self._relative(folder)
         if relative in self.open:
             self.open.discard(relative)
-            self.files.update(self._relative(p) for p in _files_under(Path(folder)))
+            self.files.update(self._relative(p) for p in _written_under(Path(folder)))
             self.save()
 
     def written(self) -> bool:
@@ -169,7 +172,7 @@ class Manifest:
         self.files -= set(files)
         self.open -= set(folders)
         self.save()
-        kept = self._prune({str(Path(p).parent) for p in files + folders} | set(folders))
+        kept = self._prune({str(Path(p).parent) for p in files + folders} | set(files) | set(folders))
         if under:
             return sorted(filter(inside, kept))
         tops = {Path(p).parts[0] for p in files + folders}  # and what the user keeps beside the command's files
