@@ -169,6 +169,19 @@ def test_incomplete_records_and_stale_rl_zoo3_folders_are_never_read(tiny, tmp_p
     assert sorted(p.name for p in (seed1 / "zoo" / "ppo").iterdir()) == ["CartPole-v1_1"]
 
 
+def test_a_run_resumes_beside_a_file_the_user_put_into_its_rl_zoo3_folder(tiny, tmp_path):
+    out = copy_of(tiny, tmp_path)
+    seed1 = out / "runs" / "EquivMlpPolicy" / "seed1"
+    (seed1 / "result.json").unlink()
+    (seed1 / "zoo" / "ppo" / "CartPole-v1_1" / "notes.md").write_text("the user's")
+    done = cli(*TINY, cwd=tmp_path)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "kept in" in done.stdout and "notes.md" in done.stdout
+    assert records(out)["EquivMlpPolicy/seed1"]["status"] == "finished"
+    assert sorted(p.name for p in (seed1 / "zoo" / "ppo").iterdir()) == ["CartPole-v1_1", "CartPole-v1_2"]
+    assert (seed1 / "zoo" / "ppo" / "CartPole-v1_1" / "notes.md").read_text() == "the user's"
+
+
 # ------------------------------------------------------------------------------------------------ failures
 def test_an_arm_whose_runs_all_fail_exits_non_zero_and_the_summary_lists_it(tmp_path):
     conf = tmp_path / "ppo.yml"

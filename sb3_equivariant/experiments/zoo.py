@@ -277,10 +277,14 @@ def prepare(
 
 def zoo_folder(run: Run, algo: str, env_id: str) -> Path:
     """
-    Where rl_zoo3 saves a run: experiment 1 of ``run.dir/zoo`` (the runner clears a run's folder before it starts, so
-    no other experiment can be there). rl_zoo3 names it after the env id with ``/`` replaced by ``-``.
+    Where rl_zoo3 saved a run: the newest experiment of ``run.dir/zoo`` (``ENV_N``, the env id with ``/`` replaced by
+    ``-``). rl_zoo3 numbers an experiment one above the highest there, and the runner deletes what the comparison wrote
+    into a run's folder before the run starts, so the newest is the run's own, beside any folder a user kept there.
     """
-    return run.dir / "zoo" / algo / f"{env_id.replace('/', '-')}_1"
+    name, experiments = env_id.replace("/", "-"), run.dir / "zoo" / algo
+    parts = (p.name.rpartition("_") for p in experiments.glob(f"{name}_*"))
+    numbers = [int(number) for prefix, _, number in parts if prefix == name and number.isdigit()]
+    return experiments / f"{name}_{max(numbers, default=1)}"
 
 
 def read_csv(path: Path) -> dict[str, list[float]]:
