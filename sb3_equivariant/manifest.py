@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 from pathlib import Path
 
 from sb3_equivariant.errors import UserError
@@ -23,6 +22,12 @@ IGNORED = (".lock",)
 
 def _entries(folder: Path) -> list[str]:
     return sorted(p.name for p in folder.iterdir() if p.name not in IGNORED)
+
+
+def _inside(relative: str) -> bool:
+    """Whether a manifest's path names something inside its folder: relative, no ``..``, not the folder itself."""
+    path = Path(relative)
+    return bool(relative) and not path.is_absolute() and ".." not in path.parts and str(path) != "."
 
 
 def _written_under(folder: Path) -> list[Path]:
@@ -40,16 +45,19 @@ class Manifest:
     """
     What ``command`` wrote into ``folder``: ``files`` (paths relative to the folder, the empty folders a process left
     too) and ``open`` folders (written by a process in flight, or one that ended unseen: all of their content is the
-    command's). Every change is saved at once, before the files it announces are written, so a crash never leaves a
-    file of the command's unlisted.
+    command's but what was there when it was opened, ``kept``). Every change is saved at once, before the files it
+    announces are written, so a crash never leaves a file of the command's unlisted.
 
     :param folder: The folder
     :param command: The command that writes it (``compare``, ``dt-train``, ...)
     """
 
-    def __init__(self, folder: Path, command: str, files: set[str] | None = None, open_: set[str] | None = None) -> None:
+    def __init__(
+        self, folder: Path, command: str, files: set[str] | None = None, open_: set[str] | None = None,
+        kept: set[str] | None = None,
+    ) -> None:  # fmt: skip
         self.folder, self.command = Path(folder), command
-        self.files, self.open = set(files or ()), set(open_ or ())
+        self.files, self.open, self.kept = set(files or ()), set(open_ or ()), set(kept or ())
 
     @property
     def path(self) -> Path:
@@ -57,19 +65,22 @@ class Manifest:
 
     @classmethod
     def read(cls, folder: Path) -> Manifest | None:
-        """The folder's manifest, ``None`` if it has none or one that this package did not write."""
+        """
+        The folder's manifest, ``None`` if it has none, one that this package did not write, or one naming a path
+        outside the folder (absolute or through ``..``), whose deletion could reach another folder.
+        """
         try:
             data = json.loads((Path(folder) / MANIFEST).read_text())
         except (OSError, ValueError):
             return None
         if not isinstance(data, dict) or data.get("written_by") != WRITER or not isinstance(data.get("command"), str):
             return None
-        files, open_ = data.get("files"), data.get("open")
-        if not (isinstance(files, list) and isinstance(open_, list)):
+        files, open_, kept = data.get("files"), data.get("open"), data.get("kept", [])
+        if not (isinstance(files, list) and isinstance(open_, list) and isinstance(kept, list)):
             return None
-        if not all(isinstance(p, str) for p in files + open_):
+        if not all(isinstance(p, str) and _inside(p) for p in files + open_ + kept):
             return None
-        return cls(Path(folder), data["command"], set(files), set(open_))
+        return cls(Path(folder), data["command"], set(files), set(open_), set(kept))
 
     @classmethod
     def claim(cls, folder: Path, commands: tuple[str, ...], what: str) -> Manifest:
@@ -85,11 +96,21 @@ class Manifest:
         folder = Path(folder)
         if folder.exists() and not folder.is_dir():
             raise UserError(f"{what} {folder} is a file, not a folder: choose a folder that is missing or empty")
-        if not folder.exists() or not _entries(folder):
+        if not folder.exists():
+            ancestor = next(p for p in folder.absolute().parents if p.exists())
+            if not ancestor.is_dir():
+                raise UserError(f"{what} {folder} cannot be written: {ancestor} is a file, not a folder; choose another")
+            return cls(folder, commands[0])
+        if not _entries(folder):
             return cls(folder, commands[0])
         own = cls.read(folder)
         if own is None or own.command not in commands:
-            maker = "no " + MANIFEST if own is None else f"its {MANIFEST} is {own.command}'s"
+            if own is not None:
+                maker = f"its {MANIFEST} is {own.command}'s"
+            elif (folder / MANIFEST).exists():
+                maker = f"its {MANIFEST} is not one this package wrote, or names a path outside the folder"
+            else:
+                maker = "no " + MANIFEST
             raise UserError(
                 f"{what} {folder} is not empty and was not made by {' or '.join(commands)} ({maker}): nothing was "
                 "changed; choose a folder that is missing or empty"
@@ -98,7 +119,8 @@ class Manifest:
 
     def save(self) -> None:
         self.files.add(MANIFEST)
-        data = {"written_by": WRITER, "command": self.command, "files": sorted(self.files), "open": sorted(self.open)}
+        data = {"written_by": WRITER, "command": self.command, "files": sorted(self.files), "open": sorted(self.open),
+                "kept": sorted(self.kept)}  # fmt: skip
         atomic_write(self.path, json.dumps(data, indent=1))
 
     def _relative(self, path: Path) -> str:
@@ -110,17 +132,31 @@ class Manifest:
         self.save()
 
     def open_folder(self, folder: Path) -> None:
-        """Announce a folder that a process writes: all of its content is the command's until ``close_folder``."""
+        """
+        Announce a folder that a process writes: all of its content is the command's until ``close_folder``, but for
+        what is in it now (a user's files, which are ``kept``).
+        """
+        self.kept.update(self._relative(p) for p in (_written_under(Path(folder)) if Path(folder).is_dir() else []))
         self.open.add(self._relative(folder))
         self.save()
         Path(folder).mkdir(parents=True, exist_ok=True)
+
+    def _written(self, relative: str) -> list[str]:
+        """What the command wrote into its open folder ``relative``: all of its content but the ``kept``."""
+        found = (self._relative(p) for p in _written_under(self.folder / relative))
+        return [p for p in found if p not in self.kept]
+
+    def _forget_kept(self, *folders: str) -> None:
+        """Drop what was kept in ``folders`` (no longer open: what stays in them is a user's, and unlisted)."""
+        self.kept = {p for p in self.kept if not any(p.startswith(folder + "/") for folder in folders)}
 
     def close_folder(self, folder: Path) -> None:
         """The process writing ``folder`` has ended: list what it wrote (its empty folders too)."""
         relative = self._relative(folder)
         if relative in self.open:
             self.open.discard(relative)
-            self.files.update(self._relative(p) for p in _written_under(Path(folder)))
+            self.files.update(self._written(relative))
+            self._forget_kept(relative)
             self.save()
 
     def written(self) -> bool:
@@ -164,23 +200,23 @@ class Manifest:
         inside = (lambda p: p == under or p.startswith(under + "/")) if under else (lambda p: p != MANIFEST)
         files, folders = sorted(filter(inside, self.files)), sorted(filter(inside, self.open))
         self._refuse_links(files, folders)
-        for path in (self.folder / relative for relative in files):
+        written = [p for relative in folders if (self.folder / relative).is_dir() for p in self._written(relative)]
+        for path in (self.folder / relative for relative in files + written):
             if path.is_symlink() or path.is_file():
                 path.unlink()
-        for relative in folders:
-            shutil.rmtree(self.folder / relative, ignore_errors=True)
         self.files -= set(files)
         self.open -= set(folders)
+        self._forget_kept(*folders)
         self.save()
-        kept = self._prune({str(Path(p).parent) for p in files + folders} | set(files) | set(folders))
+        kept = self._prune(set(files + folders + written))
         if under:
             return sorted(filter(inside, kept))
         tops = {Path(p).parts[0] for p in files + folders}  # and what the user keeps beside the command's files
         return sorted(kept + [e for e in _entries(self.folder) if e != MANIFEST and e not in tops])
 
-    def _prune(self, parents: set[str]) -> list[str]:
-        """Delete the now-empty folders among ``parents`` and theirs (deepest first); returns what keeps the others."""
-        candidates = {str(p) for q in parents for p in [Path(q), *Path(q).parents] if str(p) != "."}
+    def _prune(self, paths: set[str]) -> list[str]:
+        """Delete the now-empty folders among ``paths`` and their parents (deepest first); returns what keeps the others."""
+        candidates = {str(p) for q in paths for p in [Path(q), *Path(q).parents] if str(p) != "."}
         kept: list[str] = []
         for relative in sorted(candidates, key=lambda p: -len(Path(p).parts)):
             path = self.folder / relative

@@ -134,6 +134,27 @@ def test_collect_trains_agents(tmp_path):
     assert minari.load_dataset("test/random-v0").storage.metadata["algorithm_name"] == "random"
 
 
+def test_collect_saves_no_expert_below_its_threshold_and_refuses_an_agent_file_already_there(tmp_path, monkeypatch, capsys):
+    conf = tmp_path / "dt.yml"
+    conf.write_text("CartPole-v1:\n  collect:\n    threshold: 500\n    expert_timesteps: 256\n")
+    agents = tmp_path / "agents"
+    args = ["collect", "--env", "CartPole-v1", "--algo", "ppo", "--quality", "expert", "--episodes", "2", "--name",
+            "test/below-v0", "--ref-episodes", "2", "--conf", str(conf), "--save-agents", str(agents)]  # fmt: skip
+    with pytest.raises(SystemExit) as exit_info:
+        main(args)
+    assert exit_info.value.code == 1 and "below the threshold" in capsys.readouterr().err
+    assert not agents.exists() or not list(agents.iterdir())  # no expert.zip, no part of one
+    agents.mkdir(exist_ok=True)
+    (agents / "expert.zip").write_text("the user's agent")
+    monkeypatch.setattr(collect_module, "train_agent", lambda *a, **k: pytest.fail("trained before checking the folder"))
+    for folder, message in ((agents, "expert.zip already exists: nothing was trained"), (agents / "expert.zip", "is a file")):
+        with pytest.raises(SystemExit) as exit_info:
+            main([*args[:-1], str(folder)])
+        stderr = capsys.readouterr().err
+        assert exit_info.value.code == 2 and message in stderr and stderr.count("\n") == 1, stderr
+    assert (agents / "expert.zip").read_text() == "the user's agent"
+
+
 # ------------------------------------------------------------------------------------------------ windows
 def test_windows_padding_and_contents():
     space = gym.spaces.Box(-3.0, 3.0, (1,), np.float32)
@@ -349,6 +370,27 @@ def test_dt_train_writes_only_a_missing_empty_or_its_own_folder(cartpole_dataset
     assert json.loads((folder / "result.json").read_text())["seed"] == 1 and (folder / "notes.md").read_text() == "the user's"
     assert len(list((folder / "tb").iterdir())) == 1  # one run's events, not two mixed
     assert sorted(p.name for p in folder.iterdir()) == ["manifest.json", "model.pt", "notes.md", "result.json", "tb"]
+
+
+@pytest.mark.slow
+def test_dt_compare_refuses_to_resume_on_a_dataset_written_again_under_its_name(datasets_root, tmp_path, capsys):
+    def written(seed: int) -> None:  # two episodes of 500 steps: the same size whatever the seed
+        buffers = record("CartPole-v1", balance, 2, seed=seed)
+        write_dataset("test/again-v0", buffers, "CartPole-v1", algorithm_name="scripted", author="t", description="t",
+                      ref_min_score=20.0, ref_max_score=500.0)  # fmt: skip
+
+    written(0)
+    args = ["dt-compare", "--dataset", "test/again-v0", "--models", "dt", "--seeds", "1", "--steps", "4", "--jobs", "1",
+            "--out", str(tmp_path / "cmp"), "--eval-freq", "4", "--eval-episodes", "1", "--hidden", "8", "--n-layers", "1",
+            "--batch-size", "4"]  # fmt: skip
+    main(args)
+    minari.delete_dataset("test/again-v0")
+    written(1)
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exit_info:
+        main([*args[:6], "2", *args[7:]])  # a seed more: the first one would be counted from the other data
+    stderr = capsys.readouterr().err
+    assert exit_info.value.code == 2 and "dataset_digest was" in stderr and stderr.count("\n") == 1, stderr
 
 
 @pytest.mark.slow

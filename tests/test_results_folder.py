@@ -120,6 +120,46 @@ def test_overwrite_through_a_linked_runs_folder_is_refused_before_anything_is_de
     assert resumed.returncode == 0 and "1 already finished, 0 to go" in resumed.stdout, resumed.stderr
 
 
+def test_a_file_a_user_put_into_a_run_that_runs_again_is_kept_by_every_later_start(comparison):
+    run = comparison / "runs" / "MlpPolicy" / "seed0"
+    (run / "result.json").unlink()  # the run is trained again
+    (run / "my_notes.txt").write_text("why seed 0 is odd")
+    done = cli(*TINY, "--out", "out", cwd=comparison.parent)
+    assert done.returncode == 0 and "1 run: 0 already finished, 1 to go" in done.stdout, done.stderr
+    assert "runs/MlpPolicy/seed0/my_notes.txt" in done.stdout  # kept, and said so
+    manifest = json.loads((comparison / "manifest.json").read_text())
+    assert "runs/MlpPolicy/seed0/my_notes.txt" not in manifest["files"] and manifest["kept"] == []
+    done = cli(*TINY, "--out", "out", "--overwrite", cwd=comparison.parent)
+    assert done.returncode == 0, done.stderr
+    assert (run / "my_notes.txt").read_text() == "why seed 0 is odd" and (run / "result.json").exists()
+
+
+@pytest.mark.parametrize("entry", [{"files": ["../victim.txt"]}, {"files": ["/tmp/x"]}, {"open": [".."]}])
+def test_a_manifest_naming_a_path_outside_its_folder_is_refused_and_nothing_is_deleted(comparison, entry):
+    (comparison.parent / "victim.txt").write_text("the user's")
+    path = comparison / "manifest.json"
+    manifest = json.loads(path.read_text())
+    path.write_text(json.dumps({**manifest, **{key: manifest[key] + value for key, value in entry.items()}}))
+    before = tree(comparison)
+    done = cli(*TINY, "--out", "out", "--overwrite", cwd=comparison.parent)
+    assert one_line_exit_2(done) and "names a path outside the folder" in done.stderr, done.stderr
+    assert tree(comparison) == before and (comparison.parent / "victim.txt").read_text() == "the user's"
+
+
+def test_outputs_of_an_earlier_call_that_a_call_without_finished_runs_did_not_write_are_deleted(tmp_path):
+    conf = tmp_path / "ppo.yml"  # 63 units: fine for MlpPolicy, not a multiple of the group's order for EquivMlpPolicy
+    text = (Path(__file__).resolve().parent.parent / "hyperparams" / "ppo.yml").read_text()
+    conf.write_text(text.replace("CartPole-v1:\n", "CartPole-v1:\n  policy_kwargs: 'dict(net_arch=[63])'\n", 1))
+    done = cli(*TINY, "--conf", str(conf), "--out", "out", cwd=tmp_path)
+    assert done.returncode == 0 and (tmp_path / "out" / "learning_curves.png").exists(), done.stderr
+    (tmp_path / "out" / "notes.md").write_text("mine")
+    done = cli(TINY[0], "--policies", "EquivMlpPolicy", *TINY[3:], "--conf", str(conf), "--out", "out", cwd=tmp_path)
+    assert done.returncode == 1 and "No run finished." in (tmp_path / "out" / "summary.md").read_text()
+    left = sorted(p.name for p in (tmp_path / "out").iterdir())
+    assert left == ["manifest.json", "notes.md", "runs", "settings.json", "summary.md"], left
+    assert "learning_curves.png" not in json.loads((tmp_path / "out" / "manifest.json").read_text())["files"]
+
+
 # ------------------------------------------------------------------------------------ what a record must prove
 def test_a_run_copied_from_a_comparison_with_another_budget_is_run_again(comparison, tmp_path):
     larger = tmp_path / "larger"
@@ -183,10 +223,14 @@ def test_settings_json_as_a_folder_is_one_line(comparison):
     assert one_line_exit_2(done) and "out/settings.json" in done.stderr, done.stderr
 
 
-def test_an_out_that_is_a_file_is_one_line_naming_it(tmp_path):
+def test_an_out_that_is_a_file_or_inside_one_is_one_line_naming_it(tmp_path):
     (tmp_path / "out").write_text("a file")
     done = cli(*TINY, "--out", "out", cwd=tmp_path)
     assert one_line_exit_2(done) and "out is a file, not a folder" in done.stderr and ".lock" not in done.stderr
+    assert (tmp_path / "out").read_text() == "a file"
+    for command in ([*TINY, "--out", "out/sub"], ["dt-train", "--dataset", "test/x-v0", "--out", "out/sub"]):
+        done = cli(*command, cwd=tmp_path)
+        assert one_line_exit_2(done) and "out/sub cannot be written: " in done.stderr and "out is a file" in done.stderr
     assert (tmp_path / "out").read_text() == "a file"
 
 

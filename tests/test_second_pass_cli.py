@@ -29,6 +29,7 @@ def yaml_files(folder: Path) -> None:
     (folder / "no_budget.yml").write_text(NO_BUDGET)
     (folder / "broken.yml").write_text("CartPole-v1: [\n")
     (folder / "list.yml").write_text("- CartPole-v1\n")
+    (folder / "upper.YML").write_text(TYPO.replace("n_stepz", "n_steps"))
 
 
 # ------------------------------------------------------------------------------------- compare checks first
@@ -51,6 +52,7 @@ def refused(tmp_path: Path, *args: str) -> tuple[Path, subprocess.CompletedProce
         pytest.param(["--conf", "CONF/typo.yml"], "n_stepz is not a setting of PPO; did you mean n_steps?", marks=SLOW),
         pytest.param(["--conf", "CONF/broken.yml"], "is not a readable YAML file", marks=SLOW),
         pytest.param(["--conf", "CONF/list.yml"], "is not an rl-zoo YAML file", marks=SLOW),
+        pytest.param(["--conf", "CONF/upper.YML"], "only if its name ends in .yml or .yaml", marks=SLOW),
         pytest.param(["--algo", "nosuch", "--conf", "CONF/typo.yml"], "rl_zoo3 has no algorithm 'nosuch'", marks=SLOW),
         pytest.param(["--hyperparams", "policy_kwargs:dict(net_arch=[8]"], "is not a Python expression", marks=SLOW),
     ],
@@ -81,6 +83,7 @@ def test_the_relaxed_weight_is_bounded_in_the_network_too():
         pytest.param(["-conf", "CONF/no_budget.yml"], "has no n_timesteps", marks=SLOW),
         pytest.param(["-conf", "CONF/no_budget.yml", "-n", "256"], "has no n_timesteps", marks=SLOW),
         pytest.param(["-conf", "CONF/broken.yml"], "is not a readable YAML file", marks=SLOW),
+        pytest.param(["-conf", "CONF/upper.YML"], "only if its name ends in .yml or .yaml", marks=SLOW),
         pytest.param(["-i", "nosuch.zip"], "nosuch.zip", marks=SLOW),
         pytest.param(["--hyperparams", "n_steps:(64"], "--hyperparams", marks=SLOW),
         pytest.param(["--no-such-option"], "unrecognized arguments: --no-such-option", marks=SLOW),

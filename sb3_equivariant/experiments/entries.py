@@ -88,6 +88,19 @@ def read_yaml(conf: Path | str, kind: str = "an rl-zoo") -> dict:
     return entries
 
 
+#: The names rl_zoo3 reads as a YAML file of hyperparameters: any other it imports as a Python module
+ZOO_YAML_SUFFIXES = (".yml", ".yaml")
+
+
+def check_zoo_yaml_name(conf: Path | str, option: str) -> None:
+    """``UserError`` for a YAML file that rl_zoo3 would import as a Python module: its name must end in .yml or .yaml."""
+    if not str(conf).endswith(ZOO_YAML_SUFFIXES):
+        raise UserError(
+            f"{option} {conf}: rl_zoo3 reads a hyperparameter file as YAML only if its name ends in .yml or .yaml "
+            "(it imports any other as a Python module); rename the file"
+        )
+
+
 def yaml_entry(conf: Path, env_id: str, kind: str = "an rl-zoo") -> dict:
     """
     One env's entry of an rl-zoo YAML file (or of another file of entries by env id).

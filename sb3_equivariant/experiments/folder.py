@@ -17,7 +17,7 @@ from sb3_equivariant.errors import UserError
 from sb3_equivariant.experiments.records import Settings
 from sb3_equivariant.experiments.runs import made_with
 from sb3_equivariant.files import FolderBusyError, FolderLock, atomic_write
-from sb3_equivariant.manifest import Manifest
+from sb3_equivariant.manifest import MANIFEST, Manifest
 
 SETTINGS = "settings.json"
 
@@ -107,7 +107,10 @@ class ResultsFolder:
 
     @contextlib.contextmanager
     def outputs(self) -> Iterator[None]:
-        """Within the block the summary, CSVs and figures are (re)written: those it wrote are listed afterwards."""
+        """
+        Within the block the summary, CSVs and figures are (re)written: those it wrote are listed afterwards, and those
+        an earlier call wrote that it did not write again (a figure of runs this call did not aggregate) are deleted.
+        """
 
         def written() -> dict[str, tuple[int, int]]:
             found = {}
@@ -122,7 +125,10 @@ class ResultsFolder:
         try:
             yield
         finally:
-            self.manifest.add(*(self.path / name for name, key in written().items() if before.get(name) != key))
+            after = written()
+            self.manifest.add(*(self.path / name for name, key in after.items() if before.get(name) != key))
+        for name in sorted(name for name, key in before.items() if after.get(name) == key and name in self.manifest.files):
+            self.manifest.remove(name)
 
 
 def check_folder(out: Path, command: str) -> None:
@@ -143,7 +149,7 @@ def claim_folder(out: Path, command: str) -> Manifest:
     otherwise, before anything is created). A comparison folder of an earlier version, which kept no manifest, is
     refused too: its runs do not say what they were made with.
     """
-    if (out / SETTINGS).is_file() and Manifest.read(out) is None:
+    if (out / SETTINGS).is_file() and not (out / MANIFEST).exists():
         raise UserError(
             f"{out} was made by an earlier version of sb3-equivariant, which did not record what its runs were made with "
             "and what it wrote: nothing was changed; use another --out (or delete the folder yourself)"

@@ -92,6 +92,7 @@ class Settings(_SettingsBase, total=False):
     :param group: The record of the env's registered group, if any
     :param dataset: Minari dataset id (``dt-compare``)
     :param dataset_size: Its ``episodes`` and ``steps``
+    :param dataset_digest: A SHA-256 of its episodes (states, actions, rewards)
     :param steps: Gradient steps per run (``dt-compare``)
     :param dt_settings: The Decision Transformer's training settings
     """
@@ -108,5 +109,6 @@ class Settings(_SettingsBase, total=False):
     group: GroupRecord | None
     dataset: str
     dataset_size: dict[str, int]
+    dataset_digest: str
     steps: int
     dt_settings: dict

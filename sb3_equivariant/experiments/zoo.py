@@ -25,6 +25,7 @@ from sb3_equivariant.experiments.entries import (
     changed_entry,
     check_env,
     check_keys,
+    check_zoo_yaml_name,
     default_conf,
     parse_hyperparams,
     require_budget,
@@ -257,6 +258,7 @@ def prepare(
     conf = Path(settings.conf) if settings.conf is not None else default_conf(algo)
     overrides = parse_hyperparams(settings.hyperparams)
     entry = yaml_entry(conf, env_id)
+    check_zoo_yaml_name(conf, "--conf")
     check_keys(algo, entry, f"{conf}'s entry for {env_id}")
     check_keys(algo, overrides, "--hyperparams")
     entry = changed_entry(entry, overrides)

@@ -45,8 +45,10 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_equivariant.errors import UserError
 from sb3_equivariant.experiments.entries import (
+    ZOO_YAML_SUFFIXES,
     algorithm_class,
     check_keys,
+    check_zoo_yaml_name,
     installed_buffer_keys,
     read_yaml,
     require_budget,
@@ -118,7 +120,7 @@ class EquivariantExperimentManager(ExperimentManager):
 
     def _check_entry_exists(self) -> None:
         """``UserError`` for a YAML file that is not one, or has no entry for the env (nor an atari or default one)."""
-        if not str(self.config).endswith((".yml", ".yaml")):
+        if not str(self.config).endswith(ZOO_YAML_SUFFIXES):
             return
         entries = read_yaml(self.config)
         env_id = self.env_name.gym_id
@@ -264,6 +266,8 @@ def check_arguments(args: argparse.Namespace) -> None:
     conf = args.conf_file
     if conf is not None and str(conf).endswith((".yml", ".yaml", ".py")) and not os.path.isfile(conf):
         raise UserError(f"no YAML file {conf}" if not str(conf).endswith(".py") else f"no file {conf}")
+    if conf is not None and os.path.isfile(conf) and not str(conf).endswith(".py"):
+        check_zoo_yaml_name(conf, "-conf/--conf-file")
     agent = args.trained_agent
     if agent and not (agent.endswith(".zip") and os.path.isfile(agent)):
         raise UserError(f"-i/--trained-agent {agent}: no such model file (a .zip that rl_zoo3 or SB3 saved)")

@@ -30,7 +30,7 @@ from stable_baselines3.common.callbacks import EvalCallback, StopTrainingOnRewar
 from stable_baselines3.common.monitor import Monitor
 
 from sb3_equivariant.errors import UserError, require_positive
-from sb3_equivariant.files import FolderLock
+from sb3_equivariant.files import FolderLock, atomic_path
 from sb3_equivariant.offline.config import QUALITIES
 from sb3_equivariant.offline.windows import Episode
 
@@ -317,7 +317,8 @@ class CollectSettings:
     :param seed: Seed of training and of the recorded resets
     :param policy: Policy of trained agents
     :param ref_episodes: Episodes for the reference scores
-    :param save_agents: Folder to save trained agents in (``expert.zip``, ``medium.zip``), for reuse with ``model``
+    :param save_agents: Folder to save trained agents in (``expert.zip``, ``medium.zip``), for reuse with ``model``;
+        an agent is saved once it passed its checks, and a file already there is refused before anything is trained
     :param conf: ``dt.yml`` file with the ``collect`` settings (default: the package's)
     :param medium_timesteps: The medium agent's budget instead of the dt.yml entry's ``medium_timesteps``
     :param allow_below_threshold: Write the dataset even if the expert misses the threshold of the dt.yml entry
@@ -349,6 +350,33 @@ class CollectSettings:
         if self.quality == "medium-expert" and self.episodes < 2:
             raise UserError(f"episodes {self.episodes}: a medium-expert dataset needs at least 2 (half medium, half expert)")
         check_dataset_id(self.name)
+        self._check_agents_folder()
+
+    def trains(self, role: str) -> bool:
+        """Whether the agent of ``role`` (``expert`` or ``medium``) is trained, not loaded."""
+        if role == "expert":
+            return self.expert_model is None and (self.model is None or self.quality != "expert")
+        return self.model is None and self.quality in ("medium", "medium-expert")
+
+    def _check_agents_folder(self) -> None:
+        if self.save_agents is None:
+            return
+        folder = Path(self.save_agents)
+        if folder.exists() and not folder.is_dir():
+            raise UserError(f"the agents' folder {folder} (--save-agents) is a file: choose a folder")
+        taken = [str(folder / f"{role}.zip") for role in ("expert", "medium") if self.trains(role)]
+        taken = [path for path in taken if Path(path).exists()]
+        if taken:
+            raise UserError(
+                f"{' and '.join(taken)} already exist{'s' if len(taken) == 1 else ''}: nothing was trained; choose "
+                "another --save-agents folder, or move the file away"
+            )
+
+    def save_agent(self, agent: BaseAlgorithm, role: str) -> None:
+        """Save a trained agent of ``role`` into ``save_agents`` (if given), whole or not at all."""
+        if self.save_agents is not None and self.trains(role):
+            with atomic_path(Path(self.save_agents) / f"{role}.zip") as partial:
+                agent.save(partial)
 
 
 def _parts(
@@ -413,9 +441,6 @@ def collect_dataset(settings: CollectSettings) -> Path:
             threshold=threshold if role == "expert" else None,
             policy=s.policy,
         )
-        if s.save_agents is not None:
-            Path(s.save_agents).mkdir(parents=True, exist_ok=True)
-            agent.save(Path(s.save_agents) / f"{role}.zip")
         return agent
 
     with tempfile.TemporaryDirectory(prefix="sb3-equivariant-collect-") as scratch:
@@ -428,9 +453,12 @@ def collect_dataset(settings: CollectSettings) -> Path:
                 f"{threshold:g}: raise `expert_timesteps` in dt.yml's collect settings, pass a better --expert-model, "
                 "or pass --allow-below-threshold to write the dataset anyway"
             )
+        s.save_agent(expert, "expert")
         random_ref = record(s.env_id, random_policy(expert.action_space, s.seed + 60_000), s.ref_episodes, s.seed + 60_000)
         ref_min = mean_return(random_ref)
         medium = trained("medium", s.model, Path(scratch)) if s.quality in ("medium", "medium-expert") else None
+        if medium is not None:
+            s.save_agent(medium, "medium")
         parts, agents = _parts(s.quality, s.episodes, s.seed, expert, medium)
         buffers: list[EpisodeBuffer] = []
         summary = []

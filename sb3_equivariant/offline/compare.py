@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
 
 import sb3_equivariant
 from sb3_equivariant.errors import UserError, require_non_negative, require_positive
@@ -16,6 +19,11 @@ from sb3_equivariant.experiments.records import FinishedRun, RunResult, Settings
 from sb3_equivariant.experiments.report import aggregate
 from sb3_equivariant.experiments.runs import Run, RunKind, plural
 from sb3_equivariant.offline.config import MODELS, DTChanges, DTSettings, as_changes
+
+if TYPE_CHECKING:
+    import gymnasium as gym
+
+    from sb3_equivariant.offline.windows import Episode
 
 
 def dt_folder(run: Run) -> Path:
@@ -63,6 +71,25 @@ def _checked_models(models: list[str] | None) -> list[str]:
     return models
 
 
+def _opened(dataset: str, env: str | None) -> tuple[Any, list[Episode], gym.Env, str]:
+    """The dataset (a clear error now rather than in every run), its episodes, the env to evaluate in and its id."""
+    from sb3_equivariant.offline.collect import load_episodes
+    from sb3_equivariant.offline.envs import dataset_env, spec_id
+
+    data, episodes = load_episodes(dataset)
+    made = dataset_env(data, dataset, env)
+    return data, episodes, made, spec_id(made)
+
+
+def _digest(episodes: list[Episode]) -> str:
+    """SHA-256 of the episodes' states, actions and rewards: a dataset written again under its name is another one."""
+    digest = hashlib.sha256()
+    for episode in episodes:
+        for array in (episode.states, episode.actions, episode.rewards):
+            digest.update(np.ascontiguousarray(array).tobytes())
+    return digest.hexdigest()
+
+
 def dt_compare(
     dataset: str,
     seeds: int,
@@ -101,22 +128,19 @@ def dt_compare(
     :return: The summary (also in ``out/summary.md``)
     :raises IncompleteResults: if a run failed or a model has no finished run (after writing the summary)
     """
-    from sb3_equivariant.offline.collect import load_episodes
-    from sb3_equivariant.offline.envs import dataset_env, spec_id
     from sb3_equivariant.offline.train import dt_group
 
     changes = as_changes(changes, values)
     require_positive(seeds=seeds, steps=steps, jobs=jobs)
     require_non_negative(seed=seed)
     models = _checked_models(models)
-    data, _ = load_episodes(dataset)  # a clear error now rather than in every run
-    made = dataset_env(data, dataset, env)
-    env_id = spec_id(made)
+    data, episodes, made, env_id = _opened(dataset, env)
     settings = DTSettings.for_env(env_id, conf, changes)
     folder_settings: Settings = {
         "command": "dt-compare",
         "dataset": dataset,
         "dataset_size": {"episodes": data.total_episodes, "steps": data.total_steps},
+        "dataset_digest": _digest(episodes),
         "env": env_id,
         "steps": steps,
         "dt_settings": settings.to_dict(),

@@ -361,6 +361,8 @@ def _model_folder(out: Path, overwrite: bool) -> Iterator[Manifest]:
         lock = FolderLock(out, MODEL_FOLDER).acquire()
     except FolderBusyError as error:
         raise UserError(str(error)) from None
+    except OSError as error:
+        raise UserError(f"{MODEL_FOLDER} {out} cannot be written: {error.strerror}") from None
     try:
         manifest = _check_model_folder(out, overwrite)  # again, now that no other process writes it
         if manifest.written():
