@@ -3,6 +3,11 @@
 from __future__ import annotations
 
 import json
+import os
+import re
+import signal
+import subprocess
+import time
 from pathlib import Path
 
 import gymnasium as gym
@@ -10,7 +15,7 @@ import minari
 import numpy as np
 import pytest
 import torch as th
-from processes import cli
+from processes import CLI, cli
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from sb3_equivariant.cli import main
@@ -330,7 +335,26 @@ def test_dt_train_learns_logs_and_evaluates(cartpole_dataset, tmp_path, capsys):
     assert {"train/loss", "eval/mean_return", "eval/normalized_score", "equivariance/policy"} <= set(events.Tags()["scalars"])
     capsys.readouterr()
     main(["dt-eval", "--checkpoint", str(out / "model.pt"), "--eval-episodes", "2"])
-    assert "normalised score" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "normalised score" in printed and "its training was stopped" not in printed
+
+
+@pytest.mark.slow
+def test_dt_eval_says_when_a_checkpoint_is_of_a_training_stopped_by_ctrl_c(cartpole_dataset, tmp_path):
+    fast = [f"--{k.replace('_', '-')}={v}" for k, v in {**FAST, "eval_episodes": 1}.items()]
+    trainer = subprocess.Popen([*CLI, "dt-train", "--dataset", cartpole_dataset, "--model", "dt", "--steps", "100000",
+                                "--eval-freq", "10", "--out", "dt", *fast], cwd=tmp_path, start_new_session=True,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    deadline = time.monotonic() + 120
+    while not (tmp_path / "dt" / "model.pt").exists():  # an evaluation saved a checkpoint
+        assert trainer.poll() is None and time.monotonic() < deadline, trainer.communicate()
+        time.sleep(0.1)
+    os.killpg(trainer.pid, signal.SIGINT)
+    _, stderr = trainer.communicate(timeout=60)
+    assert trainer.returncode == 130, stderr
+    done = cli("dt-eval", "--checkpoint", "dt/model.pt", "--eval-episodes", "1", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert re.search(r"dt/model.pt is of gradient step [1-9]\d* of 100000: its training was stopped", done.stdout), done.stdout
 
 
 def test_equiv_dt_train_stays_equivariant(cartpole_dataset, tmp_path):

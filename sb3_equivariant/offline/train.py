@@ -59,6 +59,7 @@ class DTAgent:
     :param return_scale: Returns-to-go are divided by this
     :param target_return: The return to condition rollouts on
     :param dataset: The Minari dataset it was trained on (for normalised scores)
+    :param trained: Gradient steps trained and asked for (``None``: not said, as in the first checkpoints)
     """
 
     def __init__(
@@ -73,11 +74,12 @@ class DTAgent:
         return_scale: float,
         target_return: float,
         dataset: str,
+        trained: tuple[int, int] | None = None,
     ) -> None:
         self.model, self.env_id, self.model_type = model, env_id, model_type
         self.normalizer, self.scaler = normalizer, scaler
         self.context, self.return_scale = context, return_scale
-        self.target_return, self.dataset = target_return, dataset
+        self.target_return, self.dataset, self.trained = target_return, dataset, trained
 
     def save(self, path: Path) -> None:
         """Write a checkpoint atomically (a temporary file renamed into place)."""
@@ -101,6 +103,7 @@ class DTAgent:
             "return_scale": self.return_scale,
             "target_return": self.target_return,
             "dataset": self.dataset,
+            "trained": list(self.trained) if self.trained is not None else None,
         }
         with atomic_path(path) as partial:
             th.save(checkpoint, partial)
@@ -129,6 +132,8 @@ class DTAgent:
             env_id = checkpoint["env_id"]
             model_type = checkpoint["kind"]
             fields = {key: checkpoint[key] for key in ("context", "return_scale", "target_return", "dataset")}
+            trained = checkpoint.get("trained")
+            fields["trained"] = (int(trained[0]), int(trained[1])) if trained is not None else None
         except Exception as error:  # whatever a damaged or foreign file raises, it is one message
             detail = (
                 f": missing {error}" if isinstance(error, KeyError) else ""
@@ -486,6 +491,7 @@ def _train(
             error = None if test_group is None else equivariance_error(agent, test_group, probe)
             mean_loss = float(np.mean(losses[-eval_freq:]))
             _log_evaluation(writer, result, step, mean_loss=mean_loss, returns=returns, score=score, error=error)
+            agent.trained = (step, steps)
             agent.save(out / "model.pt")
     writer.close()
     result["wall_time"] = time.perf_counter() - start
@@ -519,4 +525,6 @@ def dt_eval(
     except (FileNotFoundError, ValueError, KeyError):  # the dataset is not on this machine, or has no reference scores
         pass
     print(line + f" ({episodes} episodes)")
+    if agent.trained is not None and agent.trained[0] < agent.trained[1]:
+        print(f"{checkpoint} is of gradient step {agent.trained[0]} of {agent.trained[1]}: its training was stopped")
     return returns
