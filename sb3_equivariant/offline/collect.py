@@ -352,11 +352,15 @@ class CollectSettings:
         check_dataset_id(self.name)
         self._check_agents_folder()
 
-    def trains(self, role: str) -> bool:
-        """Whether the agent of ``role`` (``expert`` or ``medium``) is trained, not loaded."""
+    def loaded_from(self, role: str) -> Path | None:
+        """The model file the agent of ``role`` (``expert`` or ``medium``) is loaded from, ``None`` if it is trained."""
         if role == "expert":
-            return self.expert_model is None and (self.model is None or self.quality != "expert")
-        return self.model is None and self.quality in ("medium", "medium-expert")
+            return self.expert_model or (self.model if self.quality == "expert" else None)
+        return self.model
+
+    def trains(self, role: str) -> bool:
+        """Whether the agent of ``role`` is trained (the medium agent only for a dataset with medium episodes)."""
+        return self.loaded_from(role) is None and (role == "expert" or self.quality in ("medium", "medium-expert"))
 
     def _check_agents_folder(self) -> None:
         if self.save_agents is None:
@@ -444,7 +448,7 @@ def collect_dataset(settings: CollectSettings) -> Path:
         return agent
 
     with tempfile.TemporaryDirectory(prefix="sb3-equivariant-collect-") as scratch:
-        expert = trained("expert", s.expert_model or (s.model if s.quality == "expert" else None), Path(scratch))
+        expert = trained("expert", s.loaded_from("expert"), Path(scratch))
         expert_ref = record(s.env_id, agent_policy(expert, deterministic=True), s.ref_episodes, s.seed + 50_000)
         ref_max = mean_return(expert_ref)
         if ref_max < threshold and not s.allow_below_threshold:
@@ -456,7 +460,8 @@ def collect_dataset(settings: CollectSettings) -> Path:
         s.save_agent(expert, "expert")
         random_ref = record(s.env_id, random_policy(expert.action_space, s.seed + 60_000), s.ref_episodes, s.seed + 60_000)
         ref_min = mean_return(random_ref)
-        medium = trained("medium", s.model, Path(scratch)) if s.quality in ("medium", "medium-expert") else None
+        with_medium = s.quality in ("medium", "medium-expert")
+        medium = trained("medium", s.loaded_from("medium"), Path(scratch)) if with_medium else None
         if medium is not None:
             s.save_agent(medium, "medium")
         parts, agents = _parts(s.quality, s.episodes, s.seed, expert, medium)
