@@ -20,7 +20,7 @@ from stable_baselines3.td3 import policies as td3_policies
 from torch import nn
 
 from sb3_equivariant.groups import GroupLike, Representation, Symmetry, resolve_group
-from sb3_equivariant.nn import EquivariantMLP, FramedNetwork, PairTurn, set_weight_cache
+from sb3_equivariant.nn import EquivariantMLP, FramedNetwork, PairTurn, set_weight_cache, skipped_draws
 from sb3_equivariant.policies.bases import CriticBase, OffPolicyBase, PolicyBase, SquashedGaussianActorBase
 from sb3_equivariant.policies.common import (
     GroupPolicy,
@@ -50,7 +50,8 @@ class EquivTD3Actor(_GroupActor, td3_policies.Actor):
     """
 
     def __init__(self, *args, group: GroupLike, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
+        with skipped_draws() as skipped:  # SB3's mu, replaced below
+            super().__init__(*args, **kwargs)
         self.group_spec = resolve_group(group)
         inner = self.group_spec.network_group
         rep, copies = feature_inputs(inner, self.features_extractor.features_dim)
@@ -61,6 +62,7 @@ class EquivTD3Actor(_GroupActor, td3_policies.Actor):
         if frame is not None:
             # SB3 infers the TD3 actor's mu as nn.Sequential from its own network; TD3 only calls it
             self.mu = FramedNetwork(self.mu, frame, self.group_spec.action_pairs, inner.action_dim)  # type: ignore[assignment]
+        skipped.check_replaced(self)
 
 
 class _EquivSquashedGaussianActor(_GroupActor, SquashedGaussianActorBase):
@@ -76,7 +78,8 @@ class _EquivSquashedGaussianActor(_GroupActor, SquashedGaussianActorBase):
     """
 
     def __init__(self, *args, group: GroupLike, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
+        with skipped_draws() as skipped:  # SB3's networks, removed below
+            super().__init__(*args, **kwargs)
         self.group_spec = resolve_group(group)
         inner = self.group_spec.network_group
         del self.latent_pi, self.mu, self.log_std
@@ -85,6 +88,7 @@ class _EquivSquashedGaussianActor(_GroupActor, SquashedGaussianActorBase):
         self.net: nn.Module = self._network(rep.copies(copies), self.net_arch, heads, self.activation_fn)
         self.frame = canonical_frame(self.group_spec)
         self.turn = PairTurn(self.group_spec.action_pairs, inner.action_dim)
+        skipped.check_replaced(self)
 
     def _network(
         self, rep_in: Representation, net_arch: list[int], rep_out: Representation, activation_fn: type[nn.Module]
@@ -127,7 +131,8 @@ class _EquivCritic(CriticBase):
     def __init__(
         self, *args, net_arch: list[int], activation_fn: type[nn.Module] = nn.ReLU, group: Symmetry, **kwargs
     ) -> None:
-        super().__init__(*args, net_arch=net_arch, activation_fn=activation_fn, **kwargs)
+        with skipped_draws() as skipped:  # SB3's critic networks, replaced below
+            super().__init__(*args, net_arch=net_arch, activation_fn=activation_fn, **kwargs)
         self.group_spec = group
         inner = group.network_group
         n_outputs = getattr(self, "n_quantiles", 1)
@@ -139,6 +144,7 @@ class _EquivCritic(CriticBase):
             q_net = self._q_network(rep_in, net_arch, inner.trivial, activation_fn, n_outputs)
             self.add_module(f"qf{i}", q_net)
             self.q_networks.append(q_net)
+        skipped.check_replaced(self)
 
     def _q_network(
         self,

@@ -17,7 +17,7 @@ from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
 
 from sb3_equivariant.groups import GroupLike, Representation, Symmetry, resolve_group
-from sb3_equivariant.nn import EquivariantMLP
+from sb3_equivariant.nn import EquivariantMLP, skipped_draws
 from sb3_equivariant.policies.bases import PolicyBase, ScheduledPolicyBase
 from sb3_equivariant.policies.common import (
     GroupPolicy,
@@ -58,12 +58,14 @@ class EquivQNetwork(GroupQNetwork, QNetwork):
     """
 
     def __init__(self, *args: Any, group: GroupLike, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
+        with skipped_draws() as skipped:  # SB3's q_net, replaced below
+            super().__init__(*args, **kwargs)
         rep, copies = self._find_group(group)
         # SB3 infers q_net as nn.Sequential from its own network; DQN only calls it
         self.q_net = EquivariantMLP(  # type: ignore[assignment]
             rep, self.net_arch, self.group_spec.network_group.action, self.activation_fn, in_channels=copies
         )
+        skipped.check_replaced(self)
 
 
 class EquivQLearningPolicy(GroupPolicy, ScheduledPolicyBase):

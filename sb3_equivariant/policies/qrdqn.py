@@ -11,7 +11,7 @@ from sb3_contrib.qrdqn.policies import QRDQNPolicy, QuantileNetwork
 
 from sb3_equivariant.algorithms import register_policies
 from sb3_equivariant.groups import GroupLike
-from sb3_equivariant.nn import EquivariantMLP
+from sb3_equivariant.nn import EquivariantMLP, skipped_draws
 from sb3_equivariant.policies.cnn_features import EquivCnnExtractor
 from sb3_equivariant.policies.q_learning import EquivQLearningPolicy, GroupQNetwork
 
@@ -25,13 +25,15 @@ class EquivQuantileNetwork(GroupQNetwork, QuantileNetwork):
     """
 
     def __init__(self, *args: Any, group: GroupLike, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
+        with skipped_draws() as skipped:  # sb3-contrib's quantile_net, replaced below
+            super().__init__(*args, **kwargs)
         rep, copies = self._find_group(group)
         action = self.group_spec.network_group.action
         # sb3-contrib infers quantile_net as nn.Sequential from its own network; QR-DQN only calls it
         self.quantile_net = EquivariantMLP(  # type: ignore[assignment]
             rep, self.net_arch, action, self.activation_fn, in_channels=copies, out_channels=self.n_quantiles
         )
+        skipped.check_replaced(self)
 
 
 class EquivQRDQNPolicy(EquivQLearningPolicy, QRDQNPolicy):

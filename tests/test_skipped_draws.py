@@ -1,0 +1,96 @@
+"""
+Networks built only to be replaced skip their initial draws, and every later random number, weight and training step
+is the one it would have been.
+"""
+
+import gymnasium as gym
+import pytest
+import torch as th
+from minigrid.wrappers import ImgObsWrapper
+from sb3_contrib import QRDQN, TQC, CrossQ
+from stable_baselines3 import DDPG, DQN, SAC, TD3
+from torch import nn
+
+import sb3_equivariant  # noqa: F401
+from sb3_equivariant.nn import draws
+from sb3_equivariant.nn.draws import advance_generator, skipped_draws
+
+
+@pytest.mark.parametrize("count", [1, 5, 623, 624, 625, 1248, 5000, 100_003])
+@pytest.mark.parametrize("before", [0, 1, 700])
+def test_advancing_the_generator_is_drawing_that_many_float32_numbers(count, before):
+    th.manual_seed(count)
+    th.rand(before)
+    th.randn(3)  # a cached normal sample is part of the state too
+    start = th.get_rng_state()
+    th.empty(count).uniform_()
+    drawn = th.get_rng_state(), th.rand(7), th.randn(7)
+    th.set_rng_state(start)
+    advance_generator(count)
+    advanced = th.get_rng_state(), th.rand(7), th.randn(7)
+    for a, b in zip(drawn, advanced):
+        assert th.equal(a, b)
+
+
+def test_inside_only_float32_uniform_draws_are_skipped():
+    th.manual_seed(0)
+    plain = nn.Linear(30, 20), nn.Linear(4, 3, dtype=th.float64), th.randn(5), nn.Linear(6, 2), th.rand(4)
+    th.manual_seed(0)
+    with skipped_draws() as skipped:
+        built = nn.Linear(30, 20), nn.Linear(4, 3, dtype=th.float64), th.randn(5), nn.Linear(6, 2)
+    assert th.equal(th.rand(4), plain[4])
+    assert th.equal(built[1].weight, plain[1].weight) and th.equal(built[2], plain[2])  # made as they are
+    assert not th.equal(built[3].weight, plain[3].weight)  # left unfilled
+    skipped.check_replaced(nn.Linear(2, 2))
+
+
+def test_keeping_a_network_built_with_its_draws_skipped_is_an_error():
+    with skipped_draws() as skipped:
+        module = nn.Sequential(nn.Linear(8, 8), nn.ReLU())
+    module.append(nn.Linear(8, 2))
+    with pytest.raises(RuntimeError, match=r"Sequential\.0\.weight was built with its initialisation skipped"):
+        skipped.check_replaced(module)
+
+
+def _image_env():
+    return ImgObsWrapper(gym.make("MiniGrid-DoorKey-5x5-v0"))
+
+
+def small() -> dict:
+    return {"policy_kwargs": {"net_arch": [32, 32]}, "seed": 3}
+
+
+MODELS = {
+    "td3": lambda: TD3("EquivMlpPolicy", "Pendulum-v1", learning_starts=32, **small()),
+    "ddpg": lambda: DDPG("EquivMlpPolicy", "InvertedPendulum-v5", learning_starts=32, **small()),
+    "sac": lambda: SAC("EquivMlpPolicy", "Pendulum-v1", learning_starts=32, **small()),
+    "tqc": lambda: TQC("EquivMlpPolicy", "InvertedPendulum-v5", learning_starts=32, **small()),
+    "crossq": lambda: CrossQ("EquivMlpPolicy", "Pendulum-v1", learning_starts=32, **small()),
+    "dqn": lambda: DQN("EquivMlpPolicy", "CartPole-v1", learning_starts=32, buffer_size=500, **small()),
+    "qrdqn-cnn": lambda: QRDQN("EquivCnnPolicy", _image_env(), learning_starts=32, buffer_size=500, seed=3),
+}
+
+
+def _fingerprint(make) -> list[th.Tensor]:
+    model = make()
+    made = [tensor.clone() for tensor in model.policy.state_dict().values()] + [th.get_rng_state()]
+    model.learn(64)
+    return made + [tensor.clone() for tensor in model.policy.state_dict().values()]
+
+
+def _drawing(self, func, types, args=(), kwargs=None):
+    """``_SkippedDraws.__torch_dispatch__`` that makes every draw."""
+    return func(*args, **(kwargs or {}))
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_a_model_skipping_the_replaced_draws_is_the_model_that_makes_them(name, monkeypatch):
+    skipped = []
+    monkeypatch.setattr(draws, "advance_generator", lambda count: skipped.append(count) or advance_generator(count))
+    skipping = _fingerprint(MODELS[name])
+    assert sum(skipped) > 0
+    monkeypatch.setattr(draws._SkippedDraws, "__torch_dispatch__", _drawing)
+    drawing = _fingerprint(MODELS[name])
+    assert len(skipping) == len(drawing)
+    for a, b in zip(skipping, drawing):
+        assert th.equal(a, b)
