@@ -3,7 +3,6 @@ The equivariant bases: dimension, constraint and orthonormality, determinism and
 signed permutations against the dense projectors they replace, and refusals.
 """
 
-import time
 
 import numpy as np
 import pytest
@@ -103,12 +102,14 @@ def test_invariant_basis():
     assert invariant_basis(GROUPS["C2-signflip"].obs).shape == (0, 3)
 
 
-def test_basis_construction_time():
-    # a generous bound on the largest block used here (C8 regular), timed in the benchmark for real
+def test_the_largest_dense_basis_here_is_exactly_equivariant():
+    """C8's regular representation and plane, a dense (not signed-permutation) basis, its size the characters' product."""
     spec = GROUPS["C8-rotation-obs"]
-    start = time.perf_counter()
-    equivariant_basis(spec.regular.direct_sum(spec.obs), spec.regular.direct_sum(spec.trivial))
-    assert time.perf_counter() - start < 5.0
+    rep_in, rep_out = spec.regular.direct_sum(spec.obs), spec.regular.direct_sum(spec.trivial)
+    basis = equivariant_basis(rep_in, rep_out)
+    assert len(basis) == round(np.mean(rep_out.character() * rep_in.character()))
+    for f, g in zip(rep_in.matrices, rep_out.matrices):
+        np.testing.assert_allclose(g @ basis, basis @ f, atol=1e-12)
 
 
 def test_different_groups_rejected():
@@ -146,14 +147,15 @@ def test_bases_equal_the_dense_projectors(name, reps):
 
 
 def test_large_signed_permutation_bases_are_built_from_orbits():
-    """Humanoid-v5's observations (348 coordinates) to the regular representation, to themselves, and actions."""
+    """
+    Humanoid-v5's observations (348 coordinates) to the regular representation, to themselves, and actions: the dense
+    projector of obs -> obs alone would have 121104^2 entries.
+    """
     spec = get_group("Humanoid-v5")
     rng = np.random.default_rng(0)
-    start = time.perf_counter()
     for rep_in, rep_out in ((spec.obs, spec.regular), (spec.regular, spec.action), (spec.obs, spec.obs)):
         sparse = sparse_basis(rep_in, rep_out)
         assert sparse.size == round(np.mean(rep_out.character() * rep_in.character()))
         weight = rng.normal(size=sparse.size)[sparse.element] * sparse.value  # any coefficients: an equivariant weight
         for f, g in zip(rep_in.matrices, rep_out.matrices):
             np.testing.assert_array_equal(g @ weight, weight @ f)
-    assert time.perf_counter() - start < 30.0  # the dense projector of obs -> obs alone has 121104^2 entries
