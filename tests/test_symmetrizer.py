@@ -3,7 +3,6 @@ The equivariant bases: dimension, constraint and orthonormality, determinism and
 signed permutations against the dense projectors they replace, and refusals.
 """
 
-
 import numpy as np
 import pytest
 from groups_zoo import zoo
