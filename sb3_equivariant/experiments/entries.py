@@ -101,6 +101,11 @@ def check_zoo_yaml_name(conf: Path | str, option: str) -> None:
         )
 
 
+def no_entry(conf: Path | str, env_id: str, entries: dict) -> UserError:
+    """The error for a file of ``entries`` by env id that has none for ``env_id``, naming those it has."""
+    return UserError(f"{conf} has no entry for {env_id}; it has {', '.join(map(str, entries)) or 'none'}")
+
+
 def yaml_entry(conf: Path, env_id: str, kind: str = "an rl-zoo") -> dict:
     """
     One env's entry of an rl-zoo YAML file (or of another file of entries by env id).
@@ -112,7 +117,7 @@ def yaml_entry(conf: Path, env_id: str, kind: str = "an rl-zoo") -> dict:
     """
     entries = read_yaml(conf, kind)
     if env_id not in entries:
-        raise UserError(f"{conf} has no entry for {env_id}; it has {', '.join(map(str, entries)) or 'none'}")
+        raise no_entry(conf, env_id, entries)
     if not isinstance(entries[env_id], dict):
         raise UserError(f"{conf}'s entry for {env_id} is not a mapping of settings to values")
     return entries[env_id]

@@ -50,6 +50,7 @@ from sb3_equivariant.experiments.entries import (
     check_keys,
     check_zoo_yaml_name,
     installed_buffer_keys,
+    no_entry,
     read_yaml,
     require_budget,
     zoo_algorithms,
@@ -125,7 +126,7 @@ class EquivariantExperimentManager(ExperimentManager):
         entries = read_yaml(self.config)
         env_id = self.env_name.gym_id
         if env_id not in entries and "default" not in entries and not (self._is_atari and "atari" in entries):
-            raise UserError(f"{self.config} has no entry for {env_id}; it has {', '.join(map(str, entries)) or 'none'}")
+            raise no_entry(self.config, env_id, entries)
 
     def _check_hyperparameters(self, hyperparams: dict[str, Any]) -> None:
         """
