@@ -3,6 +3,10 @@ Networks built only to be replaced skip their initial draws, and every later ran
 is the one it would have been.
 """
 
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+
 import gymnasium as gym
 import pytest
 import torch as th
@@ -14,9 +18,10 @@ from torch import nn
 import sb3_equivariant  # noqa: F401
 from sb3_equivariant.nn import draws
 from sb3_equivariant.nn.draws import advance_generator, skipped_draws
+from sb3_equivariant.policies import off_policy, q_learning, qrdqn
 
 
-@pytest.mark.parametrize("count", [1, 5, 623, 624, 625, 1248, 5000, 100_003])
+@pytest.mark.parametrize("count", [0, 1, 5, 623, 624, 625, 1248, 5000, 100_003])
 @pytest.mark.parametrize("before", [0, 1, 700])
 def test_advancing_the_generator_is_drawing_that_many_float32_numbers(count, before):
     th.manual_seed(count)
@@ -44,6 +49,31 @@ def test_inside_only_float32_uniform_draws_are_skipped():
     skipped.check_replaced(nn.Linear(2, 2))
 
 
+def test_draws_torch_refuses_are_refused_inside_too():
+    with skipped_draws(), pytest.raises(RuntimeError, match="more than one element"):
+        th.empty(1).expand(3).uniform_()
+    with skipped_draws(), pytest.raises(RuntimeError, match=r"\[from, to\) range"):
+        th.empty(3).uniform_(2.0, 1.0)
+
+
+def test_while_another_thread_runs_every_draw_is_made():
+    """Moving the generator on is not atomic: with other threads, which may draw meanwhile, nothing is skipped."""
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait)
+    other.start()
+    try:
+        th.manual_seed(0)
+        plain = nn.Linear(30, 20)
+        th.manual_seed(0)
+        with skipped_draws() as skipped:
+            built = nn.Linear(30, 20)
+    finally:
+        stop.set()
+        other.join()
+    assert th.equal(built.weight, plain.weight)
+    skipped.check_replaced(built)
+
+
 def test_keeping_a_network_built_with_its_draws_skipped_is_an_error():
     with skipped_draws() as skipped:
         module = nn.Sequential(nn.Linear(8, 8), nn.ReLU())
@@ -67,6 +97,7 @@ MODELS = {
     "tqc": lambda: TQC("EquivMlpPolicy", "InvertedPendulum-v5", learning_starts=32, **small()),
     "crossq": lambda: CrossQ("EquivMlpPolicy", "Pendulum-v1", learning_starts=32, **small()),
     "dqn": lambda: DQN("EquivMlpPolicy", "CartPole-v1", learning_starts=32, buffer_size=500, **small()),
+    "qrdqn": lambda: QRDQN("EquivMlpPolicy", "CartPole-v1", learning_starts=32, buffer_size=500, **small()),
     "qrdqn-cnn": lambda: QRDQN("EquivCnnPolicy", _image_env(), learning_starts=32, buffer_size=500, seed=3),
 }
 
@@ -78,18 +109,27 @@ def _fingerprint(make) -> list[th.Tensor]:
     return made + [tensor.clone() for tensor in model.policy.state_dict().values()]
 
 
-def _drawing(self, func, types, args=(), kwargs=None):
-    """``_SkippedDraws.__torch_dispatch__`` that makes every draw."""
-    return func(*args, **(kwargs or {}))
+class _Drawn:
+    """``skipped_draws()`` as the policies would use it with every draw made (no dispatch mode at all)."""
+
+    def check_replaced(self, module: nn.Module) -> None:
+        pass
+
+
+@contextmanager
+def _drawing() -> Iterator[_Drawn]:
+    yield _Drawn()
 
 
 @pytest.mark.parametrize("name", MODELS)
 def test_a_model_skipping_the_replaced_draws_is_the_model_that_makes_them(name, monkeypatch):
+    """The same initial weights and generator state, and the same weights after 64 env steps (32 or 8 updates)."""
     skipped = []
     monkeypatch.setattr(draws, "advance_generator", lambda count: skipped.append(count) or advance_generator(count))
     skipping = _fingerprint(MODELS[name])
     assert sum(skipped) > 0
-    monkeypatch.setattr(draws._SkippedDraws, "__torch_dispatch__", _drawing)
+    for module in (off_policy, q_learning, qrdqn):
+        monkeypatch.setattr(module, "skipped_draws", _drawing)
     drawing = _fingerprint(MODELS[name])
     assert len(skipping) == len(drawing)
     for a, b in zip(skipping, drawing):
