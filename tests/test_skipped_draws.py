@@ -1,11 +1,18 @@
 """
 Networks built only to be replaced skip their initial draws, and every later random number, weight and training step
-is the one it would have been.
+is the one it would have been. Draws are skipped only in a process with one Python thread (a test process may have
+others, left by earlier tests), so the checks that need them skipped run in a fresh interpreter (``alone``).
 """
 
+import json
+import os
+import subprocess
+import sys
 import threading
+import traceback
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 
 import gymnasium as gym
 import pytest
@@ -37,25 +44,6 @@ def test_advancing_the_generator_is_drawing_that_many_float32_numbers(count, bef
         assert th.equal(a, b)
 
 
-def test_inside_only_float32_uniform_draws_are_skipped():
-    th.manual_seed(0)
-    plain = nn.Linear(30, 20), nn.Linear(4, 3, dtype=th.float64), th.randn(5), nn.Linear(6, 2), th.rand(4)
-    th.manual_seed(0)
-    with skipped_draws() as skipped:
-        built = nn.Linear(30, 20), nn.Linear(4, 3, dtype=th.float64), th.randn(5), nn.Linear(6, 2)
-    assert th.equal(th.rand(4), plain[4])
-    assert th.equal(built[1].weight, plain[1].weight) and th.equal(built[2], plain[2])  # made as they are
-    assert not th.equal(built[3].weight, plain[3].weight)  # left unfilled
-    skipped.check_replaced(nn.Linear(2, 2))
-
-
-def test_draws_torch_refuses_are_refused_inside_too():
-    with skipped_draws(), pytest.raises(RuntimeError, match="more than one element"):
-        th.empty(1).expand(3).uniform_()
-    with skipped_draws(), pytest.raises(RuntimeError, match=r"\[from, to\) range"):
-        th.empty(3).uniform_(2.0, 1.0)
-
-
 def test_while_another_thread_runs_every_draw_is_made():
     """Moving the generator on is not atomic: with other threads, which may draw meanwhile, nothing is skipped."""
     stop = threading.Event()
@@ -74,7 +62,27 @@ def test_while_another_thread_runs_every_draw_is_made():
     skipped.check_replaced(built)
 
 
-def test_keeping_a_network_built_with_its_draws_skipped_is_an_error():
+# ------------------------------------------------------------------- checks run alone, in a fresh interpreter
+def inside_only_float32_uniform_draws_are_skipped():
+    th.manual_seed(0)
+    plain = nn.Linear(30, 20), nn.Linear(4, 3, dtype=th.float64), th.randn(5), nn.Linear(6, 2), th.rand(4)
+    th.manual_seed(0)
+    with skipped_draws() as skipped:
+        built = nn.Linear(30, 20), nn.Linear(4, 3, dtype=th.float64), th.randn(5), nn.Linear(6, 2)
+    assert th.equal(th.rand(4), plain[4])
+    assert th.equal(built[1].weight, plain[1].weight) and th.equal(built[2], plain[2])  # made as they are
+    assert not th.equal(built[3].weight, plain[3].weight)  # left unfilled
+    skipped.check_replaced(nn.Linear(2, 2))
+
+
+def draws_torch_refuses_are_refused_inside_too():
+    with skipped_draws(), pytest.raises(RuntimeError, match="more than one element"):
+        th.empty(1).expand(3).uniform_()
+    with skipped_draws(), pytest.raises(RuntimeError, match=r"\[from, to\) range"):
+        th.empty(3).uniform_(2.0, 1.0)
+
+
+def keeping_a_network_built_with_its_draws_skipped_is_an_error():
     with skipped_draws() as skipped:
         module = nn.Sequential(nn.Linear(8, 8), nn.ReLU())
     module.append(nn.Linear(8, 2))
@@ -121,16 +129,63 @@ def _drawing() -> Iterator[_Drawn]:
     yield _Drawn()
 
 
-@pytest.mark.parametrize("name", MODELS)
-def test_a_model_skipping_the_replaced_draws_is_the_model_that_makes_them(name, monkeypatch):
-    """The same initial weights and generator state, and the same weights after 64 env steps (32 or 8 updates)."""
-    skipped = []
-    monkeypatch.setattr(draws, "advance_generator", lambda count: skipped.append(count) or advance_generator(count))
+def same_model_skipping_or_drawing(name: str):
+    """
+    A model built skipping the replaced draws is the one built making them: the same initial weights and generator
+    state, and the same weights after 64 env steps (32 updates, or 8 for DQN and QR-DQN).
+    """
+    skipped: list[int] = []
+    draws.advance_generator = lambda count: skipped.append(count) or advance_generator(count)
     skipping = _fingerprint(MODELS[name])
+    draws.advance_generator = advance_generator
     assert sum(skipped) > 0
     for module in (off_policy, q_learning, qrdqn):
-        monkeypatch.setattr(module, "skipped_draws", _drawing)
+        module.skipped_draws = _drawing  # type: ignore[attr-defined]
     drawing = _fingerprint(MODELS[name])
+    for module in (off_policy, q_learning, qrdqn):
+        module.skipped_draws = skipped_draws  # type: ignore[attr-defined]
     assert len(skipping) == len(drawing)
     for a, b in zip(skipping, drawing):
         assert th.equal(a, b)
+
+
+CHECKS = {
+    "inside only float32 uniform draws": inside_only_float32_uniform_draws_are_skipped,
+    "draws torch refuses": draws_torch_refuses_are_refused_inside_too,
+    "keeping a skipped network": keeping_a_network_built_with_its_draws_skipped_is_an_error,
+    **{f"model {name}": lambda name=name: same_model_skipping_or_drawing(name) for name in MODELS},
+}
+
+
+def report() -> None:
+    """Run every check (this process's only thread), print what each gave: "ok" or its traceback."""
+    assert threading.active_count() == 1
+    out = {}
+    for name, check in CHECKS.items():
+        try:
+            check()
+            out[name] = "ok"
+        except Exception:  # every failure is reported, by name
+            out[name] = traceback.format_exc()
+    print(json.dumps(out))
+
+
+@pytest.fixture(scope="module")
+def alone(tmp_path_factory) -> dict[str, str]:
+    """``report()`` in a fresh interpreter."""
+    tests = str(Path(__file__).resolve().parent)
+    done = subprocess.run(
+        [sys.executable, "-c", "import test_skipped_draws; test_skipped_draws.report()"],
+        cwd=tmp_path_factory.mktemp("alone"),
+        env={**os.environ, "PYTHONPATH": os.pathsep.join([tests, os.environ.get("PYTHONPATH", "")])},
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.parametrize("check", CHECKS)
+def test_alone(alone, check):
+    assert alone[check] == "ok", alone[check]
