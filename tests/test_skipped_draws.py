@@ -136,14 +136,18 @@ def same_model_skipping_or_drawing(name: str):
     """
     skipped: list[int] = []
     draws.advance_generator = lambda count: skipped.append(count) or advance_generator(count)
-    skipping = _fingerprint(MODELS[name])
-    draws.advance_generator = advance_generator
+    try:
+        skipping = _fingerprint(MODELS[name])
+    finally:  # the next check starts from the module as it is
+        draws.advance_generator = advance_generator
     assert sum(skipped) > 0
     for module in (off_policy, q_learning, qrdqn):
         module.skipped_draws = _drawing  # type: ignore[attr-defined]
-    drawing = _fingerprint(MODELS[name])
-    for module in (off_policy, q_learning, qrdqn):
-        module.skipped_draws = skipped_draws  # type: ignore[attr-defined]
+    try:
+        drawing = _fingerprint(MODELS[name])
+    finally:
+        for module in (off_policy, q_learning, qrdqn):
+            module.skipped_draws = skipped_draws  # type: ignore[attr-defined]
     assert len(skipping) == len(drawing)
     for a, b in zip(skipping, drawing):
         assert th.equal(a, b)
