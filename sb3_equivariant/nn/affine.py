@@ -218,6 +218,10 @@ class _Assembly:
     def __init__(self, **tensors: th.Tensor | None) -> None:
         self.tensors = tensors
 
+    def gather_plans(self, layer: _Affine) -> list[tuple[th.Tensor, th.Tensor]]:
+        """The parts of the map in the network's one gather: indices into the flat coefficients and values each."""
+        return []
+
     def assemble(
         self, layer: _Affine, parts: Sequence[th.Tensor], shared: Iterator[th.Tensor]
     ) -> tuple[th.Tensor, th.Tensor | None]:
@@ -225,8 +229,8 @@ class _Assembly:
         The map's weight (rows, cols) and bias (rows,) or ``None``.
 
         :param layer: The map
-        :param parts: Its weight and bias coefficients, flat (empty for a shared gather)
-        :param shared: The network's one gather, split into each shared map's weight and bias, in order
+        :param parts: Its weight and bias coefficients, flat (empty if no map reads its own)
+        :param shared: The network's one gather, split into the parts of the maps that have ``gather_plans``, in order
         """
         raise NotImplementedError
 
@@ -258,7 +262,7 @@ class _Shared(_Assembly):
         self.supports = supports
 
     def gather_plans(self, layer: _Affine) -> list[tuple[th.Tensor, th.Tensor]]:
-        """The indices into the flat coefficients and the values of the weight's gather, and of the bias's."""
+        """The weight's gather, and the bias's."""
         starts = (layer.weight_offset, layer.bias_offset)
         return [
             _gather_plan(support, layer.out_channels, channels, start)
@@ -346,7 +350,9 @@ class _Stacked(_OwnGather):
 
 class _DenseProduct(_Assembly):
     """
-    One product of the coefficients with the dense basis (bases without disjoint supports).
+    One product of the coefficients with the dense basis (bases without disjoint supports). The coefficients come as
+    they are through the network's one gather, which saves the network a split of its coefficients (and the
+    backward pass a node) when every other map is shared.
 
     :param bases: The weight's basis, and the bias's if the map has a bias
     """
@@ -354,20 +360,30 @@ class _DenseProduct(_Assembly):
     name = "dense"
 
     def __init__(self, bases: tuple[SparseBasis | np.ndarray, ...]) -> None:
-        bias = th.tensor(_dense(bases[1]), dtype=th.float32) if len(bases) > 1 else None
-        super().__init__(weight_basis=th.tensor(_dense(bases[0]), dtype=th.float32), bias_basis=bias)
+        flat = [th.tensor(_dense(basis), dtype=th.float32).flatten(1) for basis in bases]  # (K, d_out d_in) each
+        super().__init__(weight_basis=flat[0], bias_basis=flat[1] if len(flat) > 1 else None)
+
+    def gather_plans(self, layer: _Affine) -> list[tuple[th.Tensor, th.Tensor]]:
+        """The weight's coefficients and the bias's, each as a run of the flat coefficients."""
+        sizes = (layer.out_channels * layer.in_channels * layer.n_basis, layer.out_channels * layer.n_bias_basis)
+        starts = (layer.weight_offset, layer.bias_offset)
+        return [(th.arange(start, start + size), th.ones(size)) for start, size in zip(starts, sizes) if size]
 
     def assemble(
         self, layer: _Affine, parts: Sequence[th.Tensor], shared: Iterator[th.Tensor]
     ) -> tuple[th.Tensor, th.Tensor | None]:
+        # the products of _combine, with as few views as the layout allows: each is a node of the backward pass
         rows, cols = layer.shape
         o, c_in = layer.out_channels, layer.in_channels
-        weight = _combine(parts[0].view(o, c_in, layer.n_basis), cast(th.Tensor, self.tensors["weight_basis"]))
-        weight = weight.reshape(rows, cols)
+        weight = th.mm(next(shared).view(o * c_in, layer.n_basis), cast(th.Tensor, self.tensors["weight_basis"]))
+        if c_in == 1:  # (o, a b) is already the weight's row-major layout
+            weight = weight.view(rows, cols)
+        else:
+            weight = weight.view(o, c_in, layer.rep_out.dim, layer.rep_in.dim).transpose(1, 2).reshape(rows, cols)
         if not layer.n_bias_basis:
             return weight, None
-        bias = _combine(parts[1].view(o, 1, layer.n_bias_basis), cast(th.Tensor, self.tensors["bias_basis"]))
-        return weight, bias.reshape(rows, 1).view(rows)
+        bias = th.mm(next(shared).view(o, layer.n_bias_basis), cast(th.Tensor, self.tensors["bias_basis"]))
+        return weight, bias.view(rows)
 
 
 def _choose_assembly(bases: tuple[SparseBasis | np.ndarray, ...], entries: int, in_channels: int) -> _Assembly:
@@ -485,17 +501,13 @@ class EquivariantMaps(nn.Module):
                 self.register_buffer(f"layer{i}_{name}", tensor, persistent=False)
         self.coefficients = Coefficients(th.empty(offset))
         self._register_shared_gather(layers, assemblies)
-        self._split = any(layer.assembly != "shared" for layer in layers)  # some layer reads its own coefficient parts
+        # some layer reads its own coefficient parts
+        self._split = any(layer.assembly not in ("shared", "dense") for layer in layers)
         self.reset_parameters()
 
     def _register_shared_gather(self, layers: list[_Affine], assemblies: list[_Assembly]) -> None:
-        """The network's one gather of every shared map's weight and bias: ``shared_index`` and ``shared_values``."""
-        plans = [
-            plan
-            for layer, assembly in zip(layers, assemblies)
-            if isinstance(assembly, _Shared)
-            for plan in assembly.gather_plans(layer)
-        ]
+        """The network's one gather (``gather_plans``, in order): ``shared_index`` and ``shared_values``."""
+        plans = [plan for layer, assembly in zip(layers, assemblies) for plan in assembly.gather_plans(layer)]
         self._shared_sizes = [len(index) for index, _ in plans]
         values = th.cat([v for _, v in plans]) if plans else th.ones(0)
         self.register_buffer("shared_index", th.cat([index for index, _ in plans]) if plans else None, persistent=False)
@@ -622,7 +634,8 @@ class EquivariantMaps(nn.Module):
         if self._caching():
             weights, parts = self._cached(), ()
         else:
-            self._cache = None
+            if self._cache is not None:  # a module's __setattr__ costs more than the test
+                self._cache = None
             weights, parts = self._assemble(skip_stacked=True)
         for i, weight_and_bias in enumerate(weights):
             if i < len(before):
@@ -642,7 +655,12 @@ class EquivariantMaps(nn.Module):
 
     def _caching(self) -> bool:
         """Whether this call may use the cached weights: the cache is on and no gradient of the coefficients is needed."""
-        return may_reuse(self.cache_weight, self.coefficients)
+        coefficients = self.coefficients  # may_reuse for one tensor, without its list
+        return (
+            self.cache_weight
+            and isinstance(coefficients, Coefficients)
+            and not (th.is_grad_enabled() and coefficients.requires_grad)
+        )
 
     def weights(self) -> list[tuple[th.Tensor, th.Tensor | None]]:
         """The assembled weights and biases, from the cache when no gradient is needed and no coefficient changed."""
