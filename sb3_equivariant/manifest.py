@@ -6,6 +6,7 @@ added; a folder that is neither missing, empty nor the command's own is never wr
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 from pathlib import Path
@@ -39,6 +40,20 @@ def _written_under(folder: Path) -> list[Path]:
         if not dirs and not files and Path(root) != Path(folder):
             found.append(Path(root))
     return found
+
+
+def _check_writable(place: Path, folder: Path, what: str) -> None:
+    """
+    ``UserError`` if files cannot be made in the existing folder ``place`` (the output ``folder`` or its nearest
+    existing parent): a read-only file system, or permissions. Said before any work, not when the first file is written.
+    """
+    if os.statvfs(place).f_flag & os.ST_RDONLY:
+        reason = errno.EROFS
+    elif not os.access(place, os.W_OK | os.X_OK):
+        reason = errno.EACCES
+    else:
+        return
+    raise UserError(f"{what} {folder} cannot be written: {os.strerror(reason)} ({place}); choose another")
 
 
 class Manifest:
@@ -86,8 +101,8 @@ class Manifest:
     def claim(cls, folder: Path, commands: tuple[str, ...], what: str) -> Manifest:
         """
         The manifest to write ``folder`` with: the folder's own if one of ``commands`` made it, a new one (for
-        ``commands[0]``, not yet saved) if it is missing or empty; ``UserError`` for any other folder (nothing is
-        created or changed).
+        ``commands[0]``, not yet saved) if it is missing or empty; ``UserError`` for any other folder, and for one
+        that cannot be written (nothing is created or changed).
 
         :param folder: The folder
         :param commands: The commands whose folders may be continued
@@ -100,7 +115,9 @@ class Manifest:
             ancestor = next(p for p in folder.absolute().parents if p.exists())
             if not ancestor.is_dir():
                 raise UserError(f"{what} {folder} cannot be written: {ancestor} is a file, not a folder; choose another")
+            _check_writable(ancestor, folder, what)
             return cls(folder, commands[0])
+        _check_writable(folder, folder, what)
         if not _entries(folder):
             return cls(folder, commands[0])
         own = cls.read(folder)

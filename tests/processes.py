@@ -6,9 +6,12 @@ process, the records a comparison leaves, and the processes it starts.
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 #: The command line of ``sb3-equivariant`` (this interpreter, so the installed package under test)
 CLI = [sys.executable, "-m", "sb3_equivariant.cli"]
@@ -57,3 +60,12 @@ def alive(pid: int) -> bool:
         return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
     except (FileNotFoundError, ProcessLookupError):
         return False
+
+
+def mounted(tmp_path: Path, script: str) -> subprocess.CompletedProcess:
+    """``script`` (sh) in a user and mount namespace of its own, with a 1 MiB tmpfs on ``tmp_path/disk``."""
+    if shutil.which("unshare") is None or subprocess.run(["unshare", "-rm", "true"], capture_output=True).returncode:
+        pytest.skip("needs unshare with user namespaces to mount a small file system")
+    (tmp_path / "disk").mkdir()
+    setup = f"mount -t tmpfs -o size=1m tmpfs {tmp_path / 'disk'} && "
+    return subprocess.run(["unshare", "-rm", "sh", "-c", setup + script], cwd=tmp_path, capture_output=True, text=True)

@@ -15,7 +15,7 @@ import minari
 import numpy as np
 import pytest
 import torch as th
-from processes import CLI, cli
+from processes import CLI, cli, mounted, one_line_exit_2
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from sb3_equivariant.cli import main
@@ -394,6 +394,16 @@ def test_dt_train_writes_only_a_missing_empty_or_its_own_folder(cartpole_dataset
     assert json.loads((folder / "result.json").read_text())["seed"] == 1 and (folder / "notes.md").read_text() == "the user's"
     assert len(list((folder / "tb").iterdir())) == 1  # one run's events, not two mixed
     assert sorted(p.name for p in folder.iterdir()) == ["manifest.json", "model.pt", "notes.md", "result.json", "tb"]
+
+
+def test_dt_train_refuses_a_folder_it_cannot_write_before_it_reads_the_dataset(tmp_path):
+    """On a read-only file system: one line naming the folder, not the (missing) dataset, which was never opened."""
+    out = tmp_path / "disk" / "model"
+    command = " ".join([*CLI, "dt-train", "--dataset", "nowhere/nothing-v0", "--model", "dt", "--out", str(out)])
+    done = mounted(tmp_path, f"mount -o remount,ro {tmp_path / 'disk'} && {command}")
+    assert one_line_exit_2(done), done.stderr
+    assert f"the model folder {out} cannot be written: Read-only file system" in done.stderr, done.stderr
+    assert "nowhere/nothing-v0" not in done.stderr
 
 
 @pytest.mark.slow

@@ -10,11 +10,10 @@ from __future__ import annotations
 import json
 import math
 import shutil
-import subprocess
 from pathlib import Path
 
 import pytest
-from processes import CLI, cli, one_line_exit_2, records
+from processes import CLI, cli, mounted, one_line_exit_2, records
 
 from sb3_equivariant.experiments.folder import setting_differences
 from sb3_equivariant.experiments.runs import Run, RunKind, finished_result, made_with
@@ -232,15 +231,6 @@ def test_an_out_that_is_a_file_or_inside_one_is_one_line_naming_it(tmp_path):
         done = cli(*command, cwd=tmp_path)
         assert one_line_exit_2(done) and "out/sub cannot be written: " in done.stderr and "out is a file" in done.stderr
     assert (tmp_path / "out").read_text() == "a file"
-
-
-def mounted(tmp_path: Path, script: str) -> subprocess.CompletedProcess:
-    """``script`` (sh) in a user and mount namespace of its own, with a 1 MiB tmpfs on ``tmp_path/disk``."""
-    if shutil.which("unshare") is None or subprocess.run(["unshare", "-rm", "true"], capture_output=True).returncode:
-        pytest.skip("needs unshare with user namespaces to mount a small file system")
-    (tmp_path / "disk").mkdir()
-    setup = f"mount -t tmpfs -o size=1m tmpfs {tmp_path / 'disk'} && "
-    return subprocess.run(["unshare", "-rm", "sh", "-c", setup + script], cwd=tmp_path, capture_output=True, text=True)
 
 
 @pytest.mark.parametrize(
