@@ -14,7 +14,7 @@ Cost of equivariance at robot scale, equivariant against plain at equal hidden u
 One thread for torch and for BLAS; torch's compiler stack is imported before anything is timed in both cases (it is
 imported lazily by the first optimiser step otherwise). Writes ``benchmarks/results/scale.md``.
 
-    python benchmarks/scale.py [--repeats 3] [--train-steps 4096] [--sections build,pass,predict,train] [--quick]
+    python benchmarks/scale.py [--repeats 3] [--rounds 20] [--sections build,pass,predict,train] [--quick]
         [--machine 'what else ran']
 """
 
@@ -306,37 +306,44 @@ def _train_model(arm: str, env_id: str, seed: int, group: str | None = None):
     return PPO(arm, env, seed=seed, device="cpu", **ppo_params("Ant-v5"))
 
 
-def train_section(repeats: int, steps: int) -> list[str]:
+def _learn_seconds(model, steps: int) -> float:
+    """Seconds ``steps`` more env steps of training take (collecting and the updates)."""
+    start = time.perf_counter()
+    model.learn(steps, reset_num_timesteps=False)
+    return time.perf_counter() - start
+
+
+def train_section(rounds: int) -> list[str]:
     _imports()
     lines = [
         "## Training per env step",
         "",
-        f"Median of {repeats} interleaved repeats of training a fresh model for {steps} steps (SAC: {steps // 4} steps "
-        "after its 1000 learning starts); time includes collecting and the updates. PPO: `hyperparams/ppo.yml`'s "
-        "Ant-v5 entry (64 x 64, symmetric normalisation) on both envs; SAC: `hyperparams/sac.yml`'s Reacher-v5 entry "
-        "(64 x 64), equivariant with the group named. Each row measures its plain arm again, interleaved with its "
-        "equivariant one.",
+        f"Each row trains one plain and one equivariant model side by side, in {rounds} rounds: in each round both train "
+        "one chunk more (PPO: one rollout of 2,048 steps and its updates; SAC: 256 steps, after 1,000 learning starts "
+        "that are not timed), the order of the two alternating from round to round. A round's ratio is the "
+        "equivariant chunk's time over the plain one's, so a change of the machine's speed between rounds (which "
+        "moves both alike) does not enter it. The table gives the median ratio over the rounds and its interquartile "
+        "range, and the median rates. PPO: `hyperparams/ppo.yml`'s Ant-v5 entry (64 x 64, symmetric normalisation) on "
+        "both envs; SAC: `hyperparams/sac.yml`'s Reacher-v5 entry (64 x 64), equivariant with the group named.",
         "",
-        "| algo | env | group | plain (steps/s) | equiv (steps/s) | time per step / plain's "
-        "| repeats plain, equiv (steps/s) |",
+        "| algo | env | group | plain (steps/s) | equiv (steps/s) | time per step / plain's: median | interquartile range |",
         "|---|---|---|---|---|---|---|",
     ]
     for algo, env_id, group in TRAIN_ROWS:
-        n = steps // 4 if algo == "SAC" else steps
-        rates = {p: [] for p in POLICIES}
-        for repeat in range(repeats):
-            for p in POLICIES:
-                model = _train_model(p, env_id, repeat, group)
-                if algo == "SAC":
-                    model.learn(1000)  # the learning starts: no updates, not timed
-                start = time.perf_counter()
-                model.learn(n, reset_num_timesteps=False)  # n steps more
-                rates[p].append(n / (time.perf_counter() - start))
-        plain, equiv = (statistics.median(rates[p]) for p in POLICIES)
+        chunk = 256 if algo == "SAC" else 2048
+        models = {p: _train_model(p, env_id, 0, group) for p in POLICIES}
+        if algo == "SAC":
+            for model in models.values():
+                model.learn(1000)  # the learning starts: no updates, not timed
+        seconds: dict[str, list[float]] = {p: [] for p in POLICIES}
+        for r in range(rounds):
+            for p in POLICIES if r % 2 == 0 else POLICIES[::-1]:
+                seconds[p].append(_learn_seconds(models[p], chunk))
+        ratios = [e / p for p, e in zip(seconds["MlpPolicy"], seconds["EquivMlpPolicy"])]
+        q1, median, q3 = statistics.quantiles(ratios, n=4)
+        plain, equiv = (chunk / statistics.median(seconds[p]) for p in POLICIES)
         lines.append(
-            f"| {algo} | {env_id} | {group or env_id} | {plain:.0f} | {equiv:.0f} | {plain / equiv:.2f}x "
-            f"| {', '.join(f'{v:.0f}' for v in rates['MlpPolicy'])}; "
-            f"{', '.join(f'{v:.0f}' for v in rates['EquivMlpPolicy'])} |"
+            f"| {algo} | {env_id} | {group or env_id} | {plain:.0f} | {equiv:.0f} | {median:.2f}x | {q1:.2f}x to {q3:.2f}x |"
         )
         print(lines[-1], flush=True)
     return lines
@@ -353,7 +360,7 @@ def main() -> None:
         return
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--train-steps", type=int, default=4096)
+    parser.add_argument("--rounds", type=int, default=20, help="train: rounds of one chunk of training per arm")
     parser.add_argument("--sections", default="build,pass,predict,train")
     parser.add_argument("--quick", action="store_true", help="a few sizes only (a check that the script runs)")
     parser.add_argument("--out", type=Path, default=RESULTS)
@@ -371,7 +378,7 @@ def main() -> None:
     made = {"build": build_section, "pass": pass_section, "predict": predict_section, "train": train_section}
     kept = _sections(args.out.read_text()) if args.out.exists() else {}
     for name in sections:
-        section = made[name](builds, args.repeats) if name != "train" else made[name](args.repeats, args.train_steps)
+        section = made[name](builds, args.repeats) if name != "train" else made[name](args.rounds)
         kept[name] = [section[0], "", f"Command: `{command.strip()}` ({machine}).", *section[1:]]
     lines = ["# Cost at robot scale", "", "Ratios are equivariant / plain; each section says the command that made it.", ""]
     for name in made:

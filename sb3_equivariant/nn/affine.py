@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -177,6 +178,10 @@ class _Affine(AffineSpec):
     n_bias_basis: int = 0  # 0: no bias
     assembly: str = "dense"
     stacked: bool = False  # with gradients: one product of the coefficients with the gathered input (see _stack_plan)
+
+    @functools.cached_property
+    def shape(self) -> tuple[int, int]:  # read on every assembly: worked out once
+        return super().shape
 
 
 def _block_norm(basis: SparseBasis | np.ndarray) -> tuple[float, int]:
