@@ -369,10 +369,11 @@ class _DenseProduct(_Assembly):
         super().__init__(weight_basis=flat[0], bias_basis=flat[1] if len(flat) > 1 else None)
 
     def gather_plans(self, layer: _Affine) -> list[tuple[th.Tensor, th.Tensor]]:
-        """The weight's coefficients and the bias's, each as a run of the flat coefficients."""
-        sizes = (layer.out_channels * layer.in_channels * layer.n_basis, layer.out_channels * layer.n_bias_basis)
-        starts = (layer.weight_offset, layer.bias_offset)
-        return [(th.arange(start, start + size), th.ones(size)) for start, size in zip(starts, sizes) if size]
+        """The weight's coefficients (none for a map with no equivariant weight) and the bias's, each as a run."""
+        runs = [(layer.weight_offset, layer.out_channels * layer.in_channels * layer.n_basis)]
+        if layer.n_bias_basis:
+            runs.append((layer.bias_offset, layer.out_channels * layer.n_bias_basis))
+        return [(th.arange(start, start + size), th.ones(size)) for start, size in runs]
 
     def assemble(
         self, layer: _Affine, parts: Sequence[th.Tensor], shared: Iterator[th.Tensor]
