@@ -169,7 +169,7 @@ def report() -> None:
         try:
             check()
             out[name] = "ok"
-        except Exception:  # every failure is reported, by name
+        except (Exception, pytest.fail.Exception):  # every failure is reported, by name (pytest's own too)
             out[name] = traceback.format_exc()
     print(json.dumps(out))
 

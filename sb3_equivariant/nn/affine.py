@@ -110,12 +110,10 @@ def may_reuse(enabled: bool, *free: th.Tensor | None) -> bool:
     Whether a call may reuse what was assembled from ``free`` tensors (``None`` ones skipped): the cache is
     ``enabled``, every one is a ``Coefficients`` (whose writes ``write_state`` sees) and none needs a gradient.
     """
-    tensors = [t for t in free if t is not None]
-    return (
-        enabled
-        and all(isinstance(t, Coefficients) for t in tensors)
-        and not (th.is_grad_enabled() and any(t.requires_grad for t in tensors))
-    )
+    if not enabled:
+        return False
+    grad = th.is_grad_enabled()  # every forward pass asks: no lists built
+    return all(t is None or (isinstance(t, Coefficients) and not (grad and t.requires_grad)) for t in free)
 
 
 def write_state(coefficients: th.Tensor) -> tuple[int, int, int]:
@@ -661,12 +659,7 @@ class EquivariantMaps(nn.Module):
 
     def _caching(self) -> bool:
         """Whether this call may use the cached weights: the cache is on and no gradient of the coefficients is needed."""
-        coefficients = self.coefficients  # may_reuse for one tensor, without its list
-        return (
-            self.cache_weight
-            and isinstance(coefficients, Coefficients)
-            and not (th.is_grad_enabled() and coefficients.requires_grad)
-        )
+        return may_reuse(self.cache_weight, self.coefficients)
 
     def weights(self) -> list[tuple[th.Tensor, th.Tensor | None]]:
         """The assembled weights and biases, from the cache when no gradient is needed and no coefficient changed."""
