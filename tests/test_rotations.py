@@ -25,6 +25,7 @@ from sb3_equivariant.metrics import (
     q_invariance_error,
     value_invariance_error,
 )
+from sb3_equivariant.nn import CanonicalFrame, PairTurn
 
 #: Angles far from any grid, and near the identity, besides the random ones the metrics draw
 ODD_ANGLES = np.array([1e-3, 0.123, 1.0, np.e, np.pi, 4.321, 2 * np.pi - 1e-3])
@@ -243,6 +244,22 @@ def test_rotating_actions_turn_with_the_observation():
     # a plain network does not turn its actions
     plain = SAC("MlpPolicy", "PointMass-v0", policy_kwargs=dict(net_arch=[32, 32]), seed=0)
     assert policy_equivariance_error(plain, obs, group=group) > 1e-3
+
+
+@pytest.mark.parametrize("group", ["PointMass/SO2", "PointMass/O2"])
+def test_critics_read_their_whole_input_in_the_observations_frame(group):
+    # the canonical observation and the action turned into its frame: bit for bit the frame of cat([obs, action])
+    model = make(SAC, "PointMass-v0", group)
+    spec = model.policy.group_spec
+    obs = th.as_tensor(point_mass_states(32))
+    actions = th.as_tensor(np.random.default_rng(2).uniform(-1, 1, size=(32, 2)).astype(np.float32))
+    shifted = [(x + spec.obs_dim, y + spec.obs_dim) for x, y in spec.action_pairs]
+    whole = CanonicalFrame(spec.frame, [*spec.obs_pairs, *shifted], spec.obs_dim + spec.action_dim)
+    for critic in (model.policy.critic, model.policy.critic_target):
+        assert th.equal(critic._q_input(obs, actions), whole(th.cat([obs, actions], dim=1))[0])
+    _, cos, sin = model.policy.critic.frame(obs)
+    back = PairTurn(spec.action_pairs, spec.action_dim)
+    np.testing.assert_allclose(back(model.policy.critic.action_turn(actions, cos, sin), cos, sin), actions, atol=1e-6)
 
 
 def test_a_vanishing_frame_is_said_at_construction_and_defined_there():

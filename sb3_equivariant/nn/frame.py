@@ -36,19 +36,20 @@ def _check_pairs(pairs: Sequence[Pair], size: int) -> list[Pair]:
 
 class PairTurn(nn.Module):
     """
-    Turns given ``(x, y)`` pairs of a vector counter-clockwise by an angle given as ``(cos, sin)`` and keeps its other
-    entries: one product with a fixed matrix of 0 and +-1 and two multiply-adds.
+    Turns given ``(x, y)`` pairs of a vector counter-clockwise by an angle given as ``(cos, sin)`` (clockwise with
+    ``inverse``) and keeps its other entries: one product with a fixed matrix of 0 and +-1 and two multiply-adds.
 
     :param pairs: The pairs
     :param size: Size of the vectors
+    :param inverse: Whether to turn by minus the angle (into the frame whose angle it is)
     """
 
     matrix: th.Tensor
 
-    def __init__(self, pairs: Sequence[Pair], size: int) -> None:
+    def __init__(self, pairs: Sequence[Pair], size: int, inverse: bool = False) -> None:
         super().__init__()
-        self.pairs, self.size = _check_pairs(pairs, size), size
-        self.register_buffer("matrix", _turn_matrix(size, self.pairs, 1.0), persistent=False)
+        self.pairs, self.size, self.inverse = _check_pairs(pairs, size), size, inverse
+        self.register_buffer("matrix", _turn_matrix(size, self.pairs, -1.0 if inverse else 1.0), persistent=False)
 
     def forward(self, v: th.Tensor, cos: th.Tensor, sin: th.Tensor) -> th.Tensor:
         """
@@ -62,7 +63,7 @@ class PairTurn(nn.Module):
         return th.addcmul(th.addcmul(keep, cos, same), sin, swap)
 
     def extra_repr(self) -> str:
-        return f"pairs={self.pairs}"
+        return f"pairs={self.pairs}" + (", inverse=True" if self.inverse else "")
 
 
 class CanonicalFrame(nn.Module):

@@ -188,17 +188,11 @@ class GroupPolicy(PolicyBase):
         return {**super()._get_constructor_parameters(), "group": self.group_record}
 
 
-def canonical_frame(spec: Symmetry, with_actions: bool = False) -> CanonicalFrame | None:
-    """
-    The canonical frame of a rotation group's observations, or with ``with_actions`` of a critic's input (the
-    observation followed by the action); ``None`` for a finite group.
-    """
+def canonical_frame(spec: Symmetry) -> CanonicalFrame | None:
+    """The canonical frame of a rotation group's observations; ``None`` for a finite group."""
     if spec.frame is None:
         return None
-    if not with_actions:
-        return CanonicalFrame(spec.frame, spec.obs_pairs, spec.obs_dim)
-    turned = [*spec.obs_pairs, *((x + spec.obs_dim, y + spec.obs_dim) for x, y in spec.action_pairs)]
-    return CanonicalFrame(spec.frame, turned, spec.obs_dim + spec.action_dim)
+    return CanonicalFrame(spec.frame, spec.obs_pairs, spec.obs_dim)
 
 
 def reject_unsupported(use_sde: bool, features_extractor_class: type, kind: ObservationKind = "flat") -> None:

@@ -125,7 +125,9 @@ class EquivSACActor(_EquivSquashedGaussianActor, sac_policies.Actor):
 class _EquivCritic(CriticBase):
     """
     Critics whose every output (one Q-value, or ``n_quantiles``) is invariant: Q(F s, G a) = Q(s, a). With a
-    rotation group, the input ``cat([features, actions])`` is put in the observation's frame once for all critics.
+    rotation group, the input ``cat([features, actions])`` is put in the observation's frame once for all critics:
+    the canonical observation, and the action turned into its frame (the same numbers as the frame of the whole input,
+    and a backward pass to the action that skips the observation's frame).
     """
 
     def __init__(
@@ -138,7 +140,8 @@ class _EquivCritic(CriticBase):
         n_outputs = getattr(self, "n_quantiles", 1)
         rep, copies = feature_inputs(inner, self.features_extractor.features_dim)
         rep_in = rep.copies(copies).direct_sum(inner.action)  # SB3 feeds cat([features, actions])
-        self.frame = canonical_frame(group, with_actions=True)
+        self.frame = canonical_frame(group)
+        self.action_turn = PairTurn(group.action_pairs, inner.action_dim, inverse=True)
         self.q_networks = []
         for i in range(self.n_critics):
             q_net = self._q_network(rep_in, net_arch, inner.trivial, activation_fn, n_outputs)
@@ -161,8 +164,10 @@ class _EquivCritic(CriticBase):
         """What every critic network reads: SB3's ``cat([features, actions])``, in the observation's frame if any."""
         with th.set_grad_enabled(not self.share_features_extractor):
             features = self.extract_features(obs, self.features_extractor)
-        q_input = th.cat([features, actions], dim=1)
-        return q_input if self.frame is None else self.frame(q_input)[0]
+        if self.frame is None:
+            return th.cat([features, actions], dim=1)
+        canonical, cos, sin = self.frame(features)
+        return th.cat([canonical, self.action_turn(actions, cos, sin)], dim=1)
 
     def _q_values(self, obs: PyTorchObs, actions: th.Tensor) -> tuple[th.Tensor, ...]:
         """Every critic's output, from one ``_q_input``."""
