@@ -262,6 +262,44 @@ def test_critics_read_their_whole_input_in_the_observations_frame(group):
     np.testing.assert_allclose(back(model.policy.critic.action_turn(actions, cos, sin), cos, sin), actions, atol=1e-6)
 
 
+def test_a_recalling_frame_gives_the_same_results_for_the_same_bits_only():
+    frame = CanonicalFrame((4, 5), [(0, 1), (4, 5)], 6, recall=2)
+    fresh = CanonicalFrame((4, 5), [(0, 1), (4, 5)], 6)
+    array = point_mass_states(16)
+    x, other = th.from_numpy(array), th.as_tensor(point_mass_states(16, seed=1))
+    first = frame(x)
+    assert frame(x.clone()) is first  # the same bits: the kept results
+    frame(other)
+    assert frame(x) is first  # two inputs are kept
+    array[3, 4] += 1.0  # a write torch does not see, through a NumPy view
+    changed = frame(x)
+    assert changed is not first
+    for got, want in zip(changed, fresh(x)):
+        assert th.equal(got, want)
+    x[0, 0] = 0.0
+    zero = frame(x)
+    x[0, 0] = -0.0  # the same value, other bits: worked out again
+    assert frame(x) is not zero
+    # a gradient to the input is never served from the kept results
+    wanted = x.clone().requires_grad_(True)
+    canonical = frame(wanted)[0]
+    assert canonical.requires_grad
+    canonical.sum().backward()
+    assert wanted.grad is not None
+    with th.inference_mode():
+        frame(x.clone())  # not kept: inference tensors cannot enter a later graph
+    assert not any(results[0].is_inference() for _, _, results in frame._recent)
+
+
+@pytest.mark.parametrize("algo", [SAC, TD3, TQC])
+def test_off_policy_networks_share_one_recalling_frame(algo):
+    model = make(algo, "Reacher-v5", "Reacher-v5/O2")
+    frames = {id(m) for m in model.policy.modules() if isinstance(m, CanonicalFrame)}
+    assert len(frames) == 1 and model.policy.critic.frame.recall == 2
+    model.learn(100)
+    assert max(errors(model, reacher_states())) < 1e-6
+
+
 def test_a_vanishing_frame_is_said_at_construction_and_defined_there():
     with pytest.warns(UserWarning, match=r"the frame pair \(4, 5\) is a vector, which is zero at the origin"):
         model = PPO("EquivMlpPolicy", "PointMass-v0", policy_kwargs=dict(group=point_mass_group()), n_steps=64)

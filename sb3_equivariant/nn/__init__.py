@@ -3,7 +3,7 @@
 from sb3_equivariant.groups.symmetrizer import equivariant_basis, invariant_basis
 from sb3_equivariant.nn.affine import AffineSpec, EquivariantMaps, set_weight_cache
 from sb3_equivariant.nn.draws import skipped_draws
-from sb3_equivariant.nn.frame import CanonicalFrame, FramedHead, FramedNetwork, PairTurn
+from sb3_equivariant.nn.frame import CanonicalFrame, FramedHead, FramedNetwork, PairTurn, share_frames
 from sb3_equivariant.nn.linear import EquivariantLinear
 from sb3_equivariant.nn.lstm import EquivariantLSTM
 from sb3_equivariant.nn.mlp import EquivariantMLP, hidden_channels
@@ -28,5 +28,6 @@ __all__ = [
     "hidden_channels",
     "invariant_basis",
     "set_weight_cache",
+    "share_frames",
     "skipped_draws",
 ]

@@ -248,7 +248,7 @@ class _View(_Assembly):
     ) -> tuple[th.Tensor, th.Tensor | None]:
         rows, cols = layer.shape
         weight, bias = parts
-        return weight.view(rows, cols), bias.view(rows) if layer.n_bias_basis else None
+        return weight.view(rows, cols), bias if layer.n_bias_basis else None  # the bias part is (rows,) already
 
 
 class _Shared(_Assembly):

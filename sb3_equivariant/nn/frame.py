@@ -75,9 +75,15 @@ class CanonicalFrame(nn.Module):
     the result is still exactly equivariant there, and sees only the invariant entries); frame pairs shorter than
     ``EPSILON`` give a proportionally shorter ``(cos phi, sin phi)``, on the way to zero.
 
+    With ``recall`` above 0 the frame remembers the results for its ``recall`` latest inputs that no gradient flows
+    to, and gives them again for an input with the same bits (compared, so also a write that torch does not see, into
+    a NumPy view, is seen). Off-policy training reads each batch of observations several times (the actor, the critic
+    twice), so one frame shared by a policy's networks (``share_frames``) works each out once.
+
     :param frame: The pair that defines the frame
     :param pairs: Every rotating pair of the input (the frame's included)
     :param size: Size of the input
+    :param recall: How many latest inputs' results are kept
     """
 
     #: Smallest frame length divided by: a shorter frame pair gives ``(cos, sin)`` of length ``|frame| / EPSILON``
@@ -86,8 +92,10 @@ class CanonicalFrame(nn.Module):
 
     matrix: th.Tensor
 
-    def __init__(self, frame: Pair, pairs: Sequence[Pair], size: int) -> None:
+    def __init__(self, frame: Pair, pairs: Sequence[Pair], size: int, recall: int = 0) -> None:
         super().__init__()
+        self.recall = recall
+        self._recent: list[tuple[th.Tensor, th.dtype, tuple[th.Tensor, th.Tensor, th.Tensor]]] = []  # latest first
         self.frame = (int(frame[0]), int(frame[1]))
         self.pairs, self.size = _check_pairs(pairs, size), size
         if self.frame not in self.pairs:
@@ -102,13 +110,57 @@ class CanonicalFrame(nn.Module):
         :param x: Inputs (..., size)
         :return: The canonical inputs (..., size), ``cos phi`` and ``sin phi`` (..., 1)
         """
+        if not self._recalls(x):
+            return self._canonical(x)
+        bits = x.view(th.uint8)
+        for seen, dtype, results in self._recent:
+            if seen.shape == bits.shape and dtype == x.dtype and seen.device == bits.device and th.equal(seen, bits):
+                return results
+        results = self._canonical(x)
+        self._recent.insert(0, (bits.clone(), x.dtype, results))
+        del self._recent[self.recall :]
+        return results
+
+    def _recalls(self, x: th.Tensor) -> bool:
+        """
+        Whether a call may serve kept results and keep its own: not when a gradient flows to the input, in inference
+        mode (inference tensors cannot enter a later graph), nor while traced or compiled (an exported network has no
+        memory).
+        """
+        if not self.recall or (x.requires_grad and th.is_grad_enabled()) or not x.is_contiguous():
+            return False
+        return not (th.is_inference_mode_enabled() or th.jit.is_tracing() or th.compiler.is_compiling())
+
+    def _canonical(self, x: th.Tensor) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
         keep, same, swap, frame = (x @ self.matrix).split_with_sizes([self.size, self.size, self.size, 2], dim=-1)
         direction = frame / th.linalg.vector_norm(frame, dim=-1, keepdim=True).clamp_min(self.EPSILON)
         cos, sin = direction.split_with_sizes([1, 1], dim=-1)
         return th.addcmul(th.addcmul(keep, cos, same), sin, swap), cos, sin
 
+    def _apply(self, fn, recurse=True):  # .to(), .double(), ...: the results kept are of the old tensors
+        self._recent.clear()
+        return super()._apply(fn, recurse)
+
     def extra_repr(self) -> str:
-        return f"frame={self.frame}, pairs={self.pairs}"
+        return f"frame={self.frame}, pairs={self.pairs}" + (f", recall={self.recall}" if self.recall else "")
+
+
+def share_frames(module: nn.Module, recall: int = 2) -> None:
+    """
+    Give every network in a module that has a ``CanonicalFrame`` one frame for each kind of input (the same frame pair,
+    pairs and size), which recalls its ``recall`` latest inputs' results (see ``CanonicalFrame``).
+
+    :param module: A module holding networks with frames (a policy)
+    :param recall: How many latest inputs' results the shared frames keep
+    """
+    shared: dict[tuple, CanonicalFrame] = {}
+    for parent in list(module.modules()):
+        for name, child in list(parent.named_children()):
+            if isinstance(child, CanonicalFrame):
+                key = (child.frame, tuple(child.pairs), child.size)
+                frame = shared.setdefault(key, child)
+                frame.recall = recall
+                setattr(parent, name, frame)
 
 
 class FramedNetwork(nn.Module):

@@ -20,7 +20,7 @@ from stable_baselines3.td3 import policies as td3_policies
 from torch import nn
 
 from sb3_equivariant.groups import GroupLike, Representation, Symmetry, resolve_group
-from sb3_equivariant.nn import EquivariantMLP, FramedNetwork, PairTurn, set_weight_cache, skipped_draws
+from sb3_equivariant.nn import EquivariantMLP, FramedNetwork, PairTurn, set_weight_cache, share_frames, skipped_draws
 from sb3_equivariant.policies.bases import CriticBase, OffPolicyBase, PolicyBase, SquashedGaussianActorBase
 from sb3_equivariant.policies.common import (
     GroupPolicy,
@@ -188,7 +188,8 @@ class EquivContinuousCritic(_EquivCritic, ContinuousCritic):
 class _EquivOffPolicy(GroupPolicy, OffPolicyBase):
     """
     Shared part of the off-policy ``EquivMlpPolicy`` classes: the group, the refused options, equivariant actor and
-    critic classes, and target networks that never serve a cached weight (``polyak_update`` writes through ``.data``).
+    critic classes, target networks that never serve a cached weight (``polyak_update`` writes through ``.data``) and,
+    with a rotation group, one canonical frame for all networks, which recalls the frames of its latest inputs.
     """
 
     actor_class: type
@@ -220,6 +221,7 @@ class _EquivOffPolicy(GroupPolicy, OffPolicyBase):
         for target in ("actor_target", "critic_target"):
             if hasattr(self, target):
                 set_weight_cache(getattr(self, target), False)
+        share_frames(self)  # a training step reads its observations in the actor, the critic and their targets
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None):
         kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
