@@ -287,6 +287,11 @@ TRAIN_ROWS = [
 ]
 
 
+#: SAC's chunk (env steps, each with its gradient step) and rounds per PPO round: the same steps as 256-step chunks, but
+#: chunks short enough (about a quarter of a second) that the machine's speed seldom changes between the two arms'
+SAC_CHUNK, SAC_ROUNDS = 32, 8
+
+
 def _train_model(arm: str, env_id: str, seed: int, group: str | None = None):
     import yaml
     from arm_cost import ppo_params  # the same reading of an env's ppo.yml entry
@@ -318,9 +323,10 @@ def train_section(rounds: int) -> list[str]:
     lines = [
         "## Training per env step",
         "",
-        f"Each row trains one plain and one equivariant model side by side, in {rounds} rounds: in each round both train "
-        "one chunk more (PPO: one rollout of 2,048 steps and its updates; SAC: 256 steps, after 1,000 learning starts "
-        "that are not timed), the order of the two alternating from round to round. A round's ratio is the "
+        "Each row trains one plain and one equivariant model side by side, in rounds: in each round both train one chunk "
+        f"more (PPO: {rounds} rounds of one rollout of 2,048 steps and its updates; SAC: {rounds * SAC_ROUNDS} rounds of "
+        f"{SAC_CHUNK} steps, after 1,000 learning starts that are not timed), the order of the two alternating from "
+        "round to round. A round's ratio is the "
         "equivariant chunk's time over the plain one's, so a change of the machine's speed between rounds (which "
         "moves both alike) does not enter it. The table gives the median ratio over the rounds and its interquartile "
         "range, and the median rates. PPO: `hyperparams/ppo.yml`'s Ant-v5 entry (64 x 64, symmetric normalisation) on "
@@ -330,13 +336,13 @@ def train_section(rounds: int) -> list[str]:
         "|---|---|---|---|---|---|---|",
     ]
     for algo, env_id, group in TRAIN_ROWS:
-        chunk = 256 if algo == "SAC" else 2048
+        chunk, n_rounds = (SAC_CHUNK, rounds * SAC_ROUNDS) if algo == "SAC" else (2048, rounds)
         models = {p: _train_model(p, env_id, 0, group) for p in POLICIES}
         if algo == "SAC":
             for model in models.values():
                 model.learn(1000)  # the learning starts: no updates, not timed
         seconds: dict[str, list[float]] = {p: [] for p in POLICIES}
-        for r in range(rounds):
+        for r in range(n_rounds):
             for p in POLICIES if r % 2 == 0 else POLICIES[::-1]:
                 seconds[p].append(_learn_seconds(models[p], chunk))
         ratios = [e / p for p, e in zip(seconds["MlpPolicy"], seconds["EquivMlpPolicy"])]
