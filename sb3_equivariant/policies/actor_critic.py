@@ -179,7 +179,8 @@ class EquivActorCriticNetworks(GroupPolicy, ActorCriticBase):
     def _get_action_dist_from_latent(self, latent_pi: th.Tensor) -> Distribution:
         mean_actions = self.action_net(latent_pi)
         if isinstance(self.action_dist, DiagGaussianDistribution):
-            return self.action_dist.proba_distribution(mean_actions, self.log_std[self.log_std_index])
+            log_std = th.index_select(self.log_std, 0, self.log_std_index)  # cheaper than indexing, both ways
+            return self.action_dist.proba_distribution(mean_actions, log_std)
         return self.action_dist.proba_distribution(action_logits=mean_actions)
 
 
