@@ -9,12 +9,13 @@ Cost of equivariance at robot scale, equivariant against plain at equal hidden u
 - ``predict()`` at batch 1, PPO on Ant-v5 (2 hidden layers) and TD3 and SAC on Pendulum-v1 (3 hidden layers), at 256
   to 4096 units;
 - training per env step: PPO on Ant-v5 and Humanoid-v5 (``hyperparams/ppo.yml``'s Ant-v5 entry: 64 x 64 units,
-  symmetric normalisation) and SAC on Reacher-v5 with the groups C8, SO(2) and O(2) (``hyperparams/sac.yml``'s entry).
+  symmetric normalisation) and SAC on Reacher-v5 with the groups C8, SO(2) and O(2) (``hyperparams/sac.yml``'s entry);
+- PPO's two phases, collecting and the updates, timed apart in short windows, for the same two envs.
 
 One thread for torch and for BLAS; torch's compiler stack is imported before anything is timed in both cases (it is
 imported lazily by the first optimiser step otherwise). Writes ``benchmarks/results/scale.md``.
 
-    python benchmarks/scale.py [--repeats 3] [--rounds 20] [--sections build,pass,predict,train] [--quick]
+    python benchmarks/scale.py [--repeats 3] [--rounds 20] [--sections build,pass,predict,train,phases] [--quick]
         [--machine 'what else ran']
 """
 
@@ -355,6 +356,64 @@ def train_section(rounds: int) -> list[str]:
     return lines
 
 
+#: PPO's phases, timed apart: env steps per collection window (a window of updates is one epoch over the rollout)
+PHASE_STEPS = 64
+
+
+def _phase_ratios(models: dict, windows: int, timed) -> tuple[list[float], list[float], list[float]]:
+    """Each arm's seconds per window and the ratios of neighbouring windows, the arms alternating window by window."""
+    seconds: dict[str, list[float]] = {p: [] for p in POLICIES}
+    for w in range(windows):
+        for p in POLICIES if w % 2 == 0 else POLICIES[::-1]:
+            start = time.perf_counter()
+            timed(models[p])
+            seconds[p].append(time.perf_counter() - start)
+    plain, equiv = seconds["MlpPolicy"], seconds["EquivMlpPolicy"]
+    return plain, equiv, [e / p for p, e in zip(plain, equiv)]
+
+
+def phases_section(rounds: int) -> list[str]:
+    _imports()
+    windows = 10 * rounds
+    lines = [
+        "## PPO's phases, timed apart",
+        "",
+        f"The rows of the training section's PPO, its two phases timed apart in {windows} windows each, the arms "
+        "alternating window by window: collecting (one window is "
+        f"{PHASE_STEPS} env steps: the policy at batch 1, the env, the normalisation and the buffer) and the updates "
+        "(one window is one of the 10 epochs over a rollout of 2,048 steps, 32 minibatches of 64). A time per env step "
+        f"is the median window's over its {PHASE_STEPS} steps, or for the updates ten median windows' over 2,048 steps; "
+        "the ratio is the median of the neighbouring windows' ratios, with their interquartile range.",
+        "",
+        "| env | phase | plain (µs per env step) | equiv (µs per env step) | ratio: median | interquartile range |",
+        "|---|---|---|---|---|---|",
+    ]
+    for algo, env_id, group in TRAIN_ROWS:
+        if algo != "PPO":
+            continue
+        models = {p: _train_model(p, env_id, 0, group) for p in POLICIES}
+        callbacks = {}
+        for model in models.values():
+            model.learn(2048)  # a full rollout in the buffer, for the updates
+            epochs, model.n_epochs = model.n_epochs, 1
+            callbacks[id(model)] = model._setup_learn(10**9, None, reset_num_timesteps=False)[1]
+            callbacks[id(model)].on_training_start(locals(), globals())
+        phases = {
+            "updates": (lambda m: m.train(), epochs / 2048),
+            "collecting": (
+                lambda m, calls=callbacks: m.collect_rollouts(m.env, calls[id(m)], m.rollout_buffer, PHASE_STEPS),
+                1 / PHASE_STEPS,
+            ),
+        }
+        for phase, (timed, per_step) in phases.items():  # the updates first: collecting empties the buffer
+            plain, equiv, ratios = _phase_ratios(models, windows, timed)
+            q1, median, q3 = statistics.quantiles(ratios, n=4)
+            a, b = (statistics.median(t) * per_step * 1e6 for t in (plain, equiv))
+            lines.append(f"| {env_id} | {phase} | {a:.0f} | {b:.0f} | {median:.2f}x | {q1:.2f}x to {q3:.2f}x |")
+            print(lines[-1], flush=True)
+    return lines
+
+
 def main() -> None:
     if len(sys.argv) > 1 and sys.argv[1] == "--child":
         kind, *args = sys.argv[2:]
@@ -366,8 +425,10 @@ def main() -> None:
         return
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--rounds", type=int, default=20, help="train: rounds of one chunk of training per arm")
-    parser.add_argument("--sections", default="build,pass,predict,train")
+    parser.add_argument(
+        "--rounds", type=int, default=20, help="train: rounds of one chunk of training per arm; phases: ten windows per round"
+    )
+    parser.add_argument("--sections", default="build,pass,predict,train,phases")
     parser.add_argument("--quick", action="store_true", help="a few sizes only (a check that the script runs)")
     parser.add_argument("--out", type=Path, default=RESULTS)
     parser.add_argument("--machine", default="nothing else running", help="what else ran on the machine meanwhile")
@@ -381,10 +442,16 @@ def main() -> None:
         f"{platform.processor() or platform.machine()}, Python {platform.python_version()}, torch {th.__version__}, "
         f"1 thread for torch and for BLAS, {args.machine}"
     )
-    made = {"build": build_section, "pass": pass_section, "predict": predict_section, "train": train_section}
+    made = {
+        "build": build_section,
+        "pass": pass_section,
+        "predict": predict_section,
+        "train": train_section,
+        "phases": phases_section,
+    }
     kept = _sections(args.out.read_text()) if args.out.exists() else {}
     for name in sections:
-        section = made[name](builds, args.repeats) if name != "train" else made[name](args.rounds)
+        section = made[name](args.rounds) if name in ("train", "phases") else made[name](builds, args.repeats)
         kept[name] = [section[0], "", f"Command: `{command.strip()}` ({machine}).", *section[1:]]
     lines = ["# Cost at robot scale", "", "Ratios are equivariant / plain; each section says the command that made it.", ""]
     for name in made:
@@ -402,6 +469,7 @@ def _sections(text: str) -> dict[str, list[str]]:
         "## One training pass": "pass",
         "## `predict()`": "predict",
         "## Training per env step": "train",
+        "## PPO's phases": "phases",
     }
     out: dict[str, list[str]] = {}
     name = None
