@@ -10,7 +10,7 @@ Cost of equivariance at robot scale, equivariant against plain at equal hidden u
   to 4096 units;
 - training per env step: PPO on Ant-v5 and Humanoid-v5 (``hyperparams/ppo.yml``'s Ant-v5 entry: 64 x 64 units,
   symmetric normalisation) and SAC on Reacher-v5 with the groups C8, SO(2) and O(2) (``hyperparams/sac.yml``'s entry);
-- PPO's two phases, collecting and the updates, timed apart in short windows, for the same two envs.
+- training's two phases, collecting and the updates, timed apart in short windows, for the same rows.
 
 One thread for torch and for BLAS; torch's compiler stack is imported before anything is timed in both cases (it is
 imported lazily by the first optimiser step otherwise). Writes ``benchmarks/results/scale.md``.
@@ -356,7 +356,8 @@ def train_section(rounds: int) -> list[str]:
     return lines
 
 
-#: PPO's phases, timed apart: env steps per collection window (a window of updates is one epoch over the rollout)
+#: Training's phases, timed apart: PPO's env steps per collecting window (a window of its updates is one epoch over the
+#: rollout); SAC's windows are ``SAC_CHUNK`` env steps or gradient steps
 PHASE_STEPS = 64
 
 
@@ -372,44 +373,66 @@ def _phase_ratios(models: dict, windows: int, timed) -> tuple[list[float], list[
     return plain, equiv, [e / p for p, e in zip(plain, equiv)]
 
 
-def phases_section(rounds: int) -> list[str]:
-    _imports()
-    windows = 10 * rounds
-    lines = [
-        "## PPO's phases, timed apart",
-        "",
-        f"The rows of the training section's PPO, its two phases timed apart in {windows} windows each, the arms "
-        "alternating window by window: collecting (one window is "
-        f"{PHASE_STEPS} env steps: the policy at batch 1, the env, the normalisation and the buffer) and the updates "
-        "(one window is one of the 10 epochs over a rollout of 2,048 steps, 32 minibatches of 64). A time per env step "
-        f"is the median window's over its {PHASE_STEPS} steps, or for the updates ten median windows' over 2,048 steps; "
-        "the ratio is the median of the neighbouring windows' ratios, with their interquartile range.",
-        "",
-        "| env | phase | plain (µs per env step) | equiv (µs per env step) | ratio: median | interquartile range |",
-        "|---|---|---|---|---|---|",
-    ]
-    for algo, env_id, group in TRAIN_ROWS:
-        if algo != "PPO":
-            continue
-        models = {p: _train_model(p, env_id, 0, group) for p in POLICIES}
-        callbacks = {}
+def _phases(algo: str, models: dict) -> dict:
+    """Each phase's timed call and the factor from a window's seconds to seconds per env step (the models made ready)."""
+    from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
+
+    callbacks = {}
+    for model in models.values():
+        model.learn(2048 if algo == "PPO" else 1000)  # PPO: a full rollout in the buffer; SAC: the learning starts
+        callbacks[id(model)] = model._setup_learn(10**9, None, reset_num_timesteps=False)[1]
+        callbacks[id(model)].on_training_start(locals(), globals())
+    if algo == "PPO":
+        epochs = next(iter(models.values())).n_epochs
         for model in models.values():
-            model.learn(2048)  # a full rollout in the buffer, for the updates
-            epochs, model.n_epochs = model.n_epochs, 1
-            callbacks[id(model)] = model._setup_learn(10**9, None, reset_num_timesteps=False)[1]
-            callbacks[id(model)].on_training_start(locals(), globals())
-        phases = {
+            model.n_epochs = 1
+        return {  # the updates first: collecting empties the buffer
             "updates": (lambda m: m.train(), epochs / 2048),
             "collecting": (
                 lambda m, calls=callbacks: m.collect_rollouts(m.env, calls[id(m)], m.rollout_buffer, PHASE_STEPS),
                 1 / PHASE_STEPS,
             ),
         }
-        for phase, (timed, per_step) in phases.items():  # the updates first: collecting empties the buffer
+
+    def collect(model) -> None:
+        every = TrainFreq(SAC_CHUNK, TrainFrequencyUnit.STEP)
+        starts = model.learning_starts
+        model.collect_rollouts(model.env, callbacks[id(model)], every, model.replay_buffer, learning_starts=starts)
+
+    return {
+        "updates": (lambda m: m.train(gradient_steps=SAC_CHUNK, batch_size=m.batch_size), 1 / SAC_CHUNK),
+        "collecting": (collect, 1 / SAC_CHUNK),
+    }
+
+
+def phases_section(rounds: int) -> list[str]:
+    _imports()
+    windows = 10 * rounds
+    lines = [
+        "## Training's phases, timed apart",
+        "",
+        f"The rows of the training section, their two phases timed apart in {windows} windows each, the arms "
+        "alternating window by window: collecting (the policy at batch 1, the env, PPO's normalisation and the buffer) "
+        "and the updates. PPO: a collecting window is "
+        f"{PHASE_STEPS} env steps, an updates window one of the 10 epochs over a rollout of 2,048 steps (32 minibatches "
+        f"of 64); SAC: {SAC_CHUNK} env steps, or {SAC_CHUNK} gradient steps (one per env step). A time per env step "
+        "is the median window's over its env steps (PPO's updates: ten median windows' over 2,048 steps); the ratio is "
+        "the median of the neighbouring windows' ratios, with their interquartile range.",
+        "",
+        "| algo | env | group | phase | plain (µs per env step) | equiv (µs per env step) | ratio: median "
+        "| interquartile range |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for algo, env_id, group in TRAIN_ROWS:
+        models = {p: _train_model(p, env_id, 0, group) for p in POLICIES}
+        for phase, (timed, per_step) in _phases(algo, models).items():
             plain, equiv, ratios = _phase_ratios(models, windows, timed)
             q1, median, q3 = statistics.quantiles(ratios, n=4)
             a, b = (statistics.median(t) * per_step * 1e6 for t in (plain, equiv))
-            lines.append(f"| {env_id} | {phase} | {a:.0f} | {b:.0f} | {median:.2f}x | {q1:.2f}x to {q3:.2f}x |")
+            lines.append(
+                f"| {algo} | {env_id} | {group or env_id} | {phase} | {a:.0f} | {b:.0f} | {median:.2f}x "
+                f"| {q1:.2f}x to {q3:.2f}x |"
+            )
             print(lines[-1], flush=True)
     return lines
 
@@ -469,7 +492,7 @@ def _sections(text: str) -> dict[str, list[str]]:
         "## One training pass": "pass",
         "## `predict()`": "predict",
         "## Training per env step": "train",
-        "## PPO's phases": "phases",
+        "## Training's phases": "phases",
     }
     out: dict[str, list[str]] = {}
     name = None

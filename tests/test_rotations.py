@@ -289,6 +289,10 @@ def test_a_recalling_frame_gives_the_same_results_for_the_same_bits_only():
     with th.inference_mode():
         frame(x.clone())  # not kept: inference tensors cannot enter a later graph
     assert not any(results[0].is_inference() for _, _, results in frame._recent)
+    frame.eval()  # acting reads each observation once: nothing is kept or served
+    assert frame(x) is not frame(x)
+    frame.train()
+    assert frame(x) is frame(x)
 
 
 @pytest.mark.parametrize("algo", [SAC, TD3, TQC])

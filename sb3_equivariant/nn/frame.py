@@ -75,10 +75,11 @@ class CanonicalFrame(nn.Module):
     the result is still exactly equivariant there, and sees only the invariant entries); frame pairs shorter than
     ``EPSILON`` give a proportionally shorter ``(cos phi, sin phi)``, on the way to zero.
 
-    With ``recall`` above 0 the frame remembers the results for its ``recall`` latest inputs that no gradient flows
-    to, and gives them again for an input with the same bits (compared, so also a write that torch does not see, into
-    a NumPy view, is seen). Off-policy training reads each batch of observations several times (the actor, the critic
-    twice), so one frame shared by a policy's networks (``share_frames``) works each out once.
+    With ``recall`` above 0, in training mode, the frame remembers the results for its ``recall`` latest inputs that
+    no gradient flows to, and gives them again for an input with the same bits (compared, so also a write that torch
+    does not see, into a NumPy view, is seen). Off-policy training reads each batch of observations several times (the
+    actor, the critic twice), so one frame shared by a policy's networks (``share_frames``) works each out once; acting
+    (SB3 puts the policy in eval mode) reads each observation once, and the frame keeps nothing.
 
     :param frame: The pair that defines the frame
     :param pairs: Every rotating pair of the input (the frame's included)
@@ -123,11 +124,11 @@ class CanonicalFrame(nn.Module):
 
     def _recalls(self, x: th.Tensor) -> bool:
         """
-        Whether a call may serve kept results and keep its own: not when a gradient flows to the input, in inference
-        mode (inference tensors cannot enter a later graph), nor while traced or compiled (an exported network has no
-        memory).
+        Whether a call may serve kept results and keep its own: in training mode only, not when a gradient flows to
+        the input, in inference mode (inference tensors cannot enter a later graph), nor while traced or compiled (an
+        exported network has no memory).
         """
-        if not self.recall or (x.requires_grad and th.is_grad_enabled()) or not x.is_contiguous():
+        if not (self.recall and self.training) or (x.requires_grad and th.is_grad_enabled()) or not x.is_contiguous():
             return False
         return not (th.is_inference_mode_enabled() or th.jit.is_tracing() or th.compiler.is_compiling())
 
