@@ -312,11 +312,16 @@ def _train_model(arm: str, env_id: str, seed: int, group: str | None = None):
     return PPO(arm, env, seed=seed, device="cpu", **ppo_params("Ant-v5"))
 
 
-def _learn_seconds(model, steps: int) -> float:
-    """Seconds ``steps`` more env steps of training take (collecting and the updates)."""
-    start = time.perf_counter()
-    model.learn(steps, reset_num_timesteps=False)
-    return time.perf_counter() - start
+def _alternating(models: dict, windows: int, timed) -> tuple[list[float], list[float], list[float]]:
+    """Each arm's seconds per window of ``timed`` and the ratios of neighbouring windows, the arms taking turns to go first."""
+    seconds: dict[str, list[float]] = {p: [] for p in POLICIES}
+    for w in range(windows):
+        for p in POLICIES if w % 2 == 0 else POLICIES[::-1]:
+            start = time.perf_counter()
+            timed(models[p])
+            seconds[p].append(time.perf_counter() - start)
+    plain, equiv = seconds["MlpPolicy"], seconds["EquivMlpPolicy"]
+    return plain, equiv, [e / p for p, e in zip(plain, equiv)]
 
 
 def train_section(rounds: int) -> list[str]:
@@ -342,13 +347,9 @@ def train_section(rounds: int) -> list[str]:
         if algo == "SAC":
             for model in models.values():
                 model.learn(1000)  # the learning starts: no updates, not timed
-        seconds: dict[str, list[float]] = {p: [] for p in POLICIES}
-        for r in range(n_rounds):
-            for p in POLICIES if r % 2 == 0 else POLICIES[::-1]:
-                seconds[p].append(_learn_seconds(models[p], chunk))
-        ratios = [e / p for p, e in zip(seconds["MlpPolicy"], seconds["EquivMlpPolicy"])]
-        q1, median, q3 = statistics.quantiles(ratios, n=4)
-        plain, equiv = (chunk / statistics.median(seconds[p]) for p in POLICIES)
+        times = _alternating(models, n_rounds, lambda m, steps=chunk: m.learn(steps, reset_num_timesteps=False))
+        q1, median, q3 = statistics.quantiles(times[2], n=4)
+        plain, equiv = (chunk / statistics.median(t) for t in times[:2])
         lines.append(
             f"| {algo} | {env_id} | {group or env_id} | {plain:.0f} | {equiv:.0f} | {median:.2f}x | {q1:.2f}x to {q3:.2f}x |"
         )
@@ -359,18 +360,6 @@ def train_section(rounds: int) -> list[str]:
 #: Training's phases, timed apart: PPO's env steps per collecting window (a window of its updates is one epoch over the
 #: rollout); SAC's windows are ``SAC_CHUNK`` env steps or gradient steps
 PHASE_STEPS = 64
-
-
-def _phase_ratios(models: dict, windows: int, timed) -> tuple[list[float], list[float], list[float]]:
-    """Each arm's seconds per window and the ratios of neighbouring windows, the arms alternating window by window."""
-    seconds: dict[str, list[float]] = {p: [] for p in POLICIES}
-    for w in range(windows):
-        for p in POLICIES if w % 2 == 0 else POLICIES[::-1]:
-            start = time.perf_counter()
-            timed(models[p])
-            seconds[p].append(time.perf_counter() - start)
-    plain, equiv = seconds["MlpPolicy"], seconds["EquivMlpPolicy"]
-    return plain, equiv, [e / p for p, e in zip(plain, equiv)]
 
 
 def _phases(algo: str, models: dict) -> dict:
@@ -389,7 +378,7 @@ def _phases(algo: str, models: dict) -> dict:
         return {  # the updates first: collecting empties the buffer
             "updates": (lambda m: m.train(), epochs / 2048),
             "collecting": (
-                lambda m, calls=callbacks: m.collect_rollouts(m.env, calls[id(m)], m.rollout_buffer, PHASE_STEPS),
+                lambda m: m.collect_rollouts(m.env, callbacks[id(m)], m.rollout_buffer, PHASE_STEPS),
                 1 / PHASE_STEPS,
             ),
         }
@@ -426,7 +415,7 @@ def phases_section(rounds: int) -> list[str]:
     for algo, env_id, group in TRAIN_ROWS:
         models = {p: _train_model(p, env_id, 0, group) for p in POLICIES}
         for phase, (timed, per_step) in _phases(algo, models).items():
-            plain, equiv, ratios = _phase_ratios(models, windows, timed)
+            plain, equiv, ratios = _alternating(models, windows, timed)
             q1, median, q3 = statistics.quantiles(ratios, n=4)
             a, b = (statistics.median(t) * per_step * 1e6 for t in (plain, equiv))
             lines.append(

@@ -5,6 +5,7 @@ the components that work with finite groups only.
 """
 
 import warnings
+from unittest.mock import patch
 
 import numpy as np
 import pytest
@@ -302,6 +303,12 @@ def test_off_policy_networks_share_one_recalling_frame(algo):
     assert len(frames) == 1 and model.policy.critic.frame.recall == 2
     model.learn(100)
     assert max(errors(model, reacher_states())) < 1e-6
+    # a gradient step reads two batches (the observations and the next ones): two frames worked out, not one per read
+    worked = []
+    canonical = CanonicalFrame._canonical
+    with patch.object(CanonicalFrame, "_canonical", lambda self, x: worked.append(x) or canonical(self, x)):
+        model.train(gradient_steps=4, batch_size=32)
+    assert len(worked) == 8
 
 
 def test_a_vanishing_frame_is_said_at_construction_and_defined_there():
