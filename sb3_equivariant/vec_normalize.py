@@ -11,6 +11,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from sb3_equivariant.construction import component_group
 from sb3_equivariant.groups import GroupLike, GroupSpec, Representation
+from sb3_equivariant.groups.representation import signed_permutations
 from sb3_equivariant.groups.symmetrizer import invariant_basis
 
 
@@ -56,6 +57,7 @@ class SymmetricRunningMeanStd(RunningMeanStd):
     def __init__(self, rep: Representation, epsilon: float = 1e-4) -> None:
         super().__init__(epsilon=epsilon, shape=(rep.dim,))
         self.obs_matrices = rep.matrices
+        self._signed = signed_permutations(rep.matrices)
         basis = invariant_basis(rep)
         self._mean_projector = basis.T @ basis
         self._orbits = rep.orbits()
@@ -77,8 +79,16 @@ class SymmetricRunningMeanStd(RunningMeanStd):
                 f"{bad}: the symmetric statistics mix each coordinate with its images, so it would spoil all of them; "
                 "they are left unchanged. Find what made the env return it"
             )
-        # the statistics of the augmented batch (every image F_g x) are the symmetric ones
-        super().update(np.concatenate([arr @ f.T for f in self.obs_matrices]))
+        # the statistics of the augmented batch (every image F_g x) are the symmetric ones; signed permutations are
+        # applied by indexing: the images the product with the float64 matrices gives, without the product, and in
+        # its row-major layout (the mean and variance sum in the order the layout gives)
+        arr = np.asarray(arr, dtype=np.float64)
+        if self._signed is None:
+            images = [arr @ f.T for f in self.obs_matrices]
+        else:
+            source, sign = self._signed
+            images = [np.take(arr, s, axis=-1) * g for s, g in zip(source, sign.astype(np.float64))]
+        super().update(np.concatenate(images))
 
     def update_from_moments(self, batch_mean: np.ndarray, batch_var: np.ndarray, batch_count: float) -> None:
         # exact symmetry (not just up to round-off) of the incoming moments keeps the running ones exactly symmetric
@@ -86,6 +96,11 @@ class SymmetricRunningMeanStd(RunningMeanStd):
 
     def copy(self) -> SymmetricRunningMeanStd:
         return copy.deepcopy(self)
+
+    def __setstate__(self, state: dict) -> None:  # statistics pickled before the index maps were kept
+        self.__dict__.update(state)
+        if "_signed" not in state:
+            self._signed = signed_permutations(self.obs_matrices)
 
 
 class SymmetricVecNormalize(VecNormalize):

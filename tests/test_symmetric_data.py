@@ -4,6 +4,8 @@ plain ``VecNormalize``, its refusal of non-finite observations, and the replay b
 transition.
 """
 
+import pickle
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -11,6 +13,7 @@ import torch as th
 from groups_zoo import zoo
 from stable_baselines3 import DQN, PPO, TD3
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from sb3_equivariant.buffers import SymmetricReplayBuffer
@@ -35,6 +38,29 @@ def test_running_statistics_are_those_of_the_augmented_data_and_exactly_symmetri
         assert np.array_equal(np.abs(f) @ rms.var, rms.var)
     copied = rms.copy()
     assert isinstance(copied, SymmetricRunningMeanStd) and np.array_equal(copied.var, rms.var)
+
+
+@pytest.mark.parametrize("name", ["C2-signflip", "D4-plane", "C8-rotation-obs"])
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_group_images_by_indexing_give_the_statistics_of_the_matrix_products(name, dtype):
+    """Signed permutations applied by indexing: the statistics of the products with the matrices, bit for bit."""
+    spec = zoo()[name]
+    rng = np.random.default_rng(0)
+    rms, products = SymmetricRunningMeanStd(spec.obs), SymmetricRunningMeanStd(spec.obs)
+    pickled = SymmetricRunningMeanStd(spec.obs)  # as pickled before the index maps were kept
+    state = dict(pickled.__dict__)
+    del state["_signed"]
+    pickled = pickle.loads(pickle.dumps(pickled))
+    pickled.__setstate__(state)
+    assert (rms._signed is None) == (name == "C8-rotation-obs")
+    for _ in range(4):
+        batch = rng.normal(loc=1.0, scale=2.0, size=(16, spec.obs_dim)).astype(dtype)
+        batch[0, 0] = 0.0
+        rms.update(batch)
+        pickled.update(batch)
+        RunningMeanStd.update(products, np.concatenate([batch @ f.T for f in spec.obs.matrices]))
+    for other in (products, pickled):
+        assert np.array_equal(rms.mean, other.mean) and np.array_equal(rms.var, other.var) and rms.count == other.count
 
 
 def normalised_policy_error(normalizer, model) -> float:
