@@ -3,7 +3,6 @@ The equivariant layers: exact at random weights for every assembly path, the tri
 initial variance, the assembled-weight cache and its invalidation, and gradients through the assembly.
 """
 
-import contextlib
 import pickle
 
 import numpy as np
@@ -17,7 +16,6 @@ from sb3_equivariant.nn import (
     EquivariantLinear,
     EquivariantMaps,
     EquivariantMLP,
-    JointGather,
     affine,
     equivariant_basis,
     set_weight_cache,
@@ -328,68 +326,3 @@ def test_large_weights_are_gathered_with_small_indices():
     for fast, dense in zip(net.assemble(), net.assemble_dense()):
         for a, b in zip(fast, dense):
             th.testing.assert_close(a, b, rtol=0, atol=0)
-
-
-def _joined_networks(spec: GroupSpec) -> list[th.nn.Module]:
-    """Networks of one input as a policy has them: two MLPs (one a critic) and a head."""
-    hidden = 4 * spec.order
-    return [
-        EquivariantMLP(spec.obs, [hidden, hidden], spec.action, th.nn.Tanh),
-        EquivariantMLP(spec.obs, [hidden], spec.obs.trivial(), th.nn.Tanh),
-        EquivariantLinear(spec.obs, spec.action, 1, 3),
-    ]
-
-
-@pytest.mark.parametrize("name", ["C2-signflip", "C3-cycle", "D4-plane", "C8-rotation-obs"])
-def test_networks_gathered_together_compute_what_each_does_alone(name):
-    """One gather for several networks: the same outputs and gradients, bit for bit, as each network's own."""
-    spec = GROUPS[name]
-    th.manual_seed(0)
-    networks = _joined_networks(spec)
-    joint = JointGather(networks)
-    assert joint.networks == tuple(networks)
-    x = th.randn(6, spec.obs_dim)
-
-    def outputs_and_gradients(together: bool):
-        for network in networks:
-            network.coefficients.grad = None
-        with joint.together() if together else contextlib.nullcontext():
-            if together:
-                assert all(network._given is not None for network in networks)
-            outputs = [network(x) for network in networks]
-        sum(output.square().sum() for output in outputs).backward()
-        return outputs, [network.coefficients.grad for network in networks]
-
-    alone, joined = outputs_and_gradients(False), outputs_and_gradients(True)
-    for a, b in zip(alone[0] + alone[1], joined[0] + joined[1]):
-        assert th.equal(a, b)
-    assert all(network._given is None for network in networks)  # released after the block
-    own = [network.assemble() for network in networks]  # each weight keeps its alignment (BLAS may round by it)
-    with joint.together():
-        for network, weights in zip(networks, own):
-            held = [t for pair in network._given for t in pair if t is not None]
-            assert [t.data_ptr() % 64 for t in held] == [t.data_ptr() % 64 for pair in weights for t in pair if t is not None]
-
-
-def test_a_joint_gather_leaves_passes_that_use_the_cache_and_releases_on_error():
-    spec = GROUPS["D4-plane"]
-    networks = _joined_networks(spec)
-    joint = JointGather(networks)
-    with th.no_grad(), joint.together():
-        assert all(network._given is None for network in networks)  # each network's cached weights serve
-    with pytest.raises(RuntimeError, match="inside"):
-        with joint.together():
-            raise RuntimeError("inside")
-    assert all(network._given is None for network in networks)
-
-
-def test_networks_that_cannot_join_keep_their_own_assembly(monkeypatch):
-    """The trivial group's networks (views of the coefficients) and large maps (their own gathers) are left out."""
-    trivial = GROUPS["trivial"]
-    assert JointGather(_joined_networks(trivial)).networks == ()
-    spec = GROUPS["D4-plane"]
-    small = _joined_networks(spec)
-    monkeypatch.setattr(affine, "LARGE_WEIGHT", 0)
-    large = EquivariantMLP(spec.obs, [16], spec.action)
-    joint = JointGather([*small, large, th.nn.Linear(2, 2)])
-    assert joint.networks == tuple(small)

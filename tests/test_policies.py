@@ -71,36 +71,6 @@ def test_exact_at_init_after_learning_and_after_reload(algo, env_id, tmp_path):
         assert np.array_equal(loaded[key], value), key
 
 
-@pytest.mark.parametrize("env_id", ["CartPole-v1", "Reacher-v5"])
-def test_a_training_pass_gathers_all_networks_at_once(env_id):
-    """``evaluate_actions`` assembles the actor, the critic and both heads in one gather: the same bits as apart."""
-    group = "Reacher-v5/O2" if env_id == "Reacher-v5" else None  # with a rotation group: behind a canonical frame
-    model = PPO("EquivMlpPolicy", env_id, seed=0, n_steps=64, batch_size=32, n_epochs=1, policy_kwargs=dict(group=group))
-    policy = model.policy
-    extractor, head = policy.mlp_extractor, getattr(policy.action_net, "head", policy.action_net)
-    assert policy.joint.networks == (extractor.policy_net, extractor.value_net, head, policy.value_net)
-    obs = th.as_tensor(sample_obs(env_id, n=16))
-    actions = th.as_tensor(np.stack([model.action_space.sample() for _ in range(len(obs))]))
-
-    def evaluated():
-        policy.zero_grad(set_to_none=True)
-        values, log_prob, entropy = policy.evaluate_actions(obs, actions)
-        (values.sum() + log_prob.sum() + entropy.sum()).backward()
-        return [values, log_prob, entropy] + [p.grad for p in policy.parameters()]
-
-    held = []  # whether each network's call used the weights of the joint gather
-    hooks = [n.register_forward_pre_hook(lambda n, _: held.append(n._given is not None)) for n in policy.joint.networks]
-    joined = evaluated()
-    for hook in hooks:
-        hook.remove()
-    assert held == [True] * 4
-    networks, policy.joint.networks = policy.joint.networks, ()
-    alone = evaluated()
-    policy.joint.networks = networks
-    for a, b in zip(joined, alone):
-        assert th.equal(a, b)
-
-
 def test_net_arch_dict_and_options():
     model = PPO(
         "EquivMlpPolicy",

@@ -1,7 +1,7 @@
 """Equivariant torch layers (no SB3 here)."""
 
 from sb3_equivariant.groups.symmetrizer import equivariant_basis, invariant_basis
-from sb3_equivariant.nn.affine import AffineSpec, EquivariantMaps, JointGather, set_weight_cache
+from sb3_equivariant.nn.affine import AffineSpec, EquivariantMaps, set_weight_cache
 from sb3_equivariant.nn.draws import skipped_draws
 from sb3_equivariant.nn.frame import CanonicalFrame, FramedHead, FramedNetwork, PairTurn, share_frames
 from sb3_equivariant.nn.linear import EquivariantLinear
@@ -20,7 +20,6 @@ __all__ = [
     "EquivariantMaps",
     "FramedHead",
     "FramedNetwork",
-    "JointGather",
     "PairTurn",
     "RenormMLP",
     "RenormSettings",

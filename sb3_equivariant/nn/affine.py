@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import math
 from collections.abc import Iterator, Sequence
@@ -477,8 +476,6 @@ class EquivariantMaps(nn.Module):
 
     shared_index: th.Tensor | None
     shared_values: th.Tensor | None
-    #: The weights every call uses while a ``JointGather`` holds them (``None``: the network assembles its own)
-    _given: list[tuple[th.Tensor, th.Tensor | None]] | None = None
 
     def __init__(self, specs: list[AffineSpec], cache_weight: bool = True) -> None:
         super().__init__()
@@ -637,11 +634,9 @@ class EquivariantMaps(nn.Module):
         :param before: Modules applied to the input of the first maps, one each (a normalisation)
         """
         weights: Sequence[tuple[th.Tensor, th.Tensor | None] | None]
-        parts: tuple[th.Tensor, ...] = ()
-        if self._given is not None:
-            weights = self._given
-        elif self._caching():
-            weights = self._cached()
+        parts: tuple[th.Tensor, ...]
+        if self._caching():
+            weights, parts = self._cached(), ()
         else:
             if self._cache is not None:  # a module's __setattr__ costs more than the test
                 self._cache = None
@@ -661,16 +656,6 @@ class EquivariantMaps(nn.Module):
     def _stacked(self, i: int, x: th.Tensor, weight: th.Tensor, bias: th.Tensor) -> th.Tensor:
         """Layer i as one product of its coefficients with its gathered input (see ``_stack_plan``)."""
         return cast(_Stacked, self.assemblies[i]).product(self.layers[i], x, weight, bias)
-
-    def _from_shared(self, shared: Iterator[th.Tensor]) -> list[tuple[th.Tensor, th.Tensor | None]]:
-        """Every layer's weight and bias from this network's part of a gather (a network whose maps are all in it)."""
-        return [assembly.assemble(layer, (), shared) for layer, assembly in zip(self.layers, self.assemblies)]
-
-    def _hold(self, weights: list[tuple[th.Tensor, th.Tensor | None]] | None) -> None:
-        """Make every call use ``weights`` (``None``: assemble again), see ``JointGather``."""
-        self.__dict__["_given"] = weights  # not a module's __setattr__: this runs twice per network and pass
-        if weights is not None and self._cache is not None:
-            self._cache = None  # as a pass that assembles its own weights does
 
     def _caching(self) -> bool:
         """Whether this call may use the cached weights: the cache is on and no gradient of the coefficients is needed."""
@@ -706,79 +691,6 @@ class EquivariantMaps(nn.Module):
             for a in self.layers
         )
         return f"[{layers}], coefficients={self.coefficients.numel()}"
-
-
-#: Elements (float32: 64 bytes, the allocator's alignment) a network's part of a joint gather starts at a multiple of.
-#: Each weight then has the alignment it has in the network's own gather, and BLAS, whose rounding can depend on an
-#: operand's alignment, gives the same bits. Padding gathers entries nothing reads; their zero gradients leave the sums
-#: of the coefficients' gradients as they are (these start at +0, so adding 0 changes no bit).
-ALIGNMENT = 16
-
-
-class JointGather(nn.Module):
-    """
-    One gather for networks that run together in a pass with gradients (an off-policy critic's twin networks, an
-    actor-critic policy's networks and heads): inside ``together()``, each network's calls use weights from one
-    ``index_select`` of all their coefficients side by side, instead of one gather, one product with the signs and
-    their backward passes for each network. Weights and gradients are the same numbers as each network's own; only a
-    network whose output the loss leaves out gets a zero gradient instead of ``None``. Networks that read their own
-    coefficient parts (maps from ``LARGE_WEIGHT`` entries) or have nothing to gather (the trivial group) keep their
-    own assembly, and passes that may use each network's cached weights are left to them. The networks stay where
-    they are in the module tree: this module holds only the joint index, so the ``state_dict`` does not change.
-
-    :param networks: The networks (any modules; those that are not ``EquivariantMaps`` are left alone)
-    """
-
-    index: th.Tensor | None
-    values: th.Tensor | None
-
-    def __init__(self, networks: Sequence[nn.Module]) -> None:
-        super().__init__()
-        joined = [n for n in networks if isinstance(n, EquivariantMaps) and n.shared_index is not None and not n._split]
-        self.networks: tuple[EquivariantMaps, ...] = tuple(joined) if len(joined) > 1 else ()  # a tuple: no submodules
-        index, values, offset, length = [], [], 0, 0
-        self._sizes: list[int] = []
-        self._padded: list[bool] = []  # whether a network's part follows padding, to be skipped
-        for network in self.networks:
-            pad = -length % ALIGNMENT
-            if pad:
-                index.append(th.zeros(pad, dtype=th.long))
-                values.append(th.ones(pad))
-                self._sizes.append(pad)
-            shared = cast(th.Tensor, network.shared_index)
-            index.append(shared + offset)
-            values.append(th.ones(len(shared)) if network.shared_values is None else network.shared_values)
-            self._sizes += network._shared_sizes
-            self._padded.append(bool(pad))
-            offset += network.coefficients.numel()
-            length += pad + len(shared)
-        joint_values = th.cat(values) if values else th.ones(0)
-        self.register_buffer("index", th.cat(index) if index else None, persistent=False)
-        self.register_buffer("values", None if bool((joint_values == 1).all()) else joint_values, persistent=False)
-
-    @contextlib.contextmanager
-    def together(self) -> Iterator[None]:
-        """Within the block, the networks' calls use weights from one gather, made on entering it (see above)."""
-        networks = self.networks
-        if not networks or any(network._caching() for network in networks):
-            yield
-            return
-        values = th.index_select(th.cat([network.coefficients for network in networks]), 0, cast(th.Tensor, self.index))
-        if self.values is not None:
-            values = values.mul_(self.values)  # in place: the gather's backward does not read its output
-        shared = iter(values.split_with_sizes(self._sizes))
-        for network, padded in zip(networks, self._padded):
-            if padded:
-                next(shared)
-            network._hold(network._from_shared(shared))
-        try:
-            yield
-        finally:
-            for network in networks:
-                network._hold(None)
-
-    def extra_repr(self) -> str:
-        return f"networks={len(self.networks)}"
 
 
 def set_weight_cache(module: nn.Module, enabled: bool) -> None:

@@ -15,7 +15,7 @@ from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 
 from sb3_equivariant.groups import GroupLike, GroupRecord, GroupSpec, Representation, Symmetry
-from sb3_equivariant.nn import CanonicalFrame, EquivariantLinear, EquivariantMLP, FramedHead, JointGather
+from sb3_equivariant.nn import CanonicalFrame, EquivariantLinear, EquivariantMLP, FramedHead
 from sb3_equivariant.policies.bases import ActorCriticBase
 from sb3_equivariant.policies.common import (
     GroupPolicy,
@@ -162,16 +162,9 @@ class EquivActorCriticNetworks(GroupPolicy, ActorCriticBase):
             self.register_buffer("log_std_index", th.as_tensor(orbits, dtype=th.long), persistent=False)
         elif not isinstance(self.action_space, spaces.Discrete):
             raise ValueError(f"EquivMlpPolicy supports Box and Discrete actions, not {self.action_space}")
-        head = self.action_net.head if isinstance(self.action_net, FramedHead) else self.action_net
-        self.joint = JointGather([extractor.policy_net, extractor.value_net, head, self.value_net])
         # SB3 types optimizer_class as type[Optimizer], whose constructor takes no lr; every torch optimizer takes one
         optimizer_class: Callable[..., th.optim.Optimizer] = self.optimizer_class
         self.optimizer = optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
-
-    def evaluate_actions(self, *args: Any, **kwargs: Any) -> Any:
-        """The SB3 class's ``evaluate_actions`` (a training pass), with one gather for all networks and heads."""
-        with self.joint.together():
-            return super().evaluate_actions(*args, **kwargs)
 
     def _make_action_net(self) -> nn.Module:
         """The head from the actor's latent features to the action mean or the logits (turned back, with a frame)."""

@@ -48,8 +48,6 @@ if TYPE_CHECKING:
         value_net: nn.Linear
         log_std: nn.Parameter
 
-        def evaluate_actions(self, *args: Any, **kwargs: Any) -> Any: ...
-
     class CriticBase(BaseModel):
         """SB3's ``ContinuousCritic`` and TQC's ``Critic``."""
 
