@@ -44,6 +44,12 @@ def _check_terminal_observations(dones: np.ndarray, infos: list[dict]) -> None:
             )
 
 
+def _index_maps(matrices: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """``signed_permutations`` of the matrices with float64 signs (what every update multiplies by), or ``None``."""
+    signed = signed_permutations(matrices)
+    return None if signed is None else (signed[0], signed[1].astype(np.float64))
+
+
 class SymmetricRunningMeanStd(RunningMeanStd):
     """
     Running mean and variance of the observations *and all their images under the group*, kept exactly symmetric:
@@ -57,7 +63,7 @@ class SymmetricRunningMeanStd(RunningMeanStd):
     def __init__(self, rep: Representation, epsilon: float = 1e-4) -> None:
         super().__init__(epsilon=epsilon, shape=(rep.dim,))
         self.obs_matrices = rep.matrices
-        self._signed = signed_permutations(rep.matrices)
+        self._signed = _index_maps(rep.matrices)
         basis = invariant_basis(rep)
         self._mean_projector = basis.T @ basis
         self._orbits = rep.orbits()
@@ -87,7 +93,7 @@ class SymmetricRunningMeanStd(RunningMeanStd):
             images = [arr @ f.T for f in self.obs_matrices]
         else:
             source, sign = self._signed
-            images = [np.take(arr, s, axis=-1) * g for s, g in zip(source, sign.astype(np.float64))]
+            images = [np.take(arr, s, axis=-1) * g for s, g in zip(source, sign)]
         super().update(np.concatenate(images))
 
     def update_from_moments(self, batch_mean: np.ndarray, batch_var: np.ndarray, batch_count: float) -> None:
@@ -100,7 +106,7 @@ class SymmetricRunningMeanStd(RunningMeanStd):
     def __setstate__(self, state: dict) -> None:  # statistics pickled before the index maps were kept
         self.__dict__.update(state)
         if "_signed" not in state:
-            self._signed = signed_permutations(self.obs_matrices)
+            self._signed = _index_maps(self.obs_matrices)
 
 
 class SymmetricVecNormalize(VecNormalize):

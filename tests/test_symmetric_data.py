@@ -47,11 +47,9 @@ def test_group_images_by_indexing_give_the_statistics_of_the_matrix_products(nam
     spec = zoo()[name]
     rng = np.random.default_rng(0)
     rms, products = SymmetricRunningMeanStd(spec.obs), SymmetricRunningMeanStd(spec.obs)
-    pickled = SymmetricRunningMeanStd(spec.obs)  # as pickled before the index maps were kept
-    state = dict(pickled.__dict__)
-    del state["_signed"]
-    pickled = pickle.loads(pickle.dumps(pickled))
-    pickled.__setstate__(state)
+    old = SymmetricRunningMeanStd(spec.obs)  # as pickled before the index maps were kept
+    del old._signed
+    pickled = pickle.loads(pickle.dumps(old))
     assert (rms._signed is None) == (name == "C8-rotation-obs")
     for _ in range(4):
         batch = rng.normal(loc=1.0, scale=2.0, size=(16, spec.obs_dim)).astype(dtype)
